@@ -1,0 +1,172 @@
+"""The planner's sub-commands: ``inspect``, ``mesh`` and (for now) ``demo``.
+
+Each ``register_*`` adds one command to the CLI (see :mod:`planner.cli`). Commands compute
+everything before they write, and write through temporary files, so bad input leaves
+nothing behind.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from .crease_pattern import ASSIGNMENT_ORDER
+from .errors import PatternError
+from .fold_format import pattern_to_fold, write_json_atomic
+from .meshing import DEFAULT_MIN_ANGLE_DEG, MESH_EXPORTERS, export_mesh, mesh_pattern
+from .pattern_io import load_pattern
+
+log = logging.getLogger(__name__)
+
+PATTERN_HELP = (
+    "crease pattern: an .svg (Origami Simulator colours), a .fold file, or "
+    "builtin:NAME[?key=value&...] with NAME one of curved-pleat, curved-crease, "
+    "straight-crease"
+)
+
+
+def add_pattern_arguments(p: argparse.ArgumentParser) -> None:
+    """Options shared by every command that reads a crease pattern."""
+    p.add_argument("pattern", metavar="PATTERN", help=PATTERN_HELP)
+    g = p.add_argument_group("pattern import")
+    size = g.add_mutually_exclusive_group()
+    size.add_argument("--width", type=float, metavar="MM",
+                      help="physical sheet width in mm (scales the file)")
+    size.add_argument("--scale", type=float, metavar="MM_PER_UNIT",
+                      help="millimetres per file unit")
+    g.add_argument("--epsilon", type=float, metavar="MM",
+                   help="curve sampling distance in mm (default 1%% of the sheet diagonal)")
+    g.add_argument("--merge-tol", type=float, metavar="MM",
+                   help="merge vertices closer than this (default: SVG 3 px as in Origami "
+                        "Simulator, FOLD 0.01%% of the diagonal)")
+    g.add_argument("--strict", action="store_true",
+                   help="unknown SVG stroke colours are an error, not a warning")
+    g.add_argument("--frame", type=int, metavar="N",
+                   help="FOLD frame to read (default: the first crease-pattern frame)")
+
+
+def load_from_args(args: argparse.Namespace):
+    return load_pattern(args.pattern, width=args.width, scale=args.scale,
+                        epsilon=args.epsilon, merge_tol=args.merge_tol,
+                        strict=args.strict, frame=args.frame)
+
+
+def _format_inspect(s: dict) -> str:
+    w, h = s["sheet_size_mm"]
+    counts = ", ".join(f"{k} {v}" for k, v in s["creases_by_assignment"].items())
+    lengths = ", ".join(f"{k} {v:.1f}" for k, v in s["crease_length_mm_by_assignment"].items())
+    lines = [
+        f"pattern        {s['source']}",
+        f"sheet          {w:.2f} x {h:.2f} mm, area {s['sheet_area_mm2']:.1f} mm^2"
+        + (f", {s['holes']} holes" if s["holes"] else ""),
+        f"scale          {s['scale']}",
+        f"creases        {counts}",
+        f"length (mm)    {lengths}",
+        f"intersections  {s['intersections']}",
+        f"sampling       epsilon {s['epsilon_mm']:.3g} mm, merge {s['merge_tol_mm']:.3g} mm, "
+        f"{s['vertices']} vertices, {s['edges']} edges",
+    ]
+    for warning in s["warnings"]:
+        lines.append(f"warning        {warning}")
+    return "\n".join(lines)
+
+
+def cmd_inspect(args) -> int:
+    pattern = load_from_args(args)
+    summary = pattern.summary()
+    if args.json:
+        json.dump(summary, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print(_format_inspect(summary))
+    return 0
+
+
+def register_inspect(sub) -> None:
+    p = sub.add_parser(
+        "inspect", help="describe a crease pattern",
+        description="Read a crease pattern and report its sheet size, creases by assignment "
+                    f"({' '.join(ASSIGNMENT_ORDER)}), lengths, intersections and warnings.",
+    )
+    add_pattern_arguments(p)
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object (creases_by_assignment, sheet_bbox_mm, ...)")
+    p.set_defaults(func=cmd_inspect)
+
+
+def add_mesh_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("meshing")
+    g.add_argument("--edge-length", type=float, metavar="MM",
+                   help="target edge length in mm (default 2.5%% of the sheet diagonal)")
+    g.add_argument("--min-angle", type=float, default=DEFAULT_MIN_ANGLE_DEG, metavar="DEG",
+                   help="minimum triangle angle, except where creases meet at smaller "
+                        "angles (default %(default)s)")
+
+
+def cmd_mesh(args) -> int:
+    out = Path(args.output)
+    if out.suffix.lower() not in MESH_EXPORTERS:
+        raise PatternError(f"unknown mesh format {out.suffix!r}; use "
+                           + ", ".join(MESH_EXPORTERS), str(out))
+    if not out.parent.is_dir():
+        raise PatternError("the output folder does not exist", str(out.parent))
+    pattern = load_from_args(args)
+    mesh = mesh_pattern(pattern, args.edge_length, args.min_angle)
+    export_mesh(mesh, out)
+    s = mesh.summary()
+    print(f"wrote {out}: {s['faces']} faces, {s['vertices']} vertices, "
+          f"{s['crease_edges']} crease edges, min angle {s['min_angle_deg']:.1f} deg "
+          f"({s['faces_below_bound']} faces below {s['min_angle_bound_deg']:g} near sharp "
+          "crease angles)")
+    return 0
+
+
+def register_mesh(sub) -> None:
+    p = sub.add_parser(
+        "mesh", help="triangulate a pattern with every crease as mesh edges",
+        description="Constrained Delaunay mesh (Triangle) of the sheet whose edges follow "
+                    "every crease. Formats by suffix: " + ", ".join(MESH_EXPORTERS)
+                    + " (.fold keeps the crease labels).",
+    )
+    add_pattern_arguments(p)
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="output mesh file (.ply, .obj or .fold)")
+    add_mesh_arguments(p)
+    p.set_defaults(func=cmd_mesh)
+
+
+DEMO_PATTERN = "builtin:curved-pleat"
+
+
+def cmd_demo(args) -> int:
+    out = Path(args.output)
+    pattern = load_pattern(DEMO_PATTERN)
+    mesh = mesh_pattern(pattern, args.edge_length)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
+    export_mesh(mesh, out / "mesh.ply")
+    report = {"pattern": pattern.summary(), "mesh": mesh.summary(),
+              "files": {"pattern.fold": "crease pattern, FOLD 1.2, mm",
+                        "mesh.ply": "crease-conforming mesh, mm"}}
+    write_json_atomic(out / "report.json", report)
+    print(_format_inspect(report["pattern"]))
+    m = report["mesh"]
+    print(f"mesh           {m['faces']} faces, {m['vertices']} vertices, min angle "
+          f"{m['min_angle_deg']:.1f} deg")
+    print(f"wrote          {out / 'pattern.fold'}, {out / 'mesh.ply'}, {out / 'report.json'}")
+    return 0
+
+
+def register_demo(sub) -> None:
+    p = sub.add_parser(
+        "demo", help="run the pipeline on the bundled pattern",
+        description=f"Inspect and mesh the bundled pattern {DEMO_PATTERN} and write the "
+                    "pattern (FOLD), the mesh (PLY) and a report (JSON) to a folder. The "
+                    "demo grows with the pipeline.",
+    )
+    p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
+                   help="output folder (default %(default)s)")
+    p.add_argument("--edge-length", type=float, metavar="MM", help="target edge length in mm")
+    p.set_defaults(func=cmd_demo)

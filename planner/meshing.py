@@ -1,0 +1,350 @@
+"""Crease-conforming triangle meshes of the flat sheet (paper section 6.3).
+
+A constrained Delaunay triangulation (Shewchuk's Triangle) of the pattern's planar graph,
+every crease edge a constrained segment, refined to a target edge length under a minimum
+angle bound. Triangle may add vertices on segments (they lie on the sampled crease);
+pattern vertices (crease endpoints, intersections, samples) keep their indices. The sheet
+is then cut open along cut (C) creases.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import triangle
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .crease_pattern import Assignment, CreasePattern
+from .errors import PatternError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["CreaseMesh", "mesh_pattern", "MESH_EXPORTERS", "export_mesh",
+           "DEFAULT_EDGE_LENGTH_REL", "DEFAULT_MIN_ANGLE_DEG"]
+
+#: Default target edge length as a fraction of the sheet diagonal.
+DEFAULT_EDGE_LENGTH_REL = 0.025
+#: Default minimum triangle angle (degrees); Triangle terminates for bounds below ~33.
+DEFAULT_MIN_ANGLE_DEG = 28.0
+
+
+@dataclass
+class CreaseMesh:
+    """A triangulated flat sheet whose edges follow every crease.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float
+        Flat positions in mm (z = 0).
+    faces : (f, 3) int
+        Counter-clockwise seen from +z.
+    edges : (e, 2) int
+        Unique edges, ``edges[:, 0] < edges[:, 1]``.
+    edge_crease : (e,) int
+        Crease id of each edge, -1 for edges inside panels.
+    edge_faces : (e, 2) int
+        The faces on each side, -1 on the boundary (and along cuts).
+    crease_chains : list of (k,) int
+        For each crease of the pattern, its mesh vertices in order (a closed crease
+        repeats its first vertex).
+    vertex_crease : (n,) int
+        A crease through each vertex, -1 for panel vertices.
+    pattern_vertex : (p,) int
+        Mesh vertex of each pattern vertex (differs from the identity only after cuts).
+    min_angle_deg : float
+        The quality bound the mesh was refined to.
+    edge_length : float
+        The target edge length (mm).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray
+    edge_crease: np.ndarray
+    edge_faces: np.ndarray
+    crease_chains: list[np.ndarray]
+    vertex_crease: np.ndarray
+    pattern_vertex: np.ndarray
+    min_angle_deg: float
+    edge_length: float
+    pattern: CreasePattern
+
+    @property
+    def face_areas(self) -> np.ndarray:
+        """(f,) float: triangle areas in mm^2."""
+        p = self.vertices[self.faces]
+        return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+
+    @property
+    def area(self) -> float:
+        return float(self.face_areas.sum())
+
+    def face_angles(self) -> np.ndarray:
+        """(f, 3) float: interior angles of each triangle in radians."""
+        p = self.vertices[self.faces]
+        out = np.empty(self.faces.shape)
+        for k in range(3):
+            a = p[:, (k + 1) % 3] - p[:, k]
+            b = p[:, (k + 2) % 3] - p[:, k]
+            cos = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+            out[:, k] = np.arccos(np.clip(cos, -1.0, 1.0))
+        return out
+
+    def edge_lengths(self) -> np.ndarray:
+        return np.linalg.norm(self.vertices[self.edges[:, 1]] - self.vertices[self.edges[:, 0]], axis=1)
+
+    def summary(self) -> dict:
+        ang = np.degrees(self.face_angles().min(axis=1))
+        lengths = self.edge_lengths()
+        return {
+            "vertices": int(len(self.vertices)),
+            "faces": int(len(self.faces)),
+            "edges": int(len(self.edges)),
+            "crease_edges": int((self.edge_crease >= 0).sum()),
+            "area_mm2": round(self.area, 6),
+            "edge_length_target_mm": round(self.edge_length, 6),
+            "edge_length_mean_mm": round(float(lengths.mean()), 6),
+            "edge_length_max_mm": round(float(lengths.max()), 6),
+            "min_angle_bound_deg": self.min_angle_deg,
+            "min_angle_deg": round(float(ang.min()), 6),
+            "faces_below_bound": int((ang < self.min_angle_deg - 1e-6).sum()),
+        }
+
+    def to_trimesh(self):
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+def _unique_edges(faces: np.ndarray):
+    """Unique edges of a triangle mesh and the faces beside each."""
+    he = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    he_face = np.tile(np.arange(len(faces)), 3)
+    key = np.sort(he, axis=1)
+    edges, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    edge_faces = np.full((len(edges), 2), -1)
+    order = np.argsort(inverse, kind="stable")
+    inv_s = inverse[order]
+    first = np.r_[True, inv_s[1:] != inv_s[:-1]]
+    edge_faces[inv_s[first], 0] = he_face[order][first]
+    second = ~first
+    edge_faces[inv_s[second], 1] = he_face[order][second]
+    return edges, edge_faces, inverse
+
+
+def mesh_pattern(
+    pattern: CreasePattern,
+    edge_length: float | None = None,
+    min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG,
+) -> CreaseMesh:
+    """Mesh a crease pattern.
+
+    Parameters
+    ----------
+    pattern : CreasePattern
+    edge_length : float, optional
+        Target edge length in mm; default 2.5% of the sheet diagonal.
+    min_angle_deg : float
+        Minimum-angle quality bound; triangles near input angles smaller than it may be
+        smaller (Triangle cannot do better there).
+
+    Returns
+    -------
+    CreaseMesh
+    """
+    if edge_length is None:
+        edge_length = DEFAULT_EDGE_LENGTH_REL * pattern.diagonal
+    if not (math.isfinite(edge_length) and edge_length > 0):
+        raise PatternError(f"--edge-length must be a positive number of mm, got {edge_length}",
+                           pattern.source)
+    if not 0 < min_angle_deg <= 34:
+        raise PatternError(f"--min-angle must be in (0, 34] degrees, got {min_angle_deg}",
+                           pattern.source)
+    n_faces_est = pattern.area / (math.sqrt(3) / 4 * edge_length**2)
+    if n_faces_est > 5e6:
+        raise PatternError(f"--edge-length {edge_length:g} mm would give about "
+                           f"{n_faces_est:.3g} faces; choose a longer edge", pattern.source)
+    v = pattern.vertices
+    segs = pattern.edges
+    tri_in = {
+        "vertices": v,
+        "segments": segs,
+        "segment_markers": (np.arange(len(segs)) + 2)[:, None],
+    }
+    if pattern.holes:
+        import shapely
+
+        tri_in["holes"] = np.array(
+            [np.asarray(shapely.Polygon(h).representative_point().coords)[0] for h in pattern.holes]
+        )
+    max_area = math.sqrt(3) / 4 * edge_length**2
+    opts = f"pq{min_angle_deg:.6g}a{max_area:.17g}Q"
+    out = triangle.triangulate(tri_in, opts)
+    verts2 = out["vertices"]
+    faces = out["triangles"].astype(int)
+    if not np.allclose(verts2[: len(v)], v):
+        raise RuntimeError("Triangle renumbered the input vertices")
+    # Orient counter-clockwise.
+    p = verts2[faces]
+    cross = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])
+    faces[cross < 0] = faces[cross < 0][:, [0, 2, 1]]
+
+    # Sub-segments of each input segment, ordered along it.
+    sub = out["segments"].astype(int)
+    marker = out["segment_markers"].ravel().astype(int) - 2
+    valid = marker >= 0
+    sub, marker = sub[valid], marker[valid]
+    a, b = v[segs[marker, 0]], v[segs[marker, 1]]
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    t0 = np.einsum("ij,ij->i", verts2[sub[:, 0]] - a, d) / dd
+    t1 = np.einsum("ij,ij->i", verts2[sub[:, 1]] - a, d) / dd
+    flip = t0 > t1
+    sub[flip] = sub[flip][:, ::-1]
+    tmid = np.minimum(t0, t1)
+    # Input edges are stored crease by crease, in chain order.
+    order = np.lexsort((tmid, marker))
+    sub, marker = sub[order], marker[order]
+    crease_of_sub = pattern.edge_crease[marker]
+    chains = []
+    bounds = np.searchsorted(crease_of_sub, np.arange(len(pattern.creases) + 1))
+    for c in range(len(pattern.creases)):
+        s = sub[bounds[c] : bounds[c + 1]]
+        chains.append(np.r_[s[:, 0], s[-1, 1]] if len(s) else np.zeros(0, dtype=int))
+
+    edges, edge_faces, _ = _unique_edges(faces)
+    edge_crease = np.full(len(edges), -1)
+    key = np.sort(sub, axis=1)
+    idx = _row_index(edges, key)
+    edge_crease[idx] = crease_of_sub
+
+    vertices = np.column_stack([verts2, np.zeros(len(verts2))])
+    pattern_vertex = np.arange(len(v))
+    cut_ids = [c.id for c in pattern.creases if c.assignment is Assignment.CUT]
+    if cut_ids:
+        vertices, faces, pattern_vertex, chains = _cut_open(
+            vertices, faces, edges, edge_faces, np.isin(edge_crease, cut_ids), chains,
+            pattern_vertex)
+        edges, edge_faces, _ = _unique_edges(faces)
+        # Relabel crease edges on the cut mesh through the chains.
+        edge_crease = np.full(len(edges), -1)
+        for c, chain in enumerate(chains):
+            if len(chain) > 1:
+                pairs = np.sort(np.stack([chain[:-1], chain[1:]], axis=1), axis=1)
+                idx = _row_index(edges, pairs, missing_ok=True)
+                edge_crease[idx[idx >= 0]] = c
+    vertex_crease = np.full(len(vertices), -1)
+    ce = edge_crease >= 0
+    vertex_crease[edges[ce].ravel()] = np.repeat(edge_crease[ce], 2)
+    mesh = CreaseMesh(vertices, faces, edges, edge_crease, edge_faces, chains, vertex_crease,
+                      pattern_vertex, float(min_angle_deg), float(edge_length), pattern)
+    log.info("meshed %s: %d faces, %d vertices", pattern.source, len(faces), len(vertices))
+    return mesh
+
+
+def _row_index(table: np.ndarray, rows: np.ndarray, missing_ok: bool = False) -> np.ndarray:
+    """Index in ``table`` (sorted unique rows) of each row of ``rows``."""
+    n = int(max(table.max(initial=0), rows.max(initial=0))) + 1
+    tk = table[:, 0].astype(np.int64) * n + table[:, 1]
+    rk = rows[:, 0].astype(np.int64) * n + rows[:, 1]
+    pos = np.searchsorted(tk, rk)
+    pos = np.minimum(pos, len(tk) - 1)
+    found = tk[pos] == rk
+    if not found.all():
+        if not missing_ok:
+            raise RuntimeError("crease sub-segment is not a mesh edge")
+        pos = np.where(found, pos, -1)
+    return pos
+
+
+def _cut_open(vertices, faces, edges, edge_faces, is_cut, chains, pattern_vertex):
+    """Duplicate vertices along cut edges so the sheet opens there.
+
+    The corners around each vertex are grouped by the faces they can reach through
+    uncut interior edges; each group becomes its own vertex.
+    """
+    nf = len(faces)
+    corner_v = faces.ravel()  # corner id = 3 * face + k
+    inner = (edge_faces[:, 1] >= 0) & ~is_cut
+    e, f0, f1 = edges[inner], edge_faces[inner, 0], edge_faces[inner, 1]
+    links = []
+    for end in (0, 1):
+        vtx = e[:, end]
+        c0 = 3 * f0 + np.argmax(faces[f0] == vtx[:, None], axis=1)
+        c1 = 3 * f1 + np.argmax(faces[f1] == vtx[:, None], axis=1)
+        links.append((c0, c1))
+    la = np.concatenate([l[0] for l in links])
+    lb = np.concatenate([l[1] for l in links])
+    g = coo_matrix((np.ones(len(la)), (la, lb)), shape=(3 * nf, 3 * nf))
+    _, comp = connected_components(g, directed=False)
+    uniq, first, new_of_corner = np.unique(comp, return_index=True, return_inverse=True)
+    new_vertices = vertices[corner_v[first]]
+    new_faces = new_of_corner.ravel().reshape(nf, 3)
+    # Pattern vertices and chains map to the first copy of each old vertex.
+    old_of_new = corner_v[first]
+    old_to_new = np.full(len(vertices), -1)
+    old_to_new[old_of_new[::-1]] = np.arange(len(old_of_new))[::-1]
+    new_chains = [old_to_new[c] if len(c) else c for c in chains]
+    return new_vertices, new_faces, old_to_new[pattern_vertex], new_chains
+
+
+def _export_trimesh(mesh: CreaseMesh, path: Path, file_type: str) -> None:
+    data = mesh.to_trimesh().export(file_type=file_type)
+    path.write_bytes(data if isinstance(data, bytes) else data.encode())
+
+
+def _export_fold(mesh: CreaseMesh, path: Path) -> None:
+    from .fold_format import write_json_atomic
+
+    letters = np.array([c.assignment.value for c in mesh.pattern.creases] + ["F"], dtype="<U1")
+    assignment = letters[mesh.edge_crease]
+    boundary = mesh.edge_faces[:, 1] < 0
+    assignment = np.where(boundary & (mesh.edge_crease < 0), "B", assignment)
+    angles = np.array([0.0 if c.fold_angle is None else math.degrees(c.fold_angle)
+                       for c in mesh.pattern.creases] + [0.0])
+    doc = {
+        "file_spec": 1.2,
+        "file_creator": "stringfold",
+        "file_classes": ["singleModel"],
+        "frame_classes": ["creasePattern"],
+        "frame_attributes": ["2D"],
+        "frame_unit": "mm",
+        "vertices_coords": np.round(mesh.vertices[:, :2], 9).tolist(),
+        "faces_vertices": mesh.faces.tolist(),
+        "edges_vertices": mesh.edges.tolist(),
+        "edges_assignment": assignment.tolist(),
+        "edges_foldAngle": np.round(angles[mesh.edge_crease], 9).tolist(),
+        "stringfold:edges_crease": mesh.edge_crease.tolist(),
+        "stringfold:source": mesh.pattern.source,
+    }
+    write_json_atomic(path, doc)
+
+
+#: suffix -> writer(mesh, path); every writer writes the whole file or nothing.
+MESH_EXPORTERS = {
+    ".ply": lambda mesh, path: _export_trimesh(mesh, path, "ply"),
+    ".obj": lambda mesh, path: _export_trimesh(mesh, path, "obj"),
+    ".fold": _export_fold,
+}
+
+
+def export_mesh(mesh: CreaseMesh, path: str | Path) -> None:
+    """Write a mesh; the format is chosen by suffix (see :data:`MESH_EXPORTERS`)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in MESH_EXPORTERS:
+        raise PatternError(f"unknown mesh format {suffix!r}; use one of "
+                           + ", ".join(MESH_EXPORTERS), str(path))
+    tmp = path.with_name(path.name + ".part")
+    try:
+        MESH_EXPORTERS[suffix](mesh, tmp if suffix != ".fold" else path)
+        if suffix != ".fold":
+            tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

@@ -1,0 +1,363 @@
+"""From drawn strokes in file units to a :class:`CreasePattern` in millimetres.
+
+Every importer (SVG, FOLD, the built-in patterns) produces :class:`Stroke` objects: one
+continuous drawn line with its assignment, target angle and source, made of svgelements
+segments (lines, Beziers, arcs) in the file's units. :func:`build_pattern` then
+
+1. finds the sheet's extent from the boundary strokes and the scale to millimetres
+   (``width`` or ``scale`` given by the user, else the importer's physical unit);
+2. samples curved segments at arc-length spacing ``epsilon`` (mm); straight segments keep
+   their two ends (the mesher subdivides them);
+3. nodes the segments into a planar graph (merge near vertices, split crossings);
+4. groups edges into creases and polygonises the boundary into the sheet outline;
+5. checks that every crease lies on the sheet.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+import svgelements as se
+
+from .crease_pattern import Assignment, Crease, CreasePattern, SourceRef
+from .errors import PatternError
+from .planar_graph import OverlapError, chain_edges, node_segments, polygonize_outline
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Stroke", "PhysicalScale", "build_pattern", "DEFAULT_CORNER_ANGLE_DEG"]
+
+#: Turn (degrees) above which a polyline vertex is a corner between two creases.
+DEFAULT_CORNER_ANGLE_DEG = 30.0
+#: Default curve sampling distance, as a fraction of the sheet diagonal.
+DEFAULT_EPSILON_REL = 0.01
+#: Default vertex merge tolerance, as a fraction of the sheet diagonal, where the file
+#: format has no convention of its own (SVG has Origami Simulator's 3 px).
+DEFAULT_MERGE_REL = 1e-4
+#: Elements shorter than this fraction of the sheet diagonal are zero-length (an error).
+ZERO_LENGTH_REL = 1e-9
+#: Sheet width assumed when a file has no physical unit and the user gave none (mm).
+DEFAULT_SHEET_WIDTH_MM = 200.0
+
+
+@dataclass
+class Stroke:
+    """One continuous drawn line of a pattern file.
+
+    Attributes
+    ----------
+    segments : list of svgelements segments
+        ``Line``, ``Close``, ``CubicBezier``, ``QuadraticBezier`` or ``Arc`` in file units,
+        transforms already applied.
+    assignment : Assignment
+    fold_angle : float or None
+        Target angle in radians, valley positive.
+    source : SourceRef
+    crease_key : int or None
+        When the file says which crease an edge belongs to (our own FOLD field), edges
+        with different keys are never chained together.
+    """
+
+    segments: list
+    assignment: Assignment
+    fold_angle: float | None
+    source: SourceRef
+    crease_key: int | None = None
+
+
+@dataclass(frozen=True)
+class PhysicalScale:
+    """What an importer knows of the file's unit.
+
+    ``mm_per_unit`` is None when the file has no physical unit; ``note`` says where the
+    value came from, for the report. ``merge_tol_units`` is the format's own vertex merge
+    distance in file units, if it has one.
+    """
+
+    mm_per_unit: float | None
+    note: str
+    merge_tol_units: float | None = None
+
+
+def _segment_points(seg, step: float) -> np.ndarray:
+    """(k, 2) float: points along one segment, ends included, spaced about ``step``."""
+    if isinstance(seg, (se.Line, se.Close)):
+        return np.array([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]], dtype=float)
+    length = float(seg.length(error=1e-6))
+    n = max(1, int(math.ceil(length / step - 1e-9))) if step > 0 else 1
+    dense = np.linspace(0.0, 1.0, 16 * n + 1)
+    pts = np.asarray(seg.npoint(dense), dtype=float)
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+    if arc[-1] <= 0:
+        return pts[[0, -1]]
+    t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, dense)
+    out = np.asarray(seg.npoint(t), dtype=float)
+    out[0] = pts[0]
+    out[-1] = pts[-1]
+    return out
+
+
+def _stroke_polyline(stroke: Stroke, step: float) -> np.ndarray:
+    parts = [_segment_points(s, step) for s in stroke.segments]
+    pts = np.concatenate([parts[0]] + [p[1:] for p in parts[1:]])
+    return pts
+
+
+def _extent(strokes: list[Stroke]) -> np.ndarray:
+    """[xmin, ymin, xmax, ymax] of strokes, curves sampled coarsely."""
+    pts = np.concatenate([_coarse(s) for s in strokes])
+    return np.concatenate([pts.min(axis=0), pts.max(axis=0)])
+
+
+def _coarse(stroke: Stroke) -> np.ndarray:
+    out = []
+    for seg in stroke.segments:
+        if isinstance(seg, (se.Line, se.Close)):
+            out.append([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]])
+        else:
+            out.append(np.asarray(seg.npoint(np.linspace(0, 1, 65)), dtype=float))
+    return np.concatenate([np.asarray(o, dtype=float) for o in out])
+
+
+def build_pattern(
+    strokes: list[Stroke],
+    *,
+    source: str,
+    physical: PhysicalScale,
+    flip_y: bool,
+    width: float | None = None,
+    scale: float | None = None,
+    epsilon: float | None = None,
+    merge_tol: float | None = None,
+    corner_angle_deg: float = DEFAULT_CORNER_ANGLE_DEG,
+    warnings: list[str] | None = None,
+) -> CreasePattern:
+    """Turn strokes into a crease pattern in millimetres.
+
+    Parameters
+    ----------
+    strokes : list of Stroke
+    source : str
+        The file (or built-in name), for messages.
+    physical : PhysicalScale
+        The importer's knowledge of the unit.
+    flip_y : bool
+        True for y-down files (SVG): the pattern is shown as drawn, seen from +z.
+    width, scale : float, optional
+        Sheet width in mm, or mm per file unit; at most one.
+    epsilon : float, optional
+        Curve sampling distance in mm; default 1% of the sheet diagonal.
+    merge_tol : float, optional
+        Vertex merge distance in mm; default the format's own (SVG: 3 px, as in Origami
+        Simulator), else 0.01% of the sheet diagonal, at most epsilon / 3.
+    corner_angle_deg : float
+        Turn above which a polyline vertex ends a crease.
+
+    Raises
+    ------
+    PatternError
+    """
+    warnings = list(warnings or [])
+    if width is not None and scale is not None:
+        raise PatternError("give either --width or --scale, not both", source)
+    for value, name in ((width, "--width"), (scale, "--scale"), (epsilon, "--epsilon"),
+                        (merge_tol, "--merge-tol")):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise PatternError(f"{name} must be a positive number of mm, got {value}", source)
+    if not strokes:
+        raise PatternError("no crease or boundary elements found", source)
+
+    for s in strokes:
+        pts = _coarse(s)
+        if not np.isfinite(pts).all():
+            raise PatternError("coordinates are not finite (NaN or infinity)", s.source)
+    boundary = [s for s in strokes if s.assignment is Assignment.BOUNDARY]
+    if not boundary:
+        raise PatternError(
+            "no sheet boundary: no element is drawn as boundary "
+            "(black stroke in SVG, assignment 'B' in FOLD)",
+            source,
+        )
+    xmin, ymin, xmax, ymax = _extent(boundary)
+    w_units = xmax - xmin
+    if not w_units > 0 or not (ymax - ymin) > 0:
+        raise PatternError("the sheet boundary encloses no area", boundary[0].source)
+
+    if scale is not None:
+        mm_per_unit, scale_note = scale, f"--scale {scale} mm per unit"
+    elif width is not None:
+        mm_per_unit, scale_note = width / w_units, f"--width {width} mm"
+    elif physical.mm_per_unit is not None:
+        mm_per_unit, scale_note = physical.mm_per_unit, physical.note
+    else:
+        mm_per_unit = DEFAULT_SHEET_WIDTH_MM / w_units
+        scale_note = (
+            f"{physical.note}; assumed a sheet width of {DEFAULT_SHEET_WIDTH_MM:g} mm "
+            "(set --width or --scale)"
+        )
+        warnings.append(f"no physical unit in the file: {scale_note}")
+    diag_mm = math.hypot(w_units, ymax - ymin) * mm_per_unit
+    eps = epsilon if epsilon is not None else DEFAULT_EPSILON_REL * diag_mm
+    if merge_tol is not None:
+        tol = merge_tol
+    else:
+        tol = (physical.merge_tol_units * mm_per_unit if physical.merge_tol_units is not None
+               else DEFAULT_MERGE_REL * diag_mm)
+        tol = min(tol, eps / 3)  # never merge neighbouring curve samples
+    if tol >= eps:
+        raise PatternError(
+            f"the merge tolerance ({tol:g} mm) must be smaller than the sampling distance "
+            f"epsilon ({eps:g} mm)",
+            source,
+        )
+    log.debug("scale %.6g mm/unit (%s), epsilon %.4g mm, merge %.4g mm",
+              mm_per_unit, scale_note, eps, tol)
+
+    # Sample every stroke in millimetres.
+    p0, p1, seg_stroke = [], [], []
+    step_units = eps / mm_per_unit
+    for k, s in enumerate(strokes):
+        pts = _stroke_polyline(s, step_units)
+        pts = (pts - [xmin, ymax if flip_y else ymin]) * mm_per_unit
+        if flip_y:
+            pts[:, 1] = -pts[:, 1]
+        d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        if d.sum() <= ZERO_LENGTH_REL * diag_mm:
+            raise PatternError("zero-length element (it has no extent)", s.source)
+        keep = d > 0
+        p0.append(pts[:-1][keep])
+        p1.append(pts[1:][keep])
+        seg_stroke.append(np.full(int(keep.sum()), k))
+    p0, p1 = np.concatenate(p0), np.concatenate(p1)
+    seg_stroke = np.concatenate(seg_stroke)
+
+    # Creases are chains of one (assignment, angle) class.
+    cls_keys = [(s.assignment.value, None if s.fold_angle is None else round(s.fold_angle, 9))
+                for s in strokes]
+    uniq = {k: i for i, k in enumerate(dict.fromkeys(cls_keys))}
+    stroke_class = np.array([uniq[k] for k in cls_keys])
+    try:
+        g = node_segments(p0, p1, tol, stroke_class[seg_stroke])
+    except OverlapError as exc:
+        a, b = (strokes[seg_stroke[i]] for i in exc.segments)
+        x, y = exc.point
+        where = a.source if a.source == b.source else f"{a.source} and {b.source}"
+        raise PatternError(
+            f"overlapping collinear creases ({a.assignment.value} and {b.assignment.value}) "
+            f"near ({x:.3f}, {y:.3f}) mm",
+            where,
+        ) from None
+    edge_stroke = seg_stroke[g.edge_segment]
+    if g.duplicates:
+        pairs = {(seg_stroke[a], seg_stroke[b]) for a, b in g.duplicates}
+        kept, dropped = (strokes[i].source for i in min(pairs))
+        warnings.append(
+            f"{len(g.duplicates)} segments drawn twice were kept once (first: {dropped} "
+            f"repeats {kept})"
+        )
+
+    # The sheet: faces enclosed by the boundary edges.
+    is_b = np.array([s.assignment is Assignment.BOUNDARY for s in strokes])[edge_stroke]
+    b_idx = np.flatnonzero(is_b)
+    outer, holes, status, pieces = polygonize_outline(g.vertices, g.edges[b_idx], tol)
+    if outer is None:
+        raise PatternError(
+            "the sheet boundary is not closed: boundary elements do not form a loop "
+            f"(gaps larger than the merge tolerance {tol:.3g} mm? set --merge-tol)",
+            boundary[0].source,
+        )
+    if (status == 2).any():
+        e = b_idx[np.flatnonzero(status == 2)[0]]
+        x, y = g.vertices[g.edges[e]].mean(axis=0)
+        raise PatternError(
+            f"boundary element lies outside the sheet or does not close its outline near "
+            f"({x:.3f}, {y:.3f}) mm (gap larger than the merge tolerance {tol:.3g} mm? "
+            "set --merge-tol)",
+            strokes[edge_stroke[e]].source,
+        )
+    if pieces > 1:
+        raise PatternError(f"the boundary encloses {pieces} separate sheets; one is expected",
+                           source)
+    edge_class = stroke_class[edge_stroke]
+    inner_b = b_idx[status == 1]
+    edge_flat = np.zeros(len(g.edges), bool)
+    if len(inner_b):
+        # Boundary-coloured lines inside the sheet hold it flat there, as in Origami
+        # Simulator, where they are plain edges with no fold.
+        edge_flat[inner_b] = True
+        edge_class = edge_class.copy()
+        edge_class[inner_b] = len(uniq)
+        first = strokes[edge_stroke[inner_b[0]]].source
+        warnings.append(
+            f"{len(inner_b)} boundary-coloured segments lie inside the sheet (first: "
+            f"{first}); they are read as flat (F) creases"
+        )
+
+    keys = np.array([-1 if s.crease_key is None else s.crease_key for s in strokes])
+    force = keys[edge_stroke] if (keys >= 0).any() else None
+    chains = chain_edges(g.vertices, g.edges, edge_class,
+                         math.radians(corner_angle_deg), force)
+    # Deterministic order: by the first input stroke, then position along it.
+    chains.sort(key=lambda c: (int(edge_stroke[c[2]].min()), int(c[2].min())))
+    creases: list[Crease] = []
+    edge_crease = np.empty(len(g.edges), dtype=int)
+    edges_out = np.empty_like(g.edges)
+    pos = 0
+    for cid, (vchain, closed, eids) in enumerate(chains):
+        s_ids = list(dict.fromkeys(int(i) for i in edge_stroke[eids]))
+        first = strokes[s_ids[0]]
+        if edge_flat[eids[0]]:
+            assignment, angle = Assignment.FLAT, 0.0
+        else:
+            assignment, angle = first.assignment, first.fold_angle
+        creases.append(Crease(cid, assignment, angle, vchain, closed,
+                              tuple(strokes[i].source for i in s_ids)))
+        k = len(eids)
+        edges_out[pos : pos + k] = np.stack([vchain[:-1], vchain[1:]], axis=1)
+        edge_crease[pos : pos + k] = cid
+        pos += k
+
+    # Every crease on the sheet.
+    sheet = shapely.Polygon(outer, holes)
+    inside = shapely.buffer(sheet, tol)
+    used = np.unique(edges_out)
+    ok = shapely.contains_xy(inside, g.vertices[used, 0], g.vertices[used, 1])
+    if not ok.all():
+        v = used[np.flatnonzero(~ok)[0]]
+        e = np.flatnonzero((edges_out == v).any(axis=1))[0]
+        c = creases[edge_crease[e]]
+        x, y = g.vertices[v]
+        raise PatternError(
+            f"crease lies outside the sheet at ({x:.3f}, {y:.3f}) mm", c.sources[0]
+        )
+    # Crease edges must not cross the boundary (both ends inside but passing a hole).
+    mids = 0.5 * (g.vertices[edges_out[:, 0]] + g.vertices[edges_out[:, 1]])
+    ok = shapely.contains_xy(inside, mids[:, 0], mids[:, 1])
+    if not ok.all():
+        c = creases[edge_crease[np.flatnonzero(~ok)[0]]]
+        raise PatternError("crease crosses a hole in the sheet", c.sources[0])
+
+    # Drop vertices no edge uses (ends of zero-length pieces) and renumber.
+    remap = np.full(len(g.vertices), -1)
+    remap[used] = np.arange(len(used))
+    creases = [Crease(c.id, c.assignment, c.fold_angle, remap[c.vertices], c.closed, c.sources)
+               for c in creases]
+    log.info("%s: %d creases, %d vertices, scale %s", source, len(creases), len(used),
+             scale_note)
+    shift = outer.min(axis=0)  # the sheet's lower-left corner at the origin
+    return CreasePattern(
+        vertices=g.vertices[used] - shift,
+        edges=remap[edges_out],
+        edge_crease=edge_crease,
+        creases=creases,
+        outline=outer - shift,
+        holes=[h - shift for h in holes],
+        epsilon=float(eps),
+        source=source,
+        warnings=warnings,
+        scale_note=scale_note,
+        merge_tol=float(tol),
+    )

@@ -1,0 +1,85 @@
+"""Load a crease pattern from a file or a built-in name; save it as FOLD.
+
+Readers are registered by file suffix in :data:`READERS`; a file with another suffix is
+recognised by its first character (``<`` SVG, ``{`` FOLD).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .builtin_patterns import PREFIX as BUILTIN_PREFIX, read_builtin_strokes
+from .crease_pattern import CreasePattern
+from .errors import PatternError
+from .fold_format import pattern_to_fold, read_fold_strokes, write_json_atomic
+from .pattern_builder import build_pattern
+from .svg_import import read_svg_strokes
+
+__all__ = ["READERS", "load_pattern", "save_pattern_fold"]
+
+#: suffix -> (reader, y axis points down in the file)
+READERS = {
+    ".svg": (lambda path, **kw: read_svg_strokes(path, strict=kw.get("strict", False)), True),
+    ".fold": (lambda path, **kw: read_fold_strokes(path, frame=kw.get("frame")), False),
+}
+
+
+def load_pattern(
+    spec: str | Path,
+    *,
+    width: float | None = None,
+    scale: float | None = None,
+    epsilon: float | None = None,
+    merge_tol: float | None = None,
+    strict: bool = False,
+    frame: int | None = None,
+) -> CreasePattern:
+    """Load a crease pattern.
+
+    Parameters
+    ----------
+    spec : str or Path
+        A ``.svg`` or ``.fold`` file, or ``builtin:NAME?key=value``.
+    width, scale : float, optional
+        Sheet width in mm, or mm per file unit.
+    epsilon : float, optional
+        Curve sampling distance in mm.
+    merge_tol : float, optional
+        Vertex merge distance in mm.
+    strict : bool
+        Unknown SVG stroke colours are an error.
+    frame : int, optional
+        FOLD frame to read.
+
+    Raises
+    ------
+    PatternError
+    """
+    spec_s = str(spec)
+    if spec_s.startswith(BUILTIN_PREFIX):
+        strokes, physical, warnings = read_builtin_strokes(spec_s)
+        flip = False
+    else:
+        path = Path(spec_s)
+        if not path.exists():
+            raise PatternError("no such file", spec_s)
+        if path.is_dir():
+            raise PatternError("is a directory, not a pattern file", spec_s)
+        suffix = path.suffix.lower()
+        if suffix not in READERS:
+            head = path.read_bytes()[:4096].lstrip()
+            if not head:
+                raise PatternError("the file is empty", spec_s)
+            suffix = ".svg" if head[:1] == b"<" else ".fold" if head[:1] in (b"{", b"[") else None
+            if suffix is None:
+                raise PatternError("unknown file type: expected .svg or .fold", spec_s)
+        reader, flip = READERS[suffix]
+        strokes, physical, warnings = reader(path, strict=strict, frame=frame)
+    return build_pattern(
+        strokes, source=spec_s, physical=physical, flip_y=flip, width=width, scale=scale,
+        epsilon=epsilon, merge_tol=merge_tol, warnings=warnings,
+    )
+
+
+def save_pattern_fold(pattern: CreasePattern, path: str | Path) -> None:
+    """Write a pattern as FOLD 1.2 (millimetres), atomically."""
+    write_json_atomic(path, pattern_to_fold(pattern))
