@@ -195,8 +195,12 @@ def read_fold_strokes(path: str | Path, *, frame: int | None = None):
     fr = _frame(doc, index, name)
     warnings: list[str] = []
 
+    line_tables: dict[str, list[int] | None] = {}
+
     def ref(key: str, i: int) -> SourceRef:
-        lines = _array_item_lines(text, key) if index == 0 else None
+        if key not in line_tables:  # scanned once per key, only when needed
+            line_tables[key] = _array_item_lines(text, key) if index == 0 else None
+        lines = line_tables[key]
         line = lines[i] if lines and i < len(lines) else None
         return SourceRef(name, f"{key}[{i}]" + (f" of frame {index}" if index else ""), line)
 

@@ -171,10 +171,25 @@ def mesh_pattern(
                            f"{n_faces_est:.3g} faces; choose a longer edge", pattern.source)
     v = pattern.vertices
     segs = pattern.edges
+    # Split input segments longer than the target so boundary and crease edges get the
+    # target length too (Triangle's area bound only reaches the interior).
+    seg_len = np.linalg.norm(v[segs[:, 1]] - v[segs[:, 0]], axis=1)
+    pieces = np.maximum(1, np.ceil(seg_len / edge_length - 1e-9).astype(int))
+    owner = np.repeat(np.arange(len(segs)), pieces)
+    k = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t = k / pieces[owner]
+    start_new = k > 0  # a new vertex at the start of every piece but the first
+    new_pts = v[segs[owner, 0]] + t[:, None] * (v[segs[owner, 1]] - v[segs[owner, 0]])
+    new_ids = np.full(len(owner), -1)
+    new_ids[start_new] = len(v) + np.arange(start_new.sum())
+    starts = np.where(start_new, new_ids, segs[owner, 0])
+    ends = np.r_[starts[1:], 0]
+    last = np.cumsum(pieces) - 1
+    ends[last] = segs[:, 1]
     tri_in = {
-        "vertices": v,
-        "segments": segs,
-        "segment_markers": (np.arange(len(segs)) + 2)[:, None],
+        "vertices": np.concatenate([v, new_pts[start_new]]),
+        "segments": np.stack([starts, ends], axis=1),
+        "segment_markers": (owner + 2)[:, None],
     }
     if pattern.holes:
         import shapely
@@ -266,30 +281,57 @@ def _cut_open(vertices, faces, edges, edge_faces, is_cut, chains, pattern_vertex
     """Duplicate vertices along cut edges so the sheet opens there.
 
     The corners around each vertex are grouped by the faces they can reach through
-    uncut interior edges; each group becomes its own vertex.
+    uncut interior edges; each group becomes its own vertex. Crease chains follow the
+    faces on their left (a cut chain becomes one lip of the slit).
     """
     nf = len(faces)
     corner_v = faces.ravel()  # corner id = 3 * face + k
     inner = (edge_faces[:, 1] >= 0) & ~is_cut
     e, f0, f1 = edges[inner], edge_faces[inner, 0], edge_faces[inner, 1]
-    links = []
+    la, lb = [], []
     for end in (0, 1):
         vtx = e[:, end]
-        c0 = 3 * f0 + np.argmax(faces[f0] == vtx[:, None], axis=1)
-        c1 = 3 * f1 + np.argmax(faces[f1] == vtx[:, None], axis=1)
-        links.append((c0, c1))
-    la = np.concatenate([l[0] for l in links])
-    lb = np.concatenate([l[1] for l in links])
+        la.append(3 * f0 + np.argmax(faces[f0] == vtx[:, None], axis=1))
+        lb.append(3 * f1 + np.argmax(faces[f1] == vtx[:, None], axis=1))
+    la, lb = np.concatenate(la), np.concatenate(lb)
     g = coo_matrix((np.ones(len(la)), (la, lb)), shape=(3 * nf, 3 * nf))
     _, comp = connected_components(g, directed=False)
-    uniq, first, new_of_corner = np.unique(comp, return_index=True, return_inverse=True)
+    _, first, new_of_corner = np.unique(comp, return_index=True, return_inverse=True)
+    new_of_corner = new_of_corner.ravel()
     new_vertices = vertices[corner_v[first]]
-    new_faces = new_of_corner.ravel().reshape(nf, 3)
-    # Pattern vertices and chains map to the first copy of each old vertex.
+    new_faces = new_of_corner.reshape(nf, 3)
     old_of_new = corner_v[first]
     old_to_new = np.full(len(vertices), -1)
     old_to_new[old_of_new[::-1]] = np.arange(len(old_of_new))[::-1]
-    new_chains = [old_to_new[c] if len(c) else c for c in chains]
+
+    # Directed half-edge (u, v) -> (face, corner of u); faces are counter-clockwise.
+    n = len(vertices)
+    hu = faces.ravel()
+    hv = faces[:, [1, 2, 0]].ravel()
+    hkey = hu.astype(np.int64) * n + hv
+    order = np.argsort(hkey)
+    hkey_s = hkey[order]
+
+    def corner_of(u, v):
+        key = u.astype(np.int64) * n + v
+        pos = np.minimum(np.searchsorted(hkey_s, key), len(hkey_s) - 1)
+        return np.where(hkey_s[pos] == key, order[pos], -1)
+
+    new_chains = []
+    for chain in chains:
+        if len(chain) < 2:
+            new_chains.append(chain)
+            continue
+        u, v = chain[:-1], chain[1:]
+        cu = corner_of(u, v)  # u's corner in the face left of u -> v
+        right = cu < 0
+        if right.any():  # no face on the left: use the right face's corners
+            cv = corner_of(v[right], u[right])
+            # In the right face the half-edge runs v -> u; u is the next corner.
+            cu[right] = 3 * (cv // 3) + (cv % 3 + 1) % 3
+        # v's corner in the same face: the next corner after u (left) or before (right).
+        cv_all = np.where(right, 3 * (cu // 3) + (cu % 3 + 2) % 3, 3 * (cu // 3) + (cu % 3 + 1) % 3)
+        new_chains.append(np.r_[new_of_corner[cu], new_of_corner[cv_all[-1]]])
     return new_vertices, new_faces, old_to_new[pattern_vertex], new_chains
 
 

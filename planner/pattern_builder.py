@@ -299,7 +299,7 @@ def build_pattern(
     keys = np.array([-1 if s.crease_key is None else s.crease_key for s in strokes])
     force = keys[edge_stroke] if (keys >= 0).any() else None
     chains = chain_edges(g.vertices, g.edges, edge_class,
-                         math.radians(corner_angle_deg), force)
+                         math.radians(corner_angle_deg), edge_stroke, force)
     # Deterministic order: by the first input stroke, then position along it.
     chains.sort(key=lambda c: (int(edge_stroke[c[2]].min()), int(c[2].min())))
     creases: list[Crease] = []
@@ -340,7 +340,11 @@ def build_pattern(
         c = creases[edge_crease[np.flatnonzero(~ok)[0]]]
         raise PatternError("crease crosses a hole in the sheet", c.sources[0])
 
-    # Drop vertices no edge uses (ends of zero-length pieces) and renumber.
+    # Number vertices by first appearance along the creases (drops unused ones): the same
+    # creases give the same numbering, so a FOLD round trip returns the same graph.
+    flat_v = edges_out.ravel()
+    _, first_at = np.unique(flat_v, return_index=True)
+    used = flat_v[np.sort(first_at)]
     remap = np.full(len(g.vertices), -1)
     remap[used] = np.arange(len(used))
     creases = [Crease(c.id, c.assignment, c.fold_angle, remap[c.vertices], c.closed, c.sources)

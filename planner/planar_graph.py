@@ -223,13 +223,16 @@ def chain_edges(
     edges: np.ndarray,
     edge_class: np.ndarray,
     corner_angle: float,
+    edge_source: np.ndarray | None = None,
     force_break: np.ndarray | None = None,
 ) -> list[tuple[np.ndarray, bool, np.ndarray]]:
     """Group edges into maximal smooth chains of one class.
 
-    At a vertex, two edges of the same class continue each other when the turn between
-    them is below ``corner_angle`` (radians); where more than two edges of a class meet,
-    the straightest pairs continue (a crossing of two lines gives two chains).
+    At a vertex where exactly two edges of a class meet, they continue each other when
+    the turn between them is below ``corner_angle`` (radians), whichever element drew
+    them (curves drawn in pieces are one crease). Where more than two edges of a class
+    meet, only edges of one drawn element continue through (a line crossing another stays
+    one line; lines drawn separately to a common vertex stay separate), straightest first.
 
     Parameters
     ----------
@@ -238,6 +241,8 @@ def chain_edges(
     edge_class : (m,) int
         Edges of different classes never join.
     corner_angle : float
+    edge_source : (m,) int, optional
+        The drawn element of each edge (see above); default all different.
     force_break : (m,) int, optional
         Edges with different values never join (e.g. a crease id read from a file).
 
@@ -276,6 +281,11 @@ def chain_edges(
     for s, size in zip(starts[sizes > 2], sizes[sizes > 2]):
         h = order[s : s + size]
         cos = direction[h] @ direction[h].T
+        if edge_source is not None:
+            src = edge_source[end_e[h]]
+            cos = np.where(src[:, None] == src[None, :], cos, np.inf)
+        else:
+            cos = np.full_like(cos, np.inf)
         iu, ju = np.triu_indices(size, 1)
         cand = np.argsort(cos[iu, ju])
         used = np.zeros(size, bool)

@@ -1,0 +1,36 @@
+"""Shared fixtures: where the third-party patterns are, and small file writers."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_PATTERNS = Path(os.environ.get("STRINGFOLD_SHARED_PATTERNS",
+                                      ROOT.parent / "shared" / "patterns"))
+
+
+@pytest.fixture(scope="session")
+def shared_patterns() -> Path:
+    if not SHARED_PATTERNS.is_dir():
+        if os.environ.get("CI"):
+            pytest.fail(f"third-party patterns not found at {SHARED_PATTERNS}")
+        pytest.skip(f"third-party patterns not found at {SHARED_PATTERNS}")
+    return SHARED_PATTERNS
+
+
+SVG_HEAD = '<svg xmlns="http://www.w3.org/2000/svg" width="100mm" height="100mm" viewBox="0 0 100 100">'
+SQUARE = '<rect x="0" y="0" width="100" height="100" fill="none" stroke="#000"/>'
+
+
+@pytest.fixture
+def write_svg(tmp_path):
+    """write_svg(body, square=True) -> path of an SVG with a 100 mm square sheet."""
+
+    def write(body: str, square: bool = True, name: str = "p.svg", head: str = SVG_HEAD) -> Path:
+        path = tmp_path / name
+        path.write_text(head + "\n" + (SQUARE + "\n" if square else "") + body + "\n</svg>\n")
+        return path
+
+    return write
