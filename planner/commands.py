@@ -37,7 +37,8 @@ def add_pattern_arguments(p: argparse.ArgumentParser) -> None:
     size.add_argument("--scale", type=float, metavar="MM_PER_UNIT",
                       help="millimetres per file unit")
     g.add_argument("--epsilon", type=float, metavar="MM",
-                   help="curve sampling distance in mm (default 1%% of the sheet diagonal)")
+                   help="curve sampling distance in mm (default: the mesh edge length when "
+                        "one is given, else 2.5%% of the sheet diagonal)")
     g.add_argument("--merge-tol", type=float, metavar="MM",
                    help="merge vertices closer than this (default: SVG 3 px as in Origami "
                         "Simulator, FOLD 0.01%% of the diagonal)")
@@ -48,8 +49,11 @@ def add_pattern_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_from_args(args: argparse.Namespace):
+    epsilon = args.epsilon
+    if epsilon is None:  # the paper samples creases at the mesh's edge length
+        epsilon = getattr(args, "edge_length", None)
     return load_pattern(args.pattern, width=args.width, scale=args.scale,
-                        epsilon=args.epsilon, merge_tol=args.merge_tol,
+                        epsilon=epsilon, merge_tol=args.merge_tol,
                         strict=args.strict, frame=args.frame)
 
 
@@ -99,7 +103,8 @@ def register_inspect(sub) -> None:
 def add_mesh_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("meshing")
     g.add_argument("--edge-length", type=float, metavar="MM",
-                   help="target edge length in mm (default 2.5%% of the sheet diagonal)")
+                   help="target mean edge length in mm (default: epsilon, 2.5%% of the "
+                        "sheet diagonal)")
     g.add_argument("--min-angle", type=float, default=DEFAULT_MIN_ANGLE_DEG, metavar="DEG",
                    help="minimum triangle angle, except where creases meet at smaller "
                         "angles (default %(default)s)")
@@ -142,7 +147,7 @@ DEMO_PATTERN = "builtin:curved-pleat"
 
 def cmd_demo(args) -> int:
     out = Path(args.output)
-    pattern = load_pattern(DEMO_PATTERN)
+    pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
     mesh = mesh_pattern(pattern, args.edge_length)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))

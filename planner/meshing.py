@@ -24,10 +24,11 @@ from .errors import PatternError
 log = logging.getLogger(__name__)
 
 __all__ = ["CreaseMesh", "mesh_pattern", "MESH_EXPORTERS", "export_mesh",
-           "DEFAULT_EDGE_LENGTH_REL", "DEFAULT_MIN_ANGLE_DEG"]
+           "DEFAULT_MIN_ANGLE_DEG"]
 
-#: Default target edge length as a fraction of the sheet diagonal.
-DEFAULT_EDGE_LENGTH_REL = 0.025
+#: Triangle's area bound over the equilateral area of the target edge length: with it the
+#: mean edge length comes out near the target (measured: 0.98 L on the curved pleat).
+AREA_FACTOR = 1.5
 #: Default minimum triangle angle (degrees); Triangle terminates for bounds below ~33.
 DEFAULT_MIN_ANGLE_DEG = 28.0
 
@@ -148,7 +149,8 @@ def mesh_pattern(
     ----------
     pattern : CreasePattern
     edge_length : float, optional
-        Target edge length in mm; default 2.5% of the sheet diagonal.
+        Target (mean) edge length in mm; default the pattern's curve sampling distance
+        epsilon, as in the paper (section 6.3: epsilon is the edge length hint).
     min_angle_deg : float
         Minimum-angle quality bound; triangles near input angles smaller than it may be
         smaller (Triangle cannot do better there).
@@ -158,7 +160,7 @@ def mesh_pattern(
     CreaseMesh
     """
     if edge_length is None:
-        edge_length = DEFAULT_EDGE_LENGTH_REL * pattern.diagonal
+        edge_length = pattern.epsilon
     if not (math.isfinite(edge_length) and edge_length > 0):
         raise PatternError(f"--edge-length must be a positive number of mm, got {edge_length}",
                            pattern.source)
@@ -197,7 +199,7 @@ def mesh_pattern(
         tri_in["holes"] = np.array(
             [np.asarray(shapely.Polygon(h).representative_point().coords)[0] for h in pattern.holes]
         )
-    max_area = math.sqrt(3) / 4 * edge_length**2
+    max_area = AREA_FACTOR * math.sqrt(3) / 4 * edge_length**2
     opts = f"pq{min_angle_deg:.6g}a{max_area:.17g}Q"
     out = triangle.triangulate(tri_in, opts)
     verts2 = out["vertices"]

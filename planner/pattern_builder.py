@@ -32,8 +32,9 @@ __all__ = ["Stroke", "PhysicalScale", "build_pattern", "DEFAULT_CORNER_ANGLE_DEG
 
 #: Turn (degrees) above which a polyline vertex is a corner between two creases.
 DEFAULT_CORNER_ANGLE_DEG = 30.0
-#: Default curve sampling distance, as a fraction of the sheet diagonal.
-DEFAULT_EPSILON_REL = 0.01
+#: Default curve sampling distance, as a fraction of the sheet diagonal; it is also the
+#: default mesh edge length (the paper's use of epsilon).
+DEFAULT_EPSILON_REL = 0.025
 #: Default vertex merge tolerance, as a fraction of the sheet diagonal, where the file
 #: format has no convention of its own (SVG has Origami Simulator's 3 px).
 DEFAULT_MERGE_REL = 1e-4
@@ -149,7 +150,7 @@ def build_pattern(
     width, scale : float, optional
         Sheet width in mm, or mm per file unit; at most one.
     epsilon : float, optional
-        Curve sampling distance in mm; default 1% of the sheet diagonal.
+        Curve sampling distance in mm; default 2.5% of the sheet diagonal.
     merge_tol : float, optional
         Vertex merge distance in mm; default the format's own (SVG: 3 px, as in Origami
         Simulator), else 0.01% of the sheet diagonal, at most epsilon / 3.

@@ -107,10 +107,15 @@ def test_patterns_without_sharp_angles_meet_the_bound_everywhere():
 
 
 def test_edge_length_controls_resolution():
-    p = load_pattern("builtin:straight-crease")
-    coarse, fine = mesh_pattern(p, 10.0), mesh_pattern(p, 5.0)
-    assert coarse.edge_lengths().max() <= 10.0 * 1.5
-    assert 3 < len(fine.faces) / len(coarse.faces) < 5.5  # faces scale with 1 / length^2
+    for spec in ("builtin:straight-crease", "builtin:curved-pleat"):
+        sizes = {}
+        for length in (10.0, 5.0):
+            m = mesh_pattern(load_pattern(spec, epsilon=length), length)
+            lengths = m.edge_lengths()
+            assert 0.8 * length < lengths.mean() < 1.2 * length, (spec, length)
+            assert lengths.max() < 2 * length
+            sizes[length] = len(m.faces)
+        assert 3 < sizes[5.0] / sizes[10.0] < 5  # faces scale with 1 / length^2
 
 
 def test_cut_opens_the_sheet(meshes):

@@ -1,0 +1,74 @@
+"""The installed ``stringfold`` command, as a user runs it."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+import trimesh
+
+from planner.cli import main
+
+EXE = shutil.which("stringfold")
+
+
+def run(*args, cwd=None):
+    cmd = [EXE, *args] if EXE else [sys.executable, "-m", "planner.cli", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def test_inspect_json_wavy_pleats(shared_patterns):
+    r = run("inspect", "--json", str(shared_patterns / "origamisimulator" / "Curved_wavy_pleats.svg"))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["creases_by_assignment"]["M"] == 3 and s["creases_by_assignment"]["V"] == 2
+    x0, y0, x1, y1 = s["sheet_bbox_mm"]
+    assert x1 - x0 == pytest.approx(y1 - y0) and x1 > x0
+    assert s["intersections"] == 10  # each pleat meets the boundary twice
+
+
+def test_inspect_text(capsys):
+    assert main(["inspect", "builtin:curved-pleat"]) == 0
+    out = capsys.readouterr().out
+    assert "M 3, V 2, B 4" in out and "150.00 x 150.00 mm" in out
+
+
+def test_mesh_writes_ply(tmp_path):
+    out = tmp_path / "m.ply"
+    r = run("mesh", "builtin:curved-crease", "-o", str(out), "--edge-length", "5")
+    assert r.returncode == 0, r.stderr
+    tm = trimesh.load(out, process=False)
+    assert len(tm.faces) > 100 and tm.area == pytest.approx(150 * 150, rel=1e-9)
+
+
+def test_mesh_unknown_format_writes_nothing(tmp_path):
+    r = run("mesh", "builtin:curved-crease", "-o", str(tmp_path / "m.stl"))
+    assert r.returncode == 2 and "unknown mesh format" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args", [[], ["inspect"], ["mesh"], ["demo"]])
+def test_help_everywhere(args):
+    r = run(*args, "--help")
+    assert r.returncode == 0 and "usage: stringfold" in r.stdout
+    assert len(r.stdout.splitlines()) > 5
+
+
+def test_demo_writes_report(tmp_path):
+    r = run("demo", "-o", str(tmp_path / "d"))
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "d" / "report.json").read_text())
+    assert report["pattern"]["creases_by_assignment"] == {"M": 3, "V": 2, "B": 4}
+    assert report["mesh"]["faces"] > 1000
+    assert (tmp_path / "d" / "mesh.ply").stat().st_size > 0
+    assert "builtin:curved-pleat" in r.stdout
+
+
+def test_strict_flag(write_svg):
+    path = write_svg('<line x1="0" y1="0" x2="100" y2="100" stroke="orange"/>')
+    r = run("inspect", str(path))
+    assert r.returncode == 0 and "orange" in r.stdout
+    r = run("inspect", "--strict", str(path))
+    assert r.returncode == 2 and "orange" in r.stderr
