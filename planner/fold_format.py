@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections import deque
+from collections import Counter, deque
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +208,16 @@ def read_fold_strokes(path: str | Path, *, frame: int | None = None):
     edges_raw = fr.get("edges_vertices")
     if not isinstance(coords_raw, list) or not coords_raw:
         raise PatternError("no vertices_coords: not a crease pattern", name)
+    faces_raw = fr.get("faces_vertices")
+    if (edges_raw is None and isinstance(faces_raw, list) and faces_raw
+            and all(isinstance(f, list) and all(isinstance(x, int) for x in f) for f in faces_raw)):
+        # Faces only: their sides are the edges; sides of one face are the boundary.
+        sides = Counter(tuple(sorted((a, b))) for f in faces_raw for a, b in zip(f, f[1:] + f[:1]))
+        edges_raw = [list(e) for e in sides]
+        if fr.get("edges_assignment") is None:
+            fr["edges_assignment"] = ["B" if k == 1 else "U" for k in sides.values()]
+        warnings.append("no edges_vertices: edges taken from faces_vertices "
+                        "(sides of one face B, others U)")
     if not isinstance(edges_raw, list) or not edges_raw:
         raise PatternError("no edges_vertices: not a crease pattern", name)
     dim = 0

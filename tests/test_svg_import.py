@@ -152,3 +152,45 @@ def test_builtin_patterns_are_parametric():
         load_pattern("builtin:nope")
     with pytest.raises(PatternError, match="unknown parameter"):
         load_pattern("builtin:curved-pleat?folds=3")
+
+
+def test_inkscape_style_file(tmp_path):
+    """As Inkscape saves it: mm document, a layer with a matrix transform, styles."""
+    path = tmp_path / "inkscape.svg"
+    path.write_text("""<?xml version="1.0" encoding="UTF-8" standalone="no"?>
+<svg xmlns:inkscape="http://www.inkscape.org/namespaces/inkscape"
+   xmlns:sodipodi="http://sodipodi.sourceforge.net/DTD/sodipodi-0.dtd"
+   xmlns="http://www.w3.org/2000/svg" width="210mm" height="150mm" viewBox="0 0 210 150">
+  <sodipodi:namedview id="base" inkscape:document-units="mm"/>
+  <defs><path id="unused" d="M 0 0 L 500 500" style="stroke:#ff0000"/></defs>
+  <g inkscape:label="Layer 1" inkscape:groupmode="layer" transform="matrix(1,0,0,1,10,10)">
+    <rect style="fill:none;stroke:#000000;stroke-width:0.26" width="190" height="130" x="0" y="0"/>
+    <path style="fill:none;stroke:#ff0000;stroke-width:0.26;stroke-opacity:0.5"
+          d="m 60,0 c -20,40 20,90 0,130"/>
+    <path style="fill:none;stroke:#0000ff" d="M 130,0 V 130"/>
+    <text x="5" y="5" style="stroke:#ff0000">label</text>
+  </g>
+</svg>
+""")
+    p = load_pattern(path)
+    assert p.counts_by_assignment() == {"M": 1, "V": 1, "B": 4}
+    assert list(p.bbox) == pytest.approx([0, 0, 190, 130])
+    m = next(c for c in p.creases if c.assignment.value == "M")
+    assert math.degrees(m.fold_angle) == pytest.approx(-90)
+    v = next(c for c in p.creases if c.assignment.value == "V")
+    assert np.allclose(p.crease_points(v)[:, 0], 130)
+
+
+def test_fold_with_faces_only(tmp_path):
+    import json
+
+    path = tmp_path / "faces.fold"
+    path.write_text(json.dumps({
+        "file_spec": 1.1, "frame_unit": "cm",
+        "vertices_coords": [[0, 0], [10, 0], [10, 10], [0, 10]],
+        "faces_vertices": [[0, 1, 2], [0, 2, 3]],
+    }))
+    p = load_pattern(path)
+    assert p.counts_by_assignment() == {"U": 1, "B": 4}
+    assert p.bbox[2] == pytest.approx(100.0)  # cm
+    assert any("faces_vertices" in w for w in p.warnings)
