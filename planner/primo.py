@@ -1,0 +1,324 @@
+"""The PriMo prism deformation model (Botsch et al. 2006; paper section 6.2).
+
+Every face k of the flat mesh carries a rigid transform ``T_k(x) = R_k x + t_k``. Across
+each interior edge between faces i and j the model penalises gaps between corresponding
+points of the two transformed faces:
+
+* the edge itself (eq. 8): ``A_ij = (|d0|^2 + d0.d1 + |d1|^2) / 3`` for the gaps ``d0, d1``
+  at the edge's ends, i.e. weights ``M1 = [[1/3, 1/6], [1/6, 1/3]]``;
+* the prism side faces (eq. 10), the face extruded by ``+-h`` along its normal: bilinear
+  over the four corners ``(a-, b-, a+, b+)`` with weights ``M1 (x) M1``.
+
+``f = sum a_ij A_ij + lambda sum w_ij E_ij`` (eq. 11), with
+``a_ij = w_ij = |e_ij|^2 / (|F_i| + |F_j|)`` (PriMo's weight; the numerics notes say both
+may take it). Fold angles are driven by inclining the prism normals on both sides of a
+crease edge by ``alpha / 2`` about the edge (eq. 14).
+
+Minimisation is Gauss-Newton on instantaneous kinematics (eq. 13): every transformed point
+``y`` moves as ``y + c x y + cbar``, so each gap is linear in the 6-vectors ``(c, cbar)``;
+the exact helical motion of that screw updates each transform. All assembly is vectorised
+over edges; the sparse solve is Cholesky (cholespy) with SuperLU in minimum-degree order
+as the fallback that needs no extra wheel.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PrismModel", "RigidState", "M1", "M_PRISM", "helical_update", "SparseSPDSolver"]
+
+M1 = np.array([[1 / 3, 1 / 6], [1 / 6, 1 / 3]])
+M_PRISM = np.kron(M1, M1)  # corner order (a-, b-, a+, b+)
+
+
+@dataclass
+class RigidState:
+    """Per-face rigid transforms.
+
+    Attributes
+    ----------
+    R : (f, 3, 3) float
+    t : (f, 3) float
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+
+    @classmethod
+    def identity(cls, n_faces: int) -> "RigidState":
+        return cls(np.tile(np.eye(3), (n_faces, 1, 1)), np.zeros((n_faces, 3)))
+
+    def copy(self) -> "RigidState":
+        return RigidState(self.R.copy(), self.t.copy())
+
+    def apply(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Transform ``points`` (k, 3) by the transforms of ``faces`` (k,)."""
+        return np.einsum("kij,kj->ki", self.R[faces], points) + self.t[faces]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices: ``skew(v) @ w == cross(v, w)``."""
+    z = np.zeros(v.shape[:-1])
+    return np.stack([
+        np.stack([z, -v[..., 2], v[..., 1]], -1),
+        np.stack([v[..., 2], z, -v[..., 0]], -1),
+        np.stack([-v[..., 1], v[..., 0], z], -1),
+    ], -2)
+
+
+def helical_update(state: RigidState, u: np.ndarray, step: float = 1.0) -> RigidState:
+    """Compose every transform with the helical motion of its screw ``step * (c, cbar)``.
+
+    The velocity field ``v(x) = cbar + c x x`` has axis direction ``c/|c|``, a point
+    ``a = c x cbar / |c|^2`` on it and pitch ``p = c.cbar / |c|^2``: rotate by ``|c|``
+    about the axis and slide ``p |c|`` along it (the exponential of the twist).
+
+    Parameters
+    ----------
+    u : (f, 6) float
+        ``(c, cbar)`` per face.
+    """
+    c = step * u[:, :3]
+    cbar = step * u[:, 3:]
+    ang = np.linalg.norm(c, axis=1)
+    small = ang < 1e-12
+    safe = np.where(small, 1.0, ang)
+    g = c / safe[:, None]
+    K = _skew(g)
+    s, co = np.sin(ang)[:, None, None], np.cos(ang)[:, None, None]
+    rot = np.eye(3) + s * K + (1 - co) * (K @ K)
+    a = np.cross(c, cbar) / (safe**2)[:, None]
+    pitch = np.einsum("ij,ij->i", c, cbar) / safe**2
+    trans = a - np.einsum("kij,kj->ki", rot, a) + (pitch * ang)[:, None] * g
+    rot[small] = np.eye(3) + _skew(c[small])  # first order for a vanishing rotation
+    trans[small] = cbar[small]
+    R = rot @ state.R
+    # Re-orthonormalise (keeps rounding from accumulating over thousands of steps).
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
+    t = np.einsum("kij,kj->ki", rot, state.t) + trans
+    return RigidState(R, t)
+
+
+class SparseSPDSolver:
+    """Factor a sparse SPD matrix once, solve for many right-hand sides.
+
+    cholespy's Cholesky when installed (fastest measured here without MKL); otherwise
+    SuperLU with a symmetric minimum-degree ordering, no pivoting (``MMD_AT_PLUS_A``,
+    never scipy's default COLAMD, which is 2-3x slower on these systems).
+    """
+
+    def __init__(self, A: sp.spmatrix):
+        A = sp.csr_matrix(A)
+        self.n = A.shape[0]
+        self.backend = "superlu"
+        try:
+            from cholespy import CholeskySolverD, MatrixType
+
+            coo = A.tocoo()
+            self._chol = CholeskySolverD(self.n, coo.row.astype(np.int32), coo.col.astype(np.int32),
+                                         coo.data.astype(np.float64), MatrixType.COO)
+            self.backend = "cholespy"
+        except ImportError:
+            from scipy.sparse.linalg import splu
+
+            self._lu = splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                            options={"SymmetricMode": True})
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        if self.backend == "cholespy":
+            x = np.zeros_like(b)
+            self._chol.solve(b, x)
+            return x
+        return self._lu.solve(b)
+
+
+class PrismModel:
+    """PriMo energy of a triangle mesh, its Gauss-Newton system and its rigid updates.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Flat rest positions (z = 0).
+    faces : (f, 3) int
+        Counter-clockwise seen from +z.
+    edges : (e, 2) int
+    edge_faces : (e, 2) int
+        Faces beside each edge, -1 where there is none.
+    height : (e,) float or float
+        Prism half-height h per interior edge (mm).
+    bend : (e,) float or float
+        Multiplier of the prism term per edge (0 makes a free hinge).
+    lam : float
+        lambda of eq. 11.
+    """
+
+    def __init__(self, vertices, faces, edges, edge_faces, height, bend=1.0, lam=0.1):
+        self.vertices = np.asarray(vertices, dtype=float)
+        self.faces = np.asarray(faces)
+        inner = (edge_faces[:, 0] >= 0) & (edge_faces[:, 1] >= 0)
+        self.edge_index = np.flatnonzero(inner)
+        e = edges[inner]
+        fi, fj = edge_faces[inner, 0], edge_faces[inner, 1]
+        # Orient each edge a -> b so that face i lies to its left (counter-clockwise).
+        nxt = self.faces[fi][:, [1, 2, 0]]
+        pos_a = np.argmax(self.faces[fi] == e[:, :1], axis=1)
+        a_then_b = nxt[np.arange(len(e)), pos_a] == e[:, 1]
+        a = np.where(a_then_b, e[:, 0], e[:, 1])
+        b = np.where(a_then_b, e[:, 1], e[:, 0])
+        self.ea, self.eb, self.fi, self.fj = a, b, fi, fj
+        pa, pb = self.vertices[a], self.vertices[b]
+        length = np.linalg.norm(pb - pa, axis=1)
+        self.edge_dir = (pb - pa) / length[:, None]  # x^i, flat
+        area = self._face_areas()
+        weight = length**2 / (area[fi] + area[fj])
+        h = np.broadcast_to(np.asarray(height, dtype=float), (len(edges),))[inner]
+        bend = np.broadcast_to(np.asarray(bend, dtype=float), (len(edges),))[inner]
+        self.h = h
+        # Per-edge 6x6 weights over (a, b, a-, b-, a+, b+): edge term and prism term.
+        W = np.zeros((len(e), 6, 6))
+        W[:, :2, :2] = weight[:, None, None] * M1
+        W[:, 2:, 2:] = (lam * weight * bend)[:, None, None] * M_PRISM
+        self.W = W
+        self.n_faces = len(self.faces)
+        self.alpha = np.zeros(len(e))  # drive angle per interior edge, valley positive (rad)
+
+    def _face_areas(self):
+        p = self.vertices[self.faces]
+        return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+
+    # -- geometry of the point pairs ----------------------------------------------------
+    def rest_points(self):
+        """Rest positions of the six points per edge as seen by face i and by face j.
+
+        Returns (xi, xj), each (e, 6, 3): (a, b, a-, b-, a+, b+). The prism normals are
+        inclined by +-alpha/2 about the edge (eq. 14), face i's and face j's in opposite
+        senses, so a nonzero alpha asks the two faces to turn against each other.
+        """
+        z = np.array([0.0, 0.0, 1.0])
+        x = self.edge_dir
+        side = np.cross(z, x)  # points into face i
+        # Eq. 14 with the paper's sign (positive = mountain) turned to ours (valley
+        # positive): incline by -alpha/2 on face i's side, +alpha/2 on face j's.
+        half = -0.5 * self.alpha[:, None]
+        ni = np.cos(half) * z - np.sin(half) * side
+        nj = np.cos(half) * z + np.sin(half) * side
+        pa, pb = self.vertices[self.ea], self.vertices[self.eb]
+        h = self.h[:, None]
+        def pts(n):
+            return np.stack([pa, pb, pa - h * n, pb - h * n, pa + h * n, pb + h * n], axis=1)
+        return pts(ni), pts(nj)
+
+    def gaps(self, state: RigidState):
+        """Transformed points (yi, yj) and gaps d = yi - yj, each (e, 6, 3)."""
+        xi, xj = self.rest_points()
+        k = xi.shape[1]
+        yi = state.apply(np.repeat(self.fi, k), xi.reshape(-1, 3)).reshape(xi.shape)
+        yj = state.apply(np.repeat(self.fj, k), xj.reshape(-1, 3)).reshape(xj.shape)
+        return yi, yj, yi - yj
+
+    def energy(self, state: RigidState) -> float:
+        _, _, d = self.gaps(state)
+        return float(np.einsum("ekl,eka,ela->", self.W, d, d))
+
+    def system(self, state: RigidState, extra=None):
+        """Gauss-Newton Hessian (sparse, 6f x 6f) and gradient (6f,) at ``state``.
+
+        ``extra`` may add ``(rows, cols, values, grad)`` terms (e.g. string lengths).
+        """
+        yi, yj, d = self.gaps(state)
+        W = self.W
+        # With J(y) = [-[y]x | I] the sums over point pairs have closed forms:
+        #   sum W_kl J(a_k)^T J(b_l) = [[tr(S) I - S^T, [ma]x], [-[mb]x, s I]]
+        # with S = sum W_kl a_k b_l^T, ma = sum_k r_k a_k, mb = sum_l r_l b_l, r = W 1,
+        # s = sum W_kl, using [a]x [b]x = b a^T - (a.b) I.
+        r = W.sum(axis=2)
+        s = r.sum(axis=1)
+        mi = np.einsum("ek,eka->ea", r, yi)
+        mj = np.einsum("ek,eka->ea", r, yj)
+        Wyi = np.einsum("ekl,ela->eka", W, yi)
+        Wyj = np.einsum("ekl,ela->eka", W, yj)
+        eye3 = np.eye(3)
+
+        def block(S, ma, mb):
+            out = np.empty((len(S), 6, 6))
+            out[:, :3, :3] = np.trace(S, axis1=1, axis2=2)[:, None, None] * eye3 - S.transpose(0, 2, 1)
+            out[:, :3, 3:] = _skew(ma)
+            out[:, 3:, :3] = -_skew(mb)
+            out[:, 3:, 3:] = s[:, None, None] * eye3
+            return out
+
+        Hii = 2 * block(np.einsum("eka,ekb->eab", yi, Wyi), mi, mi)
+        Hjj = 2 * block(np.einsum("eka,ekb->eab", yj, Wyj), mj, mj)
+        Hij = -2 * block(np.einsum("eka,ekb->eab", Wyi, yj), mi, mj)
+        # gradient: sum_kl W_kl J(y_k)^T d_l = [sum_k y_k x (W d)_k ; sum_k (W d)_k]
+        Wd = np.einsum("ekl,ela->eka", W, d)
+        gi = 2 * np.concatenate([np.cross(yi, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
+        gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
+        n = 6 * self.n_faces
+        blk = np.arange(6)
+        def idx(f):
+            return 6 * f[:, None] + blk[None, :]
+        ri, rj = idx(self.fi), idx(self.fj)
+        rows = np.concatenate([np.repeat(r, 6, axis=1).ravel() for r in (ri, rj, ri, rj)])
+        cols = np.concatenate([np.tile(c, (1, 6)).ravel() for c in (ri, rj, rj, ri)])
+        vals = np.concatenate([Hii.ravel(), Hjj.ravel(), Hij.ravel(), Hij.transpose(0, 2, 1).ravel()])
+        grad = np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
+                           minlength=n)
+        if extra is not None:
+            r2, c2, v2, g2 = extra
+            rows, cols, vals = np.r_[rows, r2], np.r_[cols, c2], np.r_[vals, v2]
+            grad = grad + g2
+        H = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+        return H, grad
+
+    def vertex_positions(self, state: RigidState) -> np.ndarray:
+        """(n, 3) float: each vertex at the mean of its transformed corners (eq. 7)."""
+        f = np.repeat(np.arange(self.n_faces), 3)
+        v = self.faces.ravel()
+        y = state.apply(f, self.vertices[v])
+        n = len(self.vertices)
+        count = np.bincount(v, minlength=n)
+        out = np.stack([np.bincount(v, weights=y[:, d], minlength=n) for d in range(3)], axis=1)
+        return out / np.maximum(count, 1)[:, None]
+
+    def fold_angles(self, state: RigidState) -> np.ndarray:
+        """(e_inner,) float: signed dihedral angle per interior edge, valley positive."""
+        z = np.array([0.0, 0.0, 1.0])
+        ni = state.R[self.fi] @ z
+        nj = state.R[self.fj] @ z
+        x = np.einsum("kij,kj->ki", state.R[self.fi], self.edge_dir)
+        s = np.einsum("ij,ij->i", np.cross(ni, nj), x)
+        return -np.arctan2(s, np.einsum("ij,ij->i", ni, nj))
+
+    def gauss_newton_step(self, state: RigidState, pinned: int, extra=None,
+                          max_backtrack: int = 8):
+        """One damped Gauss-Newton step with a backtracking line search on the energy.
+
+        Returns the new state, its energy, the step norm (max |c| in radians) and how
+        many times the step was halved.
+        """
+        H, g = self.system(state, extra)
+        keep = np.ones(6 * self.n_faces, bool)
+        keep[6 * pinned : 6 * pinned + 6] = False
+        Hk = H[keep][:, keep]
+        # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
+        Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * Hk.diagonal().max())
+        u = np.zeros(6 * self.n_faces)
+        u[keep] = -SparseSPDSolver(Hk).solve(g[keep])
+        U = u.reshape(-1, 6)
+        e0 = self.energy(state)
+        step = 1.0
+        for halvings in range(max_backtrack + 1):
+            new = helical_update(state, U, step)
+            e1 = self.energy(new)
+            if e1 <= e0 or halvings == max_backtrack:
+                break
+            step *= 0.5
+        return new, e1, float(np.abs(step * U[:, :3]).max()), halvings
