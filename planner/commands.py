@@ -142,6 +142,86 @@ def register_mesh(sub) -> None:
     p.set_defaults(func=cmd_mesh)
 
 
+def cmd_fold(args) -> int:
+    from tqdm import tqdm
+
+    from .folding_motion import FoldSettings, fold_motion
+    from .motion_export import MOTION_EXPORTERS, save_motion
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise PatternError("exists and is not a folder", str(out))
+    for value, name in ((args.poses, "--poses"), (args.step, "--step")):
+        if value is not None and not value > 0:
+            raise PatternError(f"{name} must be positive, got {value}", args.pattern)
+    if args.max_angle is not None and not 0 < args.max_angle <= 180:
+        raise PatternError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}",
+                           args.pattern)
+    pattern = load_from_args(args)
+    mesh = mesh_pattern(pattern, args.edge_length, args.min_angle)
+    settings = FoldSettings(
+        lam=args.lam, height=args.height, crease_height=args.crease_height,
+        step_deg=args.step, max_angle_deg=args.max_angle, poses=args.poses,
+        contact=not args.no_contact,
+    )
+    bar = tqdm(total=None, unit="deg", desc="folding", disable=args.quiet or None,
+               file=sys.stderr, leave=False)
+
+    def progress(done, total, info):
+        bar.total = total
+        bar.n = done
+        bar.set_postfix(fold=f"{info['fold_deg']:.1f}", contacts=info["contacts"], refresh=False)
+        bar.refresh()
+
+    try:
+        motion = fold_motion(mesh, settings, progress)
+    finally:
+        bar.close()
+    save_motion(motion, out)
+    last = motion.metrics[-1]
+    worst = max(m["max_rel_edge_change"] for m in motion.metrics)
+    print(f"folded {len(mesh.faces)} faces in {motion.seconds:.1f} s: {motion.stop_reason}")
+    print(f"max relative edge change {worst * 100:.2f}%, last pose min clearance "
+          f"{last['min_clearance_mm']} mm")
+    print(f"wrote {', '.join(str(out / n) for n in MOTION_EXPORTERS)}")
+    return 0
+
+
+def register_fold(sub) -> None:
+    from .folding_motion import FoldSettings
+
+    d = FoldSettings()
+    p = sub.add_parser(
+        "fold", help="compute the target folding motion (PriMo prism model)",
+        description="Fold the pattern from flat by driving its mountain and valley creases "
+                    "in 1-degree steps to their target angles (paper section 6.2), keeping "
+                    "the sheet from passing through itself. Writes DIR/motion.npz, "
+                    "motion.glb, motion.fold and motion.json. The drive is not the fold "
+                    "angle: the achieved angles are reported per pose.",
+    )
+    add_pattern_arguments(p)
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    add_mesh_arguments(p)
+    g = p.add_argument_group("folding")
+    g.add_argument("--poses", type=int, default=d.poses, metavar="N",
+                   help="poses to keep, evenly spaced from flat to folded (default %(default)s)")
+    g.add_argument("--max-angle", type=float, metavar="DEG",
+                   help="cap the drive (default: the pattern's target angles; 180 where none)")
+    g.add_argument("--step", type=float, default=d.step_deg, metavar="DEG",
+                   help="drive increment (default %(default)s)")
+    g.add_argument("--height", type=float, default=d.height, metavar="H",
+                   help="prism half-height over the mean edge length; strain grows with "
+                        "lambda h^2 (default %(default)s)")
+    g.add_argument("--crease-height", type=float, default=d.crease_height, metavar="F",
+                   help="precreasing: prism height at crease edges over the panels' "
+                        "(default %(default)s, full height)")
+    g.add_argument("--lambda", dest="lam", type=float, default=d.lam, metavar="L",
+                   help="bending weight lambda of eq. 11 (default %(default)s)")
+    g.add_argument("--no-contact", action="store_true",
+                   help="do not prevent self-penetration (faster, may pass through itself)")
+    p.set_defaults(func=cmd_fold)
+
+
 DEMO_PATTERN = "builtin:curved-pleat"
 
 

@@ -23,7 +23,7 @@ from .errors import PatternError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CreaseMesh", "mesh_pattern", "MESH_EXPORTERS", "export_mesh",
+__all__ = ["CreaseMesh", "mesh_pattern", "MESH_EXPORTERS", "export_mesh", "mesh_to_fold",
            "DEFAULT_MIN_ANGLE_DEG"]
 
 #: Triangle's area bound over the equilateral area of the target edge length: with it the
@@ -342,9 +342,8 @@ def _export_trimesh(mesh: CreaseMesh, path: Path, file_type: str) -> None:
     path.write_bytes(data if isinstance(data, bytes) else data.encode())
 
 
-def _export_fold(mesh: CreaseMesh, path: Path) -> None:
-    from .fold_format import write_json_atomic
-
+def mesh_to_fold(mesh: CreaseMesh) -> dict:
+    """FOLD 1.2 crease-pattern frame of a mesh (mm): panel edges are F."""
     letters = np.array([c.assignment.value for c in mesh.pattern.creases] + ["F"], dtype="<U1")
     assignment = letters[mesh.edge_crease]
     boundary = mesh.edge_faces[:, 1] < 0
@@ -366,7 +365,13 @@ def _export_fold(mesh: CreaseMesh, path: Path) -> None:
         "stringfold:edges_crease": mesh.edge_crease.tolist(),
         "stringfold:source": mesh.pattern.source,
     }
-    write_json_atomic(path, doc)
+    return doc
+
+
+def _export_fold(mesh: CreaseMesh, path: Path) -> None:
+    from .fold_format import write_json_atomic
+
+    write_json_atomic(path, mesh_to_fold(mesh))
 
 
 #: suffix -> writer(mesh, path); every writer writes the whole file or nothing.

@@ -17,8 +17,11 @@ crease edge by ``alpha / 2`` about the edge (eq. 14).
 Minimisation is Gauss-Newton on instantaneous kinematics (eq. 13): every transformed point
 ``y`` moves as ``y + c x y + cbar``, so each gap is linear in the 6-vectors ``(c, cbar)``;
 the exact helical motion of that screw updates each transform. All assembly is vectorised
-over edges; the sparse solve is Cholesky (cholespy) with SuperLU in minimum-degree order
-as the fallback that needs no extra wheel.
+over edges; the sparse solve is SuperLU in a geometric nested-dissection order, measured
+here faster than cholespy at every size up to 25k faces and than SuperLU's own orderings
+(benchmarks/bench_solvers.py); it needs no extra wheel. (Reusing the last factor as a preconditioner
+for conjugate gradients was tried: the systems are so ill-conditioned that it took 80-250
+iterations after a 1-degree step, slower than factoring anew.)
 """
 from __future__ import annotations
 
@@ -105,38 +108,83 @@ def helical_update(state: RigidState, u: np.ndarray, step: float = 1.0) -> Rigid
     return RigidState(R, t)
 
 
+def nested_dissection(xy: np.ndarray, i: np.ndarray, j: np.ndarray, leaf: int = 64) -> np.ndarray:
+    """Fill-reducing order of the nodes of a planar graph by geometric nested dissection.
+
+    Nodes are split at the median of their longer axis; the nodes of one half that touch
+    the other form the separator, ordered after both halves (recursively). On the flat
+    sheet's face graph this beats SuperLU's minimum-degree orderings 2-5x (benchmarks/
+    bench_solvers.py).
+
+    Parameters
+    ----------
+    xy : (n, 2) float
+        Node positions.
+    i, j : (m,) int
+        Graph edges.
+
+    Returns
+    -------
+    (n,) int
+        The order.
+    """
+    n = len(xy)
+    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+    adj = (adj + adj.T).tocsr()
+
+    def rec(ids):
+        if len(ids) <= leaf:
+            return [ids]
+        p = xy[ids]
+        axis = int(np.argmax(np.ptp(p, axis=0)))
+        left = p[:, axis] < np.median(p[:, axis])
+        if left.all() or not left.any():
+            return [ids]
+        right = np.zeros(n, bool)
+        right[ids[~left]] = True
+        lids = ids[left]
+        sub = adj[lids]
+        touches = np.bincount(np.repeat(np.arange(len(lids)), np.diff(sub.indptr)),
+                              weights=right[sub.indices], minlength=len(lids)) > 0
+        return rec(lids[~touches]) + rec(ids[~left]) + [lids[touches]]
+
+    return np.concatenate(rec(np.arange(n)))
+
+
 class SparseSPDSolver:
     """Factor a sparse SPD matrix once, solve for many right-hand sides.
 
-    cholespy's Cholesky when installed (fastest measured here without MKL); otherwise
-    SuperLU with a symmetric minimum-degree ordering, no pivoting (``MMD_AT_PLUS_A``,
-    never scipy's default COLAMD, which is 2-3x slower on these systems).
+    SuperLU without pivoting on a matrix permuted by a given fill-reducing order (the
+    geometric nested dissection of the sheet), or with SuperLU's own symmetric
+    minimum-degree order when none is given; never scipy's default COLAMD.
+
+    Parameters
+    ----------
+    A : (n, n) sparse SPD
+    order : (n,) int, optional
+        Elimination order.
     """
 
-    def __init__(self, A: sp.spmatrix):
-        A = sp.csr_matrix(A)
+    def __init__(self, A: sp.spmatrix, order: np.ndarray | None = None):
+        from scipy.sparse.linalg import splu
+
         self.n = A.shape[0]
-        self.backend = "superlu"
-        try:
-            from cholespy import CholeskySolverD, MatrixType
-
-            coo = A.tocoo()
-            self._chol = CholeskySolverD(self.n, coo.row.astype(np.int32), coo.col.astype(np.int32),
-                                         coo.data.astype(np.float64), MatrixType.COO)
-            self.backend = "cholespy"
-        except ImportError:
-            from scipy.sparse.linalg import splu
-
-            self._lu = splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                            options={"SymmetricMode": True})
+        self.order = order
+        if order is not None:
+            A = sp.csr_matrix(A)[order][:, order]
+            spec = "NATURAL"
+        else:
+            spec = "MMD_AT_PLUS_A"
+        self._lu = splu(sp.csc_matrix(A), permc_spec=spec, diag_pivot_thresh=0.0,
+                        options={"SymmetricMode": True})
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        b = np.ascontiguousarray(b, dtype=np.float64)
-        if self.backend == "cholespy":
-            x = np.zeros_like(b)
-            self._chol.solve(b, x)
-            return x
-        return self._lu.solve(b)
+        b = np.asarray(b, dtype=np.float64)
+        if self.order is None:
+            return self._lu.solve(b)
+        x = np.empty_like(b)
+        x[self.order] = self._lu.solve(b[self.order])
+        return x
 
 
 class PrismModel:
@@ -187,7 +235,18 @@ class PrismModel:
         W[:, 2:, 2:] = (lam * weight * bend)[:, None, None] * M_PRISM
         self.W = W
         self.n_faces = len(self.faces)
+        self._orders: dict[int, np.ndarray] = {}
         self.alpha = np.zeros(len(e))  # drive angle per interior edge, valley positive (rad)
+
+    def dof_order(self, pinned: int) -> np.ndarray:
+        """Elimination order of the unknowns without the pinned face (cached)."""
+        if pinned not in self._orders:
+            xy = self.vertices[self.faces, :2].mean(axis=1)
+            faces = nested_dissection(xy, self.fi, self.fj)
+            faces = faces[faces != pinned]
+            faces = faces - (faces > pinned)  # renumber after removing the pinned block
+            self._orders[pinned] = (6 * faces[:, None] + np.arange(6)).ravel()
+        return self._orders[pinned]
 
     def _face_areas(self):
         p = self.vertices[self.faces]
@@ -227,13 +286,27 @@ class PrismModel:
         _, _, d = self.gaps(state)
         return float(np.einsum("ekl,eka,ela->", self.W, d, d))
 
-    def system(self, state: RigidState, extra=None):
+    def system(self, state: RigidState, gradient_only: bool = False):
         """Gauss-Newton Hessian (sparse, 6f x 6f) and gradient (6f,) at ``state``.
 
-        ``extra`` may add ``(rows, cols, values, grad)`` terms (e.g. string lengths).
+        With ``gradient_only`` the Hessian is None. (The exact Hessian, with the residual
+        times the curvature of the screw motions, was tried: it matched finite
+        differences but is rarely definite along a fold and converged no faster.)
         """
         yi, yj, d = self.gaps(state)
         W = self.W
+        n = 6 * self.n_faces
+        blk = np.arange(6)
+        ri = 6 * self.fi[:, None] + blk
+        rj = 6 * self.fj[:, None] + blk
+        # gradient: sum_kl W_kl J(y_k)^T d_l = [sum_k y_k x (W d)_k ; sum_k (W d)_k]
+        Wd = np.einsum("ekl,ela->eka", W, d)
+        gi = 2 * np.concatenate([np.cross(yi, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
+        gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
+        grad = np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
+                           minlength=n)
+        if gradient_only:
+            return None, grad
         # With J(y) = [-[y]x | I] the sums over point pairs have closed forms:
         #   sum W_kl J(a_k)^T J(b_l) = [[tr(S) I - S^T, [ma]x], [-[mb]x, s I]]
         # with S = sum W_kl a_k b_l^T, ma = sum_k r_k a_k, mb = sum_l r_l b_l, r = W 1,
@@ -257,24 +330,9 @@ class PrismModel:
         Hii = 2 * block(np.einsum("eka,ekb->eab", yi, Wyi), mi, mi)
         Hjj = 2 * block(np.einsum("eka,ekb->eab", yj, Wyj), mj, mj)
         Hij = -2 * block(np.einsum("eka,ekb->eab", Wyi, yj), mi, mj)
-        # gradient: sum_kl W_kl J(y_k)^T d_l = [sum_k y_k x (W d)_k ; sum_k (W d)_k]
-        Wd = np.einsum("ekl,ela->eka", W, d)
-        gi = 2 * np.concatenate([np.cross(yi, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
-        gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
-        n = 6 * self.n_faces
-        blk = np.arange(6)
-        def idx(f):
-            return 6 * f[:, None] + blk[None, :]
-        ri, rj = idx(self.fi), idx(self.fj)
         rows = np.concatenate([np.repeat(r, 6, axis=1).ravel() for r in (ri, rj, ri, rj)])
         cols = np.concatenate([np.tile(c, (1, 6)).ravel() for c in (ri, rj, rj, ri)])
         vals = np.concatenate([Hii.ravel(), Hjj.ravel(), Hij.ravel(), Hij.transpose(0, 2, 1).ravel()])
-        grad = np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
-                           minlength=n)
-        if extra is not None:
-            r2, c2, v2, g2 = extra
-            rows, cols, vals = np.r_[rows, r2], np.r_[cols, c2], np.r_[vals, v2]
-            grad = grad + g2
         H = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
         return H, grad
 
@@ -297,28 +355,85 @@ class PrismModel:
         s = np.einsum("ij,ij->i", np.cross(ni, nj), x)
         return -np.arctan2(s, np.einsum("ij,ij->i", ni, nj))
 
-    def gauss_newton_step(self, state: RigidState, pinned: int, extra=None,
-                          max_backtrack: int = 8):
-        """One damped Gauss-Newton step with a backtracking line search on the energy.
+    def gauss_newton_step(self, state: RigidState, pinned: int, terms=(), accept=None,
+                          max_backtrack: int = 8, factor: "SparseSPDSolver | None" = None):
+        """One Gauss-Newton step with a backtracking line search.
 
-        Returns the new state, its energy, the step norm (max |c| in radians) and how
-        many times the step was halved.
+        Parameters
+        ----------
+        terms : sequence
+            Extra energy terms with ``energy(state)`` and ``gauss_newton(state)`` returning
+            ``(rows, cols, values, grad)`` in the 6f face unknowns (contact, strings).
+        accept : callable, optional
+            ``accept(state) -> bool``; a trial state it rejects (e.g. one that penetrates)
+            is treated like one that raises the energy: the step is halved.
+        factor : SparseSPDSolver, optional
+            Reuse this factorisation (e.g. many steps for one matrix) instead of
+            factoring the new matrix.
+
+        Returns
+        -------
+        StepResult
         """
-        H, g = self.system(state, extra)
-        keep = np.ones(6 * self.n_faces, bool)
-        keep[6 * pinned : 6 * pinned + 6] = False
-        Hk = H[keep][:, keep]
-        # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
-        Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * Hk.diagonal().max())
+        g = self.gradient_with(state, terms)
+        keep = self._keep(pinned)
+
+        def factorise():
+            H, _ = self.system(state)
+            for term in terms:
+                r, c, v, _ = term.gauss_newton(state)
+                H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
+            Hk = H[keep][:, keep]
+            # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
+            Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * abs(Hk.diagonal()).max())
+            return SparseSPDSolver(Hk, self.dof_order(pinned))
+
+        if factor is None:
+            factor = factorise()
         u = np.zeros(6 * self.n_faces)
-        u[keep] = -SparseSPDSolver(Hk).solve(g[keep])
+        u[keep] = -factor.solve(g[keep])
         U = u.reshape(-1, 6)
-        e0 = self.energy(state)
+
+        def total(st):
+            return self.energy(st) + sum(term.energy(st) for term in terms)
+
+        e0 = total(state)
         step = 1.0
         for halvings in range(max_backtrack + 1):
             new = helical_update(state, U, step)
-            e1 = self.energy(new)
-            if e1 <= e0 or halvings == max_backtrack:
-                break
+            if accept is None or accept(new):
+                e1 = total(new)
+                if e1 <= e0 * (1 + 1e-12) + 1e-300:
+                    return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
+                                      halvings, True, factor)
             step *= 0.5
-        return new, e1, float(np.abs(step * U[:, :3]).max()), halvings
+        return StepResult(state, e0, e0, 0.0, max_backtrack, False, factor)
+
+    def _keep(self, pinned: int) -> np.ndarray:
+        keep = np.ones(6 * self.n_faces, bool)
+        keep[6 * pinned : 6 * pinned + 6] = False
+        return keep
+
+    def gradient_with(self, state: RigidState, terms=()) -> np.ndarray:
+        """Gradient of the energy plus extra terms (6f,)."""
+        _, g = self.system(state, gradient_only=True)
+        for term in terms:
+            g = g + term.gauss_newton(state)[3]
+        return g
+
+
+@dataclass
+class StepResult:
+    """Outcome of :meth:`PrismModel.gauss_newton_step`.
+
+    ``state`` is the old one when no trial step was ``accepted``; ``step`` is the largest
+    face rotation of the accepted step (radians); ``factor`` can be passed back to reuse.
+    """
+
+    state: RigidState
+    energy: float
+    energy_before: float
+    step: float
+    halvings: int
+    accepted: bool
+    factor: SparseSPDSolver

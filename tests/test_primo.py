@@ -53,10 +53,11 @@ def fold(model, sign, degrees, pin=0):
     st = RigidState.identity(model.n_faces)
     for deg in range(1, degrees + 1):
         model.alpha = np.radians(deg) * sign
-        st, *_ = model.gauss_newton_step(st, pin)
+        st = model.gauss_newton_step(st, pin).state
     for _ in range(30):  # converge at the final drive
-        st, _, du, _ = model.gauss_newton_step(st, pin)
-        if du < 1e-9:
+        res = model.gauss_newton_step(st, pin)
+        st = res.state
+        if res.step < 1e-9:
             break
     return st
 

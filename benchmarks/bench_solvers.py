@@ -1,0 +1,58 @@
+"""Sparse SPD solvers on the Gauss-Newton matrix of the prism model, one JSON line each.
+
+    python benchmarks/bench_solvers.py
+
+Factor time of cholespy and of SuperLU (MMD_AT_PLUS_A, no pivoting) at several sizes, on a
+perturbed (non-flat) state of the built-in curved pleat; planner.primo picks by size from
+these figures.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from planner import load_pattern
+from planner.folding_motion import FoldSettings, build_model
+from planner.meshing import mesh_pattern
+from planner.primo import RigidState, helical_update
+
+
+def timed(func, repeat=3):
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        func()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main() -> None:
+    from cholespy import CholeskySolverD, MatrixType
+
+    for faces in (1000, 2000, 4000, 8000, 20000):
+        p = load_pattern("builtin:curved-pleat")
+        length = math.sqrt(4 * p.area / (math.sqrt(3) * faces * 1.2))
+        m = mesh_pattern(load_pattern("builtin:curved-pleat", epsilon=length), length)
+        model, _ = build_model(m, FoldSettings())
+        rng = np.random.default_rng(0)
+        st = helical_update(RigidState.identity(len(m.faces)), 0.01 * rng.normal(size=(len(m.faces), 6)))
+        H, _ = model.system(st)
+        A = H[6:, 6:].tocsr()
+        A = A + sp.identity(A.shape[0]) * (1e-12 * A.diagonal().max())
+        coo = A.tocoo()
+        t_chol = timed(lambda: CholeskySolverD(A.shape[0], coo.row.astype(np.int32), coo.col.astype(np.int32),
+                                               coo.data, MatrixType.COO))
+        csc = A.tocsc()
+        t_lu = timed(lambda: splu(csc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                  options={"SymmetricMode": True}))
+        print(json.dumps({"benchmark": "factor", "faces": len(m.faces), "unknowns": A.shape[0],
+                          "cholespy_s": round(t_chol, 4), "superlu_mmd_s": round(t_lu, 4)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

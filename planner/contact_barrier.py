@@ -1,0 +1,100 @@
+"""Barrier constraints against self-penetration (paper eq. 17), for Gauss-Newton.
+
+For a vertex that has come close to a face it is not near on the flat sheet, every copy
+of the vertex (its corner in each incident face, the ``p_i^j`` of eq. 7) must stay on the
+side of the face's plane where it was: ``side * n_k . (y - b_k) > 0`` with ``n_k`` and
+``b_k`` the face's normal and barycentre, both moved by the face's transform. The
+inequality is enforced by the log barrier of incremental potential contact,
+``kappa * -(s - dhat)^2 log(s / dhat)`` for ``0 < s < dhat``: zero beyond ``dhat``,
+infinite at contact; the line search never leaves the feasible side.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .primo import PrismModel, RigidState
+
+__all__ = ["ContactBarrier"]
+
+
+def _barrier(s, dhat):
+    """b, b', b'' of the IPC barrier at distances ``s`` (all < dhat)."""
+    r = s / dhat
+    log = np.log(np.where(r > 0, r, 1.0))
+    d = s - dhat
+    b = -d * d * log
+    b1 = -2 * d * log - d * d / s
+    b2 = -2 * log - 4 * d / s + d * d / (s * s)
+    return b, b1, b2
+
+
+class ContactBarrier:
+    """Barrier terms for a fixed set of (corner, face) pairs.
+
+    Parameters
+    ----------
+    model : PrismModel
+    corner_face, corner_vertex : (k,) int
+        Each pair's vertex copy: the face it belongs to and the vertex.
+    face : (k,) int
+        The face it must not pass through.
+    side : (k,) float
+        +1 or -1: the side of the face's plane the copy is on now.
+    dhat : float
+        Distance (mm) below which the barrier acts.
+    kappa : float
+        Stiffness, in the units of the model's energy per mm^2.
+    """
+
+    def __init__(self, model: PrismModel, corner_face, corner_vertex, face, side, dhat, kappa):
+        self.model = model
+        self.cf = np.asarray(corner_face)
+        self.cv = np.asarray(corner_vertex)
+        self.fk = np.asarray(face)
+        self.side = np.asarray(side, dtype=float)
+        self.dhat = float(dhat)
+        self.kappa = float(kappa)
+        self.centre = model.vertices[model.faces[self.fk]].mean(axis=1)
+
+    def __len__(self) -> int:
+        return len(self.fk)
+
+    def distances(self, state: RigidState):
+        y = state.apply(self.cf, self.model.vertices[self.cv])
+        n = state.R[self.fk][:, :, 2]  # R z
+        b = state.apply(self.fk, self.centre)
+        s = self.side * np.einsum("ij,ij->i", n, y - b)
+        return s, y, n
+
+    def energy(self, state: RigidState) -> float:
+        if len(self) == 0:
+            return 0.0
+        s, _, _ = self.distances(state)
+        if (s <= 0).any():
+            return float("inf")
+        act = s < self.dhat
+        return float(self.kappa * _barrier(s[act], self.dhat)[0].sum())
+
+    def gauss_newton(self, state: RigidState):
+        """COO Hessian entries and gradient of the active pairs (6f unknowns)."""
+        n_dof = 6 * self.model.n_faces
+        s, y, n = self.distances(state)
+        act = (s > 0) & (s < self.dhat)
+        if not act.any():
+            e = np.zeros(0, dtype=int)
+            return e, e, np.zeros(0), np.zeros(n_dof)
+        s, y, n = s[act], y[act], n[act]
+        side = self.side[act][:, None]
+        _, b1, b2 = _barrier(s, self.dhat)
+        # ds/du: corner's face [y x n, n], barrier face [n x y, -n] (rigid-invariant).
+        gf = side * np.concatenate([np.cross(y, n), n], axis=1)
+        gk = side * np.concatenate([np.cross(n, y), -n], axis=1)
+        grad_s = np.concatenate([gf, gk], axis=1)  # (k, 12)
+        blk = np.arange(6)
+        dofs = np.concatenate([6 * self.cf[act][:, None] + blk, 6 * self.fk[act][:, None] + blk], axis=1)
+        Hk = self.kappa * np.maximum(b2, 0)[:, None, None] * grad_s[:, :, None] * grad_s[:, None, :]
+        rows = np.repeat(dofs, 12, axis=1).ravel()
+        cols = np.tile(dofs, (1, 12)).ravel()
+        grad = np.bincount(dofs.ravel(), weights=(self.kappa * b1[:, None] * grad_s).ravel(),
+                           minlength=n_dof)
+        return rows, cols, Hk.ravel(), grad

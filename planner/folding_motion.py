@@ -1,0 +1,393 @@
+"""The target folding motion S(t), driven by fold angles (paper sections 4 and 6.2).
+
+The drive angle ``alpha`` grows from 0 in steps (1 degree by default) up to each crease's
+target angle (or ``max_angle_deg``); mountain and valley creases are driven with opposite
+signs, facet (F, J) edges are held flat, unassigned hinges (U) are free. At each step one
+Gauss-Newton iteration of the prism model follows the drive; at the end, iterations run
+until the step is below ``tol_rad``. Self-contact is handled by barrier constraints
+(eq. 17, :mod:`planner.contact_barrier`) and a line search that refuses any step after
+which a mesh edge passes through a face, so no pose penetrates. When steps keep being
+refused, or the fold angles stop growing while in contact, the sheet is locked and the
+motion ends there, saying so.
+
+Convergence criteria: a drive step is accepted when its energy (with the barrier) does not
+rise and no penetration appears; the final pose when the largest face rotation of a step
+is below ``tol_rad``, its relative energy gain below ``tol_energy``, or after
+``final_iterations``.
+
+Time ``t`` is fold progress: the drive over the last drive reached, so the last pose is at
+``t = 1`` whatever stopped the motion.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.sparse import csr_matrix
+
+from .collision import edge_face_intersections, min_clearance, vertex_face_pairs
+from .contact_barrier import ContactBarrier
+from .crease_pattern import Assignment
+from .meshing import CreaseMesh
+from .primo import PrismModel, RigidState
+
+log = logging.getLogger(__name__)
+
+__all__ = ["FoldSettings", "FoldingMotion", "fold_motion", "pose_metrics"]
+
+
+@dataclass(frozen=True)
+class FoldSettings:
+    """Parameters of the target motion (lengths relative to the mean edge length).
+
+    Attributes
+    ----------
+    lam : float
+        lambda of eq. 11 (bending against stretching).
+    height : float
+        Prism half-height h over the mean edge length; strain scales with lam * h^2
+        (measured on wavy pleats driven to 180 degrees: 0.25 -> 4.3% max strain,
+        0.15 -> 1.6%, 0.1 -> 0.75%).
+    crease_height : float
+        h at crease edges over h: below 1 models precreasing (weaker creases). The target
+        motion uses full height; string-driven folding the reduced one.
+    step_deg : float
+        Drive increment.
+    max_angle_deg : float or None
+        Cap on the drive; by default each crease's target angle.
+    default_target_deg : float
+        Target of M/V creases whose file gives none.
+    poses : int
+        Poses kept, evenly spaced in t (the flat sheet included).
+    contact : bool
+        Prevent self-penetration.
+    contact_distance : float
+        Barrier activation distance over the mean edge length.
+    contact_exclude : float
+        Points closer than this (over the mean edge length) on the flat sheet are
+        neighbours, never contacts.
+    contact_stiffness : float
+        Barrier stiffness relative to the mean prism weight.
+    stall_steps : int
+        Steps without fold progress while in contact that mean the sheet is locked.
+    final_iterations : int
+        Most Gauss-Newton iterations at the final drive.
+    tol_rad, tol_energy : float
+        The final iterations stop when a step rotates no face by more than ``tol_rad``
+        or lowers the energy by less than ``tol_energy`` of it.
+    pin_face : int or None
+        The face held fixed; default the face nearest the sheet's centre.
+    """
+
+    lam: float = 0.1
+    height: float = 0.1
+    crease_height: float = 1.0
+    step_deg: float = 1.0
+    max_angle_deg: float | None = None
+    default_target_deg: float = 180.0
+    poses: int = 21
+    contact: bool = True
+    contact_distance: float = 0.3
+    contact_exclude: float = 3.0
+    contact_stiffness: float = 1.0
+    stall_steps: int = 15
+    final_iterations: int = 60
+    tol_rad: float = 1e-8
+    tol_energy: float = 1e-6
+    pin_face: int | None = None
+
+
+@dataclass
+class FoldingMotion:
+    """Poses of the sheet from flat to folded.
+
+    Attributes
+    ----------
+    mesh : CreaseMesh
+    t : (p,) float
+        Fold progress of each pose, 0 (flat) to 1 (last pose).
+    drive_deg : (p,) float
+        Drive angle reached at each pose (not the fold angle: see ``metrics``).
+    R : (p, f, 3, 3) float
+    trans : (p, f, 3) float
+        Rigid transform of every face at every pose.
+    vertices : (p, n, 3) float
+        Vertex positions (eq. 7 averages) in mm.
+    metrics : list of dict
+        Per pose, see :func:`pose_metrics`.
+    stop_reason : str
+    seconds : float
+    settings : FoldSettings
+    """
+
+    mesh: CreaseMesh
+    t: np.ndarray
+    drive_deg: np.ndarray
+    R: np.ndarray
+    trans: np.ndarray
+    vertices: np.ndarray
+    metrics: list[dict]
+    stop_reason: str
+    seconds: float
+    settings: FoldSettings
+    fold_angle_deg: np.ndarray = field(repr=False, default=None)  # (p, e) per mesh edge
+    steps: int = 0
+
+    def summary(self) -> dict:
+        """JSON-ready description (``motion.json``)."""
+        return {
+            "source": self.mesh.pattern.source,
+            "units": {"length": "mm", "angle": "deg", "time": "s"},
+            "faces": int(len(self.mesh.faces)),
+            "vertices": int(len(self.mesh.vertices)),
+            "seconds": round(self.seconds, 3),
+            "drive_steps": self.steps,
+            "stop_reason": self.stop_reason,
+            "settings": asdict(self.settings),
+            "poses": self.metrics,
+        }
+
+
+def _crease_drive(mesh: CreaseMesh, model: PrismModel, s: FoldSettings):
+    """Per interior edge: signed target (rad), whether it folds; the largest uncapped target."""
+    crease = mesh.edge_crease[model.edge_index]
+    target = np.zeros(len(crease))
+    folds = np.zeros(len(crease), bool)
+    uncapped = 0.0
+    for c in mesh.pattern.creases:
+        on = crease == c.id
+        if c.assignment.folds:
+            ang = c.fold_angle
+            if ang is None:
+                ang = math.radians(s.default_target_deg) * (1 if c.assignment is Assignment.VALLEY else -1)
+            # The assignment decides the direction, the file's angle the amount.
+            sign = 1.0 if c.assignment is Assignment.VALLEY else -1.0
+            mag = abs(ang)
+            uncapped = max(uncapped, mag)
+            if s.max_angle_deg is not None:
+                mag = min(mag, math.radians(s.max_angle_deg))
+            target[on] = sign * mag
+            folds[on] = True
+    return target, folds, uncapped
+
+
+def _pin_face(mesh: CreaseMesh) -> int:
+    centre = mesh.vertices[:, :2].mean(axis=0)
+    fc = mesh.vertices[mesh.faces, :2].mean(axis=1)
+    return int(np.argmin(np.linalg.norm(fc - centre, axis=1)))
+
+
+def build_model(mesh: CreaseMesh, s: FoldSettings) -> tuple[PrismModel, float]:
+    """The prism model of a mesh with the settings' heights (and the mean edge length)."""
+    mean_edge = float(mesh.edge_lengths().mean())
+    is_fold = np.zeros(len(mesh.edges), bool)
+    bend = np.ones(len(mesh.edges))
+    for c in mesh.pattern.creases:
+        on = mesh.edge_crease == c.id
+        if c.assignment.folds:
+            is_fold |= on
+        elif c.assignment is Assignment.UNASSIGNED:
+            bend[on] = 0.0
+    height = s.height * mean_edge * np.where(is_fold, s.crease_height, 1.0)
+    model = PrismModel(mesh.vertices, mesh.faces, mesh.edges, mesh.edge_faces, height, bend, s.lam)
+    return model, mean_edge
+
+
+def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.ndarray,
+                 exclude: float) -> tuple[dict, np.ndarray]:
+    """Metrics of one pose, and the fold angle of every mesh edge (deg, NaN off creases).
+
+    Keys: ``max_rel_edge_change``, ``mean_rel_edge_change`` (edge lengths between the
+    averaged vertices against rest), ``rel_area_change``, ``mean_abs_fold_angle_deg``
+    (length-weighted over M/V crease edges), ``creases`` (per folding crease: id,
+    assignment, min/mean/max fold angle in degrees, valley positive),
+    ``min_clearance_mm`` (smallest vertex-face distance between parts that are not
+    neighbours on the flat sheet), ``energy``.
+    """
+    rest = mesh.edge_lengths()
+    now = np.linalg.norm(V[mesh.edges[:, 1]] - V[mesh.edges[:, 0]], axis=1)
+    rel = np.abs(now / rest - 1)
+    p = V[mesh.faces]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+    inner_angle = np.degrees(model.fold_angles(state))
+    per_edge = np.full(len(mesh.edges), np.nan)
+    per_edge[model.edge_index] = inner_angle
+    crease = mesh.edge_crease[model.edge_index]
+    length = rest[model.edge_index]
+    creases, folding = [], np.zeros(len(crease), bool)
+    for c in mesh.pattern.creases:
+        if not c.assignment.folds:
+            continue
+        on = crease == c.id
+        folding |= on
+        if on.any():
+            a = inner_angle[on]
+            creases.append({"id": c.id, "assignment": c.assignment.value,
+                            "min_deg": round(float(a.min()), 4),
+                            "mean_deg": round(float(np.average(a, weights=length[on])), 4),
+                            "max_deg": round(float(a.max()), 4)})
+    mean_abs = float(np.average(np.abs(inner_angle[folding]), weights=length[folding])) if folding.any() else 0.0
+    clearance = min_clearance(V, mesh.faces, mesh.vertices, exclude, search=2 * exclude)
+    metrics = {
+        "max_rel_edge_change": float(rel.max()),
+        "mean_rel_edge_change": float(rel.mean()),
+        "rel_area_change": float(area / mesh.area - 1),
+        "mean_abs_fold_angle_deg": round(mean_abs, 4),
+        "creases": creases,
+        "min_clearance_mm": None if not math.isfinite(clearance) else round(clearance, 6),
+        "energy": float(model.energy(state)),
+    }
+    return metrics, per_edge
+
+
+class _Contact:
+    """Builds barrier pairs and checks for penetration on the current pose."""
+
+    def __init__(self, mesh: CreaseMesh, model: PrismModel, mean_edge: float, s: FoldSettings):
+        self.mesh, self.model = mesh, model
+        self.dhat = s.contact_distance * mean_edge
+        self.exclude = s.contact_exclude * mean_edge
+        self.kappa = s.contact_stiffness * float(np.mean(model.W[:, 0, 0]) * 3)
+        f = mesh.faces
+        n = len(mesh.vertices)
+        rows = f.ravel()
+        cols = np.repeat(np.arange(len(f)), 3)
+        self.vertex_faces = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, len(f)))
+
+    def barrier(self, state: RigidState, V: np.ndarray) -> ContactBarrier:
+        vi, fk, _ = vertex_face_pairs(V, self.mesh.faces, self.mesh.vertices,
+                                      2 * self.dhat, self.exclude)
+        # Expand each vertex to its copies in its incident faces.
+        vf = self.vertex_faces[vi]
+        counts = np.diff(vf.indptr)
+        cv = np.repeat(vi, counts)
+        ck = np.repeat(fk, counts)
+        cf = vf.indices
+        bar = ContactBarrier(self.model, cf, cv, ck, np.ones(len(cf)), self.dhat, self.kappa)
+        sgn, _, _ = bar.distances(state)
+        keep = sgn != 0
+        side = np.sign(sgn[keep])
+        return ContactBarrier(self.model, cf[keep], cv[keep], ck[keep], side, self.dhat, self.kappa)
+
+    def penetrates(self, state: RigidState) -> bool:
+        V = self.model.vertex_positions(state)
+        return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges)) > 0
+
+
+def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress=None) -> FoldingMotion:
+    """Compute the angle-driven folding motion of a mesh.
+
+    Parameters
+    ----------
+    mesh : CreaseMesh
+    settings : FoldSettings, optional
+    progress : callable, optional
+        Called as ``progress(done, total, info)`` after every drive step.
+
+    Returns
+    -------
+    FoldingMotion
+    """
+    s = settings or FoldSettings()
+    t0 = time.perf_counter()
+    model, mean_edge = build_model(mesh, s)
+    target, folds, uncapped = _crease_drive(mesh, model, s)
+    top = float(np.abs(target).max()) if folds.any() else 0.0
+    step = math.radians(s.step_deg)
+    n_steps = int(math.ceil(top / step - 1e-9)) if top > 0 else 0
+    pin = _pin_face(mesh) if s.pin_face is None else s.pin_face
+    contact = _Contact(mesh, model, mean_edge, s) if s.contact else None
+    sign = np.sign(target)
+    mag = np.abs(target)
+
+    state = RigidState.identity(len(mesh.faces))
+    history = [(0.0, state)]
+    stop = (f"reached the drive cap of {s.max_angle_deg:g} deg" if top < uncapped - 1e-12
+            else f"reached the drive of the target fold angles ({math.degrees(top):.1f} deg)")
+    if n_steps == 0:
+        stop = "nothing to fold: the pattern has no mountain or valley creases"
+    refused = 0
+    best_progress, stalled = 0.0, 0
+    for k in range(1, n_steps + 1):
+        drive = min(k * step, top)
+        model.alpha = sign * np.minimum(mag, drive)
+        terms, accept = (), None
+        if contact is not None:
+            V = model.vertex_positions(state)
+            barrier = contact.barrier(state, V)
+            terms = (barrier,) if len(barrier) else ()
+            accept = lambda st: not contact.penetrates(st)  # noqa: E731
+        res = model.gauss_newton_step(state, pin, terms, accept)
+        new = res.state
+        in_contact = bool(terms) and len(terms[0]) > 0
+        if not res.accepted:
+            refused += 1
+            if refused >= 3:
+                stop = (f"locked by contact at a drive of {math.degrees(drive):.1f} deg: every "
+                        "step towards more folding would make the sheet penetrate itself")
+                break
+            continue
+        refused = 0
+        state = new
+        history.append((drive, state))
+        folded = float(np.abs(model.fold_angles(state)[folds]).mean())
+        if folded > best_progress + 0.05 * step:
+            best_progress, stalled = folded, 0
+        elif in_contact:
+            stalled += 1
+            if stalled >= s.stall_steps:
+                stop = (f"locked by contact at a drive of {math.degrees(drive):.1f} deg: the "
+                        f"fold angles stopped growing (mean {math.degrees(folded):.1f} deg) "
+                        "while parts of the sheet touch")
+                break
+        if progress is not None:
+            progress(k, n_steps, {"drive_deg": math.degrees(drive), "fold_deg": math.degrees(folded),
+                                  "contacts": len(terms[0]) if terms else 0})
+    # Converge at the final drive (Gauss-Newton converges linearly here: stop when an
+    # iteration gains less than ``tol_energy`` of the energy or rotates by < tol_rad).
+    if len(history) > 1 and not stop.startswith("locked"):
+        for _ in range(s.final_iterations):
+            terms, accept = (), None
+            if contact is not None:
+                barrier = contact.barrier(state, model.vertex_positions(state))
+                terms = (barrier,) if len(barrier) else ()
+                accept = lambda st: not contact.penetrates(st)  # noqa: E731
+            res = model.gauss_newton_step(state, pin, terms, accept)
+            if not res.accepted:
+                break
+            state = res.state
+            history[-1] = (history[-1][0], state)
+            gain = (res.energy_before - res.energy) / max(res.energy_before, 1e-300)
+            if res.step < s.tol_rad or gain < s.tol_energy:
+                break
+
+    # Poses evenly spaced in fold progress.
+    drives = np.array([h[0] for h in history])
+    last = drives[-1] if drives[-1] > 0 else 1.0
+    want = np.linspace(0.0, 1.0, max(2, s.poses)) if len(history) > 1 else np.zeros(1)
+    idx = np.unique(np.abs(drives[None, :] / last - want[:, None]).argmin(axis=1))
+    R, T, Vs, metrics, angles = [], [], [], [], []
+    for i in idx:
+        st = history[i][1]
+        V = model.vertex_positions(st)
+        model.alpha = sign * np.minimum(mag, drives[i])
+        m, per_edge = pose_metrics(mesh, model, st, V, s.contact_exclude * mean_edge)
+        m = {"t": round(float(drives[i] / last), 6), "drive_deg": round(math.degrees(drives[i]), 4), **m}
+        R.append(st.R)
+        T.append(st.t)
+        Vs.append(V)
+        metrics.append(m)
+        angles.append(per_edge)
+    if metrics and not stop.startswith("nothing"):
+        stop += f"; creases reached a mean of {metrics[-1]['mean_abs_fold_angle_deg']:.1f} deg"
+    seconds = time.perf_counter() - t0
+    log.info("folded %d faces in %.1f s (%d drive steps): %s", len(mesh.faces), seconds,
+             len(history) - 1, stop)
+    return FoldingMotion(
+        mesh=mesh, t=drives[idx] / last, drive_deg=np.degrees(drives[idx]), R=np.array(R),
+        trans=np.array(T), vertices=np.array(Vs), metrics=metrics, stop_reason=stop,
+        seconds=seconds, settings=s, fold_angle_deg=np.array(angles), steps=len(history) - 1,
+    )

@@ -1,0 +1,133 @@
+"""Files of a folding motion, written by :func:`save_motion` into one folder.
+
+``motion.npz`` (numpy, lengths in mm, angles in degrees), keys:
+
+=====================  ===============  ===============================================
+key                    shape            meaning
+=====================  ===============  ===============================================
+t                      (p,)             fold progress of each pose, 0 flat .. 1 last
+drive_deg              (p,)             drive angle at each pose
+vertices               (p, n, 3)        vertex positions (mm)
+face_rotation          (p, f, 3, 3)     rigid transform of each face: x -> R x + t
+face_translation       (p, f, 3)
+fold_angle_deg         (p, e)           achieved dihedral per mesh edge, valley
+                                        positive, NaN on the boundary
+rest_vertices          (n, 3)           the flat sheet (mm)
+faces                  (f, 3)           counter-clockwise from +z
+edges                  (e, 2)
+edge_crease            (e,)             crease id, -1 inside panels
+edge_faces             (e, 2)           faces beside each edge, -1 on the boundary
+max_rel_edge_change    (p,)             and the other scalar metrics of motion.json
+=====================  ===============  ===============================================
+
+``motion.glb``: one node per pose (``pose_000`` ...), in place, mm, double-sided.
+``motion.fold``: FOLD 1.2, frame 0 the meshed crease pattern, one ``foldedForm`` frame
+per pose (``stringfold:t``, ``stringfold:drive_deg``, achieved ``edges_foldAngle``).
+``motion.json``: :meth:`FoldingMotion.summary` (settings, ``stop_reason``, ``seconds``,
+``faces``, ``vertices``, and a list ``poses`` with ``t``, ``max_rel_edge_change``,
+``mean_abs_fold_angle_deg``, ``min_clearance_mm``, per-crease angles, ...).
+
+Every file is written to a temporary name and renamed, so an interrupted run leaves
+nothing half-written.
+"""
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .folding_motion import FoldingMotion
+from .meshing import mesh_to_fold
+
+__all__ = ["MOTION_EXPORTERS", "save_motion", "load_motion_npz"]
+
+SCALAR_METRICS = ("max_rel_edge_change", "mean_rel_edge_change", "rel_area_change",
+                  "mean_abs_fold_angle_deg", "min_clearance_mm", "energy")
+
+
+def _npz(motion: FoldingMotion) -> bytes:
+    m = motion.mesh
+    arrays = {
+        "t": motion.t, "drive_deg": motion.drive_deg, "vertices": motion.vertices,
+        "face_rotation": motion.R, "face_translation": motion.trans,
+        "fold_angle_deg": motion.fold_angle_deg, "rest_vertices": m.vertices, "faces": m.faces,
+        "edges": m.edges, "edge_crease": m.edge_crease, "edge_faces": m.edge_faces,
+    }
+    for key in SCALAR_METRICS:
+        arrays[key] = np.array([np.nan if p[key] is None else p[key] for p in motion.metrics])
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def _glb(motion: FoldingMotion) -> bytes:
+    import trimesh
+    from trimesh.visual.material import PBRMaterial
+
+    scene = trimesh.Scene()
+    material = PBRMaterial(baseColorFactor=[230, 220, 200, 255], doubleSided=True,
+                           metallicFactor=0.0, roughnessFactor=0.9)
+    for i, V in enumerate(motion.vertices):
+        tm = trimesh.Trimesh(V, motion.mesh.faces, process=False)
+        tm.visual = trimesh.visual.TextureVisuals(material=material)
+        name = f"pose_{i:03d}"
+        scene.add_geometry(tm, node_name=name, geom_name=name)
+    return scene.export(file_type="glb")
+
+
+def _fold(motion: FoldingMotion) -> bytes:
+    doc = mesh_to_fold(motion.mesh)
+    doc["file_classes"] = ["singleModel", "animation"]
+    doc["file_frames"] = []
+    for i, V in enumerate(motion.vertices):
+        angles = np.nan_to_num(motion.fold_angle_deg[i], nan=0.0)
+        doc["file_frames"].append({
+            "frame_classes": ["foldedForm"],
+            "frame_parent": 0,
+            "frame_inherit": True,
+            "frame_attributes": ["3D"],
+            "frame_unit": "mm",
+            "vertices_coords": np.round(V, 6).tolist(),
+            "edges_foldAngle": np.round(angles, 4).tolist(),
+            "stringfold:t": float(motion.t[i]),
+            "stringfold:drive_deg": float(motion.drive_deg[i]),
+        })
+    return (json.dumps(doc) + "\n").encode()
+
+
+def _json(motion: FoldingMotion) -> bytes:
+    doc = motion.summary()
+    doc["files"] = {name: desc for name, (_, desc) in MOTION_EXPORTERS.items()}
+    return (json.dumps(doc, indent=1) + "\n").encode()
+
+
+#: file name -> (writer returning bytes, description)
+MOTION_EXPORTERS = {
+    "motion.npz": (_npz, "poses, transforms, fold angles and metrics (numpy; mm, deg)"),
+    "motion.glb": (_glb, "every pose as a node pose_NNN (glTF binary, mm)"),
+    "motion.fold": (_fold, "FOLD 1.2: the crease pattern and one foldedForm frame per pose (mm)"),
+    "motion.json": (_json, "metrics per pose, settings, stop reason, timings"),
+}
+
+
+def save_motion(motion: FoldingMotion, folder: str | Path) -> list[Path]:
+    """Write every file of :data:`MOTION_EXPORTERS` into ``folder`` (created if needed)."""
+    folder = Path(folder)
+    data = {name: writer(motion) for name, (writer, _) in MOTION_EXPORTERS.items()}
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for name, blob in data.items():
+        path = folder / name
+        tmp = path.with_name(name + ".part")
+        tmp.write_bytes(blob)
+        tmp.replace(path)
+        out.append(path)
+    return out
+
+
+def load_motion_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of a ``motion.npz`` (see the table above)."""
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
