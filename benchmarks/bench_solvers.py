@@ -2,9 +2,10 @@
 
     python benchmarks/bench_solvers.py
 
-Factor time of cholespy and of SuperLU (MMD_AT_PLUS_A, no pivoting) at several sizes, on a
-perturbed (non-flat) state of the built-in curved pleat; planner.primo picks by size from
-these figures.
+Factor time of SuperLU without pivoting in our geometric nested-dissection order (what
+planner.primo uses), of SuperLU with its own MMD_AT_PLUS_A order, and of cholespy when it is
+installed (``pip install cholespy``), on a perturbed (non-flat) state of the built-in curved
+pleat.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from scipy.sparse.linalg import splu
 from planner import load_pattern
 from planner.folding_motion import FoldSettings, build_model
 from planner.meshing import mesh_pattern
-from planner.primo import RigidState, helical_update
+from planner.primo import RigidState, SparseSPDSolver, helical_update
 
 
 def timed(func, repeat=3):
@@ -32,7 +33,10 @@ def timed(func, repeat=3):
 
 
 def main() -> None:
-    from cholespy import CholeskySolverD, MatrixType
+    try:
+        from cholespy import CholeskySolverD, MatrixType
+    except ImportError:
+        CholeskySolverD = None
 
     for faces in (1000, 2000, 4000, 8000, 20000):
         p = load_pattern("builtin:curved-pleat")
@@ -44,14 +48,18 @@ def main() -> None:
         H, _ = model.system(st)
         A = H[6:, 6:].tocsr()
         A = A + sp.identity(A.shape[0]) * (1e-12 * A.diagonal().max())
-        coo = A.tocoo()
-        t_chol = timed(lambda: CholeskySolverD(A.shape[0], coo.row.astype(np.int32), coo.col.astype(np.int32),
-                                               coo.data, MatrixType.COO))
+        row = {"benchmark": "factor", "faces": len(m.faces), "unknowns": A.shape[0]}
+        order = model.dof_order(0)
+        row["superlu_nd_s"] = round(timed(lambda: SparseSPDSolver(A, order)), 4)
         csc = A.tocsc()
-        t_lu = timed(lambda: splu(csc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                  options={"SymmetricMode": True}))
-        print(json.dumps({"benchmark": "factor", "faces": len(m.faces), "unknowns": A.shape[0],
-                          "cholespy_s": round(t_chol, 4), "superlu_mmd_s": round(t_lu, 4)}), flush=True)
+        row["superlu_mmd_s"] = round(timed(lambda: splu(csc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                                        options={"SymmetricMode": True})), 4)
+        if CholeskySolverD is not None:
+            coo = A.tocoo()
+            row["cholespy_s"] = round(timed(lambda: CholeskySolverD(
+                A.shape[0], coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data,
+                MatrixType.COO)), 4)
+        print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

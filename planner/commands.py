@@ -143,8 +143,6 @@ def register_mesh(sub) -> None:
 
 
 def cmd_fold(args) -> int:
-    from tqdm import tqdm
-
     from .folding_motion import FoldSettings, fold_motion
     from .motion_export import MOTION_EXPORTERS, save_motion
 
@@ -164,15 +162,7 @@ def cmd_fold(args) -> int:
         step_deg=args.step, max_angle_deg=args.max_angle, poses=args.poses,
         contact=not args.no_contact,
     )
-    bar = tqdm(total=None, unit="deg", desc="folding", disable=args.quiet or None,
-               file=sys.stderr, leave=False)
-
-    def progress(done, total, info):
-        bar.total = total
-        bar.n = done
-        bar.set_postfix(fold=f"{info['fold_deg']:.1f}", contacts=info["contacts"], refresh=False)
-        bar.refresh()
-
+    bar, progress = _progress_bar(args.quiet, "folding")
     try:
         motion = fold_motion(mesh, settings, progress)
     finally:
@@ -222,34 +212,182 @@ def register_fold(sub) -> None:
     p.set_defaults(func=cmd_fold)
 
 
+def cmd_strings(args) -> int:
+    import time
+
+    import numpy as np
+
+    from .actuation_modes import compute_modes
+    from .actuation_points import actuation_points, parse_sampling
+    from .candidate_strings import candidate_strings, string_crossings
+    from .folding_motion import FoldSettings, fold_motion
+    from .motion_export import load_motion
+    from .string_selection import SelectionProblem, solve_many
+    from .strings_export import strings_document, write_strings_json, write_strings_svg
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise PatternError("exists and is not a folder", str(out))
+    parse_sampling(args.sampling)
+    if args.poses < 1 or args.solutions < 1 or not args.omega > 0:
+        raise PatternError("--poses and --solutions must be at least 1 and --omega positive",
+                           args.pattern)
+    seconds = {}
+    t0 = time.perf_counter()
+    pattern = load_from_args(args)
+    mesh = mesh_pattern(pattern, args.edge_length, args.min_angle)
+    seconds["mesh"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if args.motion:
+        motion = load_motion(args.motion, mesh)
+    else:
+        bar, progress = _progress_bar(args.quiet, "target motion")
+        try:
+            motion = fold_motion(mesh, FoldSettings(poses=21, max_angle_deg=args.max_angle), progress)
+        finally:
+            bar.close()
+    seconds["motion"] = time.perf_counter() - t0
+    log.info("motion: %s", motion.stop_reason)
+    t0 = time.perf_counter()
+    points = actuation_points(mesh, args.sampling)
+    min_length = args.min_length if args.min_length is not None else 0.05 * pattern.diagonal
+    cands = candidate_strings(points, mesh, motion.vertices, min_length, args.side)
+    kept = np.flatnonzero(cands.kept)
+    pairs = np.stack([cands.a[kept], cands.b[kept]], axis=1)
+    seconds["candidates"] = time.perf_counter() - t0
+    if len(kept) == 0:
+        raise PatternError(f"no candidate string survives pruning ({cands.counts()}); try "
+                           "--side, a finer --sampling or a smaller --min-length", args.pattern)
+    times = np.arange(1, args.poses + 1) / (args.poses + 1)
+    t0 = time.perf_counter()
+    va, vb = points.vertex[pairs[:, 0]], points.vertex[pairs[:, 1]]
+    modes = compute_modes(mesh, motion, times, va, vb, motion.settings)
+    seconds["modes"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    problem = SelectionProblem(modes.G, modes.bvec, modes.c, args.omega)
+    solutions = solve_many(problem, args.solutions, args.solver)
+    seconds["selection"] = time.perf_counter() - t0
+    crossings = [string_crossings(va[s.strings], vb[s.strings], motion.vertices, motion.t,
+                                  args.crossing_clearance) for s in solutions]
+    doc = strings_document(source=pattern.source, sampling=args.sampling, omega=args.omega,
+                           times=times, side=cands.side, points=points, candidates=cands.counts(),
+                           pairs=pairs, solutions=solutions, crossings=crossings, seconds=seconds)
+    out.mkdir(parents=True, exist_ok=True)
+    write_strings_json(out / "strings.json", doc)
+    write_strings_svg(out / "strings.svg", pattern, points, pairs, doc)
+    c = doc["candidates"]
+    print(f"{len(points)} actuation points, {c['before_pruning']} candidate strings, "
+          f"{c['after_pruning']} kept (threads on the {cands.side})")
+    for i, sol in enumerate(doc["solutions"], 1):
+        names = " ".join(s["name"] for s in sol["strings"]) or "(none)"
+        print(f"#{i}: {len(sol['strings'])} strings {names}: objective {sol['objective']:.4f}, "
+              f"gap {sol['gap']:.1%}, {sol['seconds']:.1f} s, {len(sol['crossings'])} crossings")
+    print(f"wrote {out / 'strings.json'}, {out / 'strings.svg'}")
+    return 0
+
+
+def register_strings(sub) -> None:
+    p = sub.add_parser(
+        "strings", help="choose strings that drive the folding motion (paper section 4)",
+        description="Sample actuation points on the creases, prune the strings between them "
+                    "that would cut the sheet along the target motion, compute each string's "
+                    "actuation mode and select a sparse set over time (eq. 5). Writes "
+                    "DIR/strings.json and DIR/strings.svg.",
+    )
+    add_pattern_arguments(p)
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    add_mesh_arguments(p)
+    g = p.add_argument_group("strings")
+    g.add_argument("--motion", metavar="DIR",
+                   help="reuse the motion of 'stringfold fold ... -o DIR' (same pattern and "
+                        "meshing options); default: compute it up to --max-angle")
+    g.add_argument("--max-angle", type=float, default=100.0, metavar="DEG",
+                   help="drive of the target motion computed here (default %(default)s; the "
+                        "folded end of a motion is where strings are most often pruned)")
+    g.add_argument("--poses", type=int, default=3, metavar="N",
+                   help="time samples t_j = j / (N + 1) (default %(default)s)")
+    g.add_argument("--omega", type=float, default=0.1, metavar="W",
+                   help="cost of one string against the fit (default %(default)s)")
+    g.add_argument("--solutions", type=int, default=3, metavar="K",
+                   help="solutions, each without the strings of the earlier ones (default "
+                        "%(default)s)")
+    g.add_argument("--sampling", default="midpoints", metavar="SPEC",
+                   help="actuation points besides crease ends and intersections: endpoints, "
+                        "midpoints[:K] (iterative midpoints, K levels) or spacing:MM "
+                        "(default %(default)s)")
+    g.add_argument("--solver", choices=("ours", "paper"), default="ours",
+                   help="ours: local search with a certified gap; paper: the relaxation of "
+                        "eq. 6 (default %(default)s)")
+    g.add_argument("--side", choices=("auto", "front", "back"), default="auto",
+                   help="side of the sheet the threads run on (front = +z, the printed side; "
+                        "default: the side that keeps more strings)")
+    g.add_argument("--min-length", type=float, metavar="MM",
+                   help="shortest string (default 5%% of the sheet diagonal)")
+    g.add_argument("--crossing-clearance", type=float, default=1.0, metavar="MM",
+                   help="report strings of a solution closer than this (default %(default)s)")
+    p.set_defaults(func=cmd_strings)
+
+
 DEMO_PATTERN = "builtin:curved-pleat"
 
 
+def _progress_bar(quiet: bool, desc: str):
+    """A tqdm bar on stderr and the callback that drives it."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=None, unit="deg", desc=desc, disable=quiet or None, file=sys.stderr,
+               leave=False)
+
+    def progress(done, total, info):
+        bar.total = total
+        bar.n = done
+        bar.set_postfix(fold=f"{info['fold_deg']:.1f}", contacts=info["contacts"], refresh=False)
+        bar.refresh()
+
+    return bar, progress
+
+
 def cmd_demo(args) -> int:
+    from .folding_motion import FoldSettings, fold_motion
+    from .motion_export import save_motion
+
     out = Path(args.output)
     pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
     mesh = mesh_pattern(pattern, args.edge_length)
+    bar, progress = _progress_bar(args.quiet, "folding")
+    try:
+        motion = fold_motion(mesh, FoldSettings(poses=11), progress)
+    finally:
+        bar.close()
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
     export_mesh(mesh, out / "mesh.ply")
-    report = {"pattern": pattern.summary(), "mesh": mesh.summary(),
+    save_motion(motion, out)
+    report = {"pattern": pattern.summary(), "mesh": mesh.summary(), "motion": motion.summary(),
               "files": {"pattern.fold": "crease pattern, FOLD 1.2, mm",
-                        "mesh.ply": "crease-conforming mesh, mm"}}
+                        "mesh.ply": "crease-conforming mesh, mm",
+                        "motion.*": "target folding motion (see motion.json 'files')"}}
     write_json_atomic(out / "report.json", report)
     print(_format_inspect(report["pattern"]))
     m = report["mesh"]
     print(f"mesh           {m['faces']} faces, {m['vertices']} vertices, min angle "
           f"{m['min_angle_deg']:.1f} deg")
-    print(f"wrote          {out / 'pattern.fold'}, {out / 'mesh.ply'}, {out / 'report.json'}")
+    last = motion.metrics[-1]
+    worst = max(p["max_rel_edge_change"] for p in motion.metrics)
+    print(f"motion         {len(motion.metrics)} poses in {motion.seconds:.1f} s, mean fold "
+          f"{last['mean_abs_fold_angle_deg']:.1f} deg, max strain {worst * 100:.2f}%: "
+          f"{motion.stop_reason}")
+    print(f"wrote          {out}/ (pattern.fold, mesh.ply, motion.npz, motion.glb, "
+          "motion.fold, motion.json, report.json)")
     return 0
 
 
 def register_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run the pipeline on the bundled pattern",
-        description=f"Inspect and mesh the bundled pattern {DEMO_PATTERN} and write the "
-                    "pattern (FOLD), the mesh (PLY) and a report (JSON) to a folder. The "
-                    "demo grows with the pipeline.",
+        description=f"Inspect, mesh and fold the bundled pattern {DEMO_PATTERN} and write "
+                    "the pattern (FOLD), the mesh (PLY), the folding motion (npz, glb, FOLD, "
+                    "JSON) and a report (JSON) to a folder. The demo grows with the pipeline.",
     )
     p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
                    help="output folder (default %(default)s)")

@@ -41,7 +41,7 @@ import numpy as np
 from .folding_motion import FoldingMotion
 from .meshing import mesh_to_fold
 
-__all__ = ["MOTION_EXPORTERS", "save_motion", "load_motion_npz"]
+__all__ = ["MOTION_EXPORTERS", "save_motion", "load_motion", "load_motion_npz"]
 
 SCALAR_METRICS = ("max_rel_edge_change", "mean_rel_edge_change", "rel_area_change",
                   "mean_abs_fold_angle_deg", "min_clearance_mm", "energy")
@@ -125,6 +125,39 @@ def save_motion(motion: FoldingMotion, folder: str | Path) -> list[Path]:
         tmp.replace(path)
         out.append(path)
     return out
+
+
+def load_motion(folder: str | Path, mesh) -> FoldingMotion:
+    """A motion written by :func:`save_motion`, checked against ``mesh``.
+
+    Raises
+    ------
+    PatternError
+        When the folder has no motion or it was computed on another mesh.
+    """
+    from dataclasses import fields
+
+    from .errors import PatternError
+    from .folding_motion import FoldSettings
+
+    folder = Path(folder)
+    npz, js = folder / "motion.npz", folder / "motion.json"
+    if not npz.exists() or not js.exists():
+        raise PatternError("no motion.npz and motion.json here (run 'stringfold fold' first)",
+                           str(folder))
+    a = load_motion_npz(npz)
+    meta = json.loads(js.read_text())
+    if a["faces"].shape != mesh.faces.shape or not np.array_equal(a["faces"], mesh.faces) \
+            or not np.allclose(a["rest_vertices"], mesh.vertices, atol=1e-9):
+        raise PatternError("the motion was computed on another mesh: give the same pattern "
+                           "and meshing options as to 'stringfold fold'", str(folder))
+    known = {f.name for f in fields(FoldSettings)}
+    settings = FoldSettings(**{k: v for k, v in meta.get("settings", {}).items() if k in known})
+    metrics = meta.get("poses", [])
+    return FoldingMotion(mesh=mesh, t=a["t"], drive_deg=a["drive_deg"], R=a["face_rotation"],
+                         trans=a["face_translation"], vertices=a["vertices"], metrics=metrics,
+                         stop_reason=meta.get("stop_reason", ""), seconds=meta.get("seconds", 0.0),
+                         settings=settings, fold_angle_deg=a["fold_angle_deg"])
 
 
 def load_motion_npz(path: str | Path) -> dict[str, np.ndarray]:

@@ -49,7 +49,7 @@ def test_mesh_unknown_format_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("args", [[], ["inspect"], ["mesh"], ["demo"]])
+@pytest.mark.parametrize("args", [[], ["inspect"], ["mesh"], ["fold"], ["demo"]])
 def test_help_everywhere(args):
     r = run(*args, "--help")
     assert r.returncode == 0 and "usage: stringfold" in r.stdout
@@ -57,12 +57,14 @@ def test_help_everywhere(args):
 
 
 def test_demo_writes_report(tmp_path):
-    r = run("demo", "-o", str(tmp_path / "d"))
+    r = run("demo", "-o", str(tmp_path / "d"), "--edge-length", "10")
     assert r.returncode == 0, r.stderr
     report = json.loads((tmp_path / "d" / "report.json").read_text())
     assert report["pattern"]["creases_by_assignment"] == {"M": 3, "V": 2, "B": 4}
-    assert report["mesh"]["faces"] > 1000
-    assert (tmp_path / "d" / "mesh.ply").stat().st_size > 0
+    assert report["mesh"]["faces"] > 300
+    assert report["motion"]["poses"][-1]["mean_abs_fold_angle_deg"] > 80
+    for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold"):
+        assert (tmp_path / "d" / name).stat().st_size > 0
     assert "builtin:curved-pleat" in r.stdout
 
 

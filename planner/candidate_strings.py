@@ -1,0 +1,202 @@
+"""Candidate strings: pairs of actuation points that stay clear of the sheet.
+
+A thread runs on one side of the sheet (the anchor's): a string is kept only if, at every
+sampled pose of the target motion, it leaves both its ends on that side and its segment
+passes through no face except within ``tol`` of its ends (where it goes through its hole).
+"Leaves on that side": a point a little way along the string from its end lies on the
+threads' side of the face of the end's one-ring nearest to it, which is right both in the
+wedge of a valley and around the ridge of a mountain. Strings shorter than a minimum
+are dropped too. Sides: ``front`` is +z of the flat sheet (the operator's side, where
+valleys rise), ``back`` is -z.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from scipy.sparse import csr_matrix
+
+from .actuation_points import ActuationPoints
+from .collision import point_triangle_distance
+from .meshing import CreaseMesh
+
+__all__ = ["Candidates", "candidate_strings", "segment_distances", "string_crossings"]
+
+SIDES = {"front": 1.0, "back": -1.0}
+
+
+@dataclass
+class Candidates:
+    """All pairs of actuation points and which survived pruning.
+
+    Attributes
+    ----------
+    a, b : (m,) int
+        Actuation point indices of every pair (a < b).
+    kept : (m,) bool
+    too_short, wrong_side, cuts_sheet : (m,) bool
+        Why a pair was pruned (several may hold).
+    side : str
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    kept: np.ndarray
+    too_short: np.ndarray
+    wrong_side: np.ndarray
+    cuts_sheet: np.ndarray
+    side: str
+
+    def counts(self) -> dict:
+        return {"before_pruning": int(len(self.a)), "after_pruning": int(self.kept.sum()),
+                "too_short": int(self.too_short.sum()), "wrong_side": int(self.wrong_side.sum()),
+                "cuts_sheet": int((self.cuts_sheet & ~self.wrong_side & ~self.too_short).sum()),
+                "side": self.side}
+
+
+def _leaves_on_side(V, faces, ring, v, d, sgn, delta):
+    """(k,) bool: ``v + delta d`` is on side ``sgn`` of the nearest face of v's one-ring."""
+    rows = ring[v]
+    counts = np.diff(rows.indptr)
+    owner = np.repeat(np.arange(len(v)), counts)
+    f = rows.indices
+    x = V[v] + delta * d
+    dist = point_triangle_distance(x[owner], V[faces[f]])
+    order = np.lexsort((dist, owner))
+    first = order[np.r_[0, np.flatnonzero(np.diff(owner[order])) + 1]]
+    nearest = f[first]
+    p = V[faces[nearest]]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    return sgn * np.einsum("ij,ij->i", n, x - p[:, 0]) > 0
+
+
+def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
+    """(m,) bool: segment A-B passes through a face farther than ``tol`` from its ends."""
+    m = len(A)
+    length = np.linalg.norm(B - A, axis=1)
+    n_samp = np.maximum(2, np.ceil(length / step).astype(int) + 1)
+    seg = np.repeat(np.arange(m), n_samp)
+    frac = np.concatenate([np.linspace(0, 1, k) for k in n_samp])
+    pts = A[seg] + frac[:, None] * (B - A)[seg]
+    p = V[faces]
+    centre = p.mean(axis=1)
+    rad = np.linalg.norm(p - centre[:, None], axis=2).max()
+    res = cKDTree(pts).sparse_distance_matrix(cKDTree(centre), 0.5 * step + rad, output_type="ndarray")
+    pairs = np.unique(np.stack([seg[res["i"]], res["j"]], axis=1), axis=0)
+    if len(pairs) == 0:
+        return np.zeros(m, bool)
+    si, fi = pairs[:, 0], pairs[:, 1]
+    touch = (faces[fi] == exclude_a[si, None]).any(axis=1) | (faces[fi] == exclude_b[si, None]).any(axis=1)
+    si, fi = si[~touch], fi[~touch]
+    o, d = A[si], B[si] - A[si]
+    v0, e1, e2 = p[fi, 0], p[fi, 1] - p[fi, 0], p[fi, 2] - p[fi, 0]
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-14
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = o - v0
+    u = np.einsum("ij,ij->i", s, h) * inv
+    q = np.cross(s, e1)
+    v = np.einsum("ij,ij->i", d, q) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    margin = tol / length[si]
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > margin) & (t < 1 - margin)
+    out = np.zeros(m, bool)
+    out[si[hit]] = True
+    return out
+
+
+def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarray,
+                      min_length: float, side: str = "auto", tol: float | None = None) -> Candidates:
+    """Prune all pairs of actuation points against the sampled poses of the target motion.
+
+    Parameters
+    ----------
+    points : ActuationPoints
+    mesh : CreaseMesh
+    poses : (p, n, 3) float
+        Vertex positions at the sampled times (the flat pose may be among them; it is
+        skipped, every string lies in the flat sheet).
+    min_length : float
+        Shortest string kept (mm, on the flat sheet).
+    side : {"auto", "front", "back"}
+        The side of the sheet the threads run on; ``auto`` picks the side that keeps more.
+    tol : float, optional
+        Distance from an end within which the string may touch the sheet (mm); default
+        one mean edge length.
+    """
+    k = len(points)
+    ia, ib = np.triu_indices(k, 1)
+    va, vb = points.vertex[ia], points.vertex[ib]
+    flat_len = np.linalg.norm(points.position[ia] - points.position[ib], axis=1)
+    too_short = flat_len < min_length
+    mean_edge = float(mesh.edge_lengths().mean())
+    tol = mean_edge if tol is None else tol
+    moving = [V for V in poses if np.abs(V[:, 2] - V[0, 2]).max() > 1e-9 * mesh.pattern.diagonal]
+    f = mesh.faces
+    ring = csr_matrix((np.ones(f.size), (f.ravel(), np.repeat(np.arange(len(f)), 3))),
+                      shape=(len(mesh.vertices), len(f)))
+    result = {}
+    for name in (("front", "back") if side == "auto" else (side,)):
+        sgn = SIDES[name]
+        wrong = np.zeros(len(ia), bool)
+        cuts = np.zeros(len(ia), bool)
+        for V in moving:
+            live = ~(wrong | cuts | too_short)
+            if not live.any():
+                break
+            d = V[vb] - V[va]
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            delta = 0.3 * mean_edge
+            bad = ~(_leaves_on_side(V, f, ring, va, d, sgn, delta)
+                    & _leaves_on_side(V, f, ring, vb, -d, sgn, delta))
+            wrong |= bad & live
+            live &= ~bad
+            idx = np.flatnonzero(live)
+            hit = _segments_hit_faces(V[va[idx]], V[vb[idx]], V, mesh.faces, va[idx], vb[idx], tol, mean_edge)
+            cuts[idx[hit]] = True
+        kept = ~(too_short | wrong | cuts)
+        result[name] = Candidates(ia, ib, kept, too_short, wrong, cuts, name)
+    return max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
+
+
+def segment_distances(p0, p1, q0, q1) -> np.ndarray:
+    """Distances between segments p0-p1 and q0-q1, row by row (all (k, 3))."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    denom = a * e - b * b
+    s = np.where(denom > 1e-12 * a * e, np.clip((b * f - c * e) / np.where(denom > 0, denom, 1), 0, 1), 0.0)
+    t = (b * s + f) / e
+    t_c = np.clip(t, 0, 1)
+    s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
+    t = t_c
+    return np.linalg.norm((p0 + s[:, None] * d1) - (q0 + t[:, None] * d2), axis=1)
+
+
+def string_crossings(va: np.ndarray, vb: np.ndarray, poses: np.ndarray, times: np.ndarray,
+                     clearance: float) -> list[dict]:
+    """Pairs of strings (by index) that come closer than ``clearance`` along the motion.
+
+    Strings sharing an end are skipped. Returns ``{"strings": [i, j], "t": t,
+    "distance_mm": d}`` at the closest approach.
+    """
+    s = len(va)
+    i, j = np.triu_indices(s, 1)
+    share = (va[i] == va[j]) | (va[i] == vb[j]) | (vb[i] == va[j]) | (vb[i] == vb[j])
+    i, j = i[~share], j[~share]
+    if len(i) == 0:
+        return []
+    d = np.stack([segment_distances(V[va[i]], V[vb[i]], V[va[j]], V[vb[j]]) for V in poses])
+    worst = d.argmin(axis=0)
+    dmin = d[worst, np.arange(len(i))]
+    out = []
+    for k in np.flatnonzero(dmin < clearance):
+        out.append({"strings": [int(i[k]), int(j[k])], "t": float(times[worst[k]]),
+                    "distance_mm": round(float(dmin[k]), 4)})
+    return out

@@ -1,0 +1,123 @@
+"""Files of a string plan: ``strings.json`` and ``strings.svg`` (after the paper's Fig. 4).
+
+``strings.json`` (lengths in mm on the flat sheet, x right, y up from the sheet's
+lower-left corner; times are fold progress in [0, 1]):
+
+- ``schema``: ``"stringfold.strings/1"``; ``source``; ``units``;
+- ``sampling``, ``omega``, ``times`` (the t_j), ``side`` (where the threads run);
+- ``actuation_points``: ``{"id", "u": [x, y], "kind"}``;
+- ``candidates``: counts ``before_pruning``, ``after_pruning`` and by reason, and the kept
+  ``pairs`` of actuation point ids;
+- ``solutions``: per solution ``strings`` (``name`` a, b, c, ...; endpoints ``u``, ``v``;
+  ``points`` ids; ``weights`` lambda_ij per time), ``objective``, ``gap``,
+  ``lower_bound``, ``residual_per_time``, ``seconds``, ``solver``, ``crossings``;
+- ``seconds``: per stage.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["string_name", "strings_document", "write_strings_svg", "write_text_atomic"]
+
+
+def string_name(k: int) -> str:
+    """a, b, ..., z, aa, ab, ..."""
+    name = ""
+    k += 1
+    while k:
+        k, r = divmod(k - 1, 26)
+        name = chr(ord("a") + r) + name
+    return name
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def strings_document(*, source, sampling, omega, times, side, points, candidates, pairs,
+                     solutions, crossings, seconds) -> dict:
+    """The JSON object of ``strings.json`` (see the module docstring)."""
+    pos = points.position
+    sols, counter = [], 0
+    for sol, cross in zip(solutions, crossings):
+        strings = []
+        for k, cand in enumerate(sol.strings):
+            a, b = pairs[cand]
+            strings.append({"name": string_name(counter), "points": [int(a), int(b)],
+                            "u": np.round(pos[a], 4).tolist(), "v": np.round(pos[b], 4).tolist(),
+                            "weights": np.round(sol.weights[:, k], 6).tolist()})
+            counter += 1
+        names = {int(c): s["name"] for c, s in zip(sol.strings, strings)}
+        sols.append({
+            "strings": strings,
+            "objective": round(float(sol.objective), 6),
+            "gap": round(float(sol.gap), 6),
+            "lower_bound": round(float(sol.lower_bound), 6) if np.isfinite(sol.lower_bound) else None,
+            "residual_per_time": np.round(sol.residual_per_time, 6).tolist(),
+            "seconds": round(float(sol.seconds), 3),
+            "solver": sol.solver,
+            "crossings": [{"strings": [names[int(sol.strings[i])] for i in c["strings"]],
+                           "t": round(c["t"], 4), "distance_mm": c["distance_mm"]} for c in cross],
+        })
+    return {
+        "schema": "stringfold.strings/1",
+        "source": source,
+        "units": {"length": "mm", "time": "fold progress 0..1"},
+        "sampling": sampling, "omega": omega, "times": [round(float(t), 6) for t in times],
+        "side": side,
+        "actuation_points": [{"id": i, "u": np.round(p, 4).tolist(), "kind": k}
+                             for i, (p, k) in enumerate(zip(pos, points.kind))],
+        "candidates": {**candidates, "pairs": [[int(a), int(b)] for a, b in pairs]},
+        "solutions": sols,
+        "seconds": {k: round(v, 3) for k, v in seconds.items()},
+    }
+
+
+def write_strings_svg(path: Path, pattern, points, pairs, doc: dict) -> None:
+    """Crease pattern with the candidate strings, then one panel per solution."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"M": "#d62728", "V": "#1f77b4", "B": "black", "F": "#bbbb00", "U": "#cc00cc",
+               "C": "#2ca02c", "J": "#bbbb00"}
+    panels = 1 + len(doc["solutions"])
+    w, h = pattern.bbox[2], pattern.bbox[3]
+    fig, axes = plt.subplots(1, panels, figsize=(3.2 * panels, 3.2 * h / w + 0.6), squeeze=False)
+    for ax_i, ax in enumerate(axes[0]):
+        for c in pattern.creases:
+            pts = pattern.crease_points(c)
+            ax.plot(pts[:, 0], pts[:, 1], color=colours.get(c.assignment.value, "grey"),
+                    lw=0.8 if c.assignment.value != "B" else 1.2)
+        if ax_i == 0:
+            for a, b in pairs:
+                ax.plot(*np.stack([points.position[a], points.position[b]]).T, color="0.55", lw=0.5)
+            ax.set_title(f"{len(pairs)} candidate strings", fontsize=8)
+        else:
+            sol = doc["solutions"][ax_i - 1]
+            for s in sol["strings"]:
+                uv = np.array([s["u"], s["v"]])
+                ax.plot(uv[:, 0], uv[:, 1], color="#ff7f0e", lw=1.6)
+                mid = uv.mean(axis=0)
+                ax.text(mid[0], mid[1], s["name"], fontsize=8, ha="center", va="center",
+                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none"})
+            ax.set_title(f"#{ax_i}  objective {sol['objective']:.3f}, gap {sol['gap']:.0%}",
+                         fontsize=8)
+        ax.plot(points.position[:, 0], points.position[:, 1], "k.", ms=3)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".part")
+    fig.savefig(tmp, format="svg")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def write_strings_json(path: Path, doc: dict) -> None:
+    write_text_atomic(path, json.dumps(doc, indent=1) + "\n")

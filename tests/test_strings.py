@@ -1,0 +1,172 @@
+"""String planning: modes, candidates, sparse selection, the strings command."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from planner import load_pattern
+from planner.actuation_modes import compute_modes, rigid_basis, vertex_masses
+from planner.actuation_points import actuation_points
+from planner.candidate_strings import candidate_strings
+from planner.cli import main
+from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from planner.meshing import mesh_pattern
+from planner.primo import RigidState, SparseSPDSolver
+from planner.string_selection import SelectionProblem, solve_many, solve_ours, solve_paper
+from planner.string_term import StringLengthTerm, length_jacobians, vertex_velocity_matrix
+
+
+@pytest.fixture(scope="module")
+def pleat():
+    """The built-in curved pleat, coarse, folded to 60 degrees."""
+    p = load_pattern("builtin:curved-pleat?pleats=3", epsilon=10.0)
+    mesh = mesh_pattern(p, 10.0)
+    motion = fold_motion(mesh, FoldSettings(max_angle_deg=60, poses=21))
+    points = actuation_points(mesh, "midpoints")
+    cands = candidate_strings(points, mesh, motion.vertices, 0.05 * p.diagonal)
+    kept = np.flatnonzero(cands.kept)
+    va, vb = points.vertex[cands.a[kept]], points.vertex[cands.b[kept]]
+    return mesh, motion, points, cands, va, vb
+
+
+def _unit_modulo_rigid(X, P, mass):
+    m3 = np.repeat(mass, 3)
+    Q = rigid_basis(P, mass)
+    X = X - Q @ (Q.T @ (m3 * X))
+    return X / np.sqrt(np.sum(m3 * X * X))
+
+
+def test_mode_matches_the_nonlinear_response_to_a_small_shortening():
+    mesh = mesh_pattern(load_pattern("builtin:curved-crease?angle=50", epsilon=12.0), 12.0)
+    s = FoldSettings()
+    model, mean_edge = build_model(mesh, s)
+    target, _, _ = _crease_drive(mesh, model, s)
+    model.alpha = target
+    pin = _pin_face(mesh)
+    state = RigidState.identity(len(mesh.faces))
+    for deg in range(1, 51):
+        model.alpha = np.sign(target) * np.radians(deg)
+        state = model.gauss_newton_step(state, pin).state
+    for _ in range(200):  # an equilibrium to linearise at
+        res = model.gauss_newton_step(state, pin)
+        state = res.state
+        if res.step < 1e-12:
+            break
+    # A string across the crease, from boundary vertex to boundary vertex.
+    V0 = model.vertex_positions(state)
+    xy = mesh.vertices[:, :2]
+    a = int(np.argmin(np.linalg.norm(xy - [20, 75], axis=1)))
+    b = int(np.argmin(np.linalg.norm(xy - [130, 75], axis=1)))
+    # Linear mode: H^-1 J^T.
+    H, _ = model.system(state)
+    keep = np.ones(H.shape[0], bool)
+    keep[6 * pin : 6 * pin + 6] = False
+    Vm = vertex_velocity_matrix(model, state)
+    length, J = length_jacobians(model, state, np.array([a]), np.array([b]), Vm)
+    u = np.zeros(H.shape[0])
+    u[keep] = SparseSPDSolver(H[keep][:, keep], model.dof_order(pin)).solve(-J[:, keep].toarray().ravel())
+    mass = vertex_masses(mesh)
+    mode = _unit_modulo_rigid(Vm @ u, V0, mass)
+    # Nonlinear: shorten the string by 0.05% with a stiff length term, re-solve.
+    delta = 5e-4 * length[0]
+    term = StringLengthTerm(model, [np.array([a, b])], [length[0] - delta],
+                            stiffness=1e3 * model.W[:, 0, 0].mean(), tension_only=False)
+    moved = state
+    for _ in range(100):
+        res = model.gauss_newton_step(moved, pin, (term,))
+        moved = res.state
+        if res.step < 1e-13:
+            break
+    assert term.lengths(moved)[0] < length[0] - 0.5 * delta
+    fd = _unit_modulo_rigid((model.vertex_positions(moved) - V0).ravel(), V0, mass)
+    cos = float(np.sum(np.repeat(mass, 3) * mode * fd))
+    assert cos > 0.99, cos
+
+
+def test_pruning_counts_and_side(pleat):
+    mesh, motion, points, cands, va, vb = pleat
+    counts = cands.counts()
+    assert counts["before_pruning"] == len(points) * (len(points) - 1) // 2
+    assert 0 < counts["after_pruning"] < counts["before_pruning"]
+    assert counts["side"] in ("front", "back")
+    # Kept strings never pass through the sheet at the sampled poses.
+    from planner.candidate_strings import _segments_hit_faces
+
+    tol = mesh.edge_lengths().mean()
+    for V in motion.vertices[1:]:
+        assert not _segments_hit_faces(V[va], V[vb], V, mesh.faces, va, vb, tol, tol).any()
+
+
+def test_modes_from_one_factorisation_per_time(pleat):
+    mesh, motion, points, cands, va, vb = pleat
+    modes = compute_modes(mesh, motion, np.array([0.25, 0.5, 0.75]), va, vb)
+    assert modes.G.shape == (3, len(va), len(va))
+    assert np.allclose(np.einsum("jii->ji", modes.G)[:, modes.valid], 1.0)
+    assert np.allclose(modes.c, 1.0)
+    # Gram matrices are symmetric positive semi-definite.
+    for G in modes.G:
+        assert np.allclose(G, G.T) and np.linalg.eigvalsh(G).min() > -1e-9
+
+
+def planted(pleat, pair=(0, 1), w=(0.7, 0.4)):
+    mesh, motion, points, cands, va, vb = pleat
+    modes = compute_modes(mesh, motion, np.array([0.3, 0.6]), va, vb, keep_fields=True)
+    mass3 = np.repeat(vertex_masses(mesh), 3)
+    G, b, c = modes.G.copy(), np.zeros_like(modes.bvec), np.zeros(2)
+    for j, X in enumerate(modes.fields):
+        target = w[0] * X[:, pair[0]] + w[1] * X[:, pair[1]]
+        b[j] = X.T @ (mass3 * target)
+        c[j] = target @ (mass3 * target)
+    return SelectionProblem(G, b, c, omega=0.01)
+
+
+def test_planted_pair_is_recovered_exactly(pleat):
+    problem = planted(pleat)
+    sol = solve_ours(problem)
+    assert sol.groups == [0, 1]
+    assert np.allclose(sol.weights, [[0.7, 0.4], [0.7, 0.4]], atol=1e-6)
+    assert sol.residual_per_time.max() < 1e-9
+    assert sol.gap < 1e-6  # supports of two strings are enumerated exactly
+
+
+def test_weights_are_never_negative_and_ours_never_worse_than_paper(pleat):
+    mesh, motion, points, cands, va, vb = pleat
+    modes = compute_modes(mesh, motion, np.array([0.25, 0.5, 0.75]), va, vb)
+    for omega in (0.05, 0.1, 0.3):
+        ours = solve_ours(SelectionProblem(modes.G, modes.bvec, modes.c, omega))
+        paper = solve_paper(SelectionProblem(modes.G, modes.bvec, modes.c, omega))
+        assert (ours.weights >= 0).all() and (paper.weights >= 0).all()
+        assert ours.objective <= paper.objective + 1e-9
+        assert ours.lower_bound <= ours.objective + 1e-12
+
+
+def test_successive_solutions_are_disjoint(pleat):
+    mesh, motion, points, cands, va, vb = pleat
+    modes = compute_modes(mesh, motion, np.array([0.25, 0.5, 0.75]), va, vb)
+    sols = solve_many(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1), 3)
+    assert len(sols) >= 2
+    seen: set[int] = set()
+    for s in sols:
+        assert not (set(s.strings.tolist()) & seen)
+        seen |= set(s.strings.tolist())
+
+
+def test_strings_command_writes_json_and_svg(tmp_path):
+    out = tmp_path / "s"
+    code = main(["strings", "builtin:curved-pleat?pleats=3", "-o", str(out), "--edge-length", "10",
+                 "--max-angle", "60", "--solutions", "2"])
+    assert code == 0
+    doc = json.loads((out / "strings.json").read_text())
+    assert doc["schema"] == "stringfold.strings/1"
+    assert doc["candidates"]["before_pruning"] >= doc["candidates"]["after_pruning"] > 0
+    assert 1 <= len(doc["solutions"]) <= 2
+    names = [s["name"] for sol in doc["solutions"] for s in sol["strings"]]
+    assert names[:3] == ["a", "b", "c"][: len(names[:3])] and len(set(names)) == len(names)
+    for sol in doc["solutions"]:
+        assert {"strings", "objective", "gap", "seconds", "solver"} <= set(sol)
+        for s in sol["strings"]:
+            assert len(s["u"]) == 2 and len(s["v"]) == 2 and min(s["weights"]) >= 0
+    svg = (out / "strings.svg").read_text()
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
