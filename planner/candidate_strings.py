@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from scipy.sparse import csr_matrix
 
 from .actuation_points import ActuationPoints
-from .collision import point_triangle_distance
+from .collision import point_triangle_distance, segment_triangle_hits
 from .meshing import CreaseMesh
 
 __all__ = ["Candidates", "candidate_strings", "segment_distances", "string_crossings"]
@@ -90,19 +90,8 @@ def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
     si, fi = pairs[:, 0], pairs[:, 1]
     touch = (faces[fi] == exclude_a[si, None]).any(axis=1) | (faces[fi] == exclude_b[si, None]).any(axis=1)
     si, fi = si[~touch], fi[~touch]
-    o, d = A[si], B[si] - A[si]
-    v0, e1, e2 = p[fi, 0], p[fi, 1] - p[fi, 0], p[fi, 2] - p[fi, 0]
-    h = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, h)
-    ok = np.abs(det) > 1e-14
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = o - v0
-    u = np.einsum("ij,ij->i", s, h) * inv
-    q = np.cross(s, e1)
-    v = np.einsum("ij,ij->i", d, q) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
     margin = tol / length[si]
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > margin) & (t < 1 - margin)
+    hit = segment_triangle_hits(A[si], B[si] - A[si], p[fi], margin, 1 - margin)
     out = np.zeros(m, bool)
     out[si[hit]] = True
     return out

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["edge_face_intersections", "point_triangle_distance", "vertex_face_pairs",
-           "min_clearance"]
+__all__ = ["edge_face_intersections", "segment_triangle_hits", "point_triangle_distance",
+           "vertex_face_pairs", "min_clearance"]
 
 
 def _pairs(points: np.ndarray, centres: np.ndarray, r: float):
@@ -52,20 +52,26 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray)
     touch = (faces[fi] == edges[ei, 0:1]).any(axis=1) | (faces[fi] == edges[ei, 1:2]).any(axis=1)
     near = np.linalg.norm(mid[ei] - centre[fi], axis=1) <= half[ei] + radius[fi]
     ei, fi = ei[~touch & near], fi[~touch & near]
-    o, d = a[ei], b[ei] - a[ei]
-    v0, v1, v2 = p[fi, 0], p[fi, 1], p[fi, 2]
-    e1, e2 = v1 - v0, v2 - v0
+    hit = segment_triangle_hits(a[ei], b[ei] - a[ei], p[fi], 0.0, 1.0)
+    return np.stack([ei[hit], fi[hit]], axis=1)
+
+
+def segment_triangle_hits(o: np.ndarray, d: np.ndarray, tri: np.ndarray, t_lo, t_hi) -> np.ndarray:
+    """(k,) bool: segment ``o + t d`` meets triangle ``tri`` (k, 3, 3) strictly inside it
+    at a parameter ``t_lo < t < t_hi`` (Moller-Trumbore, row by row; ``t_lo``/``t_hi``
+    may be arrays)."""
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     h = np.cross(d, e2)
     det = np.einsum("ij,ij->i", e1, h)
-    ok = np.abs(det) > 1e-14 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(d, axis=1)
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(d, axis=1)
+    ok = np.abs(det) > 1e-14 * scale
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
     s = o - v0
     u = np.einsum("ij,ij->i", s, h) * inv
     q = np.cross(s, e1)
     v = np.einsum("ij,ij->i", d, q) * inv
     t = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (u > 0) & (v > 0) & (u + v < 1) & (t > 0) & (t < 1)
-    return np.stack([ei[hit], fi[hit]], axis=1)
+    return ok & (u > 0) & (v > 0) & (u + v < 1) & (t > t_lo) & (t < t_hi)
 
 
 def point_triangle_distance(x: np.ndarray, tri: np.ndarray) -> np.ndarray:

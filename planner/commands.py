@@ -223,6 +223,7 @@ def cmd_strings(args) -> int:
     from .folding_motion import FoldSettings, fold_motion
     from .motion_export import load_motion
     from .string_selection import SelectionProblem, solve_many
+    from .symmetry import detect_symmetries, string_groups
     from .strings_export import strings_document, write_strings_json, write_strings_svg
 
     out = Path(args.output)
@@ -264,7 +265,11 @@ def cmd_strings(args) -> int:
     modes = compute_modes(mesh, motion, times, va, vb, motion.settings)
     seconds["modes"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    problem = SelectionProblem(modes.G, modes.bvec, modes.c, args.omega)
+    symmetries = detect_symmetries(pattern)
+    groups = None
+    if args.symmetry and symmetries:
+        groups = string_groups(symmetries, points.position, pairs, 0.005 * pattern.diagonal)
+    problem = SelectionProblem(modes.G, modes.bvec, modes.c, args.omega, groups)
     solutions = solve_many(problem, args.solutions, args.solver)
     seconds["selection"] = time.perf_counter() - t0
     crossings = [string_crossings(va[s.strings], vb[s.strings], motion.vertices, motion.t,
@@ -272,12 +277,15 @@ def cmd_strings(args) -> int:
     doc = strings_document(source=pattern.source, sampling=args.sampling, omega=args.omega,
                            times=times, side=cands.side, points=points, candidates=cands.counts(),
                            pairs=pairs, solutions=solutions, crossings=crossings, seconds=seconds)
+    doc["symmetries"] = [sym.name for sym in symmetries]
+    doc["symmetry_tied"] = bool(groups)
     out.mkdir(parents=True, exist_ok=True)
     write_strings_json(out / "strings.json", doc)
     write_strings_svg(out / "strings.svg", pattern, points, pairs, doc)
     c = doc["candidates"]
     print(f"{len(points)} actuation points, {c['before_pruning']} candidate strings, "
-          f"{c['after_pruning']} kept (threads on the {cands.side})")
+          f"{c['after_pruning']} kept (threads on the {cands.side}); symmetries: "
+          + (", ".join(doc["symmetries"]) or "none") + (" (tied)" if groups else ""))
     for i, sol in enumerate(doc["solutions"], 1):
         names = " ".join(s["name"] for s in sol["strings"]) or "(none)"
         print(f"#{i}: {len(sol['strings'])} strings {names}: objective {sol['objective']:.4f}, "
@@ -323,6 +331,9 @@ def register_strings(sub) -> None:
                         "default: the side that keeps more strings)")
     g.add_argument("--min-length", type=float, metavar="MM",
                    help="shortest string (default 5%% of the sheet diagonal)")
+    g.add_argument("--symmetry", action="store_true",
+                   help="tie strings related by the pattern's symmetries (rotations about the "
+                        "centre, mirrors) to one selection variable")
     g.add_argument("--crossing-clearance", type=float, default=1.0, metavar="MM",
                    help="report strings of a solution closer than this (default %(default)s)")
     p.set_defaults(func=cmd_strings)

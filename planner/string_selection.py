@@ -234,11 +234,11 @@ def _greedy(problem: SelectionProblem, start: set, deadline: float, top: int = 8
 
 
 def _lower_bound(problem: SelectionProblem, incumbent: float, best_small: float, deadline: float,
-                 node_limit: int = 400) -> float:
+                 node_limit: int = 400, k_min: int = 3) -> float:
     """Branch-and-bound lower bound on the objective over all supports.
 
-    Supports of at most two groups are covered exactly by ``best_small``; a node (forced
-    in F, excluded E) covers the rest with ``r(all but E) + omega * max(|F|, 3)``.
+    Supports of fewer than ``k_min`` groups are covered exactly by ``best_small``; a node
+    (forced in F, excluded E) covers the rest with ``r(all but E) + omega * max(|F|, k_min)``.
     """
     import heapq
 
@@ -246,7 +246,7 @@ def _lower_bound(problem: SelectionProblem, incumbent: float, best_small: float,
     def node_bound(F, E):
         rest = [g for g in range(m) if g not in E]
         res, lam = problem.fit(tuple(rest))
-        return res + problem.omega * max(len(F), 3), rest, lam
+        return res + problem.omega * max(len(F), k_min), rest, lam
 
     root, rest, lam = node_bound(frozenset(), frozenset())
     heap = [(root, 0, frozenset(), frozenset(), rest, lam)]
@@ -290,6 +290,7 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
     starts = [set()]
     pairs = _pair_bounds(problem)
     best_small = problem.objective(set())
+    small_exact = True
     if pairs is not None:
         single_obj, iu, ju, pair_obj = pairs
         best_small = min(best_small, float(single_obj.min(initial=math.inf)),
@@ -304,6 +305,7 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
         for g1, g2 in itertools.combinations(range(m), 2):
             best_small = min(best_small, problem.objective({g1, g2}))
             if time.perf_counter() > deadline:
+                small_exact = False  # pairs not all seen: certify from one group up
                 break
     best, best_val = set(), problem.objective(set())
     for start in starts:
@@ -322,7 +324,8 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
         if problem.objective(s) < best_val - 1e-12:
             best, best_val = s, problem.objective(s)
     t_search = time.perf_counter() - t0
-    lb = _lower_bound(problem, best_val, best_small, time.perf_counter() + bound_time)
+    lb = _lower_bound(problem, best_val, best_small, time.perf_counter() + bound_time,
+                      k_min=3 if small_exact else 1)
     log.info("selection: %d groups, search %.2f s, bound %.2f s", m, t_search,
              time.perf_counter() - t0 - t_search)
     return _solution(problem, best, lb, time.perf_counter() - t0, "ours")

@@ -170,3 +170,47 @@ def test_strings_command_writes_json_and_svg(tmp_path):
             assert len(s["u"]) == 2 and len(s["v"]) == 2 and min(s["weights"]) >= 0
     svg = (out / "strings.svg").read_text()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+
+
+def test_symmetry_detection():
+    from planner.symmetry import detect_symmetries
+
+    names = {s.name for s in detect_symmetries(load_pattern("builtin:curved-pleat"))}
+    assert names == {"rotation 180"}  # like Mitani's wavy pleats: no mirror
+    straight = {s.name for s in detect_symmetries(load_pattern("builtin:straight-crease"))}
+    assert straight == {"rotation 180", "mirror horizontal axis", "mirror vertical axis"}
+    curved = {s.name for s in detect_symmetries(load_pattern("builtin:curved-crease"))}
+    assert curved == {"mirror horizontal axis"}
+
+
+def test_wavy_pleats_have_the_half_turn(shared_patterns):
+    from planner.symmetry import detect_symmetries
+
+    p = load_pattern(shared_patterns / "origamisimulator" / "Curved_wavy_pleats.svg")
+    assert {s.name for s in detect_symmetries(p)} == {"rotation 180"}
+
+
+def test_symmetric_pattern_gives_a_symmetric_solution(pleat):
+    from planner.symmetry import detect_symmetries, string_groups
+
+    mesh, motion, points, cands, va, vb = pleat
+    kept = np.flatnonzero(cands.kept)
+    pairs = np.stack([cands.a[kept], cands.b[kept]], axis=1)
+    syms = detect_symmetries(mesh.pattern)
+    assert syms
+    tol = 0.005 * mesh.pattern.diagonal
+    groups = string_groups(syms, points.position, pairs, tol)
+    assert sorted(np.concatenate(groups).tolist()) == list(range(len(pairs)))
+    assert any(len(g) > 1 for g in groups)
+    modes = compute_modes(mesh, motion, np.array([0.25, 0.5, 0.75]), va, vb)
+    sol = solve_ours(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1, groups))
+    chosen = {tuple(sorted(pairs[i])) for i in sol.strings}
+    assert chosen
+    from scipy.spatial import cKDTree
+
+    for sym in syms:
+        _, image = cKDTree(points.position).query(sym.apply(points.position))
+        mapped = {tuple(sorted((int(image[a]), int(image[b])))) for a, b in chosen}
+        # every image that is a candidate at all is chosen too
+        candidates = {tuple(sorted(p)) for p in pairs.tolist()}
+        assert (mapped & candidates) <= chosen

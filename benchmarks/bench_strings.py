@@ -1,0 +1,100 @@
+"""String planning: modes from one factorisation against one per mode, and our selection
+against the paper's relaxation, at the paper's sizes. One JSON line per measurement.
+
+    python benchmarks/bench_strings.py [--sizes 66 120 210 325] [--poses 3 10]
+                                       [--paper-limit 400]
+
+Pattern: the built-in curved pleat at 1.4k faces, its motion to 100 degrees; candidates
+are the kept strings of iterative-midpoint sampling, subsampled (seeded) to each size m.
+The paper's relaxation (SLSQP) is run where m * n <= --paper-limit nominal variables...
+(it grows too slow beyond), and the ratio of times is reported.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from planner import load_pattern
+from planner.actuation_modes import compute_modes
+from planner.actuation_points import actuation_points
+from planner.candidate_strings import candidate_strings
+from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from planner.meshing import mesh_pattern
+from planner.primo import RigidState, SparseSPDSolver
+from planner.string_selection import SelectionProblem, solve_ours, solve_paper
+from planner.string_term import length_jacobians, vertex_velocity_matrix
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[66, 120, 210, 325])
+    ap.add_argument("--poses", type=int, nargs="+", default=[3, 10])
+    ap.add_argument("--paper-limit", type=int, default=1300,
+                    help="run the paper's method only where m * n is at most this")
+    args = ap.parse_args()
+    p = load_pattern("builtin:curved-pleat")
+    length = math.sqrt(4 * p.area / (math.sqrt(3) * 1400 * 1.15))
+    mesh = mesh_pattern(load_pattern("builtin:curved-pleat", epsilon=length), length)
+    motion = fold_motion(mesh, FoldSettings(max_angle_deg=100, poses=21))
+    points = actuation_points(mesh, "midpoints:3")
+    k = len(points)
+    ia, ib = np.triu_indices(k, 1)
+    # All pairs that are long enough (pruning would keep too few for m = 325 here).
+    keep = np.linalg.norm(points.position[ia] - points.position[ib], axis=1) > 0.05 * p.diagonal
+    allpairs = np.stack([ia[keep], ib[keep]], axis=1)
+    rng = np.random.default_rng(0)
+
+    # Modes: one factorisation and all right-hand sides against one factorisation per mode.
+    s = FoldSettings()
+    model, _ = build_model(mesh, s)
+    target, _, _ = _crease_drive(mesh, model, s)
+    pin = _pin_face(mesh)
+    kpose = len(motion.t) // 2
+    state = RigidState(motion.R[kpose], motion.trans[kpose])
+    model.alpha = np.sign(target) * np.minimum(np.abs(target), np.radians(motion.drive_deg[kpose]))
+    H, _ = model.system(state)
+    keepd = np.ones(H.shape[0], bool)
+    keepd[6 * pin : 6 * pin + 6] = False
+    Hk = H[keepd][:, keepd]
+    for m in args.sizes:
+        sel = allpairs[rng.choice(len(allpairs), size=min(m, len(allpairs)), replace=False)]
+        va, vb = points.vertex[sel[:, 0]], points.vertex[sel[:, 1]]
+        Vm = vertex_velocity_matrix(model, state)
+        _, J = length_jacobians(model, state, va, vb, Vm)
+        rhs = -J[:, keepd].T.toarray()
+        t = time.perf_counter()
+        solver = SparseSPDSolver(Hk, model.dof_order(pin))
+        solver.solve(rhs)
+        t_one = time.perf_counter() - t
+        t = time.perf_counter()
+        for i in range(min(m, 8)):  # per-mode factorisations, extrapolated from 8
+            SparseSPDSolver(Hk, model.dof_order(pin)).solve(rhs[:, i])
+        t_each = (time.perf_counter() - t) / min(m, 8) * m
+        print(json.dumps({"benchmark": "modes", "faces": len(mesh.faces), "m": int(len(sel)),
+                          "one_factorisation_s": round(t_one, 4),
+                          "factorisation_per_mode_s": round(t_each, 3),
+                          "ratio": round(t_each / t_one, 1)}), flush=True)
+        for n in args.poses:
+            times = np.arange(1, n + 1) / (n + 1)
+            modes = compute_modes(mesh, motion, times, va, vb)
+            row = {"benchmark": "selection", "m": int(len(sel)), "n": n}
+            t = time.perf_counter()
+            ours = solve_ours(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1))
+            row.update(ours_s=round(time.perf_counter() - t, 3), ours_objective=round(ours.objective, 5),
+                       ours_strings=len(ours.strings), ours_gap=round(ours.gap, 4))
+            if len(sel) * n <= args.paper_limit:
+                t = time.perf_counter()
+                paper = solve_paper(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1))
+                tp = time.perf_counter() - t
+                row.update(paper_s=round(tp, 3), paper_objective=round(paper.objective, 5),
+                           paper_strings=len(paper.strings), speedup=round(tp / row["ours_s"], 1),
+                           ours_not_worse=bool(ours.objective <= paper.objective + 1e-9))
+            print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
