@@ -6,8 +6,9 @@ against the paper's relaxation, at the paper's sizes. One JSON line per measurem
 
 Pattern: the built-in curved pleat at 1.4k faces, its motion to 100 degrees; candidates
 are the kept strings of iterative-midpoint sampling, subsampled (seeded) to each size m.
-The paper's relaxation (SLSQP) is run where m * n <= --paper-limit nominal variables...
-(it grows too slow beyond), and the ratio of times is reported.
+The paper's relaxation (SLSQP) runs with a time cap per row (--paper-cap seconds, after which
+it is stopped where it is and polished; such rows say "paper_capped": true), and the ratio
+of times is reported.
 """
 from __future__ import annotations
 
@@ -33,8 +34,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[66, 120, 210, 325])
     ap.add_argument("--poses", type=int, nargs="+", default=[3, 10])
-    ap.add_argument("--paper-limit", type=int, default=1300,
-                    help="run the paper's method only where m * n is at most this")
+    ap.add_argument("--paper-cap", type=float, default=600.0,
+                    help="stop the paper's relaxation after this many seconds per row")
     args = ap.parse_args()
     p = load_pattern("builtin:curved-pleat")
     length = math.sqrt(4 * p.area / (math.sqrt(3) * 1400 * 1.15))
@@ -86,13 +87,14 @@ def main() -> None:
             ours = solve_ours(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1))
             row.update(ours_s=round(time.perf_counter() - t, 3), ours_objective=round(ours.objective, 5),
                        ours_strings=len(ours.strings), ours_gap=round(ours.gap, 4))
-            if len(sel) * n <= args.paper_limit:
-                t = time.perf_counter()
-                paper = solve_paper(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1))
-                tp = time.perf_counter() - t
-                row.update(paper_s=round(tp, 3), paper_objective=round(paper.objective, 5),
-                           paper_strings=len(paper.strings), speedup=round(tp / row["ours_s"], 1),
-                           ours_not_worse=bool(ours.objective <= paper.objective + 1e-9))
+            t = time.perf_counter()
+            paper = solve_paper(SelectionProblem(modes.G, modes.bvec, modes.c, 0.1),
+                                time_limit=args.paper_cap)
+            tp = time.perf_counter() - t
+            row.update(paper_s=round(tp, 3), paper_objective=round(paper.objective, 5),
+                       paper_strings=len(paper.strings), paper_capped=paper.solver != "paper",
+                       speedup=round(tp / row["ours_s"], 1),
+                       ours_not_worse=bool(ours.objective <= paper.objective + 1e-9))
             print(json.dumps(row), flush=True)
 
 

@@ -340,8 +340,12 @@ def _solution(problem, support, lower_bound, seconds, solver) -> Solution:
 
 
 def solve_paper(problem: SelectionProblem, eps_start: float = 0.1, rounds: int = 3,
-                maxiter: int = 300) -> Solution:
-    """The relaxation of eq. 6 with decreasing epsilon (SLSQP), then an NNLS polish."""
+                maxiter: int = 300, time_limit: float | None = None) -> Solution:
+    """The relaxation of eq. 6 with decreasing epsilon (SLSQP), then an NNLS polish.
+
+    ``time_limit`` (s) stops the relaxation where it is (for benchmarks at sizes where
+    SLSQP takes hours); the solution then says ``solver == "paper (capped)"``.
+    """
     from scipy.optimize import minimize
 
     t0 = time.perf_counter()
@@ -377,15 +381,27 @@ def solve_paper(problem: SelectionProblem, eps_start: float = 0.1, rounds: int =
     x = np.r_[np.zeros(q), np.zeros(n * m)]
     bounds = [(0, 1)] * q + [(0, None)] * (n * m)
     eps = eps_start
+    capped = False
+    last = [x]
+
+    def stop_when_late(xk):
+        last[0] = xk
+        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            raise StopIteration
+
     for _ in range(rounds):
-        res = minimize(fun, x, jac=True, method="SLSQP", bounds=bounds,
+        res = minimize(fun, x, jac=True, method="SLSQP", bounds=bounds, callback=stop_when_late,
                        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac, "args": (eps,)}],
                        options={"maxiter": maxiter, "ftol": 1e-10})
-        x = res.x
+        x = res.x if res.x is not None else last[0]
         eps /= 10
+        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            capped = True
+            break
     xi, _ = split(x)
     support = {g for g in range(q) if xi[g] < 0.5}
-    return _solution(problem, support, -math.inf, time.perf_counter() - t0, "paper")
+    return _solution(problem, support, -math.inf, time.perf_counter() - t0,
+                     "paper (capped)" if capped else "paper")
 
 
 def solve_many(problem: SelectionProblem, k: int, solver: str = "ours", **kw) -> list[Solution]:

@@ -1,0 +1,95 @@
+"""Threads: selected strings traced into loops, closed at an anchor (paper section 4,
+"Rigging").
+
+Strings are the edges of a graph on the actuation points. Tracing starts at an end of an
+unused string (a point of odd valence when there is one) and follows unused strings,
+choosing at random (seeded) where several are left, until it is stuck; every string is
+used exactly once. A loop that does not close on itself is closed at the anchor: the
+thread runs from the anchor to the loop's first point, along its strings, and back from
+its last point to the anchor, where the winch pulls it.
+
+The anchor sits on the threads' side of the sheet, below the folded model when that rests
+on a plane: at the centroid of the final target pose, moved half the sheet diagonal along
+the mean normal of the threads' side.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Loop", "trace_loops", "place_anchor", "loop_lengths"]
+
+
+@dataclass
+class Loop:
+    """One thread.
+
+    Attributes
+    ----------
+    points : list of int
+        Actuation point ids in threading order.
+    strings : list of int
+        Indices (into the solution's strings) of the strings it runs along, in order.
+    closed : bool
+        True when the loop returns to its first point (then it does not use the anchor).
+    """
+
+    points: list[int]
+    strings: list[int]
+    closed: bool
+
+
+def trace_loops(pairs: np.ndarray, seed: int = 0) -> list[Loop]:
+    """Trace strings ``pairs`` ((s, 2) actuation point ids) into loops."""
+    rng = np.random.default_rng(seed)
+    unused = set(range(len(pairs)))
+    incident: dict[int, list[int]] = {}
+    for k, (a, b) in enumerate(pairs.tolist()):
+        incident.setdefault(a, []).append(k)
+        incident.setdefault(b, []).append(k)
+    loops = []
+    while unused:
+        valence = {v: sum(1 for k in ks if k in unused) for v, ks in incident.items()}
+        odd = sorted(v for v, n in valence.items() if n % 2 == 1)
+        live = sorted(v for v, n in valence.items() if n > 0)
+        start = odd[0] if odd else live[0]
+        points, strings, here = [start], [], start
+        while True:
+            options = [k for k in incident[here] if k in unused]
+            if not options:
+                break
+            k = options[0] if len(options) == 1 else int(rng.choice(options))
+            unused.discard(k)
+            a, b = pairs[k]
+            here = int(b) if int(a) == here else int(a)
+            points.append(here)
+            strings.append(k)
+        loops.append(Loop(points, strings, closed=len(points) > 2 and points[0] == points[-1]))
+    return loops
+
+
+def place_anchor(final_vertices: np.ndarray, normals_side: np.ndarray, diagonal: float) -> np.ndarray:
+    """(3,) anchor point: below the final pose on the threads' side (see module docstring).
+
+    Parameters
+    ----------
+    final_vertices : (n, 3) float
+    normals_side : (n, 3) float
+        Unit normals pointing to the threads' side at the final pose.
+    """
+    direction = normals_side.mean(axis=0)
+    direction /= max(np.linalg.norm(direction), 1e-12)
+    return final_vertices.mean(axis=0) + 0.5 * diagonal * direction
+
+
+def loop_lengths(loops: list[Loop], point_vertex: np.ndarray, V: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """(q,) float: thread length of every loop at vertex positions ``V`` (mm)."""
+    out = np.zeros(len(loops))
+    for i, lp in enumerate(loops):
+        P = V[point_vertex[lp.points]]
+        length = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+        if not lp.closed:
+            length += np.linalg.norm(P[0] - anchor) + np.linalg.norm(P[-1] - anchor)
+        out[i] = length
+    return out
