@@ -213,6 +213,7 @@ def register_fold(sub) -> None:
 
 
 def cmd_strings(args) -> int:
+    import dataclasses
     import time
 
     import numpy as np
@@ -262,7 +263,8 @@ def cmd_strings(args) -> int:
     times = np.arange(1, args.poses + 1) / (args.poses + 1)
     t0 = time.perf_counter()
     va, vb = points.vertex[pairs[:, 0]], points.vertex[pairs[:, 1]]
-    modes = compute_modes(mesh, motion, times, va, vb, motion.settings)
+    mode_settings = dataclasses.replace(motion.settings, crease_height=args.mode_crease_height)
+    modes = compute_modes(mesh, motion, times, va, vb, mode_settings)
     seconds["modes"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     symmetries = detect_symmetries(pattern)
@@ -331,6 +333,11 @@ def register_strings(sub) -> None:
                         "default: the side that keeps more strings)")
     g.add_argument("--min-length", type=float, metavar="MM",
                    help="shortest string (default 5%% of the sheet diagonal)")
+    g.add_argument("--mode-crease-height", type=float, default=0.1, metavar="F",
+                   help="crease prism height (over the panels') of the sheet the modes are "
+                        "computed on: the precreased sheet strings will pull, weak creases "
+                        "(default %(default)s; measured: 0.1 tracks the target better than "
+                        "full-height creases)")
     g.add_argument("--symmetry", action="store_true",
                    help="tie strings related by the pattern's symmetries (rotations about the "
                         "centre, mirrors) to one selection variable")
