@@ -22,7 +22,6 @@ import numpy as np
 from planner import load_pattern
 from planner.actuation_modes import compute_modes
 from planner.actuation_points import actuation_points
-from planner.candidate_strings import candidate_strings
 from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
 from planner.meshing import mesh_pattern
 from planner.primo import RigidState, SparseSPDSolver

@@ -212,33 +212,40 @@ def register_fold(sub) -> None:
     p.set_defaults(func=cmd_fold)
 
 
+def _print_strings(doc: dict, out: Path) -> None:
+    c = doc["candidates"]
+    print(f"{len(doc['actuation_points'])} actuation points, {c['before_pruning']} candidate "
+          f"strings, {c['after_pruning']} kept (threads on the {c['side']}); symmetries: "
+          + (", ".join(doc["symmetries"]) or "none") + (" (tied)" if doc["symmetry_tied"] else ""))
+    for i, sol in enumerate(doc["solutions"], 1):
+        names = " ".join(s["name"] for s in sol["strings"]) or "(none)"
+        print(f"#{i}: {len(sol['strings'])} strings {names}: objective {sol['objective']:.4f}, "
+              f"gap {sol['gap']:.1%}, {sol['seconds']:.1f} s, {len(sol['crossings'])} crossings")
+
+
 def cmd_strings(args) -> int:
-    import dataclasses
     import time
 
-    import numpy as np
-
-    from .actuation_modes import compute_modes
-    from .actuation_points import actuation_points, parse_sampling
-    from .candidate_strings import candidate_strings, string_crossings
     from .folding_motion import FoldSettings, fold_motion
     from .motion_export import load_motion
-    from .string_selection import SelectionProblem, solve_many
-    from .symmetry import detect_symmetries, string_groups
-    from .strings_export import strings_document, write_strings_json, write_strings_svg
+    from .string_planning import StringOptions, plan_strings
+    from .strings_export import write_strings_json, write_strings_svg
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
-    parse_sampling(args.sampling)
-    if args.poses < 1 or args.solutions < 1 or not args.omega > 0:
+    options = StringOptions(
+        sampling=args.sampling, poses=args.poses, omega=args.omega, solutions=args.solutions,
+        solver=args.solver, side=args.side, min_length=args.min_length,
+        mode_crease_height=args.mode_crease_height, symmetry=args.symmetry,
+        crossing_clearance=args.crossing_clearance)
+    if options.poses < 1 or options.solutions < 1 or not options.omega > 0:
         raise PatternError("--poses and --solutions must be at least 1 and --omega positive",
                            args.pattern)
-    seconds = {}
     t0 = time.perf_counter()
     pattern = load_from_args(args)
     mesh = mesh_pattern(pattern, args.edge_length, args.min_angle)
-    seconds["mesh"] = time.perf_counter() - t0
+    t_mesh = time.perf_counter() - t0
     t0 = time.perf_counter()
     if args.motion:
         motion = load_motion(args.motion, mesh)
@@ -248,50 +255,15 @@ def cmd_strings(args) -> int:
             motion = fold_motion(mesh, FoldSettings(poses=21, max_angle_deg=args.max_angle), progress)
         finally:
             bar.close()
-    seconds["motion"] = time.perf_counter() - t0
+    t_motion = time.perf_counter() - t0
     log.info("motion: %s", motion.stop_reason)
-    t0 = time.perf_counter()
-    points = actuation_points(mesh, args.sampling)
-    min_length = args.min_length if args.min_length is not None else 0.05 * pattern.diagonal
-    cands = candidate_strings(points, mesh, motion.vertices, min_length, args.side)
-    kept = np.flatnonzero(cands.kept)
-    pairs = np.stack([cands.a[kept], cands.b[kept]], axis=1)
-    seconds["candidates"] = time.perf_counter() - t0
-    if len(kept) == 0:
-        raise PatternError(f"no candidate string survives pruning ({cands.counts()}); try "
-                           "--side, a finer --sampling or a smaller --min-length", args.pattern)
-    times = np.arange(1, args.poses + 1) / (args.poses + 1)
-    t0 = time.perf_counter()
-    va, vb = points.vertex[pairs[:, 0]], points.vertex[pairs[:, 1]]
-    mode_settings = dataclasses.replace(motion.settings, crease_height=args.mode_crease_height)
-    modes = compute_modes(mesh, motion, times, va, vb, mode_settings)
-    seconds["modes"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    symmetries = detect_symmetries(pattern)
-    groups = None
-    if args.symmetry and symmetries:
-        groups = string_groups(symmetries, points.position, pairs, 0.005 * pattern.diagonal)
-    problem = SelectionProblem(modes.G, modes.bvec, modes.c, args.omega, groups)
-    solutions = solve_many(problem, args.solutions, args.solver)
-    seconds["selection"] = time.perf_counter() - t0
-    crossings = [string_crossings(va[s.strings], vb[s.strings], motion.vertices, motion.t,
-                                  args.crossing_clearance) for s in solutions]
-    doc = strings_document(source=pattern.source, sampling=args.sampling, omega=args.omega,
-                           times=times, side=cands.side, points=points, candidates=cands.counts(),
-                           pairs=pairs, solutions=solutions, crossings=crossings, seconds=seconds)
-    doc["symmetries"] = [sym.name for sym in symmetries]
-    doc["symmetry_tied"] = bool(groups)
+    plan = plan_strings(pattern, mesh, motion, options)
+    plan.seconds = {"mesh": t_mesh, "motion": t_motion, **plan.seconds}
+    doc = plan.document(pattern.source, options)
     out.mkdir(parents=True, exist_ok=True)
     write_strings_json(out / "strings.json", doc)
-    write_strings_svg(out / "strings.svg", pattern, points, pairs, doc)
-    c = doc["candidates"]
-    print(f"{len(points)} actuation points, {c['before_pruning']} candidate strings, "
-          f"{c['after_pruning']} kept (threads on the {cands.side}); symmetries: "
-          + (", ".join(doc["symmetries"]) or "none") + (" (tied)" if groups else ""))
-    for i, sol in enumerate(doc["solutions"], 1):
-        names = " ".join(s["name"] for s in sol["strings"]) or "(none)"
-        print(f"#{i}: {len(sol['strings'])} strings {names}: objective {sol['objective']:.4f}, "
-              f"gap {sol['gap']:.1%}, {sol['seconds']:.1f} s, {len(sol['crossings'])} crossings")
+    write_strings_svg(out / "strings.svg", pattern, plan.points, plan.pairs, doc)
+    _print_strings(doc, out)
     print(f"wrote {out / 'strings.json'}, {out / 'strings.svg'}")
     return 0
 
@@ -368,23 +340,33 @@ def _progress_bar(quiet: bool, desc: str):
 def cmd_demo(args) -> int:
     from .folding_motion import FoldSettings, fold_motion
     from .motion_export import save_motion
+    from .string_planning import StringOptions, plan_strings
+    from .strings_export import write_strings_json, write_strings_svg
 
     out = Path(args.output)
     pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
     mesh = mesh_pattern(pattern, args.edge_length)
     bar, progress = _progress_bar(args.quiet, "folding")
     try:
-        motion = fold_motion(mesh, FoldSettings(poses=11), progress)
+        motion = fold_motion(mesh, FoldSettings(poses=21, max_angle_deg=100), progress)
     finally:
         bar.close()
+    options = StringOptions()
+    plan = plan_strings(pattern, mesh, motion, options)
+    strings = plan.document(pattern.source, options)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
     export_mesh(mesh, out / "mesh.ply")
     save_motion(motion, out)
+    write_strings_json(out / "strings.json", strings)
+    write_strings_svg(out / "strings.svg", pattern, plan.points, plan.pairs, strings)
     report = {"pattern": pattern.summary(), "mesh": mesh.summary(), "motion": motion.summary(),
+              "strings": {k: strings[k] for k in ("candidates", "solutions", "symmetries")},
               "files": {"pattern.fold": "crease pattern, FOLD 1.2, mm",
                         "mesh.ply": "crease-conforming mesh, mm",
-                        "motion.*": "target folding motion (see motion.json 'files')"}}
+                        "motion.*": "target folding motion (see motion.json 'files')",
+                        "strings.json": "string plan (see its schema field)",
+                        "strings.svg": "candidate strings and solutions"}}
     write_json_atomic(out / "report.json", report)
     print(_format_inspect(report["pattern"]))
     m = report["mesh"]
@@ -395,17 +377,19 @@ def cmd_demo(args) -> int:
     print(f"motion         {len(motion.metrics)} poses in {motion.seconds:.1f} s, mean fold "
           f"{last['mean_abs_fold_angle_deg']:.1f} deg, max strain {worst * 100:.2f}%: "
           f"{motion.stop_reason}")
+    _print_strings(strings, out)
     print(f"wrote          {out}/ (pattern.fold, mesh.ply, motion.npz, motion.glb, "
-          "motion.fold, motion.json, report.json)")
+          "motion.fold, motion.json, strings.json, strings.svg, report.json)")
     return 0
 
 
 def register_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run the pipeline on the bundled pattern",
-        description=f"Inspect, mesh and fold the bundled pattern {DEMO_PATTERN} and write "
-                    "the pattern (FOLD), the mesh (PLY), the folding motion (npz, glb, FOLD, "
-                    "JSON) and a report (JSON) to a folder. The demo grows with the pipeline.",
+        description=f"Inspect, mesh and fold the bundled pattern {DEMO_PATTERN}, plan its "
+                    "strings, and write the pattern (FOLD), the mesh (PLY), the folding motion "
+                    "(npz, glb, FOLD, JSON), the strings (JSON, SVG) and a report (JSON) to a "
+                    "folder. The demo grows with the pipeline.",
     )
     p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
                    help="output folder (default %(default)s)")

@@ -63,7 +63,10 @@ def test_demo_writes_report(tmp_path):
     assert report["pattern"]["creases_by_assignment"] == {"M": 3, "V": 2, "B": 4}
     assert report["mesh"]["faces"] > 300
     assert report["motion"]["poses"][-1]["mean_abs_fold_angle_deg"] > 80
-    for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold"):
+    assert len(report["strings"]["solutions"]) >= 1
+    assert report["strings"]["solutions"][0]["strings"]
+    for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold",
+                 "strings.json", "strings.svg"):
         assert (tmp_path / "d" / name).stat().st_size > 0
     assert "builtin:curved-pleat" in r.stdout
 

@@ -1,7 +1,6 @@
 """Crease-conforming meshes: creases are mesh-edge chains, area, quality, export."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
