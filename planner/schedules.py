@@ -1,0 +1,147 @@
+"""Contraction schedules: how long every thread is at every moment of the fold.
+
+Three kinds, all tables of time (s), per-loop thread length (mm) and rate (mm/s, negative
+while reeling in):
+
+* ``per-loop`` (beyond the paper): one winch per loop, each loop follows its own thread
+  length along the target motion, so no props are needed;
+* ``shared-winch``: loops are grouped onto fewer winches by how alike their reel-in
+  profiles are (normalised shortening over time, farthest-point seeded k-means); a winch
+  reels all its loops in by the same length, their group's mean;
+* ``uniform`` (the paper's pull): every loop is shortened by the same fraction of its
+  initial length per step until the mean fraction the target needs is reached.
+
+Time comes from a ``duration`` or from a maximum thread speed: the schedule is stretched
+until its fastest loop moves at exactly that speed. A schedule says nothing about whether
+it folds the sheet: it is checked by simulating it (:mod:`planner.string_simulation`).
+"""
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Schedule", "per_loop_schedule", "shared_winch_schedule", "uniform_schedule"]
+
+
+@dataclass
+class Schedule:
+    """A contraction schedule.
+
+    Attributes
+    ----------
+    kind : str
+    t : (k,) float
+        Fold progress each row stands for (for uniform pulls: the progress at which the
+        target has the same mean shortening).
+    time_s : (k,) float
+    lengths : (k, q) float
+        Thread length per loop (mm).
+    winch : (q,) int
+        Winch of every loop.
+    """
+
+    kind: str
+    t: np.ndarray
+    time_s: np.ndarray
+    lengths: np.ndarray
+    winch: np.ndarray
+
+    @property
+    def rates(self) -> np.ndarray:
+        """(k, q) float: thread speed per loop (mm/s), negative while reeling in."""
+        if len(self.time_s) < 2:
+            return np.zeros_like(self.lengths)
+        return np.gradient(self.lengths, self.time_s, axis=0)
+
+    def to_csv(self) -> str:
+        """``time_s,loop,length_mm,rate_mm_s`` rows, loops numbered from 1."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["time_s", "loop", "length_mm", "rate_mm_s"])
+        rates = self.rates
+        for k, ts in enumerate(self.time_s):
+            for q in range(self.lengths.shape[1]):
+                w.writerow([f"{ts:.4f}", q + 1, f"{self.lengths[k, q]:.4f}", f"{rates[k, q]:.5f}"])
+        return buf.getvalue()
+
+
+def _timing(t: np.ndarray, lengths: np.ndarray, duration: float | None, max_speed: float | None):
+    """Seconds for each row from a duration or a maximum thread speed (mm/s)."""
+    if (duration is None) == (max_speed is None):
+        raise ValueError("give exactly one of duration and max_speed")
+    if duration is not None:
+        if not duration > 0:
+            raise ValueError("duration must be positive")
+        span = t[-1] - t[0]
+        return (t - t[0]) / (span if span > 0 else 1.0) * duration
+    if not max_speed > 0:
+        raise ValueError("max_speed must be positive")
+    per_t = np.abs(np.gradient(lengths, t, axis=0)).max() if len(t) > 1 else 0.0
+    return (t - t[0]) * per_t / max_speed
+
+
+def per_loop_schedule(t, target_lengths, *, duration=None, max_speed=None) -> Schedule:
+    """Each loop follows its target thread length (``target_lengths`` (k, q) at ``t``)."""
+    t = np.asarray(t, dtype=float)
+    L = np.asarray(target_lengths, dtype=float)
+    return Schedule("per-loop", t, _timing(t, L, duration, max_speed), L.copy(),
+                    np.arange(L.shape[1]))
+
+
+def shared_winch_schedule(t, target_lengths, winches: int, *, duration=None, max_speed=None,
+                          iterations: int = 50) -> Schedule:
+    """Loops grouped onto ``winches`` winches by matching reel-in profiles."""
+    t = np.asarray(t, dtype=float)
+    L = np.asarray(target_lengths, dtype=float)
+    q = L.shape[1]
+    k = max(1, min(int(winches), q))
+    shortening = L[0] - L  # (k, q) reeled in so far
+    scale = np.maximum(np.abs(shortening).max(axis=0), 1e-12)
+    profile = (shortening / scale).T  # (q, k) normalised profiles
+    # Farthest-point seeds, then Lloyd iterations: deterministic.
+    centres = [profile[int(np.argmax(np.abs(shortening).max(axis=0)))]]
+    while len(centres) < k:
+        d = np.min([np.linalg.norm(profile - c, axis=1) for c in centres], axis=0)
+        centres.append(profile[int(np.argmax(d))])
+    centres = np.array(centres)
+    label = np.zeros(q, dtype=int)
+    for it in range(iterations):
+        d = np.linalg.norm(profile[:, None] - centres[None], axis=2)
+        new = d.argmin(axis=1)
+        if it > 0 and np.array_equal(new, label):
+            break
+        label = new
+        for g in range(k):
+            if (label == g).any():
+                centres[g] = profile[label == g].mean(axis=0)
+    lengths = np.empty_like(L)
+    for g in range(k):
+        members = label == g
+        if members.any():
+            reel = shortening[:, members].mean(axis=1)
+            lengths[:, members] = L[0, members] - reel[:, None]
+    return Schedule("shared-winch", t, _timing(t, lengths, duration, max_speed), lengths, label)
+
+
+def uniform_schedule(t_target, target_lengths, *, step_fraction: float = 0.01, duration=None,
+                     max_speed=None) -> Schedule:
+    """The paper's pull: all loops shortened by ``step_fraction`` of their initial length
+    per step, until the target's mean shortening fraction at its last time is reached.
+
+    Rows are matched to fold progress by the target's mean shortening fraction.
+    """
+    t_target = np.asarray(t_target, dtype=float)
+    L = np.asarray(target_lengths, dtype=float)
+    L0 = L[0]
+    frac_target = ((L0 - L) / L0).mean(axis=1)  # mean fraction reeled in, per target row
+    final = max(float(frac_target[-1]), 0.0)
+    steps = max(1, int(np.ceil(final / step_fraction - 1e-12)))
+    frac = np.minimum(np.arange(steps + 1) * step_fraction, final)
+    lengths = L0[None, :] * (1 - frac[:, None])
+    order = np.argsort(frac_target, kind="stable")
+    t = np.interp(frac, frac_target[order], t_target[order])
+    return Schedule("uniform", t, _timing(t if t[-1] > t[0] else np.arange(len(t), dtype=float),
+                                          lengths, duration, max_speed), lengths, np.arange(L.shape[1]))
