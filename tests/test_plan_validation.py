@@ -1,0 +1,47 @@
+"""Schedules checked by simulation: per-string threads track the target."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner import load_pattern
+from planner.folding_motion import FoldSettings, fold_motion
+from planner.meshing import mesh_pattern
+from planner.plan_validation import per_string_loops, target_thread_lengths, validate_schedule
+from planner.schedules import per_loop_schedule, uniform_schedule
+from planner.string_planning import StringOptions, plan_strings
+from planner.string_simulation import hausdorff_rel
+
+
+@pytest.fixture(scope="module")
+def planned():
+    pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=8.0)
+    mesh = mesh_pattern(pattern, 8.0)
+    motion = fold_motion(mesh, FoldSettings(max_angle_deg=80, poses=11))
+    plan = plan_strings(pattern, mesh, motion, StringOptions(omega=0.01, solutions=1))
+    pairs = plan.pairs[plan.solutions[0].strings]
+    loops = per_string_loops(pairs)
+    lengths = target_thread_lengths(loops, plan.points.vertex, motion.vertices)
+    return pattern, mesh, motion, plan, loops, lengths
+
+
+def test_target_thread_lengths_are_the_string_lengths(planned):
+    pattern, mesh, motion, plan, loops, lengths = planned
+    V = motion.vertices[-1]
+    a, b = plan.points.vertex[loops[0].points]
+    assert lengths[-1, 0] == pytest.approx(np.linalg.norm(V[a] - V[b]))
+    assert (lengths[-1] < lengths[0]).all()  # the target shortens every selected string
+
+
+@pytest.mark.slow
+def test_per_string_schedule_tracks_the_target_better_than_uniform_pull(planned):
+    pattern, mesh, motion, plan, loops, lengths = planned
+    t = motion.t[1:]
+    per = validate_schedule(mesh, motion, loops, plan.points.vertex,
+                            per_loop_schedule(t, lengths[1:], max_speed=5.0))
+    uni = validate_schedule(mesh, motion, loops, plan.points.vertex,
+                            uniform_schedule(motion.t, lengths, step_fraction=0.01, max_speed=5.0))
+    flat = hausdorff_rel(motion.vertices[-1], motion.vertices[0], pattern.diagonal)
+    assert per.hausdorff_rel_max < 0.5 * flat  # it folds, and into the target's shape
+    assert per.accepted  # within 5% of the diagonal at every matched time
+    assert per.hausdorff_rel_max < uni.hausdorff_rel_max
