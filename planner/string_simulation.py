@@ -176,7 +176,8 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
     threads = ThreadTerm(model, thread_segments, anchor, s.stiffness * weight, s.cap)
     terms = [threads]
     if props is not None and len(props[1]):
-        spacer = ThreadTerm(model, props[0], anchor, s.stiffness * weight, s.cap, "compression")
+        # A prop is a rigid spacer: ten times stiffer than a thread and never capped.
+        spacer = ThreadTerm(model, props[0], anchor, 10 * s.stiffness * weight, 1e12, "compression")
         spacer.target = np.asarray(props[1], dtype=float)
         terms.append(spacer)
     contact = _Contact(mesh, model, float(mesh.edge_lengths().mean()), FoldSettings()) if s.contact else None

@@ -45,3 +45,43 @@ def test_per_string_schedule_tracks_the_target_better_than_uniform_pull(planned)
     assert per.hausdorff_rel_max < 0.5 * flat  # it folds, and into the target's shape
     assert per.accepted  # within 5% of the diagonal at every matched time
     assert per.hausdorff_rel_max < uni.hausdorff_rel_max
+
+
+def test_props_for_strings_that_end_too_short():
+    from planner.plan_validation import find_props
+
+    props = find_props(np.array([100.0, 50.0, 80.0]), np.array([99.95, 44.0, 70.0]), tol=0.5)
+    assert props == [(1, 50.0), (2, 80.0)]
+
+
+@pytest.mark.slow
+def test_props_fix_the_uniform_pull(planned):
+    from planner.plan_validation import find_props
+
+    pattern, mesh, motion, plan, loops, lengths = planned
+    sched = uniform_schedule(motion.t, lengths, step_fraction=0.01, max_speed=5.0)
+    plain = validate_schedule(mesh, motion, loops, plan.points.vertex, sched)
+    props = find_props(lengths[-1], plain.simulated.loop_lengths[-1], tol=0.5)
+    assert props  # the uniform pull overshoots some strings
+    propped = validate_schedule(mesh, motion, loops, plan.points.vertex, sched, props=props)
+    # With the spacers in, no propped string ends shorter than its prop (within the
+    # spacer's capped stiffness), where without them they overshot.
+    final = propped.simulated.loop_lengths[-1]
+    before = plain.simulated.loop_lengths[-1]
+    for k, length in props:
+        assert final[k] > length - 1.0 and final[k] > before[k]
+
+
+@pytest.mark.slow
+def test_rounds_lower_omega_until_the_schedule_validates(planned):
+    from planner.plan_validation import plan_rounds
+
+    pattern, mesh, motion, plan, loops, lengths = planned
+    opts = StringOptions(omega=0.3, solutions=1)
+    never, chosen = plan_rounds(pattern, mesh, motion, opts, threshold=0.0, rounds=2)
+    assert [r.omega for r in never] == [0.3, 0.3 * 0.25]  # rejected: every round ran
+    h = [v.hausdorff_rel_max for r in never for v in r.validations if v is not None]
+    r, i = chosen
+    assert never[r].validations[i].hausdorff_rel_max == min(h)
+    once, chosen = plan_rounds(pattern, mesh, motion, opts, threshold=1.0, rounds=3)
+    assert len(once) == 1 and chosen == (0, 0)
