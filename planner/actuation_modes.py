@@ -18,6 +18,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from .folding_motion import FoldSettings, _crease_drive, _pin_face, build_model
 from .meshing import CreaseMesh
@@ -135,7 +136,7 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
         model.alpha = np.sign(target) * np.minimum(np.abs(target), np.radians(motion.drive_deg[k]))
         H, _ = model.system(state)
         Hk = H[keep][:, keep]
-        Hk = Hk + (1e-12 * Hk.diagonal().max()) * _eye(Hk.shape[0])
+        Hk = Hk + (1e-12 * Hk.diagonal().max()) * sp.identity(Hk.shape[0], format="csr")
         t0 = time.perf_counter()
         solver = SparseSPDSolver(Hk, model.dof_order(pin))
         t_fac += time.perf_counter() - t0
@@ -147,11 +148,11 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
         U[keep] = solver.solve(rhs)
         t_sol += time.perf_counter() - t0
         X = Vm @ U  # (3n, m) vertex fields
+        scale = np.sqrt(np.einsum("ij,ij,i->j", X, X, mass3)) + 1e-300
         P = model.vertex_positions(state)
         rigid = rigid_basis(P, mass)
         X, norm = _normalise(X, mass3, rigid)
-        scale = np.sqrt(np.einsum("ij,ij,i->j", Vm @ U, Vm @ U, mass3)) + 1e-300
-        valid |= norm > 1e-9 * scale
+        valid |= norm > 1e-9 * scale  # not (numerically) a rigid motion
         Xt, _ = _normalise(Xt.reshape(-1, 1), mass3, rigid)
         WX = mass3[:, None] * X
         G[j] = X.T @ WX
@@ -163,9 +164,3 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
     log.info("modes: %d candidates x %d times, factor %.2f s, solves %.2f s", m, n_t, t_fac, t_sol)
     return ModeSet(np.asarray(times), G, bvec, c, valid, t_fac, t_sol,
                    fields if keep_fields else None, targets if keep_fields else None)
-
-
-def _eye(n):
-    import scipy.sparse as sp
-
-    return sp.identity(n, format="csr")

@@ -239,9 +239,7 @@ def cmd_strings(args) -> int:
         solver=args.solver, side=args.side, min_length=args.min_length,
         mode_crease_height=args.mode_crease_height, symmetry=args.symmetry,
         crossing_clearance=args.crossing_clearance)
-    if options.poses < 1 or options.solutions < 1 or not options.omega > 0:
-        raise PatternError("--poses and --solutions must be at least 1 and --omega positive",
-                           args.pattern)
+    options.check(args.pattern)  # fail before the motion is computed
     t0 = time.perf_counter()
     pattern = load_from_args(args)
     mesh = mesh_pattern(pattern, args.edge_length, args.min_angle)

@@ -243,7 +243,7 @@ def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.n
     return metrics, per_edge
 
 
-class _Contact:
+class ContactGuard:
     """Builds barrier pairs and checks for penetration on the current pose."""
 
     def __init__(self, mesh: CreaseMesh, model: PrismModel, mean_edge: float, s: FoldSettings):
@@ -277,6 +277,25 @@ class _Contact:
         return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges)) > 0
 
 
+def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "ContactGuard | None",
+                 terms=()):
+    """One Gauss-Newton step with the contact barrier of the current pose and a line
+    search that refuses penetrating states (plain step when ``contact`` is None).
+
+    Returns the StepResult and the number of barrier pairs in force.
+    """
+    terms = list(terms)
+    accept = None
+    n_pairs = 0
+    if contact is not None:
+        barrier = contact.barrier(state, model.vertex_positions(state))
+        n_pairs = len(barrier)
+        if n_pairs:
+            terms.append(barrier)
+        accept = lambda st: not contact.penetrates(st)  # noqa: E731
+    return model.gauss_newton_step(state, pin, terms, accept), n_pairs
+
+
 def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress=None) -> FoldingMotion:
     """Compute the angle-driven folding motion of a mesh.
 
@@ -299,7 +318,7 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     step = math.radians(s.step_deg)
     n_steps = int(math.ceil(top / step - 1e-9)) if top > 0 else 0
     pin = _pin_face(mesh) if s.pin_face is None else s.pin_face
-    contact = _Contact(mesh, model, mean_edge, s) if s.contact else None
+    contact = ContactGuard(mesh, model, mean_edge, s) if s.contact else None
     sign = np.sign(target)
     mag = np.abs(target)
 
@@ -314,15 +333,9 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     for k in range(1, n_steps + 1):
         drive = min(k * step, top)
         model.alpha = sign * np.minimum(mag, drive)
-        terms, accept = (), None
-        if contact is not None:
-            V = model.vertex_positions(state)
-            barrier = contact.barrier(state, V)
-            terms = (barrier,) if len(barrier) else ()
-            accept = lambda st: not contact.penetrates(st)  # noqa: E731
-        res = model.gauss_newton_step(state, pin, terms, accept)
+        res, n_pairs = contact_step(model, state, pin, contact)
         new = res.state
-        in_contact = bool(terms) and len(terms[0]) > 0
+        in_contact = n_pairs > 0
         if not res.accepted:
             refused += 1
             if refused >= 3:
@@ -345,17 +358,12 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
                 break
         if progress is not None:
             progress(k, n_steps, {"drive_deg": math.degrees(drive), "fold_deg": math.degrees(folded),
-                                  "contacts": len(terms[0]) if terms else 0})
+                                  "contacts": n_pairs})
     # Converge at the final drive (Gauss-Newton converges linearly here: stop when an
     # iteration gains less than ``tol_energy`` of the energy or rotates by < tol_rad).
     if len(history) > 1 and not stop.startswith("locked"):
         for _ in range(s.final_iterations):
-            terms, accept = (), None
-            if contact is not None:
-                barrier = contact.barrier(state, model.vertex_positions(state))
-                terms = (barrier,) if len(barrier) else ()
-                accept = lambda st: not contact.penetrates(st)  # noqa: E731
-            res = model.gauss_newton_step(state, pin, terms, accept)
+            res, _ = contact_step(model, state, pin, contact)
             if not res.accepted:
                 break
             state = res.state

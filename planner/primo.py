@@ -286,10 +286,10 @@ class PrismModel:
         _, _, d = self.gaps(state)
         return float(np.einsum("ekl,eka,ela->", self.W, d, d))
 
-    def system(self, state: RigidState, gradient_only: bool = False):
+    def system(self, state: RigidState):
         """Gauss-Newton Hessian (sparse, 6f x 6f) and gradient (6f,) at ``state``.
 
-        With ``gradient_only`` the Hessian is None. (The exact Hessian, with the residual
+        (The exact Hessian, with the residual
         times the curvature of the screw motions, was tried: it matched finite
         differences but is rarely definite along a fold and converged no faster.)
         """
@@ -305,8 +305,6 @@ class PrismModel:
         gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
         grad = np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
                            minlength=n)
-        if gradient_only:
-            return None, grad
         # With J(y) = [-[y]x | I] the sums over point pairs have closed forms:
         #   sum W_kl J(a_k)^T J(b_l) = [[tr(S) I - S^T, [ma]x], [-[mb]x, s I]]
         # with S = sum W_kl a_k b_l^T, ma = sum_k r_k a_k, mb = sum_l r_l b_l, r = W 1,
@@ -356,7 +354,7 @@ class PrismModel:
         return -np.arctan2(s, np.einsum("ij,ij->i", ni, nj))
 
     def gauss_newton_step(self, state: RigidState, pinned: int, terms=(), accept=None,
-                          max_backtrack: int = 8, factor: "SparseSPDSolver | None" = None):
+                          max_backtrack: int = 8):
         """One Gauss-Newton step with a backtracking line search.
 
         Parameters
@@ -367,31 +365,22 @@ class PrismModel:
         accept : callable, optional
             ``accept(state) -> bool``; a trial state it rejects (e.g. one that penetrates)
             is treated like one that raises the energy: the step is halved.
-        factor : SparseSPDSolver, optional
-            Reuse this factorisation (e.g. many steps for one matrix) instead of
-            factoring the new matrix.
 
         Returns
         -------
         StepResult
         """
-        g = self.gradient_with(state, terms)
+        H, g = self.system(state)
+        for term in terms:  # each term assembled once, for its Hessian and gradient
+            r, c, v, gt = term.gauss_newton(state)
+            H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
+            g = g + gt
         keep = self._keep(pinned)
-
-        def factorise():
-            H, _ = self.system(state)
-            for term in terms:
-                r, c, v, _ = term.gauss_newton(state)
-                H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
-            Hk = H[keep][:, keep]
-            # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
-            Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * abs(Hk.diagonal()).max())
-            return SparseSPDSolver(Hk, self.dof_order(pinned))
-
-        if factor is None:
-            factor = factorise()
+        Hk = H[keep][:, keep]
+        # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
+        Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * abs(Hk.diagonal()).max())
         u = np.zeros(6 * self.n_faces)
-        u[keep] = -factor.solve(g[keep])
+        u[keep] = -SparseSPDSolver(Hk, self.dof_order(pinned)).solve(g[keep])
         U = u.reshape(-1, 6)
 
         def total(st):
@@ -405,21 +394,14 @@ class PrismModel:
                 e1 = total(new)
                 if e1 <= e0 * (1 + 1e-12) + 1e-300:
                     return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
-                                      halvings, True, factor)
+                                      halvings, True)
             step *= 0.5
-        return StepResult(state, e0, e0, 0.0, max_backtrack, False, factor)
+        return StepResult(state, e0, e0, 0.0, max_backtrack, False)
 
     def _keep(self, pinned: int) -> np.ndarray:
         keep = np.ones(6 * self.n_faces, bool)
         keep[6 * pinned : 6 * pinned + 6] = False
         return keep
-
-    def gradient_with(self, state: RigidState, terms=()) -> np.ndarray:
-        """Gradient of the energy plus extra terms (6f,)."""
-        _, g = self.system(state, gradient_only=True)
-        for term in terms:
-            g = g + term.gauss_newton(state)[3]
-        return g
 
 
 @dataclass
@@ -427,7 +409,7 @@ class StepResult:
     """Outcome of :meth:`PrismModel.gauss_newton_step`.
 
     ``state`` is the old one when no trial step was ``accepted``; ``step`` is the largest
-    face rotation of the accepted step (radians); ``factor`` can be passed back to reuse.
+    face rotation of the accepted step (radians).
     """
 
     state: RigidState
@@ -436,4 +418,3 @@ class StepResult:
     step: float
     halvings: int
     accepted: bool
-    factor: SparseSPDSolver

@@ -41,6 +41,13 @@ class StringOptions:
     symmetry: bool = False
     crossing_clearance: float = 1.0
 
+    def check(self, where: str) -> None:
+        """Raise PatternError for options no plan can use (before any work is done)."""
+        parse_sampling(self.sampling)
+        if self.poses < 1 or self.solutions < 1 or not self.omega > 0:
+            raise PatternError("--poses and --solutions must be at least 1 and --omega "
+                               "positive", where)
+
 
 @dataclass
 class StringPlan:
@@ -77,10 +84,7 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
         For bad options, or when no candidate string survives pruning.
     """
     o = options or StringOptions()
-    parse_sampling(o.sampling)
-    if o.poses < 1 or o.solutions < 1 or not o.omega > 0:
-        raise PatternError("--poses and --solutions must be at least 1 and --omega positive",
-                           pattern.source)
+    o.check(pattern.source)
     seconds = {}
     t0 = time.perf_counter()
     points = actuation_points(mesh, o.sampling)

@@ -334,7 +334,7 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
 def _solution(problem, support, lower_bound, seconds, solver) -> Solution:
     groups = sorted(int(g) for g in support)
     idx = problem.members(tuple(groups))
-    res, lam = problem.fit(groups)
+    _, lam = problem.fit(groups)
     return Solution(groups, idx, lam, problem.objective(groups), problem.residuals(groups),
                     min(lower_bound, problem.objective(groups)), seconds, solver)
 

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .folding_motion import FoldSettings, _Contact, _crease_drive, _pin_face, build_model
+from .folding_motion import ContactGuard, FoldSettings, _crease_drive, _pin_face, build_model, contact_step
 from .meshing import CreaseMesh
 from .primo import PrismModel, RigidState
 from .string_term import vertex_velocity_matrix
@@ -180,18 +180,11 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
         spacer = ThreadTerm(model, props[0], anchor, 10 * s.stiffness * weight, 1e12, "compression")
         spacer.target = np.asarray(props[1], dtype=float)
         terms.append(spacer)
-    contact = _Contact(mesh, model, float(mesh.edge_lengths().mean()), FoldSettings()) if s.contact else None
+    contact = ContactGuard(mesh, model, float(mesh.edge_lengths().mean()), FoldSettings()) if s.contact else None
 
     def step(state, extra_terms, n_iter):
         for _ in range(n_iter):
-            all_terms = list(extra_terms)
-            accept = None
-            if contact is not None:
-                barrier = contact.barrier(state, model.vertex_positions(state))
-                if len(barrier):
-                    all_terms.append(barrier)
-                accept = lambda st: not contact.penetrates(st)  # noqa: E731
-            res = model.gauss_newton_step(state, pin, all_terms, accept)
+            res, _ = contact_step(model, state, pin, contact, extra_terms)
             if not res.accepted:
                 break
             state = res.state

@@ -1,4 +1,5 @@
-"""Thread lengths on the deforming sheet: Jacobians and the loop-length term (eq. 15).
+"""String lengths on the deforming sheet and their Jacobians (used by the modes; the
+thread terms of eq. 15 are :class:`planner.string_simulation.ThreadTerm`).
 
 A thread is attached at mesh vertices; a vertex moves with the average of its copies in
 its incident faces (eq. 7), so under the screw velocities ``u = (c, cbar)`` of the faces
@@ -12,7 +13,7 @@ import scipy.sparse as sp
 
 from .primo import PrismModel, RigidState
 
-__all__ = ["vertex_velocity_matrix", "length_jacobians", "StringLengthTerm"]
+__all__ = ["vertex_velocity_matrix", "length_jacobians"]
 
 
 def _corners(model: PrismModel):
@@ -68,55 +69,3 @@ def length_jacobians(model: PrismModel, state: RigidState, a: np.ndarray, b: np.
     vals = np.concatenate([e, -e], axis=1).ravel()
     S = sp.csr_matrix((vals, (rows, cols)), shape=(m, Vm.shape[0]))
     return length, (S @ Vm).tocsr()
-
-
-class StringLengthTerm:
-    """Loop-length penalties ``kappa (L - l)^2`` (eq. 15), Gauss-Newton (rank one each).
-
-    Parameters
-    ----------
-    model : PrismModel
-    loops : list of (k,) int
-        Mesh vertices each loop passes through, in order (an open polyline).
-    target : (q,) float
-        Prescribed loop lengths (mm).
-    stiffness : float
-    tension_only : bool
-        A loop longer than its target pulls; a slack one (shorter) exerts no force.
-    """
-
-    def __init__(self, model: PrismModel, loops, target, stiffness: float, tension_only: bool = True):
-        self.model = model
-        self.loops = [np.asarray(lp) for lp in loops]
-        self.target = np.asarray(target, dtype=float)
-        self.kappa = float(stiffness)
-        self.tension_only = tension_only
-        seg_a = np.concatenate([lp[:-1] for lp in self.loops])
-        seg_b = np.concatenate([lp[1:] for lp in self.loops])
-        self.seg_loop = np.repeat(np.arange(len(self.loops)), [len(lp) - 1 for lp in self.loops])
-        self.a, self.b = seg_a, seg_b
-
-    def lengths(self, state: RigidState) -> np.ndarray:
-        P = self.model.vertex_positions(state)
-        seg = np.linalg.norm(P[self.a] - P[self.b], axis=1)
-        return np.bincount(self.seg_loop, weights=seg, minlength=len(self.loops))
-
-    def _excess(self, L):
-        x = L - self.target
-        return np.maximum(x, 0.0) if self.tension_only else x
-
-    def energy(self, state: RigidState) -> float:
-        return float(self.kappa * (self._excess(self.lengths(state)) ** 2).sum())
-
-    def gauss_newton(self, state: RigidState):
-        seg_len, Jseg = length_jacobians(self.model, state, self.a, self.b)
-        L = np.bincount(self.seg_loop, weights=seg_len, minlength=len(self.loops))
-        agg = sp.csr_matrix((np.ones(len(self.a)), (self.seg_loop, np.arange(len(self.a)))),
-                            shape=(len(self.loops), len(self.a)))
-        J = (agg @ Jseg).tocsr()  # (q, 6f)
-        x = self._excess(L)
-        active = (x > 0) | (~self.tension_only)
-        grad = 2 * self.kappa * (J.T @ x)
-        Ja = J[np.flatnonzero(active)]
-        H = (2 * self.kappa * (Ja.T @ Ja)).tocoo()
-        return H.row, H.col, H.data, np.asarray(grad).ravel()

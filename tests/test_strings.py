@@ -15,7 +15,8 @@ from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build
 from planner.meshing import mesh_pattern
 from planner.primo import RigidState, SparseSPDSolver
 from planner.string_selection import SelectionProblem, solve_many, solve_ours, solve_paper
-from planner.string_term import StringLengthTerm, length_jacobians, vertex_velocity_matrix
+from planner.string_simulation import ThreadTerm
+from planner.string_term import length_jacobians, vertex_velocity_matrix
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +72,9 @@ def test_mode_matches_the_nonlinear_response_to_a_small_shortening():
     mode = _unit_modulo_rigid(Vm @ u, V0, mass)
     # Nonlinear: shorten the string by 0.05% with a stiff length term, re-solve.
     delta = 5e-4 * length[0]
-    term = StringLengthTerm(model, [np.array([a, b])], [length[0] - delta],
-                            stiffness=1e3 * model.W[:, 0, 0].mean(), tension_only=False)
+    term = ThreadTerm(model, [[(a, b)]], np.zeros(3), stiffness=1e3 * model.W[:, 0, 0].mean(),
+                      cap=1e12)
+    term.target = np.array([length[0] - delta])
     moved = state
     for _ in range(100):
         res = model.gauss_newton_step(moved, pin, (term,))
