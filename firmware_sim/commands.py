@@ -1,0 +1,206 @@
+"""The ``sim-bus`` sub-command: serve emulated servos on a pseudo-terminal.
+
+``stringfold sim-bus --servos 1,2,3`` (or ``python -m firmware_sim --servos 1,2,3``) prints
+the device path on its first line, then serves until SIGINT or SIGTERM.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from .bus import SimBus, baud_value_of
+from .control_table import BAUD_RATES, Model, parse_model
+from .faults import FaultFileError, FaultSchedule
+from .plant import NoLoadPlant, Plant
+from .servo import OVERLOAD_TRIP_S, Servo
+
+log = logging.getLogger(__name__)
+
+DESCRIPTION = """\
+Emulate a bus of Dynamixel Protocol 2.0 servos (XM430-W350 or XL430-W250) on a
+pseudo-terminal. Any program that opens a serial device talks to it unmodified, e.g.
+dynamixel_sdk's PortHandler('/dev/pts/N'). The first line printed is the device path;
+then the bus serves until interrupted (Ctrl-C, SIGTERM), and removes its --link.
+
+The servos keep their control tables (EEPROM writable with torque off only, limits,
+errors), move on a clock with velocity-based profiles, answer after their Return Delay
+Time and at the wire speed of the baud rate; a servo whose Baud Rate register differs from
+the client's line speed does not answer. Without --plan the shafts turn freely (no load).
+"""
+
+EPILOG = f"""\
+fault scenario (--faults FILE, JSON; times in seconds since start, "servo" = initial ID):
+  {{"seed": 7,
+   "comms": [{{"servos": "all", "from_s": 0, "until_s": null, "drop_rate": 0.01,
+              "corrupt_rate": 0.01, "delay_rate": 0.1, "delay_ms": 5}}],
+   "events": [{{"type": "unplug", "servo": 2, "at_s": 5, "duration_s": 3}},
+              {{"type": "overload", "servo": 1, "at_s": 10}},
+              {{"type": "overheat", "servo": 1, "at_s": 12, "temperature_c": 85}},
+              {{"type": "input_voltage", "servo": 3, "at_s": 15, "voltage_v": 9,
+               "duration_s": 2}},
+              {{"type": "hardware_error", "servo": 1, "at_s": 1, "bits": 8}},
+              {{"type": "broken_thread", "servo": 1, "at_s": 20}},
+              {{"type": "snag", "servo": 2, "at_s": 22, "duration_s": 1.5}}]}}
+  (broken_thread and snag act through the --plan winch plant.) Overload trips after
+  {OVERLOAD_TRIP_S:g} s of a load above the torque the current limit allows.
+
+examples:
+  stringfold sim-bus --servos 1,2,3,4 --baud 1000000
+  stringfold sim-bus --servos 1 --model xl430-w250 --link /tmp/ttyDXL
+  python -m firmware_sim --servos 1,2 --faults faults.json
+"""
+
+
+def _parse_ids(text: str) -> list[int]:
+    ids: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "-" in part:
+            lo, hi = part.split("-", 1)
+            rng = range(int(lo), int(hi) + 1)
+        else:
+            rng = range(int(part), int(part) + 1)
+        for i in rng:
+            if not 0 <= i <= 252:
+                raise argparse.ArgumentTypeError(f"servo ID {i} outside 0..252")
+            if i in ids:
+                raise argparse.ArgumentTypeError(f"servo ID {i} given twice")
+            ids.append(i)
+    if not ids:
+        raise argparse.ArgumentTypeError("no servo IDs given")
+    return ids
+
+
+def _ids_type(text: str) -> list[int]:
+    try:
+        return _parse_ids(text)
+    except ValueError as exc:
+        if isinstance(exc, argparse.ArgumentTypeError):
+            raise
+        raise argparse.ArgumentTypeError(f"expected IDs like 1,2,3 or 1-4, got {text!r}")
+
+
+def _model_type(text: str) -> Model:
+    try:
+        return parse_model(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _baud_type(text: str) -> int:
+    try:
+        bps = int(text)
+        baud_value_of(bps)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return bps
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``sim-bus`` (shared by ``python -m firmware_sim``)."""
+    p.add_argument("--servos", type=_ids_type, required=True, metavar="IDS",
+                   help="servo IDs on the bus, e.g. 1,2,3 or 1-4")
+    p.add_argument("--model", type=_model_type, default=Model.XM430_W350,
+                   metavar="MODEL", help="servo model: " + " or ".join(m.value for m in Model)
+                   + " (default xm430-w350)")
+    p.add_argument("--baud", type=_baud_type, default=57600, metavar="BPS",
+                   help="the servos' baud rate (Baud Rate register) in bit/s: "
+                   + ", ".join(str(r) for r in BAUD_RATES.values()) + " (default 57600, "
+                   "the factory setting); the client must open the port at the same speed")
+    p.add_argument("--return-delay", type=int, default=None, metavar="N",
+                   help="Return Delay Time register of every servo, 2 us units, 0..254 "
+                   "(default: the factory 250 = 500 us)")
+    p.add_argument("--plan", type=Path, metavar="DIR",
+                   help="a plan directory (stringfold plan): each servo becomes a winch "
+                   "reeling one loop against the simulated sheet (needs the winch plant)")
+    p.add_argument("--faults", type=Path, metavar="FILE",
+                   help="fault scenario, JSON (format below)")
+    p.add_argument("--link", type=Path, metavar="PATH",
+                   help="also make a symlink PATH -> the pty (e.g. /tmp/ttyUSB0); an "
+                   "existing symlink is replaced, any other file is refused; removed on exit")
+
+
+def register_sim_bus(subparsers) -> argparse.ArgumentParser:
+    """Add ``sim-bus`` to the ``stringfold`` CLI (entry point of ``stringfold.commands``)."""
+    p = subparsers.add_parser(
+        "sim-bus", help="emulate Dynamixel servos on a pseudo-terminal",
+        description=DESCRIPTION, epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    p.set_defaults(func=run_sim_bus)
+    return p
+
+
+def _error(msg: str) -> int:
+    print(f"sim-bus: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run_sim_bus(args: argparse.Namespace) -> int:
+    """Serve until SIGINT/SIGTERM; 0 on a clean stop, 2 on bad input."""
+    if args.return_delay is not None and not 0 <= args.return_delay <= 254:
+        return _error(f"--return-delay {args.return_delay} outside 0..254")
+    plant: Plant = NoLoadPlant()
+    if args.plan is not None:
+        try:
+            from .winch_plant import plant_from_plan  # provided with the winch plant
+        except ImportError:
+            return _error("--plan needs the winch plant (not available)")
+        try:
+            plant = plant_from_plan(args.plan, args.servos)
+        except (OSError, ValueError) as exc:
+            return _error(f"--plan {args.plan}: {exc}")
+    faults = None
+    if args.faults is not None:
+        try:
+            faults = FaultSchedule.from_file(args.faults)
+        except FaultFileError as exc:
+            return _error(str(exc))
+    servos = [Servo(i, args.model, baud_rate=baud_value_of(args.baud),
+                    return_delay=args.return_delay) for i in args.servos]
+    bus = SimBus(servos, plant=plant, faults=faults, link=args.link)
+    try:
+        bus.start()
+    except (OSError, FileExistsError) as exc:
+        return _error(str(exc))
+    stop = threading.Event()
+    previous = {}
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread
+            pass
+    try:
+        print(bus.device_path, flush=True)
+        if args.link is not None:
+            print(f"linked {args.link} -> {bus.device_path}", file=sys.stderr, flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        bus.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m firmware_sim``: the same as ``stringfold sim-bus``."""
+    p = argparse.ArgumentParser(prog="python -m firmware_sim", description=DESCRIPTION,
+                                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    add_arguments(p)
+    args = p.parse_args(argv)
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    return run_sim_bus(args)
