@@ -36,7 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     eps = sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda ep: ep.name)
     for ep in eps:
-        ep.load()(sub)
+        try:
+            register = ep.load()
+        except Exception as exc:  # a broken plug-in must not take the other commands down
+            log.error("command %r (%s) failed to load: %s", ep.name, ep.value, exc)
+            continue
+        register(sub)
     return parser
 
 

@@ -228,17 +228,13 @@ def cmd_strings(args) -> int:
 
     from .folding_motion import FoldSettings, fold_motion
     from .motion_export import load_motion
-    from .string_planning import StringOptions, plan_strings
+    from .string_planning import plan_strings
     from .strings_export import write_strings_json, write_strings_svg
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
-    options = StringOptions(
-        sampling=args.sampling, poses=args.poses, omega=args.omega, solutions=args.solutions,
-        solver=args.solver, side=args.side, min_length=args.min_length,
-        mode_crease_height=args.mode_crease_height, symmetry=args.symmetry,
-        crossing_clearance=args.crossing_clearance)
+    options = string_options_from_args(args)
     options.check(args.pattern)  # fail before the motion is computed
     t0 = time.perf_counter()
     pattern = load_from_args(args)
@@ -266,27 +262,12 @@ def cmd_strings(args) -> int:
     return 0
 
 
-def register_strings(sub) -> None:
-    p = sub.add_parser(
-        "strings", help="choose strings that drive the folding motion (paper section 4)",
-        description="Sample actuation points on the creases, prune the strings between them "
-                    "that would cut the sheet along the target motion, compute each string's "
-                    "actuation mode and select a sparse set over time (eq. 5). Writes "
-                    "DIR/strings.json and DIR/strings.svg.",
-    )
-    add_pattern_arguments(p)
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    add_mesh_arguments(p)
+def add_string_arguments(p: argparse.ArgumentParser, omega: float = 0.1):
+    """The selection options shared by ``strings`` and ``plan``; returns the group."""
     g = p.add_argument_group("strings")
-    g.add_argument("--motion", metavar="DIR",
-                   help="reuse the motion of 'stringfold fold ... -o DIR' (same pattern and "
-                        "meshing options); default: compute it up to --max-angle")
-    g.add_argument("--max-angle", type=float, default=100.0, metavar="DEG",
-                   help="drive of the target motion computed here (default %(default)s; the "
-                        "folded end of a motion is where strings are most often pruned)")
     g.add_argument("--poses", type=int, default=3, metavar="N",
                    help="time samples t_j = j / (N + 1) (default %(default)s)")
-    g.add_argument("--omega", type=float, default=0.1, metavar="W",
+    g.add_argument("--omega", type=float, default=omega, metavar="W",
                    help="cost of one string against the fit (default %(default)s)")
     g.add_argument("--solutions", type=int, default=3, metavar="K",
                    help="solutions, each without the strings of the earlier ones (default "
@@ -313,6 +294,38 @@ def register_strings(sub) -> None:
                         "centre, mirrors) to one selection variable")
     g.add_argument("--crossing-clearance", type=float, default=1.0, metavar="MM",
                    help="report strings of a solution closer than this (default %(default)s)")
+    return g
+
+
+def string_options_from_args(args, **overrides):
+    from .string_planning import StringOptions
+
+    kw = dict(sampling=args.sampling, poses=args.poses, omega=args.omega,
+              solutions=args.solutions, solver=args.solver, side=args.side,
+              min_length=args.min_length, mode_crease_height=args.mode_crease_height,
+              symmetry=args.symmetry, crossing_clearance=args.crossing_clearance)
+    kw.update(overrides)
+    return StringOptions(**kw)
+
+
+def register_strings(sub) -> None:
+    p = sub.add_parser(
+        "strings", help="choose strings that drive the folding motion (paper section 4)",
+        description="Sample actuation points on the creases, prune the strings between them "
+                    "that would cut the sheet along the target motion, compute each string's "
+                    "actuation mode and select a sparse set over time (eq. 5). Writes "
+                    "DIR/strings.json and DIR/strings.svg.",
+    )
+    add_pattern_arguments(p)
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    add_mesh_arguments(p)
+    g = add_string_arguments(p)
+    g.add_argument("--motion", metavar="DIR",
+                   help="reuse the motion of 'stringfold fold ... -o DIR' (same pattern and "
+                        "meshing options); default: compute it up to --max-angle")
+    g.add_argument("--max-angle", type=float, default=100.0, metavar="DEG",
+                   help="drive of the target motion computed here (default %(default)s; the "
+                        "folded end of a motion is where strings are most often pruned)")
     p.set_defaults(func=cmd_strings)
 
 
@@ -336,37 +349,42 @@ def _progress_bar(quiet: bool, desc: str):
 
 
 def cmd_demo(args) -> int:
-    from .folding_motion import FoldSettings, fold_motion
     from .motion_export import save_motion
-    from .string_planning import StringOptions, plan_strings
+    from .plan_commands import StageProgress, print_plan_summary
+    from .plan_export import save_plan
+    from .plan_pipeline import PlanOptions, make_plan
     from .strings_export import write_strings_json, write_strings_svg
 
     out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise PatternError("exists and is not a folder", str(out))
     pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
-    mesh = mesh_pattern(pattern, args.edge_length)
-    bar, progress = _progress_bar(args.quiet, "folding")
+    print(_format_inspect(pattern.summary()))
+    progress = StageProgress(args.quiet)
     try:
-        motion = fold_motion(mesh, FoldSettings(poses=21, max_angle_deg=100), progress)
+        plan = make_plan(pattern, PlanOptions(), edge_length=args.edge_length, progress=progress)
     finally:
-        bar.close()
-    options = StringOptions()
-    plan = plan_strings(pattern, mesh, motion, options)
-    strings = plan.document(pattern.source, options)
-    out.mkdir(parents=True, exist_ok=True)
+        progress.close()
+    sp = plan.string_plans[plan.solution.round]
+    strings = sp.document(pattern.source, plan.options.strings)
+    record, _ = save_plan(plan, out)
     write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
-    export_mesh(mesh, out / "mesh.ply")
-    save_motion(motion, out)
+    export_mesh(plan.mesh, out / "mesh.ply")
+    save_motion(plan.motion, out)
     write_strings_json(out / "strings.json", strings)
-    write_strings_svg(out / "strings.svg", pattern, plan.points, plan.pairs, strings)
-    report = {"pattern": pattern.summary(), "mesh": mesh.summary(), "motion": motion.summary(),
+    write_strings_svg(out / "strings.svg", pattern, sp.points, sp.pairs, strings)
+    motion = plan.motion
+    report = {"pattern": pattern.summary(), "mesh": plan.mesh.summary(), "motion": motion.summary(),
               "strings": {k: strings[k] for k in ("candidates", "solutions", "symmetries")},
+              "plan": {"validated": record.doc["validated"], "chosen": record.solution,
+                       "comparisons": record.doc["comparisons"]},
               "files": {"pattern.fold": "crease pattern, FOLD 1.2, mm",
                         "mesh.ply": "crease-conforming mesh, mm",
                         "motion.*": "target folding motion (see motion.json 'files')",
-                        "strings.json": "string plan (see its schema field)",
-                        "strings.svg": "candidate strings and solutions"}}
+                        "strings.json": "the chosen round's strings (see its schema field)",
+                        "strings.svg": "candidate strings and solutions",
+                        **record.doc["files"]}}
     write_json_atomic(out / "report.json", report)
-    print(_format_inspect(report["pattern"]))
     m = report["mesh"]
     print(f"mesh           {m['faces']} faces, {m['vertices']} vertices, min angle "
           f"{m['min_angle_deg']:.1f} deg")
@@ -375,19 +393,22 @@ def cmd_demo(args) -> int:
     print(f"motion         {len(motion.metrics)} poses in {motion.seconds:.1f} s, mean fold "
           f"{last['mean_abs_fold_angle_deg']:.1f} deg, max strain {worst * 100:.2f}%: "
           f"{motion.stop_reason}")
-    _print_strings(strings, out)
-    print(f"wrote          {out}/ (pattern.fold, mesh.ply, motion.npz, motion.glb, "
-          "motion.fold, motion.json, strings.json, strings.svg, report.json)")
+    print_plan_summary(record, out)
+    print(f"open           {out / 'report.html'} in a browser")
     return 0
 
 
 def register_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run the pipeline on the bundled pattern",
-        description=f"Inspect, mesh and fold the bundled pattern {DEMO_PATTERN}, plan its "
-                    "strings, and write the pattern (FOLD), the mesh (PLY), the folding motion "
-                    "(npz, glb, FOLD, JSON), the strings (JSON, SVG) and a report (JSON) to a "
-                    "folder. The demo grows with the pipeline.",
+        description=f"Plan the bundled pattern {DEMO_PATTERN} end to end ('stringfold plan' "
+                    "with its defaults: mesh, target motion, strings, threads, validated "
+                    "per-loop schedule, props and the paper's uniform pull for comparison) and "
+                    "write its files to a folder: the plan (plan.json, schedule.csv, plan.fold, "
+                    "target.glb, simulated.glb, report.html), the pattern (FOLD), the mesh "
+                    "(PLY), the folding motion (npz, glb, FOLD, JSON), the strings (JSON, SVG) "
+                    "and report.json. The demo grows with the pipeline (the emulated rig "
+                    "comes next).",
     )
     p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
                    help="output folder (default %(default)s)")

@@ -22,7 +22,7 @@ from .schedules import Schedule
 from .string_simulation import SimSettings, SimulatedMotion, hausdorff_rel, simulate
 
 __all__ = ["per_string_loops", "thread_segments", "target_thread_lengths", "Validation",
-           "validate_schedule", "find_props", "Round", "plan_rounds"]
+           "validate_schedule", "find_props"]
 
 
 def per_string_loops(pairs: np.ndarray) -> list[Loop]:
@@ -109,59 +109,3 @@ def find_props(final_target: np.ndarray, final_simulated: np.ndarray, tol: float
     """
     short = np.flatnonzero(final_simulated < final_target - tol)
     return [(int(k), float(final_target[k])) for k in short]
-
-
-@dataclass
-class Round:
-    """One round of the paper's Fig. 6 loop: a selection at ``omega`` and its checks."""
-
-    omega: float
-    plan: object  # StringPlan
-    validations: list  # per solution: Validation of its per-string schedule
-    loops: list  # per solution: its threads
-
-
-def plan_rounds(pattern, mesh, motion, options, *, threshold: float = 0.05, rounds: int = 3,
-                factor: float = 0.25, max_speed: float = 10.0, settings: SimSettings | None = None):
-    """Select strings, simulate their per-string schedules, and lower omega until one passes.
-
-    Each round plans with ``omega * factor**r``; the first solution whose schedule keeps
-    the simulated sheet within ``threshold`` of the diagonal at every matched time is
-    chosen; when none does after ``rounds``, the one closest to the target is.
-
-    Returns
-    -------
-    rounds : list of Round
-    chosen : (int, int)
-        Round and solution index.
-    """
-    import dataclasses
-
-    from .schedules import per_loop_schedule
-    from .string_planning import plan_strings
-
-    done = []
-    best, best_h = (0, 0), np.inf
-    for r in range(rounds):
-        omega = options.omega * factor**r
-        plan = plan_strings(pattern, mesh, motion, dataclasses.replace(options, omega=omega))
-        vals, loops_all = [], []
-        for sol in plan.solutions:
-            if len(sol.strings) == 0:
-                vals.append(None)
-                loops_all.append([])
-                continue
-            loops = per_string_loops(plan.pairs[sol.strings])
-            lengths = target_thread_lengths(loops, plan.points.vertex, motion.vertices)
-            sched = per_loop_schedule(motion.t[1:], lengths[1:], max_speed=max_speed)
-            v = validate_schedule(mesh, motion, loops, plan.points.vertex, sched, threshold, settings)
-            vals.append(v)
-            loops_all.append(loops)
-            if v.hausdorff_rel_max < best_h:
-                best, best_h = (r, len(vals) - 1), v.hausdorff_rel_max
-        done.append(Round(omega, plan, vals, loops_all))
-        accepted = [i for i, v in enumerate(vals) if v is not None and v.accepted]
-        if accepted:
-            i = min(accepted, key=lambda i: vals[i].hausdorff_rel_max)
-            return done, (r, i)
-    return done, best

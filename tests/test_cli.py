@@ -66,8 +66,9 @@ def test_demo_writes_report(tmp_path):
     assert len(report["strings"]["solutions"]) >= 1
     assert report["strings"]["solutions"][0]["strings"]
     for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold",
-                 "strings.json", "strings.svg"):
+                 "strings.json", "strings.svg", "plan.json", "schedule.csv", "report.html"):
         assert (tmp_path / "d" / name).stat().st_size > 0
+    assert report["plan"]["validated"]
     assert "builtin:curved-pleat" in r.stdout
 
 

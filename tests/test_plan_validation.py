@@ -74,14 +74,16 @@ def test_props_fix_the_uniform_pull(planned):
 
 @pytest.mark.slow
 def test_rounds_lower_omega_until_the_schedule_validates(planned):
-    from planner.plan_validation import plan_rounds
+    from planner.plan_pipeline import PlanOptions, plan_rounds
 
     pattern, mesh, motion, plan, loops, lengths = planned
-    opts = StringOptions(omega=0.3, solutions=1)
-    never, chosen = plan_rounds(pattern, mesh, motion, opts, threshold=0.0, rounds=2)
-    assert [r.omega for r in never] == [0.3, 0.3 * 0.25]  # rejected: every round ran
-    h = [v.hausdorff_rel_max for r in never for v in r.validations if v is not None]
-    r, i = chosen
-    assert never[r].validations[i].hausdorff_rel_max == min(h)
-    once, chosen = plan_rounds(pattern, mesh, motion, opts, threshold=1.0, rounds=3)
-    assert len(once) == 1 and chosen == (0, 0)
+    opts = PlanOptions(strings=StringOptions(omega=0.3, solutions=1), threshold=1e-9, rounds=2)
+    sps, results, chosen, anchor = plan_rounds(pattern, mesh, motion, opts)
+    assert len(sps) == 2  # rejected: every round ran, omega lowered
+    assert {r.omega for r in results} <= {0.3, 0.3 * 0.25} and results[-1].omega == 0.3 * 0.25
+    h = [r.validation.hausdorff_rel_max for r in results]
+    assert results[chosen].validation.hausdorff_rel_max == min(h)
+    assert not results[chosen].validation.accepted
+    opts = PlanOptions(strings=StringOptions(omega=0.3, solutions=1), threshold=1.0, rounds=3)
+    sps, results, chosen, anchor = plan_rounds(pattern, mesh, motion, opts)
+    assert len(sps) == 1 and chosen == 0 and results[0].validation.accepted

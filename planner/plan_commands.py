@@ -1,0 +1,223 @@
+"""``stringfold plan`` (the whole pipeline) and ``stringfold export`` (its files again)."""
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
+                       load_from_args, string_options_from_args)
+from .errors import PatternError
+
+log = logging.getLogger(__name__)
+
+
+class StageProgress:
+    """One tqdm bar per pipeline stage on stderr, and a line when a stage ends."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.stage = None
+        self.bar = None
+        self.t0 = time.perf_counter()
+
+    def __call__(self, stage, done, total, info):
+        from tqdm import tqdm
+
+        if stage != self.stage:
+            self.close()
+            self.stage, self.t0 = stage, time.perf_counter()
+            unit = "deg" if stage == "motion" else "step"
+            self.bar = tqdm(total=total, desc=stage, unit=unit, disable=self.quiet or None,
+                            file=sys.stderr, leave=False)
+        self.bar.total = total
+        self.bar.n = done
+        post = {k: (f"{v:.3g}" if isinstance(v, float) else v) for k, v in info.items()
+                if k in ("fold_deg", "contacts", "t", "omega", "faces")}
+        self.bar.set_postfix(post, refresh=False)
+        self.bar.refresh()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            if not self.quiet:
+                print(f"  {self.stage}: {time.perf_counter() - self.t0:.1f} s", file=sys.stderr)
+            self.bar = None
+
+
+def _anchor(text: str | None, where: str):
+    if text is None:
+        return None
+    try:
+        xyz = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise PatternError(f"--anchor {text!r}: expected X,Y,Z in mm", where) from None
+    return xyz
+
+
+def plan_options_from_args(args):
+    from .plan_pipeline import PlanOptions
+    from .string_simulation import SimSettings
+
+    return PlanOptions(
+        strings=string_options_from_args(args), max_angle_deg=args.max_angle,
+        poses=args.motion_poses, threads=args.threads, threshold=args.threshold / 100.0,
+        rounds=args.rounds, omega_factor=args.omega_factor,
+        max_speed=None if args.duration is not None else args.max_speed,
+        duration=args.duration, winches=args.winches, anchor=_anchor(args.anchor, args.pattern),
+        uniform_step=args.uniform_step / 100.0, seed=args.seed,
+        sim=SimSettings(crease_height=args.crease_height, rest_angle_deg=args.rest_angle,
+                        cap=args.tension_cap))
+
+
+def print_plan_summary(record, out: Path) -> None:
+    d, sol = record.doc, record.solution
+    v = sol["validation"]
+    for r in d["rounds"]:
+        figures = ", ".join(
+            f"#{k}: {len(d['solutions'][k]['strings'])} strings "
+            f"{100 * d['solutions'][k]['validation']['hausdorff_rel_max']:.1f}%"
+            for k in r["solutions"])
+        print(f"round {r['round']} omega {r['omega']:.4g}: {figures or 'no strings'}"
+              + (" (accepted)" if r["accepted"] else ""))
+    state = "validated" if d["validated"] else "NOT validated"
+    print(f"chosen #{d['chosen']}: {len(sol['strings'])} strings on {len(sol['loops'])} threads, "
+          f"{state}: Hausdorff at most {100 * v['hausdorff_rel_max']:.2f}% of the diagonal "
+          f"(threshold {100 * v['threshold']:.1f}%), max strain {100 * v['max_strain']:.2f}%")
+    for key, label in (("uniform", "uniform pull"), ("uniform_props", "uniform pull + props"),
+                       ("shared_winch", "shared winch")):
+        c = d["comparisons"].get(key)
+        if c:
+            print(f"{label}: {100 * c['validation']['hausdorff_rel_max']:.2f}%, "
+                  f"{len(c['props'])} props")
+    print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {len(d['schedule']['loops'])} winches")
+    print(f"wrote {out}/ ({', '.join(sorted(d['files']))})")
+
+
+def cmd_plan(args) -> int:
+    from .plan_export import save_plan
+    from .plan_pipeline import make_plan
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise PatternError("exists and is not a folder", str(out))
+    if not 0 < args.max_angle <= 180:
+        raise PatternError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}",
+                           args.pattern)
+    options = plan_options_from_args(args)
+    options.check(args.pattern)  # before any work
+    pattern = load_from_args(args)
+    progress = StageProgress(args.quiet)
+    try:
+        plan = make_plan(pattern, options, edge_length=args.edge_length,
+                         min_angle_deg=args.min_angle, compare=not args.no_compare,
+                         progress=progress)
+    finally:
+        progress.close()
+    t0 = time.perf_counter()
+    record, _ = save_plan(plan, out)
+    log.info("files written in %.1f s", time.perf_counter() - t0)
+    print_plan_summary(record, out)
+    return 0 if plan.validated or not args.require_valid else 3
+
+
+def register_plan(sub) -> None:
+    from .string_simulation import SimSettings
+
+    sim = SimSettings()
+    p = sub.add_parser(
+        "plan", help="the whole plan: strings, threads, validated schedules, report",
+        description="Mesh the pattern, compute its target motion, select strings (paper "
+                    "section 4), make threads of them, and check by simulating the "
+                    "precreased sheet that pulling each thread along its own length schedule "
+                    "folds the sheet into the target (Hausdorff distance at matched fold "
+                    "progress). When no solution passes, omega is lowered and the selection "
+                    "runs again (Fig. 6). Writes DIR/plan.json (schema stringfold.plan/1), "
+                    "plan.npz, schedule.csv (time_s,loop,length_mm,rate_mm_s), plan.fold, "
+                    "target.glb, simulated.glb and report.html (open it in a browser).",
+        epilog="Exit status: 0 done (also when not validated, unless --require-valid), "
+               "2 bad input, 3 not validated with --require-valid.",
+    )
+    add_pattern_arguments(p)
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    add_mesh_arguments(p)
+    m = p.add_argument_group("target motion")
+    m.add_argument("--max-angle", type=float, default=100.0, metavar="DEG",
+                   help="drive of the target motion (default %(default)s)")
+    m.add_argument("--motion-poses", type=int, default=21, metavar="N",
+                   help="poses of the target motion; the schedule has one row per pose "
+                        "after the flat one (default %(default)s)")
+    add_string_arguments(p, omega=0.01)
+    t = p.add_argument_group("threads and validation")
+    t.add_argument("--threads", choices=("per-string", "loops"), default="per-string",
+                   help="per-string: one thread and winch per string (default; measured to "
+                        "track far better); loops: strings traced into loops (paper section 4)")
+    t.add_argument("--threshold", type=float, default=5.0, metavar="PCT",
+                   help="largest accepted Hausdorff distance, %% of the sheet diagonal "
+                        "(default %(default)s)")
+    t.add_argument("--rounds", type=int, default=3, metavar="N",
+                   help="selections at most, omega lowered each time (default %(default)s)")
+    t.add_argument("--omega-factor", type=float, default=0.25, metavar="F",
+                   help="omega multiplier per round (default %(default)s)")
+    t.add_argument("--anchor", metavar="X,Y,Z",
+                   help="anchor position in mm (default: below the folded model on the "
+                        "threads' side)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the loop tracing (default 0)")
+    t.add_argument("--crease-height", type=float, default=sim.crease_height, metavar="F",
+                   help="precreasing: crease prism height over the panels' in the "
+                        "string-driven simulation (default %(default)s)")
+    t.add_argument("--rest-angle", type=float, default=sim.rest_angle_deg, metavar="DEG",
+                   help="precreasing: rest angle the creases remember, in their fold "
+                        "direction (default %(default)s)")
+    t.add_argument("--tension-cap", type=float, default=sim.cap, metavar="MM",
+                   help="thread excess beyond which the pull stops growing (the winch's "
+                        "limit; default %(default)s)")
+    s = p.add_argument_group("schedule")
+    timing = s.add_mutually_exclusive_group()
+    timing.add_argument("--max-speed", type=float, default=5.0, metavar="MM_S",
+                        help="fastest thread speed, sets the timing (default %(default)s mm/s)")
+    timing.add_argument("--duration", type=float, metavar="S", help="total time instead")
+    s.add_argument("--winches", type=int, metavar="N",
+                   help="also build and validate a shared-winch schedule on N winches")
+    s.add_argument("--uniform-step", type=float, default=1.0, metavar="PCT",
+                   help="the paper's uniform pull: shortening per step, %% of each thread's "
+                        "initial length (default %(default)s)")
+    s.add_argument("--no-compare", action="store_true",
+                   help="skip the uniform pull, props and shared-winch comparisons")
+    s.add_argument("--require-valid", action="store_true",
+                   help="exit with status 3 when no solution passes validation")
+    p.set_defaults(func=cmd_plan)
+
+
+def cmd_export(args) -> int:
+    from .plan_document import read_plan
+    from .plan_export import EXPORT_FORMATS, export_plan
+
+    record = read_plan(args.plan)
+    names = [n for f in args.format for n in EXPORT_FORMATS[f]]
+    if names and any(n != "plan.json" for n in names) and not record.arrays:
+        raise PatternError("plan.npz is missing: only --format json can be written", args.plan)
+    out = Path(args.output) if args.output else Path(args.plan)
+    if out.exists() and not out.is_dir():
+        raise PatternError("exists and is not a folder", str(out))
+    paths = export_plan(record, out, names)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def register_export(sub) -> None:
+    from .plan_export import EXPORT_FORMATS
+
+    p = sub.add_parser(
+        "export", help="write a plan's files again (schedule, plan, FOLD, glTF, report)",
+        description="Read DIR/plan.json (checked against its schema) and DIR/plan.npz and "
+                    "write the requested files: csv = schedule.csv (time_s,loop,length_mm,"
+                    "rate_mm_s), json = plan.json, fold = plan.fold, glb = target.glb and "
+                    "simulated.glb, html = report.html.",
+    )
+    p.add_argument("plan", metavar="DIR", help="a folder written by 'stringfold plan'")
+    p.add_argument("--format", action="append", choices=sorted(EXPORT_FORMATS), required=True,
+                   help="what to write (repeat for several)")
+    p.add_argument("-o", "--output", metavar="OUTDIR", help="where (default: DIR itself)")
+    p.set_defaults(func=cmd_export)

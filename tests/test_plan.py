@@ -1,0 +1,221 @@
+"""``stringfold plan`` and ``stringfold export``: the validated plan and its files."""
+from __future__ import annotations
+
+import base64
+import copy
+import csv
+import io
+import json
+from html.parser import HTMLParser
+
+import jsonschema
+import numpy as np
+import pytest
+import trimesh
+
+from planner import load_pattern
+from planner.cli import main
+from planner.errors import PatternError
+from planner.plan_document import plan_schema, read_plan
+from planner.plan_export import save_plan
+from planner.plan_pipeline import PlanOptions, make_plan
+from planner.string_planning import StringOptions
+from planner.string_simulation import hausdorff_rel
+
+PLEAT = "builtin:curved-pleat?pleats=3"
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    """The built-in pleat planned end to end (about 30 s) and written to a folder."""
+    pattern = load_pattern(PLEAT, epsilon=8.0)
+    plan = make_plan(pattern, PlanOptions(), edge_length=8.0)
+    out = tmp_path_factory.mktemp("plan")
+    record, paths = save_plan(plan, out)
+    return plan, record, out
+
+
+@pytest.mark.slow
+def test_builtin_plan_passes_validation(planned):
+    plan, record, out = planned
+    v = plan.solution.validation
+    assert plan.validated and v.accepted
+    # within 5% of the sheet diagonal at every matched time, from flat to folded
+    assert len(v.hausdorff_rel) == len(plan.motion.t) and (v.hausdorff_rel <= 0.05).all()
+    # it folds: the flat sheet is far from the final target
+    assert hausdorff_rel(plan.mesh.vertices, v.simulated.vertices[-1], plan.pattern.diagonal) > 0.08
+    sched = plan.solution.schedule
+    assert sched.time_s[0] == 0 and (np.diff(sched.time_s) > 0).all()
+    assert np.abs(sched.rates).max() == pytest.approx(plan.options.max_speed, rel=1e-6)
+    # every thread reels in (its strings shorten) and starts at its flat length
+    assert (sched.lengths[-1] < sched.lengths[0]).all()
+    pv = plan.points.vertex
+    flat = [np.linalg.norm(np.diff(plan.mesh.vertices[pv[lp.points]], axis=0), axis=1).sum()
+            for lp in plan.solution.loops]
+    assert sched.lengths[0] == pytest.approx(flat, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_per_loop_schedule_beats_the_uniform_pull_that_needs_props(planned):
+    plan, record, out = planned
+    assert plan.uniform.props  # the paper's pull leaves strings too short: props
+    assert plan.uniform_props is not None
+    best = plan.solution.validation.hausdorff_rel_max
+    assert best < plan.uniform.validation.hausdorff_rel_max
+    assert best < plan.uniform_props.validation.hausdorff_rel_max
+    assert not plan.solution.props  # per-loop threads need none
+    comp = record.doc["comparisons"]
+    assert comp["uniform"]["props"] and comp["uniform"]["props"][0]["loop"].startswith("L")
+
+
+@pytest.mark.slow
+def test_every_selected_string_is_in_exactly_one_thread(planned):
+    plan, record, out = planned
+    for res in plan.results:
+        used = sorted(k for lp in res.loops for k in lp.strings)
+        assert used == list(range(len(res.strings)))
+        for lp in res.loops:  # a thread's points follow its strings
+            for k, (a, b) in zip(lp.strings, zip(lp.points[:-1], lp.points[1:])):
+                assert sorted(res.pairs[k].tolist()) == sorted([a, b])
+
+
+@pytest.mark.slow
+def test_plan_json_validates_and_loads_back_into_the_same_plan(planned):
+    plan, record, out = planned
+    doc = json.loads((out / "plan.json").read_text())
+    jsonschema.Draft202012Validator(plan_schema()).validate(doc)
+    assert doc["schema"] == "stringfold.plan/1" and doc["units"]["length"] == "mm"
+    back = read_plan(out)
+    assert back.document() == doc
+    s, orig = back.schedule, plan.solution.schedule
+    assert s.kind == "per-loop"
+    np.testing.assert_allclose(s.time_s, orig.time_s, atol=1e-4)
+    np.testing.assert_allclose(s.lengths, orig.lengths, atol=1e-4)
+    np.testing.assert_array_equal(s.winch, orig.winch)
+    assert [(lp.points, lp.strings, lp.closed) for lp in back.loops] == \
+        [(lp.points, lp.strings, lp.closed) for lp in plan.solution.loops]
+    ids = {h["id"] for h in back.holes}
+    assert ids == {p for lp in plan.solution.loops for p in lp.points}
+    np.testing.assert_allclose(back.arrays["simulated_vertices"],
+                               plan.solution.validation.simulated.vertices)
+    sol = doc["solutions"][doc["chosen"]]
+    assert sol["validation"]["hausdorff_rel_max"] == pytest.approx(
+        plan.solution.validation.hausdorff_rel_max, abs=1e-6)
+    assert set(doc["seconds"]) >= {"mesh", "motion", "modes", "selection", "validation"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damage, field", [
+    (lambda d: d.pop("schedule"), "schedule"),
+    (lambda d: d["schedule"]["length_mm"].pop(), "schedule/length_mm"),
+    (lambda d: d["solutions"][0]["validation"].update(hausdorff_rel_max="big"),
+     "solutions/0/validation/hausdorff_rel_max"),
+    (lambda d: d.update(chosen=99), "chosen"),
+])
+def test_a_damaged_plan_json_is_refused_naming_the_field(planned, tmp_path, damage, field):
+    plan, record, out = planned
+    doc = copy.deepcopy(record.doc)
+    damage(doc)
+    (tmp_path / "plan.json").write_text(json.dumps(doc))
+    with pytest.raises(PatternError) as e:
+        read_plan(tmp_path)
+    assert field in str(e.value) and "plan.json" in str(e.value)
+
+
+@pytest.mark.slow
+def test_schedule_csv_matches_the_plan(planned):
+    plan, record, out = planned
+    rows = list(csv.DictReader(io.StringIO((out / "schedule.csv").read_text())))
+    assert list(rows[0]) == ["time_s", "loop", "length_mm", "rate_mm_s"]
+    sched = plan.solution.schedule
+    assert len(rows) == sched.lengths.size
+    last = [r for r in rows if float(r["time_s"]) == pytest.approx(sched.time_s[-1], abs=1e-4)]
+    assert [float(r["length_mm"]) for r in last] == pytest.approx(sched.lengths[-1], abs=1e-3)
+    assert {int(r["loop"]) for r in rows} == set(range(1, len(plan.solution.loops) + 1))
+
+
+@pytest.mark.slow
+def test_export_writes_the_same_files_again(planned, tmp_path):
+    plan, record, out = planned
+    again = tmp_path / "again"
+    assert main(["export", str(out), "--format", "csv", "--format", "json", "--format", "fold",
+                 "-o", str(again)]) == 0
+    for name in ("schedule.csv", "plan.json", "plan.fold"):
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name
+
+
+@pytest.mark.slow
+def test_plan_fold_and_glb_hold_every_pose(planned):
+    plan, record, out = planned
+    fold = json.loads((out / "plan.fold").read_text())
+    assert fold["frame_unit"] == "mm" and fold["stringfold:loops"] == record.solution["loops"]
+    kinds = [f["stringfold:kind"] for f in fold["file_frames"]]
+    assert kinds.count("target") == len(plan.motion.t)
+    assert kinds.count("simulated") == len(plan.solution.schedule.t)
+    assert len(fold["stringfold:holes"]) == len(record.holes)
+    scene = trimesh.load(out / "simulated.glb")
+    assert len(scene.geometry) == len(plan.solution.schedule.t)
+    last = scene.geometry[f"simulated_{len(scene.geometry) - 1:03d}"]
+    np.testing.assert_allclose(last.vertices, plan.solution.validation.simulated.vertices[-1],
+                               atol=1e-3)
+
+
+class _Images(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.src, self.links = [], []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.src.append(a.get("src", ""))
+        for key in ("href", "src"):
+            if key in a and a[key] and not a[key].startswith("data:"):
+                self.links.append(a[key])
+
+
+@pytest.mark.slow
+def test_report_is_one_self_contained_page_with_every_figure(planned):
+    plan, record, out = planned
+    text = (out / "report.html").read_text()
+    parser = _Images()
+    parser.feed(text)
+    assert len(parser.src) == 5 and not parser.links  # nothing to fetch
+    for src in parser.src:
+        head, data = src.split(",", 1)
+        assert head == "data:image/png;base64"
+        assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "validated" in text and "Precrease the sheet" in text
+    for hole in record.holes:  # rigging: every hole to punch, in mm
+        assert f"P{hole['id']}" in text and f"{hole['u'][0]:.2f}" in text
+    for lp in record.solution["loops"]:
+        assert lp["name"] in text
+
+
+@pytest.mark.slow
+def test_same_input_same_plan():
+    pattern = load_pattern(PLEAT, epsilon=12.0)
+    o = PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1)
+    a = make_plan(pattern, o, edge_length=12.0, compare=False)
+    b = make_plan(pattern, o, edge_length=12.0, compare=False)
+    assert a.solution.pairs.tolist() == b.solution.pairs.tolist()
+    np.testing.assert_array_equal(a.solution.validation.hausdorff_rel,
+                                  b.solution.validation.hausdorff_rel)
+
+
+def test_bad_plan_options_fail_before_any_work(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert main(["plan", PLEAT, "-o", str(out), "--threshold", "-1"]) == 2
+    assert main(["plan", PLEAT, "-o", str(out), "--rounds", "0"]) == 2
+    assert main(["plan", PLEAT, "-o", str(out), "--anchor", "1,2"]) == 2
+    err = capsys.readouterr().err
+    assert "--threshold" in err and "--rounds" in err and "--anchor" in err
+    assert not out.exists()
+
+
+def test_export_of_a_folder_without_a_plan(tmp_path, capsys):
+    assert main(["export", str(tmp_path), "--format", "csv"]) == 2
+    assert "no plan.json" in capsys.readouterr().err
+    (tmp_path / "plan.json").write_text('{"schema": "stringfold.plan/1",\n "x": ]')
+    assert main(["export", str(tmp_path), "--format", "csv"]) == 2
+    assert "plan.json:2" in capsys.readouterr().err
