@@ -44,6 +44,8 @@ client can rely on them):
   servo for that long, the servo stops where it is (goal position := present position;
   velocity mode decelerates to 0), (98) reads -1 and goal writes are Data Range errors
   until 0 is written to (98).
+- Status Return Level: whether an instruction gets a status is decided when it arrives,
+  so the write that changes (68) is answered per the old level.
 - Reboot and power-up (unplug/replug): RAM back to defaults, latched errors cleared,
   torque off, and the multi-turn count lost: the present position comes back within one
   turn, at the same angle modulo 4096. The physical shaft (what a plant sees) does not
@@ -291,6 +293,7 @@ class Servo:
         self._live_errors = 0
         self._registered: list[tuple[Item | tuple[str, int], int]] | None = None
         self._last_packet_t = t
+        self._reply_allowed = True
         self.online = True
         self._power_up(t)
         self._dispatch: dict[int, Callable[[InstructionPacket, float], Reply | None]] = {
@@ -816,11 +819,14 @@ class Servo:
             if unicast and self._may_reply(packet.instruction):
                 return self._reply(ErrorCode.INSTRUCTION, b"")
             return None
+        # whether this instruction gets a status is decided on receipt, so a write of
+        # Status Return Level itself is answered per the level it arrived under
+        self._reply_allowed = self._may_reply(packet.instruction)
         try:
             reply = handler(packet, t)
         except ServoError as exc:
             log.debug("servo %d: %s", my_id, exc)
-            if not unicast or not self._may_reply(packet.instruction):
+            if not unicast or not self._reply_allowed:
                 return None
             return self._reply(exc.code, b"", servo_id=my_id)
         return reply
@@ -845,7 +851,7 @@ class Servo:
     def _status_after(self, packet: InstructionPacket, params: bytes = b"",
                       servo_id: int | None = None) -> Reply | None:
         """The status of a unicast instruction, per Status Return Level."""
-        if packet.is_broadcast or not self._may_reply(packet.instruction):
+        if packet.is_broadcast or not self._reply_allowed:
             return None
         return self._reply(ErrorCode.NONE, params, servo_id=servo_id)
 
@@ -939,7 +945,7 @@ class Servo:
         return self._read_reply(packet, address, length)
 
     def _read_reply(self, packet: InstructionPacket, address: int, length: int) -> Reply | None:
-        if not self._may_reply(packet.instruction):
+        if not self._reply_allowed:
             return None
         fast = packet.instruction in (Instruction.FAST_SYNC_READ, Instruction.FAST_BULK_READ)
         try:
