@@ -108,11 +108,17 @@ def cmd_plan(args) -> int:
     options = plan_options_from_args(args)
     options.check(args.pattern)  # before any work
     pattern = load_from_args(args)
+    spec = args.pattern
+    if not spec.startswith("builtin:") and Path(spec).is_file():
+        spec = str(Path(spec).resolve())  # so the plan's sheet can be rebuilt from anywhere
+    inputs = {"pattern": spec, "width": args.width, "scale": args.scale,
+              "epsilon": args.epsilon if args.epsilon is not None else args.edge_length,
+              "merge_tol": args.merge_tol, "strict": args.strict, "frame": args.frame}
     progress = StageProgress(args.quiet)
     try:
         plan = make_plan(pattern, options, edge_length=args.edge_length,
                          min_angle_deg=args.min_angle, compare=not args.no_compare,
-                         progress=progress)
+                         inputs=inputs, progress=progress)
     finally:
         progress.close()
     t0 = time.perf_counter()

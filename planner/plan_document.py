@@ -6,6 +6,9 @@ from its lower-left corner), 3D points in the frame of the target motion (the fl
 z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last target pose).
 
 - ``source``, ``units``, ``stringfold_version``;
+- ``inputs``: how the pattern was loaded and meshed (``pattern`` spec, ``width``,
+  ``scale``, ``epsilon``, ``merge_tol``, ``strict``, ``frame``, ``edge_length``,
+  ``min_angle_deg``), so the sheet can be rebuilt;
 - ``pattern``: the crease pattern summary (sheet size, creases, ...);
 - ``mesh``: face/vertex counts and edge lengths;
 - ``precreasing``: the sheet model the strings pull (weak creases, rest angle) and why;
@@ -158,6 +161,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "units": {"length": "mm", "time": "s", "angle": "deg",
                   "t": "fold progress, 0 flat .. 1 the last target pose",
                   "hausdorff_rel": "distance over the sheet diagonal"},
+        "inputs": plan.inputs,
         "pattern": plan.pattern.summary(),
         "mesh": plan.mesh.summary(),
         "precreasing": {
@@ -273,12 +277,47 @@ class PlanRecord:
         return Schedule(s["kind"], np.array(s["t"]), np.array(s["time_s"]),
                         np.array(s["length_mm"]), np.array(s["winch"]) - 1)
 
+    def rebuild_mesh(self):
+        """The plan's CreaseMesh, re-made from ``inputs`` and checked against ``plan.npz``.
+
+        Raises
+        ------
+        PatternError
+            When the pattern cannot be read any more or gives another mesh.
+        """
+        return _rebuild_mesh(self)
+
+    def thread_segments(self) -> list[list[tuple[int, int]]]:
+        """Per thread of the chosen solution, its strings as mesh-vertex pairs."""
+        pv = self.arrays["point_vertex"]
+        return [[(int(pv[a]), int(pv[b])) for a, b in zip(lp["points"][:-1], lp["points"][1:])]
+                for lp in self.solution["loops"]]
+
     @property
     def holes(self) -> list[dict]:
         """Actuation points the chosen threads pass through: ``{"id", "u"}`` (mm)."""
         used = sorted({p for lp in self.solution["loops"] for p in lp["points"]})
         pts = self.doc["actuation_points"]
         return [{"id": i, "u": pts[i]["u"]} for i in used]
+
+
+def _rebuild_mesh(record: "PlanRecord"):
+    from .meshing import mesh_pattern
+    from .pattern_io import load_pattern
+
+    inp = dict(record.doc["inputs"])
+    spec = inp.pop("pattern")
+    edge_length, min_angle = inp.pop("edge_length"), inp.pop("min_angle_deg")
+    keys = ("width", "scale", "epsilon", "merge_tol", "strict", "frame")
+    pattern = load_pattern(spec, **{k: inp[k] for k in keys if inp.get(k) is not None})
+    mesh = mesh_pattern(pattern, edge_length, min_angle)
+    z = record.arrays
+    same = (mesh.faces.shape == z["faces"].shape and np.array_equal(mesh.faces, z["faces"])
+            and np.allclose(mesh.vertices, z["rest_vertices"], atol=1e-6))
+    if not same:
+        raise PatternError("the pattern no longer gives the plan's mesh (was the file changed "
+                           "since the plan was made?)", spec)
+    return mesh
 
 
 def read_plan(folder: str | Path) -> PlanRecord:

@@ -198,6 +198,7 @@ class Plan:
     uniform_props: Comparison | None
     shared: Comparison | None
     seconds: dict
+    inputs: dict = field(default_factory=dict)
 
     @property
     def solution(self) -> SolutionResult:
@@ -317,7 +318,7 @@ def _comparisons(mesh, motion, sp: StringPlan, res: SolutionResult, o: PlanOptio
 
 def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float | None = None,
               min_angle_deg: float | None = None, motion: FoldingMotion | None = None,
-              compare: bool = True, progress=None) -> Plan:
+              compare: bool = True, inputs: dict | None = None, progress=None) -> Plan:
     """Run the whole pipeline on a crease pattern (see the module docstring).
 
     Parameters
@@ -330,6 +331,11 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
         A target motion of this mesh to reuse.
     compare : bool
         Also run the uniform pull, its props and the shared-winch schedule.
+    inputs : dict, optional
+        How the pattern was loaded (``pattern`` spec and the keywords of
+        :func:`planner.pattern_io.load_pattern`), kept so the plan's sheet can be rebuilt
+        (:meth:`planner.plan_document.PlanRecord.rebuild_mesh`); by default the pattern's
+        source, sheet width, sampling and merge tolerance.
     progress : callable, optional
         ``progress(stage, done, total, info)``.
 
@@ -372,5 +378,9 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
         uniform, propped, shared = _comparisons(mesh, motion, sps[res.round], res, o, prop_tol,
                                                 progress)
         seconds["comparisons"] = time.perf_counter() - t0
+    summary = pattern.summary()
+    load = inputs or {"pattern": pattern.source, "width": summary["sheet_size_mm"][0],
+                      "epsilon": summary["epsilon_mm"], "merge_tol": summary["merge_tol_mm"]}
+    load = {**load, "edge_length": float(mesh.edge_length), "min_angle_deg": float(mesh.min_angle_deg)}
     return Plan(o, pattern, mesh, motion, sps, results, chosen, anchor, uniform, propped,
-                shared, seconds)
+                shared, seconds, load)

@@ -36,7 +36,8 @@ from .string_term import vertex_velocity_matrix
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SimSettings", "ThreadTerm", "simulate", "hausdorff_rel", "SimulatedMotion"]
+__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "hausdorff_rel",
+           "SimulatedMotion"]
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,95 @@ def sim_model(mesh: CreaseMesh, s: SimSettings) -> tuple[PrismModel, np.ndarray]
     return model, model.alpha.copy()
 
 
+class StringDrivenSheet:
+    """The precreased sheet and its threads, stepped one length setting at a time.
+
+    :func:`simulate` runs a whole schedule on it; the emulated winches of
+    :mod:`firmware_sim` step it as their threads are reeled in.
+
+    Parameters
+    ----------
+    mesh : CreaseMesh
+    thread_segments : list of list of (int, int)
+        See :class:`ThreadTerm`.
+    anchor : (3,) float
+    settings : SimSettings, optional
+    props : tuple of (list of list of (int, int), (p,) float), optional
+        Spacers as segments and their lengths.
+
+    On construction the flat sheet relaxes under its rest angles alone (threads slack),
+    which picks the folding side.
+    """
+
+    def __init__(self, mesh: CreaseMesh, thread_segments, anchor=None, settings: SimSettings | None = None,
+                 props=None):
+        s = self.settings = settings or SimSettings()
+        self.mesh = mesh
+        self.model, _ = sim_model(mesh, s)
+        self.pin = _pin_face(mesh)
+        anchor = np.zeros(3) if anchor is None else np.asarray(anchor, dtype=float)
+        weight = float(self.model.W[:, 0, 0].mean() * 3)
+        self.threads = ThreadTerm(self.model, thread_segments, anchor, s.stiffness * weight, s.cap)
+        self.terms = [self.threads]
+        if props is not None and len(props[1]):
+            # A prop is a rigid spacer: ten times stiffer than a thread and never capped.
+            spacer = ThreadTerm(self.model, props[0], anchor, 10 * s.stiffness * weight, 1e12,
+                                "compression")
+            spacer.target = np.asarray(props[1], dtype=float)
+            self.terms.append(spacer)
+        self.contact = (ContactGuard(mesh, self.model, float(mesh.edge_lengths().mean()), FoldSettings())
+                        if s.contact else None)
+        self.rest_edge = mesh.edge_lengths()
+        self.state = RigidState.identity(len(mesh.faces))
+        self.slack = np.zeros(self.threads.n, dtype=bool)
+        self.threads.target = self.threads.lengths(self.state) + 1e9  # slack while relaxing
+        self.iterate(s.relax_iterations)
+        self._V = self.model.vertex_positions(self.state)
+
+    def iterate(self, n: int) -> int:
+        """Run up to ``n`` contact-guarded Gauss-Newton iterations; returns how many took."""
+        done = 0
+        for _ in range(n):
+            res, _ = contact_step(self.model, self.state, self.pin, self.contact, self.terms)
+            if not res.accepted:
+                break
+            self.state = res.state
+            done += 1
+        self._V = self.model.vertex_positions(self.state)
+        return done
+
+    def pull(self, lengths, iterations: int | None = None) -> None:
+        """Set every thread's length (mm) and let the sheet follow.
+
+        Threads marked :attr:`slack` (a broken thread) exert no force whatever their length.
+        """
+        target = np.asarray(lengths, dtype=float).copy()
+        target[self.slack] = 1e12
+        self.threads.target = target
+        self.iterate(self.settings.iterations_per_step if iterations is None else iterations)
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(n, 3) float: vertex positions now (mm)."""
+        return self._V
+
+    def thread_lengths(self) -> np.ndarray:
+        """(q,) float: each thread's pulled length on the sheet now (mm)."""
+        return self.threads.lengths(self.state, self._V)
+
+    def excess(self) -> np.ndarray:
+        """(q,) float: how much longer than its set length each thread is (mm, >= 0): the
+        stretch that carries its tension."""
+        x = np.maximum(self.thread_lengths() - self.threads.target, 0.0)
+        x[self.slack] = 0.0
+        return x
+
+    def max_strain(self) -> float:
+        V = self._V
+        now = np.linalg.norm(V[self.mesh.edges[:, 1]] - V[self.mesh.edges[:, 0]], axis=1)
+        return float(np.abs(now / self.rest_edge - 1).max())
+
+
 def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
              schedule_lengths: np.ndarray, settings: SimSettings | None = None,
              props=None, progress=None) -> SimulatedMotion:
@@ -169,42 +259,15 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
     props : tuple of (list of list of (int, int), (p,) float), optional
         Spacers as segments and their lengths.
     """
-    s = settings or SimSettings()
-    model, _ = sim_model(mesh, s)
-    pin = _pin_face(mesh)
-    weight = float(model.W[:, 0, 0].mean() * 3)
-    threads = ThreadTerm(model, thread_segments, anchor, s.stiffness * weight, s.cap)
-    terms = [threads]
-    if props is not None and len(props[1]):
-        # A prop is a rigid spacer: ten times stiffer than a thread and never capped.
-        spacer = ThreadTerm(model, props[0], anchor, 10 * s.stiffness * weight, 1e12, "compression")
-        spacer.target = np.asarray(props[1], dtype=float)
-        terms.append(spacer)
-    contact = ContactGuard(mesh, model, float(mesh.edge_lengths().mean()), FoldSettings()) if s.contact else None
-
-    def step(state, extra_terms, n_iter):
-        for _ in range(n_iter):
-            res, _ = contact_step(model, state, pin, contact, extra_terms)
-            if not res.accepted:
-                break
-            state = res.state
-        return state
-
-    state = RigidState.identity(len(mesh.faces))
-    threads.target = threads.lengths(state) + 1e9  # slack while the creases relax
-    state = step(state, terms, s.relax_iterations)
-    rest = mesh.edge_lengths()
+    sheet = StringDrivenSheet(mesh, thread_segments, anchor, settings, props)
     R, T, Vs, L, strain = [], [], [], [], []
     for k, t in enumerate(schedule_t):
-        threads.target = np.asarray(schedule_lengths[k], dtype=float)
-        state = step(state, terms, s.iterations_per_step)
-        V = model.vertex_positions(state)
-        now = np.linalg.norm(V[mesh.edges[:, 1]] - V[mesh.edges[:, 0]], axis=1)
-        R.append(state.R.copy())
-        T.append(state.t.copy())
-        Vs.append(V)
-        L.append(threads.lengths(state, V))
-        strain.append(float(np.abs(now / rest - 1).max()))
+        sheet.pull(schedule_lengths[k])
+        R.append(sheet.state.R.copy())
+        T.append(sheet.state.t.copy())
+        Vs.append(sheet.vertices)
+        L.append(sheet.thread_lengths())
+        strain.append(sheet.max_strain())
         if progress is not None:
             progress(k + 1, len(schedule_t), {"t": float(t)})
     return SimulatedMotion(np.asarray(schedule_t), np.array(R), np.array(T), np.array(Vs),

@@ -94,6 +94,8 @@ def test_plan_json_validates_and_loads_back_into_the_same_plan(planned):
     np.testing.assert_array_equal(s.winch, orig.winch)
     assert [(lp.points, lp.strings, lp.closed) for lp in back.loops] == \
         [(lp.points, lp.strings, lp.closed) for lp in plan.solution.loops]
+    mesh = back.rebuild_mesh()  # the sheet, for the emulated winches
+    np.testing.assert_array_equal(mesh.faces, plan.mesh.faces)
     ids = {h["id"] for h in back.holes}
     assert ids == {p for lp in plan.solution.loops for p in lp.points}
     np.testing.assert_allclose(back.arrays["simulated_vertices"],
