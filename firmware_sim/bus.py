@@ -22,6 +22,12 @@ Threads: one serves the pty; one runs the plant (:mod:`firmware_sim.plant`) on i
 clock every ``plant.period_s``. One lock (:attr:`SimBus.lock`) guards every servo: each bus
 transaction and each exchange with the plant holds it; plant computations and the pacing
 of reply bytes run without it, so a slow plant never delays an answer.
+
+Running the bus in the client's own Python process works (the tests do) but is not
+timing-faithful: dynamixel_sdk busy-polls the port, and a thread that keeps dropping and
+retaking the interpreter lock can starve the bus thread past the SDK's 34 ms window (a
+few round trips in a thousand at 57600 baud). For timing, run ``stringfold sim-bus`` in
+its own process.
 """
 from __future__ import annotations
 
@@ -53,7 +59,13 @@ log = logging.getLogger(__name__)
 INTER_BYTE_TIMEOUT_S = 0.05
 #: Bits per byte on the wire (start, 8 data, stop).
 BITS_PER_BYTE = 10
-_SLICE_S = 0.001
+#: Longest piece of a reply written at once (wire time); each piece is released when its
+#: last byte would have arrived.
+_SLICE_S = 0.004
+#: Waits shorter than this spin (keeping the interpreter lock) instead of sleeping: an
+#: in-process client that busy-polls (dynamixel_sdk does) would otherwise hold the lock
+#: for a whole switch interval (5 ms) each time the bus thread gives it up.
+_SPIN_S = 0.002
 
 _SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios)
            if n.startswith("B") and n[1:].isdigit()}
@@ -89,14 +101,11 @@ def line_speed(fd: int) -> int | None:
 
 
 def _wait_until(deadline: float) -> None:
-    while True:
-        rem = deadline - time.monotonic()
-        if rem <= 0:
-            return
-        if rem > 0.0006:
-            time.sleep(rem - 0.0004)
-        else:
-            time.sleep(0)
+    rem = deadline - time.monotonic()
+    if rem > _SPIN_S:
+        time.sleep(rem - _SPIN_S / 2)
+    while time.monotonic() < deadline:
+        pass
 
 
 class SimBus:

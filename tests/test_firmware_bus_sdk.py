@@ -55,17 +55,42 @@ def client(bus):
     port.closePort()
 
 
-def ok(result_error):
-    *_, result, error = result_error
+# A round trip that should succeed is retried (twice at most) when no status came back:
+# the SDK busy-polls within a 34 ms window, and on a loaded 2-core machine the bus thread
+# (which shares the interpreter lock with the polling client here) occasionally misses it.
+# Replies that must *not* come are asserted with single calls.
+RETRIES = 2
+_LOST = (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT)
+
+
+def ok(fn, *args):
+    """Call an SDK TxRx function; assert success and no error; return the value read."""
+    for _ in range(RETRIES + 1):
+        out = fn(*args)
+        out = out if isinstance(out, tuple) else (out,)
+        *_, result, error = out if len(out) >= 2 else (None, out[0], 0)
+        if result not in _LOST:
+            break
+        time.sleep(0.05)
     assert result == sdk.COMM_SUCCESS, sdk.PacketHandler(2.0).getTxRxResult(result)
     assert error == 0, sdk.PacketHandler(2.0).getRxPacketError(error)
-    return result_error[0] if len(result_error) == 3 else None
+    return out[0] if len(out) == 3 else None
+
+
+def group_ok(fn):
+    """Call a group transaction (returns a COMM result) with the same retry policy."""
+    for _ in range(RETRIES + 1):
+        result = fn()
+        if result not in _LOST:
+            break
+        time.sleep(0.05)
+    return result
 
 
 def test_ping_and_broadcast_ping_model_numbers(client):
     port, ph = client
-    assert ok(ph.ping(port, 1)) == 1020
-    assert ok(ph.ping(port, 4)) == 1060
+    assert ok(ph.ping, port, 1) == 1020
+    assert ok(ph.ping, port, 4) == 1060
     model, result, _ = ph.ping(port, 9)
     assert result == sdk.COMM_RX_TIMEOUT
     found, result = ph.broadcastPing(port)
@@ -75,52 +100,52 @@ def test_ping_and_broadcast_ping_model_numbers(client):
 
 def test_read_write_round_trips_and_eeprom_access_error(client):
     port, ph = client
-    ok(ph.write1ByteTxRx(port, 2, ADDR_LED, 1))
-    assert ok(ph.read1ByteTxRx(port, 2, ADDR_LED)) == 1
-    ok(ph.write2ByteTxRx(port, 2, 84, 1234))  # Position P Gain
-    assert ok(ph.read2ByteTxRx(port, 2, 84)) == 1234
-    ok(ph.write4ByteTxRx(port, 2, ADDR_GOAL, 3071))
-    assert ok(ph.read4ByteTxRx(port, 2, ADDR_GOAL)) == 3071
-    ok(ph.write1ByteTxRx(port, 2, ADDR_TORQUE, 1))
+    ok(ph.write1ByteTxRx, port, 2, ADDR_LED, 1)
+    assert ok(ph.read1ByteTxRx, port, 2, ADDR_LED) == 1
+    ok(ph.write2ByteTxRx, port, 2, 84, 1234)  # Position P Gain
+    assert ok(ph.read2ByteTxRx, port, 2, 84) == 1234
+    ok(ph.write4ByteTxRx, port, 2, ADDR_GOAL, 3071)
+    assert ok(ph.read4ByteTxRx, port, 2, ADDR_GOAL) == 3071
+    ok(ph.write1ByteTxRx, port, 2, ADDR_TORQUE, 1)
     result, error = ph.write1ByteTxRx(port, 2, ADDR_MODE, 4)
     assert result == sdk.COMM_SUCCESS and error == 7  # access error: EEPROM with torque on
-    assert ok(ph.read1ByteTxRx(port, 2, ADDR_MODE)) == 3
+    assert ok(ph.read1ByteTxRx, port, 2, ADDR_MODE) == 3
 
 
 def test_group_sync_and_bulk_with_four_servos(client):
     port, ph = client
     for i in IDS:
-        ok(ph.write4ByteTxRx(port, i, ADDR_PROFILE_VEL, 0))
+        ok(ph.write4ByteTxRx, port, i, ADDR_PROFILE_VEL, 0)
     sw = sdk.GroupSyncWrite(port, ph, ADDR_TORQUE, 1)
     for i in IDS:
         sw.addParam(i, [1])
-    assert sw.txPacket() == sdk.COMM_SUCCESS
+    assert group_ok(sw.txPacket) == sdk.COMM_SUCCESS
     goals = {1: 1000, 2: 1500, 3: 2500, 4: 3000}
     sw = sdk.GroupSyncWrite(port, ph, ADDR_GOAL, 4)
     for i, g in goals.items():
         sw.addParam(i, list(g.to_bytes(4, "little")))
-    assert sw.txPacket() == sdk.COMM_SUCCESS
+    assert group_ok(sw.txPacket) == sdk.COMM_SUCCESS
     time.sleep(1.0)  # 1048 counts at the velocity limit (<= 265 * 0.229 rpm) < 0.8 s
     sr = sdk.GroupSyncRead(port, ph, ADDR_PRESENT, 4)
     for i in IDS:
         assert sr.addParam(i)
-    assert sr.txRxPacket() == sdk.COMM_SUCCESS
+    assert group_ok(sr.txRxPacket) == sdk.COMM_SUCCESS
     assert {i: sr.getData(i, ADDR_PRESENT, 4) for i in IDS} == goals
-    assert sr.fastSyncRead() == sdk.COMM_SUCCESS
+    assert group_ok(sr.fastSyncRead) == sdk.COMM_SUCCESS
     assert {i: sr.getData(i, ADDR_PRESENT, 4) for i in IDS} == goals
     # bulk write different items, bulk read them back (normal and fast)
     bw = sdk.GroupBulkWrite(port, ph)
     bw.addParam(1, ADDR_LED, 1, [1])
     bw.addParam(2, 84, 2, list((900).to_bytes(2, "little")))
     bw.addParam(3, ADDR_GOAL, 4, list((2600).to_bytes(4, "little")))
-    assert bw.txPacket() == sdk.COMM_SUCCESS
+    assert group_ok(bw.txPacket) == sdk.COMM_SUCCESS
     br = sdk.GroupBulkRead(port, ph)
     br.addParam(1, ADDR_LED, 1)
     br.addParam(2, 84, 2)
     br.addParam(3, ADDR_GOAL, 4)
     br.addParam(4, ADDR_PRESENT, 4)
     for method in (br.txRxPacket, br.fastBulkRead):
-        assert method() == sdk.COMM_SUCCESS
+        assert group_ok(method) == sdk.COMM_SUCCESS
         assert (br.getData(1, ADDR_LED, 1), br.getData(2, 84, 2), br.getData(3, ADDR_GOAL, 4),
                 br.getData(4, ADDR_PRESENT, 4)) == (1, 900, 2600, 3000)
 
@@ -136,16 +161,16 @@ def test_fast_sync_read_with_a_silent_servo_fails_cleanly(bus, client):
 
 def test_reboot_clears_errors_and_loses_multi_turn_count(bus, client):
     port, ph = client
-    ok(ph.write4ByteTxRx(port, 1, ADDR_VEL_LIMIT, 1023))
-    ok(ph.write1ByteTxRx(port, 1, ADDR_MODE, 4))
-    ok(ph.write1ByteTxRx(port, 1, ADDR_TORQUE, 1))
-    start = ok(ph.read4ByteTxRx(port, 1, ADDR_PRESENT))
+    ok(ph.write4ByteTxRx, port, 1, ADDR_VEL_LIMIT, 1023)
+    ok(ph.write1ByteTxRx, port, 1, ADDR_MODE, 4)
+    ok(ph.write1ByteTxRx, port, 1, ADDR_TORQUE, 1)
+    start = ok(ph.read4ByteTxRx, port, 1, ADDR_PRESENT)
     goal = start + 4096 + 1000
-    ok(ph.write4ByteTxRx(port, 1, ADDR_GOAL, goal))
+    ok(ph.write4ByteTxRx, port, 1, ADDR_GOAL, goal)
     deadline = time.monotonic() + 5
-    while ok(ph.read1ByteTxRx(port, 1, ADDR_MOVING)) and time.monotonic() < deadline:
+    while ok(ph.read1ByteTxRx, port, 1, ADDR_MOVING) and time.monotonic() < deadline:
         time.sleep(0.02)
-    assert ok(ph.read4ByteTxRx(port, 1, ADDR_PRESENT)) == goal
+    assert ok(ph.read4ByteTxRx, port, 1, ADDR_PRESENT) == goal
     with bus.lock:
         bus.servo(1).inject_hardware_error(HardwareError.OVERLOAD, bus.clock())
     _, result, error = ph.ping(port, 1)
@@ -154,18 +179,18 @@ def test_reboot_clears_errors_and_loses_multi_turn_count(bus, client):
     assert ph.read1ByteTxRx(port, 1, ADDR_TORQUE)[0] == 0  # torque cut
     result, error = ph.reboot(port, 1)
     assert result == sdk.COMM_SUCCESS and error & sdk.ERRBIT_ALERT  # replied before the reset
-    assert ok(ph.read1ByteTxRx(port, 1, ADDR_HW_ERROR)) == 0
-    after = ok(ph.read4ByteTxRx(port, 1, ADDR_PRESENT))
+    assert ok(ph.read1ByteTxRx, port, 1, ADDR_HW_ERROR) == 0
+    after = ok(ph.read4ByteTxRx, port, 1, ADDR_PRESENT)
     assert 0 <= after < 4096 and after == goal % 4096
-    ok(ph.write1ByteTxRx(port, 1, ADDR_TORQUE, 1))
+    ok(ph.write1ByteTxRx, port, 1, ADDR_TORQUE, 1)
 
 
 def test_value_needing_stuffing_survives(client):
     port, ph = client
-    ok(ph.write1ByteTxRx(port, 3, ADDR_MODE, 4))  # extended position: negative goals
+    ok(ph.write1ByteTxRx, port, 3, ADDR_MODE, 4)  # extended position: negative goals
     value = int.from_bytes(b"\xff\xff\xfd\xff", "little", signed=True)  # -131073
-    ok(ph.write4ByteTxRx(port, 3, ADDR_GOAL, value & 0xFFFFFFFF))
-    raw = ok(ph.read4ByteTxRx(port, 3, ADDR_GOAL))
+    ok(ph.write4ByteTxRx, port, 3, ADDR_GOAL, value & 0xFFFFFFFF)
+    raw = ok(ph.read4ByteTxRx, port, 3, ADDR_GOAL)
     assert raw.to_bytes(4, "little") == b"\xff\xff\xfd\xff"
 
 
@@ -178,7 +203,7 @@ def test_corrupted_packet_gets_crc_error_status(client):
     port.setPacketTimeout(11)
     rx, result = ph.rxPacket(port, False)
     assert result == sdk.COMM_SUCCESS and rx[4] == 2 and rx[8] == 3  # ERR = CRC error
-    assert ok(ph.read1ByteTxRx(port, 2, ADDR_LED)) == 0  # not executed
+    assert ok(ph.read1ByteTxRx, port, 2, ADDR_LED) == 0  # not executed
     # a corrupted broadcast is not answered
     packet = bytearray(build_instruction(0xFE, Instruction.PING))
     packet[-1] ^= 1
@@ -191,21 +216,21 @@ def test_corrupted_packet_gets_crc_error_status(client):
 def test_position_move_takes_its_profile_time(client):
     port, ph = client
     vp, ap, start, goal = 100, 50, 2048, 2048 + 2200
-    ok(ph.write1ByteTxRx(port, 2, ADDR_MODE, 4))  # (a mode change resets the profile)
-    ok(ph.write4ByteTxRx(port, 2, ADDR_PROFILE_VEL, vp))
-    ok(ph.write4ByteTxRx(port, 2, ADDR_PROFILE_ACC, ap))
-    ok(ph.write1ByteTxRx(port, 2, ADDR_TORQUE, 1))
-    assert ok(ph.read4ByteTxRx(port, 2, ADDR_PRESENT)) == start
+    ok(ph.write1ByteTxRx, port, 2, ADDR_MODE, 4)  # (a mode change resets the profile)
+    ok(ph.write4ByteTxRx, port, 2, ADDR_PROFILE_VEL, vp)
+    ok(ph.write4ByteTxRx, port, 2, ADDR_PROFILE_ACC, ap)
+    ok(ph.write1ByteTxRx, port, 2, ADDR_TORQUE, 1)
+    assert ok(ph.read4ByteTxRx, port, 2, ADDR_PRESENT) == start
     v, a = vp * VELOCITY_UNIT_CPS, ap * ACCELERATION_UNIT_CPS2
     d = goal - start
     expected = d / v + v / a  # trapezoid: cruise d/v, plus one accel/decel ramp
     t0 = time.monotonic()
-    ok(ph.write4ByteTxRx(port, 2, ADDR_GOAL, goal))
+    ok(ph.write4ByteTxRx, port, 2, ADDR_GOAL, goal)
     positions = []
     while True:
-        moving = ok(ph.read1ByteTxRx(port, 2, ADDR_MOVING))
+        moving = ok(ph.read1ByteTxRx, port, 2, ADDR_MOVING)
         now = time.monotonic() - t0
-        positions.append((now, ok(ph.read4ByteTxRx(port, 2, ADDR_PRESENT))))
+        positions.append((now, ok(ph.read4ByteTxRx, port, 2, ADDR_PRESENT)))
         if not moving or now > 3 * expected:
             break
         time.sleep(0.005)
@@ -221,27 +246,27 @@ def test_servo_at_another_baud_does_not_answer():
     with make_bus(servos) as b:
         port = open_port(b.device_path, BAUD)
         ph = sdk.PacketHandler(2.0)
-        assert ok(ph.ping(port, 1)) == 1020
+        assert ok(ph.ping, port, 1) == 1020
         assert ph.ping(port, 5)[1] == sdk.COMM_RX_TIMEOUT
         assert ph.write1ByteTxRx(port, 5, ADDR_LED, 1)[0] == sdk.COMM_RX_TIMEOUT
         assert port.setBaudRate(57600)  # the SDK closes and reopens the port
-        assert ok(ph.ping(port, 5)) == 1020
-        assert ok(ph.read1ByteTxRx(port, 5, ADDR_LED)) == 0  # the write at 1M never reached it
+        assert ok(ph.ping, port, 5) == 1020
+        assert ok(ph.read1ByteTxRx, port, 5, ADDR_LED) == 0  # the write at 1M never reached it
         assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
         port.closePort()
 
 
 def test_status_return_level_silence(client):
     port, ph = client
-    ok(ph.write1ByteTxRx(port, 2, ADDR_SRL, 1))  # answered: the level applies from the next
+    ok(ph.write1ByteTxRx, port, 2, ADDR_SRL, 1)  # answered: the level applies from the next
     assert ph.write1ByteTxRx(port, 2, ADDR_LED, 1)[0] == sdk.COMM_RX_TIMEOUT  # no status...
-    assert ok(ph.read1ByteTxRx(port, 2, ADDR_LED)) == 1  # ...but executed; reads answer
+    assert ok(ph.read1ByteTxRx, port, 2, ADDR_LED) == 1  # ...but executed; reads answer
     assert ph.write1ByteTxRx(port, 2, ADDR_SRL, 0)[0] == sdk.COMM_RX_TIMEOUT  # level 1: silent
     assert ph.read1ByteTxRx(port, 2, ADDR_LED)[1] == sdk.COMM_RX_TIMEOUT
-    assert ok(ph.ping(port, 2)) == 1020  # ping always answers
+    assert ok(ph.ping, port, 2) == 1020  # ping always answers
     ph.write1ByteTxOnly(port, 2, ADDR_SRL, 2)
     time.sleep(0.01)
-    assert ok(ph.read1ByteTxRx(port, 2, ADDR_SRL)) == 2
+    assert ok(ph.read1ByteTxRx, port, 2, ADDR_SRL) == 2
 
 
 def test_faults_drop_and_unplug_and_plant_load():
@@ -258,10 +283,10 @@ def test_faults_drop_and_unplug_and_plant_load():
         deadline = time.monotonic() + 5
         while ph.ping(port, 2)[1] != sdk.COMM_SUCCESS and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert b.clock() >= 0.5 and ok(ph.ping(port, 2)) == 1020
-        ok(ph.write1ByteTxRx(port, 1, ADDR_TORQUE, 1))
+        assert b.clock() >= 0.5 and ok(ph.ping, port, 2) == 1020
+        ok(ph.write1ByteTxRx, port, 1, ADDR_TORQUE, 1)
         time.sleep(0.1)
-        current = ok(ph.read2ByteTxRx(port, 1, 126))
+        current = ok(ph.read2ByteTxRx, port, 1, 126)
         assert current == pytest.approx(1.0 / 0.00269, rel=0.02)  # load sets present current
         port.closePort()
 
@@ -282,7 +307,7 @@ def test_sim_bus_cli_prints_device_and_answers_via_link(tmp_path):
         assert os.path.realpath(link) == os.path.realpath(first)
         port = open_port(str(link))
         ph = sdk.PacketHandler(2.0)
-        assert ok(ph.ping(port, 2)) == 1020
+        assert ok(ph.ping, port, 2) == 1020
         port.closePort()
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -342,3 +342,16 @@ def test_fault_schedule_is_seeded_and_drives_servos():
     assert send(s, Instruction.PING, t=1.5) is None
     a.apply([s], 2.5)
     assert send(s, Instruction.PING, t=2.5).error == 0 and not s.torque_on  # powered up again
+
+
+def test_time_based_profile_finishes_on_time():
+    s = Servo(1, initial_position=0)
+    write(s, Item.DRIVE_MODE, 4)  # time-based profile
+    write(s, Item.TORQUE_ENABLE, 1)
+    write(s, Item.PROFILE_VELOCITY, 2000)  # total time, ms
+    write(s, Item.PROFILE_ACCELERATION, 500)  # acceleration time, ms
+    write(s, Item.GOAL_POSITION, 1000, t=0.0)
+    s.advance(1.99)
+    assert s.get(Item.MOVING) == 1 and s.get(Item.PRESENT_POSITION) < 1000
+    s.advance(2.001)
+    assert s.get(Item.MOVING) == 0 and s.get(Item.PRESENT_POSITION) == 1000

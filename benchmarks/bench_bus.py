@@ -1,0 +1,127 @@
+"""Round-trip latency of the emulated bus against the wire-time floor.
+
+    python benchmarks/bench_bus.py [--bauds 57600 1000000] [--servos 4] [--repeat 200]
+                                   [--return-delay 0] [--in-process]
+
+Client: the real dynamixel_sdk (ping of one servo, GroupSyncRead and its fastSyncRead of
+Present Position from every servo). Server: ``python -m firmware_sim`` in its own process
+(so client and bus do not share an interpreter lock), or in this process with
+``--in-process``. The floor is the wire time of the bytes at 10 bits per byte, request plus
+replies, plus the Return Delay Time of every answering servo (one for a fast read):
+
+    ping             (10 + 14) bytes                     + 1 delay
+    sync read        (14 + n) + n * (11 + 4) bytes        + n delays
+    fast sync read   (14 + n) + (8 + n * (4 + 4)) bytes   + 1 delay
+
+Prints a table (median and 90th percentile of the successful round trips, the floor, the
+median overhead above the floor, and how many round trips failed: an in-process bus can
+be starved of the interpreter lock by the SDK's busy-polling read loop).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+
+from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+
+ADDR_PRESENT = 132
+
+
+def floors(baud: int, n: int, delay_s: float) -> dict[str, float]:
+    byte = 10.0 / baud
+    return {
+        "ping": (10 + 14) * byte + delay_s,
+        "sync read": ((14 + n) + n * (11 + 4)) * byte + n * delay_s,
+        "fast sync read": ((14 + n) + (8 + n * 8)) * byte + delay_s,
+    }
+
+
+def measure(path: str, baud: int, ids: list[int], repeat: int) -> dict[str, list[float]]:
+    port = PortHandler(path)
+    if not port.openPort() or not port.setBaudRate(baud):
+        raise SystemExit(f"cannot open {path} at {baud}")
+    ph = PacketHandler(2.0)
+    sr = GroupSyncRead(port, ph, ADDR_PRESENT, 4)
+    for i in ids:
+        sr.addParam(i)
+    ops = {
+        "ping": lambda: ph.ping(port, ids[0])[1],
+        "sync read": sr.txRxPacket,
+        "fast sync read": sr.fastSyncRead,
+    }
+    times: dict[str, list[float]] = {k: [] for k in ops}
+    failures: dict[str, int] = {k: 0 for k in ops}
+    for name, op in ops.items():
+        for _ in range(5):  # warm up
+            op()
+        for _ in range(repeat):
+            t = time.perf_counter()
+            try:
+                result = op()
+            except IndexError:  # the SDK's fast read parser on a short packet
+                result = -1
+            dt = time.perf_counter() - t
+            if result != COMM_SUCCESS:
+                failures[name] += 1
+                time.sleep(0.05)  # let the bus drain before the next request
+                continue
+            times[name].append(dt)
+    port.closePort()
+    return times, failures
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n", 2)[2])
+    ap.add_argument("--bauds", type=int, nargs="+", default=[57600, 1_000_000],
+                    help="line speeds to measure (default 57600 1000000)")
+    ap.add_argument("--servos", type=int, default=4, help="servos on the bus (default 4)")
+    ap.add_argument("--repeat", type=int, default=200, help="round trips per row (default 200)")
+    ap.add_argument("--return-delay", type=int, default=0,
+                    help="Return Delay Time register, 2 us units (default 0; factory 250)")
+    ap.add_argument("--in-process", action="store_true",
+                    help="run the bus in this process instead of a subprocess")
+    args = ap.parse_args()
+    ids = list(range(1, args.servos + 1))
+    delay_s = args.return_delay * 2e-6
+    rows = []
+    for baud in args.bauds:
+        if args.in_process:
+            from firmware_sim.bus import SimBus
+            bus = SimBus.from_ids(ids, baud=baud, return_delay=args.return_delay).start()
+            path, stop = bus.device_path, bus.stop
+        else:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "firmware_sim", "--servos", ",".join(map(str, ids)),
+                 "--baud", str(baud), "--return-delay", str(args.return_delay)],
+                stdout=subprocess.PIPE, text=True)
+            path = proc.stdout.readline().strip()
+
+            def stop(proc=proc):
+                proc.terminate()
+                proc.wait(timeout=10)
+        try:
+            times, failures = measure(path, baud, ids, args.repeat)
+        finally:
+            stop()
+        for name, floor in floors(baud, len(ids), delay_s).items():
+            ts = sorted(times[name])
+            med = statistics.median(ts)
+            p90 = ts[int(0.9 * (len(ts) - 1))]
+            rows.append((baud, name, med * 1e3, p90 * 1e3, floor * 1e3, (med - floor) * 1e3,
+                         failures[name]))
+    print(f"{len(ids)} servos, return delay {delay_s * 1e6:.0f} us, "
+          f"{'in-process' if args.in_process else 'bus in a subprocess'}, {args.repeat} round trips")
+    print(f"{'baud':>8} {'operation':<15} {'median ms':>10} {'p90 ms':>8} {'floor ms':>9} "
+          f"{'over ms':>8} {'failed':>6}")
+    for baud, name, med, p90, floor, over, failed in rows:
+        print(f"{baud:>8} {name:<15} {med:>10.3f} {p90:>8.3f} {floor:>9.3f} {over:>8.3f} "
+              f"{failed:>6}")
+
+
+if __name__ == "__main__":
+    main()
