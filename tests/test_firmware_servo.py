@@ -351,7 +351,9 @@ def test_time_based_profile_finishes_on_time():
     write(s, Item.PROFILE_VELOCITY, 2000)  # total time, ms
     write(s, Item.PROFILE_ACCELERATION, 500)  # acceleration time, ms
     write(s, Item.GOAL_POSITION, 1000, t=0.0)
-    s.advance(1.99)
+    s.advance(1.0)
+    assert s.get(Item.PRESENT_POSITION) == 500  # symmetric: halfway at half time
+    s.advance(1.9)
     assert s.get(Item.MOVING) == 1 and s.get(Item.PRESENT_POSITION) < 1000
     s.advance(2.001)
     assert s.get(Item.MOVING) == 0 and s.get(Item.PRESENT_POSITION) == 1000
