@@ -29,7 +29,14 @@ Examples
 ...     print(bus.device_path)
 """
 from .bus import SimBus
-from .control_table import CONTROL_TABLES, Entry, HardwareError, Item, Model, OperatingMode
+from .control_table import (
+    CONTROL_TABLES,
+    Entry,
+    HardwareError,
+    Item,
+    Model,
+    OperatingMode,
+)
 from .faults import FaultFileError, FaultSchedule, PlantFault
 from .plant import ConstantLoadPlant, NoLoadPlant, Plant
 from .protocol import ErrorCode, Instruction, PacketParser, crc16

@@ -41,22 +41,29 @@ import termios
 import threading
 import time
 import tty
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 from .control_table import BAUD_RATES, Model
 from .faults import FaultSchedule
 from .plant import NoLoadPlant, Plant
 from .protocol import (
-    BROADCAST_ID, FAST_READS, Instruction, InstructionPacket, PacketParser, build_fast_reply,
-    build_status, fast_reply_length, reply_order,
+    BROADCAST_ID,
+    FAST_READS,
+    Instruction,
+    InstructionPacket,
+    PacketParser,
+    build_fast_reply,
+    build_status,
+    fast_reply_length,
+    reply_order,
 )
 from .servo import Reply, Servo
 
 log = logging.getLogger(__name__)
 
 #: A partial packet older than this is dropped (the servos' inter-byte timeout).
-INTER_BYTE_TIMEOUT_S = 0.05
+INTER_BYTE_TIMEOUT_S = 0.02
 #: Bits per byte on the wire (start, 8 data, stop).
 BITS_PER_BYTE = 10
 #: Longest piece of a reply written at once (wire time); each piece is released when its
@@ -150,7 +157,7 @@ class SimBus:
 
     @classmethod
     def from_ids(cls, ids: Iterable[int], model: Model = Model.XM430_W350, *,
-                 baud: int = 57600, return_delay: int | None = None, **kwargs) -> "SimBus":
+                 baud: int = 57600, return_delay: int | None = None, **kwargs) -> SimBus:
         """A bus of one model with the given IDs, all at ``baud`` bits/s."""
         value = baud_value_of(baud)
         servos = [Servo(i, model, baud_rate=value, return_delay=return_delay) for i in ids]
@@ -170,7 +177,7 @@ class SimBus:
                     return s
         raise KeyError(servo_id)
 
-    def start(self) -> "SimBus":
+    def start(self) -> SimBus:
         """Open the pty, make the link and start the threads."""
         if self._threads:
             return self
@@ -218,7 +225,7 @@ class SimBus:
             self._remove_link()
             self._close_fds()
 
-    def __enter__(self) -> "SimBus":
+    def __enter__(self) -> SimBus:  # noqa: PYI034 (a plain class, not meant for subclassing)
         return self.start()
 
     def __exit__(self, *exc) -> None:

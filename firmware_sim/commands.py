@@ -172,7 +172,7 @@ def run_sim_bus(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = {}
 
-    def on_signal(signum, frame):  # noqa: ARG001
+    def on_signal(signum, frame):
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -14,8 +14,9 @@ witness of the hardware, so a mistake in one table is not silently shared by the
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from enum import Enum, IntEnum, auto
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 log = logging.getLogger(__name__)
 

@@ -50,10 +50,11 @@ import json
 import logging
 import math
 import random
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 log = logging.getLogger(__name__)
 
@@ -191,7 +192,7 @@ class FaultSchedule:
     # ---------------------------------------------------------------- loading
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "FaultSchedule":
+    def from_file(cls, path: str | Path) -> FaultSchedule:
         """Load a scenario file (see the module docstring)."""
         path = Path(path)
         try:
@@ -204,7 +205,7 @@ class FaultSchedule:
         return cls.from_dict(data, source=str(path))
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "<faults>") -> "FaultSchedule":
+    def from_dict(cls, data: Any, source: str = "<faults>") -> FaultSchedule:
         """Build from the parsed JSON of a scenario; errors name ``source`` and the field."""
 
         def fail(field: str, why: str) -> FaultFileError:

@@ -39,7 +39,8 @@ trajectory), and a sustained excess trips Overload (see
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover
     from .faults import FaultSchedule

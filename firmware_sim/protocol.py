@@ -18,9 +18,9 @@ not stuffed (their per-device CRCs would not survive it).
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Iterable, Sequence
 
 log = logging.getLogger(__name__)
 

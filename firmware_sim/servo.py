@@ -55,19 +55,43 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 from .control_table import (
-    ACCELERATION_UNIT_RPM2, CONTROL_TABLES, CURRENT_UNIT_A, EEPROM_END, INDIRECT_COUNT_PER_BLOCK,
-    INDIRECT_TARGET_RANGE, MOTORS, OPERATING_MODES, POSITION_COUNTS_PER_REV, TABLE_SIZE,
-    VELOCITY_UNIT_RPM, VOLTAGE_UNIT_V, Access, DriveMode, Entry, HardwareError, Item, Model,
-    OperatingMode, indirect_address_of, indirect_data_of, indirect_index_of_address,
+    ACCELERATION_UNIT_RPM2,
+    CONTROL_TABLES,
+    CURRENT_UNIT_A,
+    INDIRECT_COUNT_PER_BLOCK,
+    INDIRECT_TARGET_RANGE,
+    MOTORS,
+    OPERATING_MODES,
+    POSITION_COUNTS_PER_REV,
+    TABLE_SIZE,
+    VELOCITY_UNIT_RPM,
+    VOLTAGE_UNIT_V,
+    Access,
+    DriveMode,
+    Entry,
+    HardwareError,
+    Item,
+    Model,
+    OperatingMode,
+    indirect_address_of,
+    indirect_data_of,
+    indirect_index_of_address,
     indirect_index_of_data,
 )
 from .protocol import (
-    ALERT_BIT, BROADCAST_ID, CLEAR_MULTI_TURN_KEY, READS, ErrorCode, FastSegment,
-    InstructionPacket, Instruction,
+    ALERT_BIT,
+    BROADCAST_ID,
+    CLEAR_MULTI_TURN_KEY,
+    READS,
+    ErrorCode,
+    FastSegment,
+    Instruction,
+    InstructionPacket,
 )
 
 log = logging.getLogger(__name__)
@@ -179,7 +203,7 @@ class Trajectory:
 
     @classmethod
     def to_position(cls, t: float, p: float, v: float, goal: float, vmax: float,
-                    amax: float) -> "Trajectory":
+                    amax: float) -> Trajectory:
         """A trapezoid (or triangle) from state (p, v) at ``t`` to rest at ``goal``."""
         tr = cls(t, p, v)
         tr.goal = goal
@@ -229,7 +253,7 @@ class Trajectory:
 
     @classmethod
     def to_velocity(cls, t: float, p: float, v: float, v_goal: float,
-                    amax: float) -> "Trajectory":
+                    amax: float) -> Trajectory:
         """Ramp from velocity ``v`` to ``v_goal`` at ``amax``, then keep ``v_goal``."""
         tr = cls(t, p, v)
         if not math.isinf(amax) and v_goal != v:
@@ -958,18 +982,18 @@ class Servo:
     def _sync_write(self, packet: InstructionPacket, t: float) -> None:
         p = packet.params
         if len(p) < 4:
-            return None
+            return
         address, length = p[0] | p[1] << 8, p[2] | p[3] << 8
         block = 1 + length
         body = p[4:]
         if length == 0 or len(body) % block:
-            return None
+            return
         for i in range(0, len(body), block):
             if body[i] == self.servo_id:
                 self._touch(t)
                 self.write(address, body[i + 1:i + block], t)
                 break
-        return None
+        return
 
     def _bulk_read(self, packet: InstructionPacket, t: float) -> Reply | None:
         p = packet.params
@@ -990,4 +1014,3 @@ class Servo:
                 self.write(address, data, t)
                 break
             i += 5 + length
-        return None

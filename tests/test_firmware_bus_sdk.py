@@ -91,7 +91,7 @@ def test_ping_and_broadcast_ping_model_numbers(client):
     port, ph = client
     assert ok(ph.ping, port, 1) == 1020
     assert ok(ph.ping, port, 4) == 1060
-    model, result, _ = ph.ping(port, 9)
+    _, result, _ = ph.ping(port, 9)
     assert result == sdk.COMM_RX_TIMEOUT
     found, result = ph.broadcastPing(port)
     assert result == sdk.COMM_SUCCESS
@@ -320,14 +320,17 @@ def test_sim_bus_cli_refuses_bad_input(tmp_path):
     regular.write_text("keep me")
     cmd = _sim_bus_cmd()
     r = subprocess.run(cmd + ["--servos", "1", "--link", str(regular)], capture_output=True,
-                       text=True, timeout=30)
+                       text=True, timeout=30, check=False)
     assert r.returncode == 2 and "not a symlink" in r.stderr and regular.read_text() == "keep me"
     bad = tmp_path / "faults.json"
     bad.write_text('{"events": [{"type": "snag", "servo": 1}]}')
     r = subprocess.run(cmd + ["--servos", "1", "--faults", str(bad)], capture_output=True,
-                       text=True, timeout=30)
+                       text=True, timeout=30, check=False)
     assert r.returncode == 2 and "faults.json: events[0].at_s" in r.stderr
+    r = subprocess.run(cmd + ["--servos", "1", "--plan", str(tmp_path / "no-plan")],
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 2
     if importlib.util.find_spec("firmware_sim.winch_plant") is None:
-        r = subprocess.run(cmd + ["--servos", "1", "--plan", str(tmp_path)], capture_output=True,
-                           text=True, timeout=30)
-        assert r.returncode == 2 and "--plan needs the winch plant (not available)" in r.stderr
+        assert "--plan needs the winch plant (not available)" in r.stderr
+    else:
+        assert "--plan" in r.stderr  # not a plan directory

@@ -6,8 +6,19 @@ import random
 import pytest
 
 from firmware_sim.protocol import (
-    BROADCAST_ID, FastSegment, Instruction, PacketParser, build_fast_reply, build_instruction,
-    build_status, crc16, fast_reply_length, parse_status, reply_order, stuff, unstuff,
+    BROADCAST_ID,
+    FastSegment,
+    Instruction,
+    PacketParser,
+    build_fast_reply,
+    build_instruction,
+    build_status,
+    crc16,
+    fast_reply_length,
+    parse_status,
+    reply_order,
+    stuff,
+    unstuff,
 )
 
 dxl = pytest.importorskip("dynamixel_sdk")

@@ -7,15 +7,31 @@ import math
 import pytest
 
 from firmware_sim.control_table import (
-    CONTROL_TABLES, MOTORS, HardwareError, Item, Model, indirect_address_of, indirect_data_of,
+    CONTROL_TABLES,
+    MOTORS,
+    HardwareError,
+    Item,
+    Model,
+    indirect_address_of,
+    indirect_data_of,
 )
 from firmware_sim.faults import FAULTS_SCHEMA, FaultFileError, FaultSchedule, PlantFault
 from firmware_sim.protocol import (
-    ALERT_BIT, BROADCAST_ID, CLEAR_MULTI_TURN_KEY, ErrorCode, Instruction, PacketParser,
-    build_instruction, le_bytes,
+    ALERT_BIT,
+    BROADCAST_ID,
+    CLEAR_MULTI_TURN_KEY,
+    ErrorCode,
+    Instruction,
+    PacketParser,
+    build_instruction,
+    le_bytes,
 )
 from firmware_sim.servo import (
-    ACCELERATION_UNIT_CPS2, OVERLOAD_TRIP_S, VELOCITY_UNIT_CPS, Servo, Trajectory,
+    ACCELERATION_UNIT_CPS2,
+    OVERLOAD_TRIP_S,
+    VELOCITY_UNIT_CPS,
+    Servo,
+    Trajectory,
 )
 
 
