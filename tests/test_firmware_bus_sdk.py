@@ -272,14 +272,20 @@ def test_status_return_level_silence(client):
 def test_faults_drop_and_unplug_and_plant_load():
     faults = FaultSchedule.from_dict({
         "seed": 1,
-        "comms": [{"servos": [3], "drop_rate": 1.0}],
+        "comms": [{"servos": [3], "drop_rate": 1.0},
+                  {"servos": [4], "corrupt_rate": 1.0},
+                  {"servos": [1], "delay_rate": 1.0, "delay_ms": 8.0}],
         "events": [{"type": "unplug", "servo": 2, "at_s": 0.0, "duration_s": 0.5}]})
     plant = ConstantLoadPlant({1: -1.78})  # about 1 A on servo 1
     with make_bus(faults=faults, plant=plant) as b:
         port = open_port(b.device_path)
         ph = sdk.PacketHandler(2.0)
-        assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
-        assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+        assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT  # dropped
+        assert ph.ping(port, 4)[1] != sdk.COMM_SUCCESS  # corrupted
+        t = time.perf_counter()
+        assert ok(ph.ping, port, 1) == 1020
+        assert time.perf_counter() - t >= 0.008  # delayed
+        assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT  # unplugged
         deadline = time.monotonic() + 5
         while ph.ping(port, 2)[1] != sdk.COMM_SUCCESS and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -288,6 +294,29 @@ def test_faults_drop_and_unplug_and_plant_load():
         time.sleep(0.1)
         current = ok(ph.read2ByteTxRx, port, 1, 126)
         assert current == pytest.approx(1.0 / 0.00269, rel=0.02)  # load sets present current
+        port.closePort()
+
+
+class SlowPlant(ConstantLoadPlant):
+    """A plant whose step takes 300 ms (a heavy simulation)."""
+
+    period_s = 0.001
+
+    def step(self, t):
+        time.sleep(0.3)
+
+
+def test_slow_plant_does_not_delay_the_bus():
+    with make_bus(plant=SlowPlant({})) as b:
+        port = open_port(b.device_path)
+        ph = sdk.PacketHandler(2.0)
+        times = []
+        for _ in range(20):
+            t = time.perf_counter()
+            assert ok(ph.ping, port, 1) == 1020
+            times.append(time.perf_counter() - t)
+        times.sort()
+        assert times[len(times) // 2] < 0.01  # wire time 0.24 ms at 1M baud
         port.closePort()
 
 

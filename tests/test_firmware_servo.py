@@ -373,3 +373,27 @@ def test_time_based_profile_finishes_on_time():
     assert s.get(Item.MOVING) == 1 and s.get(Item.PRESENT_POSITION) < 1000
     s.advance(2.001)
     assert s.get(Item.MOVING) == 0 and s.get(Item.PRESENT_POSITION) == 1000
+
+
+def test_fault_events_raise_hardware_errors_at_their_times():
+    faults = FaultSchedule.from_dict({"events": [
+        {"type": "input_voltage", "servo": 1, "at_s": 1.0, "voltage_v": 17.0, "duration_s": 1.0},
+        {"type": "overheat", "servo": 2, "at_s": 1.0, "temperature_c": 95.0},
+        {"type": "overload", "servo": 3, "at_s": 2.0}]})
+    servos = [Servo(i) for i in (1, 2, 3)]
+    for s in servos:
+        write(s, Item.TORQUE_ENABLE, 1)
+    for t in (0.5, 1.5):
+        faults.apply(servos, t)
+        for s in servos:
+            s.advance(t)
+    a, b, c = servos
+    assert a.get(Item.HARDWARE_ERROR_STATUS) == HardwareError.INPUT_VOLTAGE and a.torque_on
+    assert b.get(Item.HARDWARE_ERROR_STATUS) == HardwareError.OVERHEATING and not b.torque_on
+    assert b.get(Item.PRESENT_TEMPERATURE) == 95
+    assert c.get(Item.HARDWARE_ERROR_STATUS) == 0 and c.torque_on
+    faults.apply(servos, 2.5)
+    for s in servos:
+        s.advance(2.5)
+    assert a.get(Item.HARDWARE_ERROR_STATUS) == 0  # the voltage is back, not latched
+    assert c.get(Item.HARDWARE_ERROR_STATUS) == HardwareError.OVERLOAD and not c.torque_on
