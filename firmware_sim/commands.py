@@ -2,6 +2,10 @@
 
 ``stringfold sim-bus --servos 1,2,3`` (or ``python -m firmware_sim --servos 1,2,3``) prints
 the device path on its first line, then serves until SIGINT or SIGTERM.
+
+``--plan DIR`` calls ``firmware_sim.winch_plant.plant_from_plan(DIR, servo_ids)`` for the
+plant (a :class:`firmware_sim.plant.Plant`); a ValueError or OSError from it (e.g. not a
+plan) is reported and exits 2, as does the module being absent.
 """
 from __future__ import annotations
 
