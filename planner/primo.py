@@ -360,8 +360,11 @@ class PrismModel:
         Parameters
         ----------
         terms : sequence
-            Extra energy terms with ``energy(state)`` and ``gauss_newton(state)`` returning
-            ``(rows, cols, values, grad)`` in the 6f face unknowns (contact, strings).
+            Extra energy terms with ``energy(state)`` and either ``gauss_newton(state)``
+            returning ``(rows, cols, values, grad)`` in the 6f face unknowns (contact), or
+            ``low_rank(state)`` returning ``(J, d, grad)``: a Hessian ``J^T diag(d) J`` of
+            few rows (threads), added through the Woodbury identity so its long-range
+            couplings cause no fill in the factorisation of the sheet.
         accept : callable, optional
             ``accept(state) -> bool``; a trial state it rejects (e.g. one that penetrates)
             is treated like one that raises the energy: the step is halved.
@@ -371,16 +374,33 @@ class PrismModel:
         StepResult
         """
         H, g = self.system(state)
+        low_J, low_d = [], []
         for term in terms:  # each term assembled once, for its Hessian and gradient
-            r, c, v, gt = term.gauss_newton(state)
-            H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
+            if hasattr(term, "low_rank"):
+                J, d, gt = term.low_rank(state)
+                if len(d):
+                    low_J.append(J)
+                    low_d.append(d)
+            else:
+                r, c, v, gt = term.gauss_newton(state)
+                H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
             g = g + gt
         keep = self._keep(pinned)
         Hk = H[keep][:, keep]
         # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
         Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * abs(Hk.diagonal()).max())
+        solver = SparseSPDSolver(Hk, self.dof_order(pinned))
         u = np.zeros(6 * self.n_faces)
-        u[keep] = -SparseSPDSolver(Hk, self.dof_order(pinned)).solve(g[keep])
+        if low_J:
+            # (Hk + W^T D W)^-1 g by Woodbury: one factorisation, r + 1 right-hand sides.
+            W = sp.vstack(low_J).tocsc()[:, keep]
+            d = np.concatenate(low_d)
+            Y = solver.solve(np.column_stack([g[keep], W.T.toarray()]))
+            y, Z = Y[:, 0], Y[:, 1:]
+            S = np.diag(1.0 / d) + W @ Z
+            u[keep] = -(y - Z @ np.linalg.solve(S, W @ y))
+        else:
+            u[keep] = -solver.solve(g[keep])
         U = u.reshape(-1, 6)
 
         def total(st):
@@ -390,11 +410,11 @@ class PrismModel:
         step = 1.0
         for halvings in range(max_backtrack + 1):
             new = helical_update(state, U, step)
-            if accept is None or accept(new):
-                e1 = total(new)
-                if e1 <= e0 * (1 + 1e-12) + 1e-300:
-                    return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
-                                      halvings, True)
+            # the energy first: it is cheaper than ``accept`` (a penetration test)
+            e1 = total(new)
+            if e1 <= e0 * (1 + 1e-12) + 1e-300 and (accept is None or accept(new)):
+                return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
+                                  halvings, True)
             step *= 0.5
         return StepResult(state, e0, e0, 0.0, max_backtrack, False)
 

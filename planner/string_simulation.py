@@ -103,7 +103,12 @@ class ThreadTerm:
         quad = np.minimum(x, self.cap)
         return float(self.kappa * (quad**2 + 2 * self.cap * (x - quad)).sum())
 
-    def gauss_newton(self, state: RigidState):
+    def low_rank(self, state: RigidState):
+        """Gauss-Newton model of the term: ``(J, d, grad)`` with Hessian ``J^T diag(d) J``.
+
+        ``J`` (r, 6f) holds the length gradients of the r threads in excess (taut threads,
+        or props pressed), ``d = 2 kappa``; see :meth:`PrismModel.gauss_newton_step`.
+        """
         V = self.model.vertex_positions(state)
         pa, pb = self._ends(V)
         d = pa - pb
@@ -123,13 +128,11 @@ class ThreadTerm:
         J = (S @ Vm).tocsr()
         sign = 1.0 if self.kind == "tension" else -1.0
         force = 2 * self.kappa * np.minimum(x, self.cap)  # dE/dx, capped
-        grad = sign * (J.T @ force)
+        grad = sign * np.asarray(J.T @ force).ravel()
         # Gauss-Newton curvature of the quadratic even where the pull is capped, so a
         # capped thread still gives the step a sensible length.
         active = np.flatnonzero(x > 0)
-        Ja = J[active]
-        H = (2 * self.kappa * (Ja.T @ Ja)).tocoo()
-        return H.row, H.col, H.data, np.asarray(grad).ravel()
+        return J[active], np.full(len(active), 2 * self.kappa), grad
 
 
 @dataclass

@@ -51,7 +51,8 @@ def test_threads_pull_only_in_tension_and_props_only_push(sheet):
     pull = ThreadTerm(model, [[(a, b)]], np.zeros(3), 10.0, 1.0)
     L = pull.lengths(st)[0]
     pull.target = np.array([L + 5])  # slack: no force
-    assert pull.energy(st) == 0 and not pull.gauss_newton(st)[3].any()
+    J, d, grad = pull.low_rank(st)
+    assert pull.energy(st) == 0 and not grad.any() and J.shape[0] == 0
     pull.target = np.array([L - 5])  # taut: pulls, capped beyond 1 mm of excess
     assert pull.energy(st) == pytest.approx(10.0 * (1 + 2 * 1 * 4))
     prop = ThreadTerm(model, [[(a, b)]], np.zeros(3), 10.0, 1.0, "compression")
