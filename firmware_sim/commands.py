@@ -123,6 +123,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plan", type=Path, metavar="DIR",
                    help="a plan directory (stringfold plan): each servo becomes a winch "
                    "reeling one loop against the simulated sheet (needs the winch plant)")
+    p.add_argument("--spool-radius", type=float, default=10.0, metavar="MM",
+                   help="with --plan: spool radius of every winch (default %(default)s mm; "
+                   "positive shaft angles reel in)")
+    p.add_argument("--record", type=Path, metavar="FILE",
+                   help="with --plan: on exit write the dry run (reeled thread, tensions, "
+                   "distance of the simulated sheet from the plan's final target) as JSON")
     p.add_argument("--faults", type=Path, metavar="FILE",
                    help="fault scenario, JSON (format below)")
     p.add_argument("--link", type=Path, metavar="PATH",
@@ -156,10 +162,17 @@ def run_sim_bus(args: argparse.Namespace) -> int:
             from .winch_plant import plant_from_plan  # provided with the winch plant
         except ImportError:
             return _error("--plan needs the winch plant (not available)")
+        from .winch_plant import WinchSettings
+
+        if not args.spool_radius > 0:
+            return _error(f"--spool-radius must be positive, got {args.spool_radius}")
         try:
-            plant = plant_from_plan(args.plan, args.servos)
+            plant = plant_from_plan(args.plan, args.servos,
+                                    WinchSettings(spool_radius_mm=args.spool_radius))
         except (OSError, ValueError) as exc:
             return _error(f"--plan {args.plan}: {exc}")
+    elif args.record is not None:
+        return _error("--record needs --plan (it records the simulated sheet)")
     faults = None
     if args.faults is not None:
         try:
@@ -194,7 +207,28 @@ def run_sim_bus(args: argparse.Namespace) -> int:
         bus.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if args.plan is not None:
+        _report_dry_run(plant, args.record)
     return 0
+
+
+def _report_dry_run(plant, record_path) -> None:
+    """One line per winch on stderr, and the JSON file of ``--record``."""
+    import json
+
+    from .winch_plant import dry_run_summary
+
+    summary = dry_run_summary(plant)
+    for w in summary["winches"]:
+        print(f"servo {w['servo']} ({w['loop']}): reeled {w['reeled_mm']:.2f} mm, tension "
+              f"{w['tension_n']:.2f} N" + (" (slack)" if w["slack"] else ""), file=sys.stderr)
+    if "hausdorff_rel_to_final_target" in summary:
+        print(f"sheet: {100 * summary['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
+              "from the plan's final target", file=sys.stderr)
+    if record_path is not None:
+        tmp = Path(str(record_path) + ".part")
+        tmp.write_text(json.dumps(summary, indent=1) + "\n")
+        tmp.replace(record_path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,7 +38,7 @@ from .plant import Plant
 
 log = logging.getLogger(__name__)
 
-__all__ = ["WinchSettings", "WinchPlant", "plant_from_plan", "shaft_angle_for"]
+__all__ = ["WinchSettings", "WinchPlant", "plant_from_plan", "shaft_angle_for", "dry_run_summary"]
 
 
 @dataclass(frozen=True)
@@ -168,6 +168,31 @@ class WinchPlant(Plant):
         """
         with self._lock:
             return dict(self._snapshot)
+
+
+def dry_run_summary(plant: WinchPlant) -> dict:
+    """JSON-ready account of a dry run: what each winch reeled, the tensions, and how far
+    the simulated sheet is from the plan's final target (rigid fit, over the diagonal)."""
+    from planner.string_simulation import hausdorff_rel
+
+    snap = plant.snapshot()
+    out = {"units": {"length": "mm", "tension": "N", "time": "s"},
+           "t": round(snap["t"], 3), "plant_steps": snap["steps"],
+           "winches": [{"servo": sid, "loop": f"L{k + 1}",
+                        "reeled_mm": round(float(snap["reeled_mm"][k]), 4),
+                        "tension_n": round(float(snap["tension_n"][k]), 4),
+                        "slack": bool(snap["slack"][k])}
+                       for sid, k in sorted(plant.thread_of.items(), key=lambda x: x[1])],
+           "max_strain": round(snap["max_strain"], 6)}
+    record = getattr(plant, "record", None)
+    if record is not None:
+        target = record.arrays["target_vertices"][-1]
+        diag = float(np.hypot(*np.ptp(record.arrays["rest_vertices"][:, :2], axis=0)))
+        out["source"] = record.doc["source"]
+        out["hausdorff_rel_to_final_target"] = round(hausdorff_rel(target, snap["vertices"], diag), 6)
+        sched = record.doc["schedule"]["length_mm"]
+        out["schedule_reel_mm"] = [round(a - b, 4) for a, b in zip(sched[0], sched[-1])]
+    return out
 
 
 def plant_from_plan(plan_dir: str | Path, servo_ids: Sequence[int],

@@ -95,3 +95,115 @@ def test_fewer_winches_than_threads_leave_the_rest_slack(small_plan, caplog):
 def test_a_folder_without_a_plan_is_refused(tmp_path):
     with pytest.raises(PatternError, match="no plan.json"):
         plant_from_plan(tmp_path, [1])
+
+
+def _drive_schedule(device, ids, thread_of, sched, ticks_per_mm):
+    """dynamixel_sdk as a rig would: extended position mode, torque on, one sync write of
+    goal positions per schedule row at its time. Returns the client's port and handler."""
+    import time
+
+    sdk = pytest.importorskip("dynamixel_sdk")
+    port = sdk.PortHandler(device)
+    assert port.openPort() and port.setBaudRate(1_000_000)
+    ph = sdk.PacketHandler(2.0)
+
+    def txrx(fn, *args):  # a lost reply on a loaded machine is retried
+        for _ in range(3):
+            out = fn(port, *args)
+            if out[-2] == sdk.COMM_SUCCESS:
+                assert out[-1] == 0, ph.getRxPacketError(out[-1])
+                return out[0] if len(out) == 3 else None
+            time.sleep(0.05)
+        raise AssertionError(ph.getTxRxResult(out[-2]))
+
+    start = {}
+    for sid in ids:
+        txrx(ph.write1ByteTxRx, sid, 11, 4)  # extended position mode (torque is off)
+        txrx(ph.write1ByteTxRx, sid, 64, 1)  # torque on
+        value = txrx(ph.read4ByteTxRx, sid, 132)
+        start[sid] = value - (1 << 32) if value >= 1 << 31 else value
+    goal = sdk.GroupSyncWrite(port, ph, 116, 4)
+    t0 = time.monotonic()
+    for row, ts in zip(sched.lengths, sched.time_s):
+        goal.clearParam()
+        for sid in ids:
+            k = thread_of[sid]
+            g = start[sid] + round((sched.lengths[0, k] - row[k]) * ticks_per_mm)
+            goal.addParam(sid, list((g & 0xFFFFFFFF).to_bytes(4, "little")))
+        assert goal.txPacket() == sdk.COMM_SUCCESS
+        time.sleep(max(0.0, t0 + ts - time.monotonic()))
+    return port, ph, txrx
+
+
+@pytest.mark.slow
+def test_the_plan_schedule_sent_over_the_emulated_bus_folds_the_sheet(small_plan):
+    """dynamixel_sdk drives one winch per thread on the emulated bus along the plan's
+    schedule; the simulated sheet folds into the target and the load shows as current."""
+    import math
+    import time
+
+    from firmware_sim.bus import SimBus
+
+    plan, record, out = small_plan
+    ids = list(range(1, len(plan.solution.loops) + 1))
+    settings = WinchSettings()
+    plant = plant_from_plan(out, ids, settings)
+    sched = record.schedule
+    ticks_per_mm = 4096 / (2 * math.pi * settings.spool_radius_mm)
+    with SimBus.from_ids(ids, baud=1_000_000, return_delay=0, plant=plant) as bus:
+        port, ph, txrx = _drive_schedule(bus.device_path, ids, plant.thread_of, sched, ticks_per_mm)
+        steps_at_end = plant.snapshot()["steps"]
+        while plant.snapshot()["steps"] < steps_at_end + 30:  # let the sheet settle
+            time.sleep(0.05)
+        current = txrx(ph.read2ByteTxRx, ids[0], 126)
+        port.closePort()
+    snap = plant.snapshot()
+    reel = sched.lengths[0] - sched.lengths[-1]
+    # every winch reeled its thread in, within a few encoder ticks (a loaded servo's
+    # position loop settles a little short of its goal)
+    assert snap["reeled_mm"] == pytest.approx(reel, abs=8 / ticks_per_mm)
+    diag = plan.pattern.diagonal
+    assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], diag) < 0.05
+    # a taut thread loads its servo: present current reads the tension's torque (signed)
+    if snap["tension_n"][0] > 0.1:
+        assert current != 0
+
+
+@pytest.mark.slow
+def test_sim_bus_cli_with_a_plan_is_a_dry_run_of_the_fold(small_plan, tmp_path):
+    """``stringfold sim-bus --plan DIR --record FILE`` in its own process, driven over its
+    pty: on SIGTERM it reports the sheet folded into the plan's target."""
+    import json
+    import math
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    plan, record, out = small_plan
+    ids = list(range(1, len(plan.solution.loops) + 1))
+    exe = shutil.which("stringfold")
+    cmd = [exe] if exe else [sys.executable, "-m", "planner.cli"]
+    rec = tmp_path / "dry.json"
+    proc = subprocess.Popen(cmd + ["sim-bus", "--servos", ",".join(map(str, ids)), "--baud",
+                                   "1000000", "--return-delay", "0", "--plan", str(out),
+                                   "--record", str(rec)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        device = proc.stdout.readline().strip()
+        assert device.startswith("/dev/"), proc.stderr.read()
+        ticks_per_mm = 4096 / (2 * math.pi * 10.0)
+        port, ph, txrx = _drive_schedule(device, ids, {sid: k for k, sid in enumerate(ids)},
+                                         record.schedule, ticks_per_mm)
+        time.sleep(2.0)  # the sheet settles
+        port.closePort()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    summary = json.loads(rec.read_text())
+    assert summary["hausdorff_rel_to_final_target"] < 0.05
+    assert [w["reeled_mm"] for w in summary["winches"]] == pytest.approx(
+        summary["schedule_reel_mm"], abs=8 / ticks_per_mm)
+    assert "from the plan's final target" in err
