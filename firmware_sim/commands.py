@@ -56,6 +56,7 @@ examples:
   stringfold sim-bus --servos 1,2,3,4 --baud 1000000
   stringfold sim-bus --servos 1 --model xl430-w250 --link /tmp/ttyDXL
   python -m firmware_sim --servos 1,2 --faults faults.json
+  stringfold sim-bus --servos 1-7 --baud 1000000 --plan plan-dir --record dry-run.json
 """
 
 
@@ -121,8 +122,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Return Delay Time register of every servo, 2 us units, 0..254 "
                    "(default: the factory 250 = 500 us)")
     p.add_argument("--plan", type=Path, metavar="DIR",
-                   help="a plan directory (stringfold plan): each servo becomes a winch "
-                   "reeling one loop against the simulated sheet (needs the winch plant)")
+                   help="a plan directory (stringfold plan): servo k (in --servos order) "
+                   "becomes the winch of thread Lk, reeling it against the plan's simulated "
+                   "sheet (a dry run of the fold); threads without a servo stay slack")
     p.add_argument("--spool-radius", type=float, default=10.0, metavar="MM",
                    help="with --plan: spool radius of every winch (default %(default)s mm; "
                    "positive shaft angles reel in)")
