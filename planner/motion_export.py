@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .file_writing import write_files
 from .folding_motion import FoldingMotion
 from .meshing import mesh_to_fold
 
@@ -114,17 +115,8 @@ MOTION_EXPORTERS = {
 
 def save_motion(motion: FoldingMotion, folder: str | Path) -> list[Path]:
     """Write every file of :data:`MOTION_EXPORTERS` into ``folder`` (created if needed)."""
-    folder = Path(folder)
     data = {name: writer(motion) for name, (writer, _) in MOTION_EXPORTERS.items()}
-    folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    for name, blob in data.items():
-        path = folder / name
-        tmp = path.with_name(name + ".part")
-        tmp.write_bytes(blob)
-        tmp.replace(path)
-        out.append(path)
-    return out
+    return write_files(folder, data)
 
 
 def load_motion(folder: str | Path, mesh) -> FoldingMotion:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .file_writing import write_files
 from .plan_document import NPZ_KEYS, PlanRecord, npz_bytes, plan_arrays, plan_document
 
 __all__ = ["PLAN_EXPORTERS", "EXPORT_FORMATS", "schedule_csv", "plan_fold", "save_plan",
@@ -132,22 +133,10 @@ EXPORT_FORMATS = {"csv": ["schedule.csv"], "json": ["plan.json"], "fold": ["plan
                   "glb": ["target.glb", "simulated.glb"], "html": ["report.html"]}
 
 
-def _write(folder: Path, blobs: dict[str, bytes]) -> list[Path]:
-    folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    for name, blob in blobs.items():
-        path = folder / name
-        tmp = path.with_name(name + ".part")
-        tmp.write_bytes(blob)
-        tmp.replace(path)
-        out.append(path)
-    return out
-
-
 def export_plan(record: PlanRecord, folder: str | Path, names: list[str]) -> list[Path]:
     """Write the files ``names`` (keys of :data:`PLAN_EXPORTERS`) of a plan."""
     blobs = {name: PLAN_EXPORTERS[name][0](record) for name in names}
-    return _write(Path(folder), blobs)
+    return write_files(folder, blobs)
 
 
 def save_plan(plan, folder: str | Path) -> tuple[PlanRecord, list[Path]]:
@@ -160,4 +149,4 @@ def save_plan(plan, folder: str | Path) -> tuple[PlanRecord, list[Path]]:
     record = PlanRecord(json.loads(json.dumps(plan_document(plan, files))), plan_arrays(plan))
     blobs = {"plan.npz": npz_bytes(record.arrays)}
     blobs.update({name: writer(record) for name, (writer, _) in PLAN_EXPORTERS.items()})
-    return record, _write(Path(folder), blobs)
+    return record, write_files(folder, blobs)

@@ -16,7 +16,7 @@ import io
 
 import numpy as np
 
-__all__ = ["report_html", "FIGURES"]
+__all__ = ["report_html", "png_data_uri", "FIGURES"]
 
 COLOURS = {"M": "#d62728", "V": "#1f77b4", "B": "black", "F": "#c8c850", "U": "#cc00cc",
            "C": "#2ca02c", "J": "#c8c850"}
@@ -288,8 +288,17 @@ def _rigging(record) -> str:
     )
 
 
-def report_html(record) -> str:
-    """The whole page (see the module docstring)."""
+def png_data_uri(fig) -> str:
+    """A matplotlib figure as an ``<img>`` source (closes the figure)."""
+    return "data:image/png;base64," + _png(fig)
+
+
+def report_html(record, extra_sections: list[tuple[str, str]] = ()) -> str:
+    """The whole page (see the module docstring).
+
+    ``extra_sections`` are ``(title, html)`` pairs appended before the timings, e.g. the
+    rehearsal of the fold on the emulated rig that ``stringfold demo`` adds.
+    """
     e = html.escape
     d, sol = record.doc, record.solution
     v = sol["validation"]
@@ -360,6 +369,7 @@ rigid prop of the listed length. {'The chosen per-loop schedule needs none.' if 
 The paper's uniform pull needs the props listed in the table above.</p>
 <h2>Schedule</h2>{figs['schedule']}{sched}
 <p>Written to schedule.csv as <code>time_s,loop,length_mm,rate_mm_s</code>.</p>
+{"".join(f"<h2>{e(title)}</h2>{body}" for title, body in extra_sections)}
 <h2>Seconds per stage</h2>{seconds}
 <p style="color:#888;font-size:.8em">stringfold {e(d.get('stringfold_version', ''))}; lengths
 in mm, times in s, angles in degrees.</p>
