@@ -1,0 +1,136 @@
+"""The rig's exceptions, in one place.
+
+``RigError`` is the base of all of them. Bus errors (:class:`CommError`,
+:class:`ServoStatusError`, :class:`HardwareAlert`, :class:`PortError`) come from
+:mod:`rig.motors_bus`; :class:`EnvelopeError` and :class:`RigInputError` are bad input
+found before anything moves; :class:`RunStopped` is a run that a fault stopped (the
+servos have been made safe when it is raised).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+__all__ = ["RigError", "RigInputError", "PortError", "CommError", "ServoStatusError",
+           "HardwareAlert", "EnvelopeError", "RunStopped"]
+
+
+def _ids_text(ids: Iterable[int]) -> str:
+    ids = list(ids)
+    return ("servo " if len(ids) == 1 else "servos ") + ", ".join(str(i) for i in ids)
+
+
+class RigError(Exception):
+    """Base class of the rig's errors."""
+
+
+class RigInputError(RigError, ValueError):
+    """Bad input (a config file, a schedule that does not fit the winches, ...)."""
+
+
+class PortError(RigError):
+    """The serial port cannot be opened or set to the baud rate."""
+
+    def __init__(self, port: str, why: str) -> None:
+        self.port = port
+        super().__init__(f"serial port {port}: {why}")
+
+
+class CommError(RigError):
+    """No valid reply after every try.
+
+    Attributes
+    ----------
+    ids : list of int
+        The servos that did not answer (for a sync read: the first silent one and those
+        after it, whose replies the SDK could not tell apart).
+    instruction : str
+    tries : int
+    sdk_message : str
+    """
+
+    def __init__(self, ids: Iterable[int], instruction: str, tries: int, sdk_message: str) -> None:
+        self.ids = list(ids)
+        self.instruction = instruction
+        self.tries = tries
+        self.sdk_message = sdk_message
+        super().__init__(f"{_ids_text(self.ids)}: {instruction} failed after {tries} "
+                         f"tr{'y' if tries == 1 else 'ies'}: {sdk_message}")
+
+
+class ServoStatusError(RigError):
+    """A servo answered with an error number in its status packet.
+
+    Attributes
+    ----------
+    servo_id : int
+    instruction : str
+    error : int
+        The status packet's error byte.
+    names : list of str
+        Its bits by name (e.g. ``["access", "alert"]``).
+    """
+
+    def __init__(self, servo_id: int, instruction: str, error: int, names: list[str]) -> None:
+        self.servo_id = servo_id
+        self.instruction = instruction
+        self.error = error
+        self.names = names
+        super().__init__(f"servo {servo_id}: {instruction} refused: status error "
+                         f"0x{error:02x} ({', '.join(names)})")
+
+
+class HardwareAlert(RigError):
+    """The Alert bit was set in the status of these servos: read Hardware Error Status (70).
+
+    The transaction itself succeeded: ``values`` holds what was read (servo ID -> value),
+    empty for writes.
+    """
+
+    def __init__(self, ids: Iterable[int], instruction: str, values: dict | None = None) -> None:
+        self.ids = sorted(ids)
+        self.instruction = instruction
+        self.values = dict(values or {})
+        super().__init__(f"{_ids_text(self.ids)}: hardware error alert in the status of "
+                         f"{instruction} (read Hardware Error Status, address 70)")
+
+
+class EnvelopeError(RigInputError):
+    """A schedule row or a command outside the safety envelope.
+
+    Attributes
+    ----------
+    loop : str
+        The loop (thread) name, e.g. ``"L2"``, or the winch.
+    row : int or None
+        Schedule row (None for a live command).
+    time_s : float
+    limit : str
+        Which limit and its value.
+    """
+
+    def __init__(self, loop: str, row: int | None, time_s: float, limit: str, detail: str) -> None:
+        self.loop = loop
+        self.row = row
+        self.time_s = time_s
+        self.limit = limit
+        where = f"row {row} (t = {time_s:.3f} s)" if row is not None else f"t = {time_s:.3f} s"
+        super().__init__(f"{loop}, {where}: {detail} is beyond {limit}")
+
+
+class RunStopped(RigError):
+    """A run stopped by a fault; the servos have been made safe (torque off).
+
+    Attributes
+    ----------
+    reason : str
+    servo_ids : list of int
+        The servos the fault concerns.
+    run_log : rig.fold_runner.RunLog
+        What was commanded and measured until the stop.
+    """
+
+    def __init__(self, reason: str, servo_ids: Iterable[int] = (), run_log=None) -> None:
+        self.reason = reason
+        self.servo_ids = list(servo_ids)
+        self.run_log = run_log
+        super().__init__(reason)

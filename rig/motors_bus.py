@@ -1,0 +1,330 @@
+"""A Protocol 2.0 Dynamixel bus over dynamixel_sdk, with one lock and one error policy.
+
+:class:`MotorsBus` wraps ``PortHandler``/``PacketHandler(2.0)`` and the group classes.
+Every bus transaction (one instruction and its replies) runs under one
+``threading.Lock``, so several threads (a control loop, an operator's stop) may share a
+bus. Errors are decided in one place (:meth:`MotorsBus._outcome`):
+
+- no valid reply after ``num_retry + 1`` tries: :class:`~rig.errors.CommError` naming the
+  servo IDs, the instruction, the number of tries and the SDK's message;
+- an error number in a status packet: :class:`~rig.errors.ServoStatusError` naming the
+  error bits (not retried: the servo heard and refused);
+- the Alert bit (0x80) in a status: :class:`~rig.errors.HardwareAlert` with the servo IDs
+  and the values read, unless ``allow_alert=True`` (then the IDs are only recorded in
+  :attr:`MotorsBus.alerts`); callers then read Hardware Error Status (70).
+
+Registers are :class:`rig.registers.Reg` members or raw ``(address, size)`` pairs; values
+of signed registers (present position, velocity, current, goals) are decoded as such.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+
+from .errors import CommError, HardwareAlert, PortError, RigInputError, ServoStatusError
+from .registers import ALERT_BIT, Reg, decode, encode, status_error_names
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MotorsBus", "CommError", "ServoStatusError", "HardwareAlert", "PortError"]
+
+#: Pause between tries of a failed transaction (s): lets a late reply drain.
+RETRY_PAUSE_S = 0.002
+BROADCAST_ID = 0xFE
+
+RegLike = "Reg | tuple[int, int]"
+
+
+def _addr_size(reg) -> tuple[int, int]:
+    if isinstance(reg, Reg):
+        return reg.value
+    address, size = reg
+    return int(address), int(size)
+
+
+def _name(reg) -> str:
+    if isinstance(reg, Reg):
+        return f"{reg.name} ({reg.address}, {reg.size} B)"
+    a, s = _addr_size(reg)
+    return f"address {a} ({s} B)"
+
+
+def _decode(reg, raw: int) -> int:
+    return decode(reg, raw) if isinstance(reg, Reg) else int(raw)
+
+
+def _encode(reg, value: int) -> bytes:
+    a, size = _addr_size(reg)
+    if isinstance(reg, Reg):
+        raw = encode(reg, value)
+    else:
+        raw = int(value)
+        if not 0 <= raw < 1 << (8 * size):
+            raise ValueError(f"{_name(reg)}: {value} does not fit")
+    return raw.to_bytes(size, "little")
+
+
+class MotorsBus:
+    """Dynamixel servos on one serial port (Protocol 2.0).
+
+    Parameters
+    ----------
+    port : str
+        Device path (``/dev/ttyUSB0``, a pty ``/dev/pts/N``).
+    ids : iterable of int
+        The servos this bus talks to by default (sync reads and writes).
+    baud : int
+        Line speed in bit/s (the servos' Baud Rate register must match).
+
+    Examples
+    --------
+    >>> with MotorsBus("/dev/ttyUSB0", [1, 2], baud=1_000_000) as bus:  # doctest: +SKIP
+    ...     bus.sync_read(Reg.PRESENT_POSITION)
+    {1: 2048, 2: 6144}
+    """
+
+    def __init__(self, port: str, ids: Iterable[int], *, baud: int = 57600) -> None:
+        self.port = str(port)
+        self.ids = [int(i) for i in ids]
+        if len(set(self.ids)) != len(self.ids):
+            raise RigInputError(f"servo IDs repeat: {self.ids}")
+        bad = [i for i in self.ids if not 0 <= i <= 252]
+        if bad:
+            raise RigInputError(f"servo IDs outside 0..252: {bad}")
+        self.baud = int(baud)
+        self.lock = threading.Lock()
+        self.alerts: dict[int, int] = {}  # servo ID -> last error byte carrying the Alert bit
+        self._port = None
+        self._ph = None
+        self._sdk = None
+
+    # ------------------------------------------------------------------ life cycle
+
+    @property
+    def is_connected(self) -> bool:
+        return self._port is not None
+
+    def connect(self) -> MotorsBus:
+        """Open the port at :attr:`baud`.
+
+        Raises
+        ------
+        PortError
+            The device does not exist or cannot be opened, or the SDK refuses the baud.
+        """
+        if self._port is not None:
+            return self
+        import dynamixel_sdk as sdk
+        import serial
+
+        port = sdk.PortHandler(self.port)
+        try:
+            ok = port.openPort()
+        except (serial.SerialException, OSError) as exc:
+            raise PortError(self.port, f"cannot open it ({exc}); is the adapter plugged in "
+                                       "and the path right?") from None
+        if not ok:
+            raise PortError(self.port, "the SDK could not open it")
+        if not port.setBaudRate(self.baud):
+            port.closePort()
+            raise PortError(self.port, f"{self.baud} baud is not a rate dynamixel_sdk supports")
+        self._sdk = sdk
+        self._port = port
+        self._ph = sdk.PacketHandler(2.0)
+        log.info("bus %s open at %d baud, servos %s", self.port, self.baud, self.ids)
+        return self
+
+    def disconnect(self) -> None:
+        """Close the port (servos are left as they are)."""
+        if self._port is None:
+            return
+        with self.lock:
+            try:
+                self._port.closePort()
+            finally:
+                self._port = None
+
+    def __enter__(self) -> MotorsBus:
+        return self.connect()
+
+    def __exit__(self, *exc) -> None:
+        self.disconnect()
+
+    # ------------------------------------------------------------------ the one policy
+
+    def _require(self):
+        if self._port is None:
+            raise PortError(self.port, "not connected (call connect() first)")
+        return self._port, self._ph
+
+    def _transact(self, fn: Callable[[], tuple], instruction: str, ids: list[int],
+                  num_retry: int, *, allow_alert: bool, values_of: Callable | None = None):
+        """Run ``fn`` (returns ``(values, comm_result, errors, silent_ids)``) under the
+        lock, retrying communication failures; then apply the error policy."""
+        if num_retry < 0:
+            raise ValueError("num_retry must be >= 0")
+        port, ph = self._require()
+        tries = 0
+        message = ""
+        silent: list[int] = ids
+        for attempt in range(num_retry + 1):
+            tries = attempt + 1
+            with self.lock:
+                port.is_using = False  # an interrupted transaction may have left it set
+                values, result, errors, silent = fn()
+            if result == self._sdk.COMM_SUCCESS:
+                return self._outcome(instruction, values, errors, allow_alert)
+            message = ph.getTxRxResult(result)
+            log.debug("%s: %s (try %d of %d)", instruction, message, tries, num_retry + 1)
+            if attempt < num_retry:
+                time.sleep(RETRY_PAUSE_S)
+        raise CommError(silent or ids, instruction, tries, message)
+
+    def _outcome(self, instruction: str, values, errors: Mapping[int, int], allow_alert: bool):
+        for sid, err in errors.items():
+            if err & 0x7F:
+                raise ServoStatusError(sid, instruction, err, status_error_names(err))
+        alerted = [sid for sid, err in errors.items() if err & ALERT_BIT]
+        for sid in alerted:
+            self.alerts[sid] = errors[sid]
+        if alerted and not allow_alert:
+            raise HardwareAlert(alerted, instruction,
+                                values if isinstance(values, dict) else
+                                ({alerted[0]: values} if values is not None else {}))
+        return values
+
+    # ------------------------------------------------------------------ single servos
+
+    def ping(self, servo_id: int, *, num_retry: int = 0, allow_alert: bool = True) -> int:
+        """Model number of ``servo_id`` (e.g. 1020 for XM430-W350)."""
+        port, ph = self._require()
+
+        def fn():
+            model, result, error = ph.ping(port, servo_id)
+            return model, result, {servo_id: error} if result == 0 else {}, [servo_id]
+
+        return int(self._transact(fn, "ping", [servo_id], num_retry, allow_alert=allow_alert))
+
+    def read(self, reg, servo_id: int, *, num_retry: int = 0, allow_alert: bool = False) -> int:
+        """Value of one register of one servo (signed registers decoded)."""
+        port, ph = self._require()
+        address, size = _addr_size(reg)
+
+        def fn():
+            data, result, error = ph.readTxRx(port, servo_id, address, size)
+            if result != 0:
+                return None, result, {}, [servo_id]
+            return _decode(reg, int.from_bytes(bytes(data[:size]), "little")), result, \
+                {servo_id: error}, []
+
+        return self._transact(fn, f"read of {_name(reg)}", [servo_id], num_retry,
+                              allow_alert=allow_alert)
+
+    def write(self, reg, servo_id: int, value: int, *, num_retry: int = 0,
+              allow_alert: bool = False) -> None:
+        """Write one register of one servo and check its status."""
+        port, ph = self._require()
+        address, size = _addr_size(reg)
+        data = list(_encode(reg, value))
+
+        def fn():
+            result, error = ph.writeTxRx(port, servo_id, address, size, data)
+            return None, result, {servo_id: error} if result == 0 else {}, [servo_id]
+
+        self._transact(fn, f"write of {_name(reg)} = {value}", [servo_id], num_retry,
+                       allow_alert=allow_alert)
+
+    def broadcast_write(self, reg, value: int) -> None:
+        """Write one register of every servo on the bus at once (no replies, unchecked)."""
+        port, ph = self._require()
+        address, size = _addr_size(reg)
+        data = list(_encode(reg, value))
+
+        def fn():
+            result = ph.writeTxOnly(port, BROADCAST_ID, address, size, data)
+            return None, result, {}, []
+
+        self._transact(fn, f"broadcast write of {_name(reg)} = {value}", [BROADCAST_ID], 0,
+                       allow_alert=True)
+
+    def reboot(self, servo_id: int, *, num_retry: int = 0) -> None:
+        """Reboot a servo (clears a latched hardware error; loses the multi-turn count)."""
+        port, ph = self._require()
+
+        def fn():
+            result, error = ph.reboot(port, servo_id)
+            return None, result, {servo_id: error & 0x7F} if result == 0 else {}, [servo_id]
+
+        self._transact(fn, "reboot", [servo_id], num_retry, allow_alert=True)
+
+    # ------------------------------------------------------------------ groups
+
+    def sync_read(self, reg, ids: Iterable[int] | None = None, *, num_retry: int = 0,
+                  allow_alert: bool = False) -> dict[int, int]:
+        """One Sync Read of ``reg`` from ``ids`` (default :attr:`ids`).
+
+        Returns
+        -------
+        dict
+            Servo ID -> value (signed registers decoded).
+        """
+        ids = self.ids if ids is None else [int(i) for i in ids]
+        raw = self._sync_read(reg, ids, num_retry=num_retry, allow_alert=allow_alert)
+        return {sid: _decode(reg, int.from_bytes(b, "little")) for sid, b in raw.items()}
+
+    def sync_read_bytes(self, address: int, size: int, ids: Iterable[int] | None = None, *,
+                        num_retry: int = 0, allow_alert: bool = False) -> dict[int, bytes]:
+        """One Sync Read of ``size`` raw bytes at ``address`` (e.g. an indirect block)."""
+        ids = self.ids if ids is None else [int(i) for i in ids]
+        return self._sync_read((address, size), ids, num_retry=num_retry,
+                               allow_alert=allow_alert)
+
+    def _sync_read(self, reg, ids: list[int], *, num_retry: int, allow_alert: bool
+                   ) -> dict[int, bytes]:
+        port, ph = self._require()
+        address, size = _addr_size(reg)
+        if not ids:
+            return {}
+        group = self._sdk.GroupSyncRead(port, ph, address, size)
+        for sid in ids:
+            group.addParam(sid)
+
+        def fn():
+            result = group.txPacket()
+            if result != 0:
+                return None, result, {}, ids
+            data: dict[int, bytes] = {}
+            errors: dict[int, int] = {}
+            for k, sid in enumerate(ids):
+                # the SDK keeps each servo's error byte only here, so read the replies
+                # one by one (GroupSyncRead.rxPacket drops it)
+                d, result, error = ph.readRx(port, sid, size)
+                if result != 0:
+                    return None, result, {}, ids[k:]
+                data[sid] = bytes(d[:size])
+                errors[sid] = error
+            return data, 0, errors, []
+
+        return self._transact(fn, f"sync read of {_name(reg)}", ids, num_retry,
+                              allow_alert=allow_alert)
+
+    def sync_write(self, reg, values: Mapping[int, int], *, num_retry: int = 0) -> None:
+        """One Sync Write of ``reg``: ``values`` maps servo ID -> value (no replies)."""
+        self._sync_write(reg, {int(k): int(v) for k, v in values.items()}, num_retry=num_retry)
+
+    def _sync_write(self, reg, values: dict[int, int], *, num_retry: int) -> None:
+        port, ph = self._require()
+        address, size = _addr_size(reg)
+        if not values:
+            return
+        group = self._sdk.GroupSyncWrite(port, ph, address, size)
+        for sid, v in values.items():
+            group.addParam(sid, list(_encode(reg, v)))
+
+        def fn():
+            return None, group.txPacket(), {}, list(values)
+
+        self._transact(fn, f"sync write of {_name(reg)}", list(values), num_retry,
+                       allow_alert=True)
