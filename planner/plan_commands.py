@@ -66,7 +66,7 @@ def plan_options_from_args(args):
         rounds=args.rounds, omega_factor=args.omega_factor,
         max_speed=None if args.duration is not None else args.max_speed,
         duration=args.duration, winches=args.winches, anchor=_anchor(args.anchor, args.pattern),
-        uniform_step=args.uniform_step / 100.0, seed=args.seed,
+        uniform_step=args.uniform_step / 100.0, seed=args.seed, jobs=args.jobs,
         sim=SimSettings(crease_height=args.crease_height, rest_angle_deg=args.rest_angle,
                         cap=args.tension_cap))
 
@@ -170,6 +170,9 @@ def register_plan(sub) -> None:
                    help="anchor position in mm (default: below the folded model on the "
                         "threads' side)")
     t.add_argument("--seed", type=int, default=0, help="seed of the loop tracing (default 0)")
+    t.add_argument("--jobs", type=int, default=0, metavar="N",
+                   help="processes validating a round's solutions side by side (default 0: "
+                        "one per core; the plan does not depend on it)")
     t.add_argument("--crease-height", type=float, default=sim.crease_height, metavar="F",
                    help="precreasing: crease prism height over the panels' in the "
                         "string-driven simulation (default %(default)s)")

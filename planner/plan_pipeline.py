@@ -78,6 +78,9 @@ class PlanOptions:
         Shortfall (mm) at t = 1 that needs a prop; default 0.5% of the sheet diagonal.
     seed : int
         Seeds the loop tracing.
+    jobs : int
+        Processes that validate a round's solutions side by side (0: one per core; the
+        results do not depend on it).
     sim : SimSettings
         The precreased sheet the strings pull (weak creases, rest angle).
     """
@@ -97,6 +100,7 @@ class PlanOptions:
     prop_tolerance: float | None = None
     seed: int = 0
     sim: SimSettings = field(default_factory=SimSettings)
+    jobs: int = 0
 
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use, before any work is done."""
@@ -114,6 +118,8 @@ class PlanOptions:
             problems.append("give exactly one of --max-speed and --duration")
         elif not (self.max_speed or self.duration) > 0:
             problems.append("--max-speed / --duration must be positive")
+        if self.jobs < 0:
+            problems.append("--jobs must be 0 (one per core) or more")
         if self.winches is not None and self.winches < 1:
             problems.append("--winches must be at least 1")
         if self.poses < 3:
@@ -226,20 +232,53 @@ def _default_anchor(mesh: CreaseMesh, motion: FoldingMotion, side: str) -> np.nd
     return place_anchor(final, sign * normals, mesh.pattern.diagonal)
 
 
-def _evaluate(mesh, motion, sp: StringPlan, sol, r: int, i: int, omega: float,
-              o: PlanOptions, anchor: np.ndarray, prop_tol: float, progress) -> SolutionResult:
-    pairs = sp.pairs[sol.strings]
+def _evaluate(mesh, motion, pairs: np.ndarray, point_vertex: np.ndarray, meta: dict,
+              o: PlanOptions, anchor: np.ndarray, prop_tol: float, progress=None) -> SolutionResult:
+    """Threads, per-loop schedule and its validation for one selected string set."""
     loops = _threads(pairs, o.threads, o.seed)
-    lengths = target_thread_lengths(loops, sp.points.vertex, motion.vertices)
+    lengths = target_thread_lengths(loops, point_vertex, motion.vertices)
     sched = per_loop_schedule(motion.t, lengths, **o.timing)
-    step = _stage_progress(progress, f"validation {r + 1}.{i + 1}")
-    v = validate_schedule(mesh, motion, loops, sp.points.vertex, sched, o.threshold, o.sim,
-                          progress=step)
+    v = validate_schedule(mesh, motion, loops, point_vertex, sched, o.threshold, o.sim,
+                          progress=progress)
     props = find_props(lengths[-1], v.simulated.loop_lengths[-1], prop_tol)
-    path = loop_lengths(loops, sp.points.vertex, mesh.vertices, anchor)
-    return SolutionResult(r, i, omega, np.asarray(sol.strings), pairs, float(sol.objective),
-                          float(sol.gap), float(sol.lower_bound), loops, path, lengths, sched, v,
-                          props)
+    path = loop_lengths(loops, point_vertex, mesh.vertices, anchor)
+    return SolutionResult(meta["round"], meta["index"], meta["omega"], meta["strings"], pairs,
+                          meta["objective"], meta["gap"], meta["lower_bound"], loops, path,
+                          lengths, sched, v, props)
+
+
+def _validate_round(mesh, motion, sp: StringPlan, r: int, omega: float, o: PlanOptions, anchor,
+                    prop_tol: float, pool, progress) -> list[SolutionResult]:
+    """Every non-empty solution of a round, in parallel processes when ``pool`` is given.
+
+    Each validation is deterministic, so the results do not depend on the pool.
+    """
+    jobs = []
+    for i, sol in enumerate(sp.solutions):
+        if len(sol.strings) == 0:
+            log.info("round %d solution %d selects no string", r + 1, i + 1)
+            continue
+        meta = {"round": r, "index": i, "omega": omega, "strings": np.asarray(sol.strings),
+                "objective": float(sol.objective), "gap": float(sol.gap),
+                "lower_bound": float(sol.lower_bound)}
+        jobs.append((sp.pairs[sol.strings], sp.points.vertex, meta))
+    stage = f"validation {r + 1}"
+    if pool is None or len(jobs) < 2:
+        out = []
+        for k, (pairs, pv, meta) in enumerate(jobs):
+            step = _stage_progress(progress, f"{stage}.{meta['index'] + 1}")
+            out.append(_evaluate(mesh, motion, pairs, pv, meta, o, anchor, prop_tol, step))
+        return out
+    futures = [pool.submit(_evaluate, mesh, motion, pairs, pv, meta, o, anchor, prop_tol)
+               for pairs, pv, meta in jobs]
+    if progress:
+        progress(stage, 0, len(futures), {})
+    from concurrent.futures import as_completed
+
+    for done, _ in enumerate(as_completed(futures), 1):
+        if progress:
+            progress(stage, done, len(futures), {})
+    return [f.result() for f in futures]
 
 
 def _stage_progress(progress, stage: str):
@@ -263,6 +302,25 @@ def plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor=None, progress=Non
         one, else the closest to the target over all rounds.
     anchor : (3,) float
     """
+    with _worker_pool(o) as pool:
+        return _plan_rounds(pattern, mesh, motion, o, anchor, progress, pool)
+
+
+def _worker_pool(o: PlanOptions):
+    """Processes for the validations of a round (``o.jobs``; 0 = one per core)."""
+    import contextlib
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = o.jobs or (os.cpu_count() or 1)
+    jobs = min(jobs, o.strings.solutions)
+    if jobs < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return contextlib.nullcontext(None)
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
+
+
+def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
     prop_tol = o.prop_tolerance if o.prop_tolerance is not None else 0.005 * pattern.diagonal
     string_plans, results = [], []
     for r in range(o.rounds):
@@ -274,13 +332,9 @@ def plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor=None, progress=Non
         if anchor is None:
             anchor = _default_anchor(mesh, motion, sp.candidates.side)
         first = len(results)
-        for i, sol in enumerate(sp.solutions):
-            if len(sol.strings) == 0:
-                log.info("round %d solution %d selects no string", r + 1, i + 1)
-                continue
-            res = _evaluate(mesh, motion, sp, sol, r, i, omega, o, anchor, prop_tol, progress)
+        for res in _validate_round(mesh, motion, sp, r, omega, o, anchor, prop_tol, pool, progress):
             log.info("round %d (omega %.4g) solution %d: %d strings, %d threads, Hausdorff "
-                     "max %.2f%% of the diagonal", r + 1, omega, i + 1, len(res.strings),
+                     "max %.2f%% of the diagonal", r + 1, omega, res.index + 1, len(res.strings),
                      len(res.loops), 100 * res.validation.hausdorff_rel_max)
             results.append(res)
         accepted = [k for k in range(first, len(results)) if results[k].validation.accepted]

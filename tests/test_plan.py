@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import base64
 import copy
+import dataclasses
 import csv
 import io
 import json
@@ -195,14 +196,16 @@ def test_report_is_one_self_contained_page_with_every_figure(planned):
 
 
 @pytest.mark.slow
-def test_same_input_same_plan():
+def test_same_input_same_plan_in_one_process_or_several():
     pattern = load_pattern(PLEAT, epsilon=12.0)
-    o = PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1)
+    o = PlanOptions(strings=StringOptions(omega=0.01, solutions=2), rounds=1, jobs=1)
     a = make_plan(pattern, o, edge_length=12.0, compare=False)
-    b = make_plan(pattern, o, edge_length=12.0, compare=False)
-    assert a.solution.pairs.tolist() == b.solution.pairs.tolist()
-    np.testing.assert_array_equal(a.solution.validation.hausdorff_rel,
-                                  b.solution.validation.hausdorff_rel)
+    b = make_plan(pattern, dataclasses.replace(o, jobs=2), edge_length=12.0, compare=False)
+    assert len(a.results) == len(b.results) == 2
+    for x, y in zip(a.results, b.results):
+        assert x.pairs.tolist() == y.pairs.tolist()
+        np.testing.assert_array_equal(x.validation.hausdorff_rel, y.validation.hausdorff_rel)
+        np.testing.assert_array_equal(x.validation.simulated.vertices, y.validation.simulated.vertices)
 
 
 def test_bad_plan_options_fail_before_any_work(tmp_path, capsys):
