@@ -331,6 +331,12 @@ def report_html(record, extra_sections: list[tuple[str, str]] = ()) -> str:
                               ", ".join(f"{p['loop']} {p['length_mm']:.1f} mm" for p in c["props"])
                               or "none"])
     comps = _table(["schedule", "Hausdorff max", "max strain", "props (loop, length)"], comp_rows)
+    uni = d["comparisons"].get("uniform")
+    props_text = ("The chosen per-loop schedule needs none." if not sol["props"] else
+                  "The chosen schedule needs the props listed in the table above.")
+    if uni:
+        props_text += (f" The paper's uniform pull would need {len(uni['props'])}, listed above."
+                       if uni["props"] else " The paper's uniform pull would need none.")
     m, mo = d["mesh"], d["motion"]
     pre = d["precreasing"]
     seconds = _table(["stage", "seconds"], [[k, f"{s:.1f}"] for k, s in d["seconds"].items()])
@@ -365,8 +371,7 @@ sheet diagonal.</p>{figs['validation']}{comps}
 <h3>Every solution (the Fig. 6 rounds lower omega until one passes)</h3>{sols}
 <h2>Props</h2>
 <p>Strings the simulation leaves too short at the end (the sheet overfolds there) need a
-rigid prop of the listed length. {'The chosen per-loop schedule needs none.' if not sol['props'] else 'The chosen schedule needs the props listed above.'}
-The paper's uniform pull needs the props listed in the table above.</p>
+rigid prop of the listed length. {props_text}</p>
 <h2>Schedule</h2>{figs['schedule']}{sched}
 <p>Written to schedule.csv as <code>time_s,loop,length_mm,rate_mm_s</code>.</p>
 {"".join(f"<h2>{e(title)}</h2>{body}" for title, body in extra_sections)}
