@@ -46,10 +46,14 @@ class CommError(RigError):
     instruction : str
     tries : int
     sdk_message : str
+    partial : dict
+        For a sync read, servo ID -> data of the servos that did answer (last try).
     """
 
-    def __init__(self, ids: Iterable[int], instruction: str, tries: int, sdk_message: str) -> None:
+    def __init__(self, ids: Iterable[int], instruction: str, tries: int, sdk_message: str,
+                 partial: dict | None = None) -> None:
         self.ids = list(ids)
+        self.partial = dict(partial or {})  # what the servos before the silent one sent
         self.instruction = instruction
         self.tries = tries
         self.sdk_message = sdk_message

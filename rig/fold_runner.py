@@ -255,8 +255,12 @@ class FoldRunner:
 
     def _read_monitor(self) -> dict[int, tuple[int, int, int, int]]:
         """One Sync Read of the monitor block: ID -> (torque, hw error, current, position)."""
-        raw = self.bus.sync_read_bytes(Reg.INDIRECT_DATA_1.address, MONITOR_SIZE, self.servo_ids,
-                                       num_retry=self.num_retry)
+        try:
+            raw = self.bus.sync_read_bytes(Reg.INDIRECT_DATA_1.address, MONITOR_SIZE,
+                                           self.servo_ids, num_retry=self.num_retry)
+        except CommError as exc:
+            exc.partial = {sid: _unpack(b) for sid, b in exc.partial.items()}
+            raise
         return {sid: _unpack(b) for sid, b in raw.items()}
 
     def home(self) -> dict[int, int]:
@@ -435,60 +439,72 @@ class FoldRunner:
             self.bus.sync_write(Reg.GOAL_POSITION, goals)
             pos_mm = np.full(w, np.nan)
             cur_ma = np.full(w, np.nan)
-            try:
-                mon = self._read_monitor()
-                comm_failures = 0
-            except HardwareAlert as exc:
-                self._raise_hardware_fault(exc.ids)
-            except CommError as exc:
-                comm_failures += 1
-                log.warning("cycle %d: %s (%d consecutive)", cycle, exc, comm_failures)
-                if comm_failures > self.max_comm_failures:
-                    raise RunStopped(f"servo(s) {', '.join(map(str, exc.ids))} did not answer in "
-                                     f"{comm_failures} consecutive cycles ({exc}): check the "
-                                     "cable and power", exc.ids) from exc
-                mon = None
-            if mon is not None:
-                for j, x in enumerate(winches):
-                    torque, hw, cur, pos = mon[x.servo_id]
-                    if hw:
-                        self._raise_hardware_fault([x.servo_id])
-                    jump = pos - prev_pos[x.servo_id]
-                    if abs(jump) >= TICKS_PER_REV // 2:
-                        raise RunStopped(
-                            f"servo {x.servo_id}: present position jumped by {jump} ticks "
-                            f"({jump / TICKS_PER_REV:+.2f} turns) in one cycle: it rebooted and "
-                            "lost its multi-turn count; re-home the winches (re-rig the "
-                            "threads) before running again", [x.servo_id])
-                    if not torque:
-                        raise RunStopped(
-                            f"servo {x.servo_id}: torque found off during the run (rebooted or "
-                            "lost power?): its multi-turn count may be lost; re-home the "
-                            "winches (re-rig the threads) before running again", [x.servo_id])
-                    prev_pos[x.servo_id] = pos
-                    pos_mm[j] = x.reel_for(pos)
-                    cur_ma[j] = cur * CURRENT_UNIT_MA if is_xm[j] else np.nan
-                err = np.abs(cmd - pos_mm)
-                for j, x in enumerate(winches):
-                    if err[j] > self.tracking_tolerance_mm:
-                        if over_since[j] is None:
-                            over_since[j] = elapsed
-                        elif elapsed - over_since[j] > self.tracking_grace_s:
+            comm_stop = None
+            try:  # the cycle is logged also when a fault ends it
+                try:
+                    mon = self._read_monitor()
+                    comm_failures = 0
+                except HardwareAlert as exc:
+                    self._raise_hardware_fault(exc.ids)
+                except CommError as exc:
+                    comm_failures += 1
+                    log.warning("cycle %d: %s (%d consecutive)", cycle, exc, comm_failures)
+                    if comm_failures > self.max_comm_failures:
+                        comm_stop = RunStopped(
+                            f"servo(s) {', '.join(map(str, exc.ids))} did not answer in "
+                            f"{comm_failures} consecutive cycles ({exc}): check the cable and "
+                            "power", exc.ids)
+                        comm_stop.__cause__ = exc
+                    mon = exc.partial  # the servos that answered are still watched
+                complete = len(mon) == w
+                if mon:
+                    for j, x in enumerate(winches):
+                        if x.servo_id not in mon:
+                            continue
+                        torque, hw, cur, pos = mon[x.servo_id]
+                        if hw:
+                            self._raise_hardware_fault([x.servo_id])
+                        jump = pos - prev_pos[x.servo_id]
+                        if abs(jump) >= TICKS_PER_REV // 2:
                             raise RunStopped(
-                                f"servo {x.servo_id} (winch {x.loop_index + 1}): {err[j]:.2f} mm "
-                                f"off its command for {elapsed - over_since[j]:.2f} s (tolerance "
-                                f"{self.tracking_tolerance_mm:g} mm): a snag, a stall at the "
-                                "current limit or a jammed spool", [x.servo_id])
-                    else:
-                        over_since[j] = None
-            rows_t.append(elapsed)
-            rows_cmd.append(cmd)
-            rows_pos.append(pos_mm)
-            rows_cur.append(cur_ma)
+                                f"servo {x.servo_id}: present position jumped by {jump} ticks "
+                                f"({jump / TICKS_PER_REV:+.2f} turns) in one cycle: it rebooted and "
+                                "lost its multi-turn count; re-home the winches (re-rig the "
+                                "threads) before running again", [x.servo_id])
+                        if not torque:
+                            raise RunStopped(
+                                f"servo {x.servo_id}: torque found off during the run (rebooted or "
+                                "lost power?): its multi-turn count may be lost; re-home the "
+                                "winches (re-rig the threads) before running again", [x.servo_id])
+                        prev_pos[x.servo_id] = pos
+                        pos_mm[j] = x.reel_for(pos)
+                        cur_ma[j] = cur * CURRENT_UNIT_MA if is_xm[j] else np.nan
+                    err = np.abs(cmd - pos_mm)
+                    for j, x in enumerate(winches):
+                        if np.isnan(err[j]):
+                            continue
+                        if err[j] > self.tracking_tolerance_mm:
+                            if over_since[j] is None:
+                                over_since[j] = elapsed
+                            elif elapsed - over_since[j] > self.tracking_grace_s:
+                                raise RunStopped(
+                                    f"servo {x.servo_id} (winch {x.loop_index + 1}): {err[j]:.2f} mm "
+                                    f"off its command for {elapsed - over_since[j]:.2f} s (tolerance "
+                                    f"{self.tracking_tolerance_mm:g} mm): a snag, a stall at the "
+                                    "current limit or a jammed spool", [x.servo_id])
+                        else:
+                            over_since[j] = None
+                if comm_stop is not None:
+                    raise comm_stop
+            finally:
+                rows_t.append(elapsed)
+                rows_cmd.append(cmd)
+                rows_pos.append(pos_mm)
+                rows_cur.append(cur_ma)
             if progress is not None:
                 progress(min(elapsed, duration), duration)
             if elapsed >= duration:
-                if mon is not None and (np.abs(cmd - pos_mm) <= settle_tol).all():
+                if complete and (np.abs(cmd - pos_mm) <= settle_tol).all():
                     return
                 if elapsed >= duration + self.settle_s:
                     log.warning("winches did not settle within %.1f s of the end: final error "

@@ -169,6 +169,7 @@ class MotorsBus:
         tries = 0
         message = ""
         silent: list[int] = ids
+        values = None
         for attempt in range(num_retry + 1):
             tries = attempt + 1
             with self.lock:
@@ -180,7 +181,8 @@ class MotorsBus:
             log.debug("%s: %s (try %d of %d)", instruction, message, tries, num_retry + 1)
             if attempt < num_retry:
                 time.sleep(RETRY_PAUSE_S)
-        raise CommError(silent or ids, instruction, tries, message)
+        raise CommError(silent or ids, instruction, tries, message,
+                        values if isinstance(values, dict) else None)
 
     def _outcome(self, instruction: str, values, errors: Mapping[int, int], allow_alert: bool):
         for sid, err in errors.items():
@@ -271,8 +273,17 @@ class MotorsBus:
             Servo ID -> value (signed registers decoded).
         """
         ids = self.ids if ids is None else [int(i) for i in ids]
-        raw = self._sync_read(reg, ids, num_retry=num_retry, allow_alert=allow_alert)
-        return {sid: _decode(reg, int.from_bytes(b, "little")) for sid, b in raw.items()}
+        def dec(raw):
+            return {sid: _decode(reg, int.from_bytes(b, "little")) for sid, b in raw.items()}
+
+        try:
+            return dec(self._sync_read(reg, ids, num_retry=num_retry, allow_alert=allow_alert))
+        except (HardwareAlert, CommError) as exc:
+            if isinstance(exc, HardwareAlert):
+                exc.values = dec(exc.values)
+            else:
+                exc.partial = dec(exc.partial)
+            raise
 
     def sync_read_bytes(self, address: int, size: int, ids: Iterable[int] | None = None, *,
                         num_retry: int = 0, allow_alert: bool = False) -> dict[int, bytes]:
@@ -302,7 +313,7 @@ class MotorsBus:
                 # one by one (GroupSyncRead.rxPacket drops it)
                 d, result, error = ph.readRx(port, sid, size)
                 if result != 0:
-                    return None, result, {}, ids[k:]
+                    return data, result, {}, ids[k:]
                 data[sid] = bytes(d[:size])
                 errors[sid] = error
             return data, 0, errors, []

@@ -1,0 +1,105 @@
+"""MotorsBus over the real dynamixel_sdk against the emulated servos (firmware_sim)."""
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from firmware_sim.bus import SimBus
+from firmware_sim.control_table import Model as SimModel
+from rig import CommError, HardwareAlert, MotorsBus, PortError, Reg, ServoStatusError
+
+pytest.importorskip("dynamixel_sdk")
+
+BAUD = 1_000_000
+
+
+@pytest.fixture
+def sim():
+    with SimBus.from_ids([1, 2, 3], baud=BAUD, return_delay=0) as bus:
+        yield bus
+
+
+@pytest.fixture
+def bus(sim):
+    with MotorsBus(sim.device_path, [1, 2, 3], baud=BAUD) as b:
+        yield b
+
+
+def test_ping_read_write_and_signed_sync_read(sim, bus):
+    assert bus.ping(2, num_retry=3) == 1020
+    assert bus.read(Reg.FIRMWARE_VERSION, 1, num_retry=3) == sim.servo(1).get(
+        __import__("firmware_sim.control_table", fromlist=["Item"]).Item.FIRMWARE_VERSION)
+    bus.write(Reg.OPERATING_MODE, 1, 4, num_retry=3)
+    bus.write(Reg.HOMING_OFFSET, 1, -10000, num_retry=3)  # EEPROM, torque off: accepted
+    assert bus.read(Reg.HOMING_OFFSET, 1, num_retry=3) == -10000
+    pos = bus.sync_read(Reg.PRESENT_POSITION, num_retry=3)
+    assert pos == {1: 2048 - 10000, 2: 2048, 3: 2048}  # negative decoded as signed
+    bus.sync_write(Reg.LED, {1: 1, 3: 1})
+    assert bus.sync_read(Reg.LED, [1, 2, 3], num_retry=3) == {1: 1, 2: 0, 3: 1}
+    raw = bus.sync_read_bytes(Reg.PRESENT_POSITION.address, 4, [2], num_retry=3)
+    assert raw == {2: (2048).to_bytes(4, "little")}
+
+
+def test_comm_error_names_the_servo_the_instruction_and_the_tries(bus):
+    with pytest.raises(CommError) as ei:
+        bus.ping(9, num_retry=2)
+    e = ei.value
+    assert e.ids == [9] and e.tries == 3 and "ping" in e.instruction
+    assert str(e).startswith("servo 9: ping failed after 3 tries: ")
+    assert "no status packet" in str(e).lower() or "rx" in str(e).lower()
+    with pytest.raises(CommError, match=r"servos 9, 3: sync read of PRESENT_POSITION \(132, 4 B\)"
+                                        r" failed after 1 try"):
+        bus.sync_read(Reg.PRESENT_POSITION, [1, 9, 3])
+
+
+def test_a_refused_write_names_the_error_bits(bus):
+    bus.write(Reg.TORQUE_ENABLE, 2, 1, num_retry=3)
+    with pytest.raises(ServoStatusError, match=r"servo 2: write of OPERATING_MODE .* refused: "
+                                               r"status error 0x07 \(access\)") as ei:
+        bus.write(Reg.OPERATING_MODE, 2, 4, num_retry=3)  # EEPROM with torque on
+    assert ei.value.servo_id == 2 and ei.value.names == ["access"]
+
+
+def test_alert_bit_raises_hardware_alert_with_the_values(sim, bus):
+    with sim.lock:
+        sim.servo(3).inject_hardware_error(0x20, sim.clock())
+    with pytest.raises(HardwareAlert) as ei:
+        bus.sync_read(Reg.PRESENT_POSITION, num_retry=3)
+    assert ei.value.ids == [3] and ei.value.values[1] == 2048 and "servo 3" in str(ei.value)
+    # allow_alert: the value comes back and the alert is recorded
+    assert bus.read(Reg.HARDWARE_ERROR_STATUS, 3, num_retry=3, allow_alert=True) == 0x20
+    assert bus.alerts == {3: 0x80}
+    bus.reboot(3, num_retry=3)
+    assert bus.read(Reg.HARDWARE_ERROR_STATUS, 3, num_retry=3) == 0
+
+
+def test_a_missing_device_names_the_port():
+    with pytest.raises(PortError, match="serial port /dev/no-such-adapter: cannot open"):
+        MotorsBus("/dev/no-such-adapter", [1]).connect()
+    with pytest.raises(PortError, match="not connected"):
+        MotorsBus("/dev/null", [1]).ping(1)
+
+
+def test_one_lock_lets_threads_share_the_bus(bus):
+    errors = []
+
+    def worker(sid):
+        try:
+            for _ in range(30):
+                assert bus.read(Reg.ID, sid, num_retry=3) == sid
+        except Exception as exc:  # collected for the assertion below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in (1, 2, 3)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert errors == []
+
+
+def test_xl430_reports_its_model():
+    with SimBus.from_ids([5], SimModel.XL430_W250, baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, [5], baud=BAUD) as bus:
+        assert bus.ping(5, num_retry=3) == 1060

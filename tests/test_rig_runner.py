@@ -1,0 +1,208 @@
+"""FoldRunner on emulated servos: every stop path leaves the servos torque-off.
+
+The emulator (firmware_sim) is the hardware; faults are injected through its servo
+objects from the run's progress callback, so they happen at a known point of the run.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_sim.bus import SimBus
+from firmware_sim.control_table import Item
+from firmware_sim.control_table import Model as SimModel
+from planner.schedules import Schedule
+from rig import EnvelopeError, FoldRunner, MotorsBus, Reg, RunStopped, SafetyEnvelope, Winch
+
+pytest.importorskip("dynamixel_sdk")
+
+BAUD = 1_000_000
+IDS = [1, 2, 3]
+
+
+def _sched(reel_mm, duration=3.0, rows=13, rigged=200.0):
+    t = np.linspace(0, 1, rows)
+    L = rigged - t[:, None] * np.asarray(reel_mm, dtype=float)[None, :]
+    return Schedule("per-loop", t, t * duration, L, np.arange(len(reel_mm)))
+
+
+@pytest.fixture
+def rig():
+    """(sim, bus, runner) with three XM430 winches, prepared and homed."""
+    with SimBus.from_ids(IDS, baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, IDS, baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(IDS)],
+                            SafetyEnvelope(max_reel_mm=100, max_speed_mm_s=40), control_hz=20)
+        runner.prepare()
+        runner.home()
+        yield sim, bus, runner
+
+
+def _state(sim):
+    with sim.lock:
+        return {i: (sim.servo(i).torque_on, sim.servo(i).get(Item.GOAL_POSITION),
+                    sim.servo(i).get(Item.PRESENT_POSITION)) for i in IDS}
+
+
+def _all_safe(sim, ids=IDS, ticks=10):
+    """Torque off and goal = present (within the few ticks a moving shaft turns between
+    the read of its position and the write of the goal)."""
+    st = _state(sim)
+    for i in ids:
+        torque, goal, present = st[i]
+        assert not torque, f"servo {i} torque on"
+        assert abs(goal - present) <= ticks, f"servo {i}: goal {goal} present {present}"
+
+
+def _at(t_s, action):
+    """A progress callback that runs ``action`` once, at ``t_s`` into the run."""
+    done = []
+
+    def progress(elapsed, duration):
+        if elapsed >= t_s and not done:
+            done.append(elapsed)
+            action()
+
+    return progress
+
+
+def test_prepare_sets_mode_limits_and_the_monitor_block(rig):
+    sim, bus, runner = rig
+    s = sim.servo(2)
+    assert s.get(Item.OPERATING_MODE) == 5 and s.torque_on
+    assert s.get(Item.CURRENT_LIMIT) == s.get(Item.GOAL_CURRENT) == int(1000 / 2.69)
+    assert s.get(Item.PROFILE_VELOCITY) == int(40 / (2 * np.pi * 10) * 60 / 0.229)
+    assert [w.home_ticks for w in runner.winches] == [2048] * 3
+    raw = bus.sync_read_bytes(224, 8, [2], num_retry=3)[2]
+    assert raw[0] == 1 and raw[1] == 0 and int.from_bytes(raw[4:8], "little") == 2048
+
+
+def test_a_run_tracks_the_schedule_and_ends_torque_off(rig):
+    sim, bus, runner = rig
+    log = runner.run(_sched([20.0, 30.0, -2.0]))
+    assert log.completed and log.stop_reason == "completed"
+    assert log.max_tracking_error_mm.max() < 2.0
+    np.testing.assert_allclose(log.present_mm[-1], [20.0, 30.0, -2.0], atol=0.1)
+    assert log.time_s[-1] >= 3.0 and log.commanded_mm.shape == (len(log.time_s), 3)
+    _all_safe(sim)
+    ticks = sim.servo(2).get(Item.PRESENT_POSITION) - 2048
+    assert ticks == pytest.approx(30.0 * 4096 / (2 * np.pi * 10), abs=3)
+
+
+def test_a_schedule_outside_the_envelope_is_refused_before_any_goal(rig):
+    sim, bus, runner = rig
+    before = _state(sim)
+    with pytest.raises(EnvelopeError, match=r"L2 \(servo 2\), row \d+ .*max_reel_mm = 100"):
+        runner.run(_sched([20.0, 150.0, 0.0]))
+    after = _state(sim)
+    assert {i: after[i][1] for i in IDS} == {i: before[i][1] for i in IDS} == {i: 2048 for i in IDS}
+    _all_safe(sim)
+    assert runner.last_log.stop_reason.startswith("refused") and len(runner.last_log.time_s) == 0
+
+
+def test_ctrl_c_mid_run_leaves_every_servo_held_and_torque_off(rig):
+    sim, bus, runner = rig
+
+    def interrupt():
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(1.0, interrupt))
+    _all_safe(sim)
+    moved = _state(sim)[2][2] - 2048
+    assert 0 < moved < 30.0 * 65.2  # stopped part way
+    assert runner.last_log.stop_reason == "interrupted by the operator"
+
+
+def test_an_overload_mid_run_stops_naming_the_servo_and_the_bits(rig):
+    sim, bus, runner = rig
+
+    def overload():
+        with sim.lock:
+            sim.servo(2).inject_hardware_error(0x20, sim.clock())
+
+    with pytest.raises(RunStopped, match="servo 2: hardware error overload") as ei:
+        runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(1.0, overload))
+    assert ei.value.servo_ids == [2]
+    assert ei.value.run_log.time_s[-1] < 2.0 and not ei.value.run_log.completed
+    _all_safe(sim, [1, 3])
+    assert not sim.servo(2).torque_on
+
+
+def test_an_unplugged_servo_stops_the_run_after_n_failed_cycles(rig):
+    sim, bus, runner = rig
+    runner.max_comm_failures = 3
+
+    def unplug():
+        with sim.lock:
+            sim.servo(3).set_online(False, sim.clock())
+
+    with pytest.raises(RunStopped, match=r"servo\(s\) 3 did not answer in 4 consecutive cycles"):
+        runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(0.5, unplug))
+    log = runner.last_log
+    assert np.isnan(log.present_mm[-4:, 2]).all() and not np.isnan(log.present_mm[:-4]).any()
+    assert not np.isnan(log.present_mm[:, :2]).any()  # the others were still watched
+    assert log.unreachable == [3]
+    _all_safe(sim, [1, 2])
+
+
+def test_a_reboot_mid_run_is_detected_and_asks_for_re_homing(rig):
+    sim, bus, runner = rig
+    # 80 mm on a 10 mm spool is 1.3 turns: the reboot loses a whole turn of count
+    sched = _sched([80.0, 10.0, 10.0], duration=2.5)
+    with pytest.raises(RunStopped, match=r"servo 1: present position jumped by -40[0-9][0-9] ticks .*"
+                                         r"re-home") as ei:
+        runner.run(sched, progress=_at(2.0, lambda: bus.reboot(1, num_retry=3)))
+    assert ei.value.servo_ids == [1]
+    _all_safe(sim)
+
+
+def test_a_reboot_within_one_turn_is_found_as_torque_off(rig):
+    sim, bus, runner = rig
+    with pytest.raises(RunStopped, match=r"servo 2: torque found off .* re-home"):
+        runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(1.0, lambda: bus.reboot(2, num_retry=3)))
+    _all_safe(sim)
+
+
+def test_a_stalled_winch_stops_on_its_tracking_error():
+    """A load beyond the current limit stalls the shaft: tracking error, then a stop."""
+    from firmware_sim.plant import ConstantLoadPlant
+
+    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0,
+                         plant=ConstantLoadPlant({2: -0.5})) as sim, \
+            MotorsBus(sim.device_path, [1, 2], baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(1, 0), Winch(2, 1)],
+                            SafetyEnvelope(max_speed_mm_s=20, current_limit_ma=100),
+                            tracking_tolerance_mm=2.0, tracking_grace_s=0.3)
+        runner.prepare()
+        runner.home()
+        with pytest.raises(RunStopped, match=r"servo 2 \(winch 2\): .* mm off its command") as ei:
+            runner.run(_sched([10.0, 20.0], duration=2.0))
+        assert ei.value.servo_ids == [2]
+        with sim.lock:
+            assert not sim.servo(1).torque_on and not sim.servo(2).torque_on
+
+
+def test_a_servo_with_a_hardware_error_is_refused_by_prepare():
+    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, [1, 2], baud=BAUD) as bus:
+        with sim.lock:
+            sim.servo(2).inject_hardware_error(0x04, sim.clock())
+        runner = FoldRunner(bus, [Winch(1, 0), Winch(2, 1)], SafetyEnvelope())
+        with pytest.raises(RunStopped, match="servo 2 .* hardware error overheating"):
+            runner.prepare()
+        with pytest.raises(ValueError, match="home"):
+            runner.run(_sched([1.0, 1.0]))
+
+
+def test_xl430_runs_in_extended_position_mode(caplog):
+    with SimBus.from_ids([4], SimModel.XL430_W250, baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, [4], baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(4, 0)], SafetyEnvelope())
+        runner.prepare()
+        assert sim.servo(4).get(Item.OPERATING_MODE) == 4
+        assert "no current limit" in caplog.text
+        runner.home()
+        log = runner.run(_sched([5.0], duration=1.0))
+        assert log.completed and np.isnan(log.current_ma).all()
+        assert abs(log.present_mm[-1, 0] - 5.0) < 0.1 and not sim.servo(4).torque_on
