@@ -1,0 +1,82 @@
+"""Spool and tension calibration run through the rig's bus on an emulated winch."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+pytest.importorskip("dynamixel_sdk")
+
+from calibration.tension import G
+from calibration.winch_calibration import calibrate_spool, calibrate_tension
+from firmware_sim.bus import SimBus
+from firmware_sim.control_table import MOTORS, Item, Model
+from firmware_sim.plant import ConstantLoadPlant, NoLoadPlant
+from rig.motors_bus import MotorsBus
+
+BAUD = 1_000_000
+
+
+def _rig(plant):
+    sim = SimBus.from_ids([1], baud=BAUD, return_delay=0, plant=plant)
+    sim.start()
+    bus = MotorsBus(sim.device_path, [1], baud=BAUD).connect()
+    return sim, bus
+
+
+def test_spool_calibration_recovers_the_spool_the_thread_is_wound_on():
+    sim, bus = _rig(NoLoadPlant())
+    r_true, g_true = 9.5, 0.08
+    theta0 = sim.servo(1).shaft_state()[0]
+
+    def measure(turns):  # what the operator reads off a tape: the true spool's reel-in
+        with sim.lock:
+            theta = sim.servo(1).shaft_state()[0] - theta0
+        return r_true * theta + g_true * theta**2 / (4 * math.pi)
+
+    try:
+        fit = calibrate_spool(bus, 1, [0.5, 1, 2, 3], measure, profile_velocity=0)
+        torque = sim.servo(1).get(Item.TORQUE_ENABLE)
+    finally:
+        bus.disconnect()
+        sim.stop()
+    assert fit.radius_mm == pytest.approx(r_true, rel=0.005)
+    assert fit.growth_mm_per_turn == pytest.approx(g_true, abs=0.01)
+    assert torque == 0  # left safe
+
+
+def test_tension_calibration_finds_the_motor_torque_constant():
+    plant = ConstantLoadPlant({1: 0.0})
+    sim, bus = _rig(plant)
+    radius = 10.0
+
+    def hang(mass_kg):  # the weight pulls the thread off the spool: negative torque
+        plant.torques_nm[1] = -mass_kg * G * radius / 1000
+
+    try:
+        fit = calibrate_tension(bus, 1, [0.0, 0.5, 1.0, 2.0, 4.0], radius, hang, settle_s=0.2)
+        torque = sim.servo(1).get(Item.TORQUE_ENABLE)
+    finally:
+        bus.disconnect()
+        sim.stop()
+    kt = MOTORS[Model.XM430_W350].torque_constant_nm_per_a
+    assert fit.kt_nm_per_a == pytest.approx(kt, rel=0.02)
+    assert abs(fit.i0_a) < 0.01
+    assert fit.tension_n(fit.current_for(10.0)) == pytest.approx(10.0)
+    assert torque == 0
+
+
+def test_an_interrupted_calibration_leaves_the_winch_torque_off():
+    sim, bus = _rig(NoLoadPlant())
+
+    def operator_gives_up(turns):
+        raise KeyboardInterrupt
+
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            calibrate_spool(bus, 1, [1, 2], operator_gives_up, profile_velocity=200)
+        torque = sim.servo(1).get(Item.TORQUE_ENABLE)
+    finally:
+        bus.disconnect()
+        sim.stop()
+    assert torque == 0
