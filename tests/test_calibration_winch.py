@@ -80,3 +80,46 @@ def test_an_interrupted_calibration_leaves_the_winch_torque_off():
         bus.disconnect()
         sim.stop()
     assert torque == 0
+
+
+def _stringfold():
+    import shutil
+    import sys
+
+    exe = shutil.which("stringfold")
+    return [exe] if exe else [sys.executable, "-m", "planner.cli"]
+
+
+@pytest.mark.slow
+def test_calibrate_spool_cli_asks_for_lengths_and_writes_the_fit(tmp_path):
+    import json
+    import signal
+    import subprocess
+
+    bus = subprocess.Popen(_stringfold() + ["sim-bus", "--servos", "1", "--baud", "1000000",
+                                            "--return-delay", "0"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        device = bus.stdout.readline().strip()
+        out = tmp_path / "spool.json"
+        answers = "".join(f"{2 * math.pi * 10.0 * n:.4f}\n" for n in (0.5, 1, 2))
+        r = subprocess.run(_stringfold() + ["calibrate", "spool", "--port", device, "--servo", "1",
+                                            "--baud", "1000000", "--turns", "0.5,1,2",
+                                            "-o", str(out)],
+                           input=answers, capture_output=True, text=True, timeout=120)
+    finally:
+        bus.send_signal(signal.SIGTERM)
+        bus.communicate(timeout=30)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert doc["radius_mm"] == pytest.approx(10.0, rel=1e-3) and doc["units"]["length"] == "mm"
+    assert "radius 10.000 mm" in r.stdout
+
+
+def test_calibrate_on_a_missing_port_says_so(tmp_path):
+    import subprocess
+
+    r = subprocess.run(_stringfold() + ["calibrate", "tension", "--port", str(tmp_path / "nope"),
+                                        "--servo", "1", "--radius", "10"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "nope" in r.stderr and "cannot open" in r.stderr
