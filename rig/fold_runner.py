@@ -137,7 +137,8 @@ class FoldRunner:
     max_comm_failures : int
         Consecutive failed cycles tolerated; one more stops the run.
     tracking_tolerance_mm : float
-        |commanded - present| thread (mm) beyond which ...
+        |commanded - present| thread (mm), against the previous cycle's command (the one
+        the servo has had a cycle to reach), beyond which ...
     tracking_grace_s : float
         ... for longer than this (s) the run stops (a snag or a stall).
     settle_s : float
@@ -263,6 +264,25 @@ class FoldRunner:
             raise
         return {sid: _unpack(b) for sid, b in raw.items()}
 
+    def exchange(self, goals: dict[int, int]) -> dict[int, tuple[int, int, int, int]]:
+        """One control cycle's bus traffic: ONE Sync Write of goal positions (ticks) and ONE
+        Sync Read of the monitor block.
+
+        Returns
+        -------
+        dict
+            Servo ID -> (torque enable, hardware error status, present current (units),
+            present position (ticks)).
+
+        Raises
+        ------
+        CommError
+            With ``partial`` holding the monitor values of the servos that answered.
+        HardwareAlert
+        """
+        self.bus.sync_write(Reg.GOAL_POSITION, goals)
+        return self._read_monitor()
+
     def home(self) -> dict[int, int]:
         """Take the present positions as home (the rigged state), goal := present, torque on.
 
@@ -298,6 +318,9 @@ class FoldRunner:
     def safe_stop(self) -> list[int]:
         """Goal := present, then torque off, for every servo (best effort, one by one).
 
+        After torque off the goal is set to the present position once more, so it matches
+        where the shaft came to rest (the next torque on does not jump).
+
         Returns
         -------
         list of int
@@ -319,6 +342,12 @@ class FoldRunner:
                     log.error("safe stop: servo %d NOT reached, its torque may still be on: %s",
                               sid, exc)
                     unreachable.append(sid)
+                    continue
+                try:  # the shaft may have turned a little before torque went off
+                    pos = self.bus.read(Reg.PRESENT_POSITION, sid, num_retry=n, allow_alert=True)
+                    self.bus.write(Reg.GOAL_POSITION, sid, pos, num_retry=n, allow_alert=True)
+                except RigError as exc:
+                    log.warning("safe stop: servo %d: torque off, goal not updated: %s", sid, exc)
             except KeyboardInterrupt as exc:  # finish stopping the others first
                 interrupted = exc
                 unreachable.append(sid)
@@ -422,6 +451,7 @@ class FoldRunner:
         comm_failures = 0
         settle_tol = np.array([max(0.1, 2.0 / x.ticks_per_mm) for x in winches])
         is_xm = [has_register(self.models.get(s, Model.XM430_W350), Reg.CURRENT_LIMIT) for s in ids]
+        prev_cmd = np.zeros(w)
         t0 = self.clock()
         cycle = 0
         while True:
@@ -436,13 +466,12 @@ class FoldRunner:
             for j, x in enumerate(winches):
                 self.envelope.check_command(x, float(cmd[j]), elapsed)
                 goals[x.servo_id] = x.ticks_for(float(cmd[j]))
-            self.bus.sync_write(Reg.GOAL_POSITION, goals)
             pos_mm = np.full(w, np.nan)
             cur_ma = np.full(w, np.nan)
             comm_stop = None
             try:  # the cycle is logged also when a fault ends it
                 try:
-                    mon = self._read_monitor()
+                    mon = self.exchange(goals)
                     comm_failures = 0
                 except HardwareAlert as exc:
                     self._raise_hardware_fault(exc.ids)
@@ -479,7 +508,8 @@ class FoldRunner:
                         prev_pos[x.servo_id] = pos
                         pos_mm[j] = x.reel_for(pos)
                         cur_ma[j] = cur * CURRENT_UNIT_MA if is_xm[j] else np.nan
-                    err = np.abs(cmd - pos_mm)
+                    # against the previous command: the one the servo has had a cycle to reach
+                    err = np.abs(prev_cmd - pos_mm)
                     for j, x in enumerate(winches):
                         if np.isnan(err[j]):
                             continue
@@ -497,6 +527,7 @@ class FoldRunner:
                 if comm_stop is not None:
                     raise comm_stop
             finally:
+                prev_cmd = cmd
                 rows_t.append(elapsed)
                 rows_cmd.append(cmd)
                 rows_pos.append(pos_mm)

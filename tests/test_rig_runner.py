@@ -44,9 +44,8 @@ def _state(sim):
                     sim.servo(i).get(Item.PRESENT_POSITION)) for i in IDS}
 
 
-def _all_safe(sim, ids=IDS, ticks=10):
-    """Torque off and goal = present (within the few ticks a moving shaft turns between
-    the read of its position and the write of the goal)."""
+def _all_safe(sim, ids=IDS, ticks=1):
+    """Torque off and goal = present."""
     st = _state(sim)
     for i in ids:
         torque, goal, present = st[i]
@@ -150,6 +149,7 @@ def test_a_reboot_mid_run_is_detected_and_asks_for_re_homing(rig):
     sim, bus, runner = rig
     # 80 mm on a 10 mm spool is 1.3 turns: the reboot loses a whole turn of count
     sched = _sched([80.0, 10.0, 10.0], duration=2.5)
+    runner.tracking_tolerance_mm = 10.0  # fast (32 mm/s) on a possibly loaded machine
     with pytest.raises(RunStopped, match=r"servo 1: present position jumped by -40[0-9][0-9] ticks .*"
                                          r"re-home") as ei:
         runner.run(sched, progress=_at(2.0, lambda: bus.reboot(1, num_retry=3)))
@@ -179,6 +179,10 @@ def test_a_stalled_winch_stops_on_its_tracking_error():
         with pytest.raises(RunStopped, match=r"servo 2 \(winch 2\): .* mm off its command") as ei:
             runner.run(_sched([10.0, 20.0], duration=2.0))
         assert ei.value.servo_ids == [2]
+        # stalled at the current limit (100 mA -> 37 units of 2.69 mA), the free one at ~0
+        cur = np.abs(ei.value.run_log.current_ma)
+        assert np.nanmax(cur[:, 1]) == pytest.approx(37 * 2.69, abs=3)
+        assert np.nanmax(cur[:, 0]) < 5
         with sim.lock:
             assert not sim.servo(1).torque_on and not sim.servo(2).torque_on
 

@@ -1,0 +1,151 @@
+"""The rig folds a plan: its schedule run on winch-plant servos folds the simulated sheet;
+the command line checks, runs and stops servos (in process and as subprocesses)."""
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from firmware_sim.bus import SimBus
+from firmware_sim.control_table import Item
+from firmware_sim.winch_plant import plant_from_plan
+from planner import load_pattern
+from planner.plan_export import save_plan
+from planner.plan_pipeline import PlanOptions, make_plan
+from planner.string_planning import StringOptions
+from planner.string_simulation import hausdorff_rel
+from rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+from rig.__main__ import main as rig_main
+
+pytest.importorskip("dynamixel_sdk")
+
+BAUD = 1_000_000
+
+
+@pytest.fixture(scope="module")
+def small_plan(tmp_path_factory):
+    pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
+    plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1),
+                     edge_length=12.0, compare=False)
+    out = tmp_path_factory.mktemp("plan")
+    record, _ = save_plan(plan, out)
+    return plan, record, out
+
+
+@pytest.mark.slow
+def test_the_runner_folds_the_simulated_sheet_into_the_target(small_plan):
+    plan, record, out = small_plan
+    sched = record.schedule
+    ids = list(range(1, sched.lengths.shape[1] + 1))
+    plant = plant_from_plan(out, ids)
+    with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant) as sim, \
+            MotorsBus(sim.device_path, ids, baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
+                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
+        runner.prepare()
+        runner.home()
+        log = runner.run(sched, loop_names=record.doc["schedule"]["loops"])
+        torque = [sim.servo(i).torque_on for i in ids]
+        # the sheet settles (torque off: the geared shafts stay where they are)
+        steps, t_end = plant.snapshot()["steps"], time.monotonic() + 30
+        while plant.snapshot()["steps"] < steps + 20 and time.monotonic() < t_end:
+            time.sleep(0.05)
+    snap = plant.snapshot()
+    reel = sched.lengths[0] - sched.lengths[-1]
+    assert log.completed and not any(torque)
+    assert log.max_tracking_error_mm.max() < 1.0  # mm, whole run
+    np.testing.assert_allclose(snap["reeled_mm"], reel, atol=0.2)
+    np.testing.assert_allclose(log.present_mm[-1], reel, atol=0.2)
+    diag = plan.pattern.diagonal
+    assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], diag) < 0.05
+
+
+def test_rig_check_prints_a_table_and_flags_a_faulty_servo(capsys):
+    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim:
+        assert rig_main(["check", "--port", sim.device_path, "--servos", "1,2", "--baud",
+                         str(BAUD)]) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert out[0].split()[:3] == ["servo", "model", "firmware"]
+        assert out[1].split()[:2] == ["1", "XM430-W350"] and "none" in out[1]
+        assert "12.0" in out[2] and "off" in out[2]
+        with sim.lock:
+            sim.servo(2).inject_hardware_error(0x20, sim.clock())
+        assert rig_main(["check", "--port", sim.device_path, "--servos", "1-3", "--baud",
+                         str(BAUD)]) == 4
+        out = capsys.readouterr().out.splitlines()
+        assert "0x20 overload" in out[2] and out[3].split()[:3] == ["3", "no", "reply"]
+
+
+def test_rig_stop_turns_torque_off(capsys):
+    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim:
+        with sim.lock:
+            for i in (1, 2):
+                sim.servo(i).write(64, b"\x01", sim.clock())
+        assert sim.servo(1).torque_on
+        assert rig_main(["stop", "--port", sim.device_path, "--servos", "1,2,7", "--baud",
+                         str(BAUD)]) == 4  # servo 7 does not answer
+        assert not sim.servo(1).torque_on and not sim.servo(2).torque_on
+        out = capsys.readouterr().out
+        assert "servo 1: torque off" in out and "servo 7: NOT REACHED" in out
+
+
+def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys):
+    _, record, out = small_plan
+    assert rig_main(["run", str(tmp_path), "--port", "/dev/null", "--yes"]) == 2
+    assert "no plan.json" in capsys.readouterr().err
+    cfg = tmp_path / "rig.json"
+    cfg.write_text(json.dumps({"envelope": {"max_reel_mm": 10}}))
+    assert rig_main(["run", str(out), "--port", "/dev/null", "--config", str(cfg), "--yes"]) == 2
+    err = capsys.readouterr().err
+    assert "leaves the safety envelope, nothing moved" in err and "max_reel_mm = 10" in err
+    assert rig_main(["run", str(out), "--port", "/dev/null", "--servos", "1,2", "--yes"]) == 2
+    assert "2 servo(s) for a schedule with 5 winch(es)" in capsys.readouterr().err
+    cfg.write_text(json.dumps({"envelope": {"max_speed_mm_s": "fast"}}))
+    assert rig_main(["run", str(out), "--config", str(cfg), "--yes"]) == 2
+    assert "rig.json: envelope.max_speed_mm_s: 'fast'" in capsys.readouterr().err
+    assert rig_main(["run", str(out), "--port", "/dev/no-adapter", "--yes"]) == 2
+    assert "serial port /dev/no-adapter" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rig_main(["run", "--help"])
+    assert "envelope" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
+    """``python -m rig run PLAN --yes`` against ``stringfold sim-bus --plan`` in its own
+    process: exit 0, the log, and the dry run reports the sheet folded into the target."""
+    plan, record, out = small_plan
+    ids = list(range(1, record.schedule.lengths.shape[1] + 1))
+    exe = shutil.which("stringfold")
+    cmd = [exe] if exe else [sys.executable, "-m", "planner.cli"]
+    rec = tmp_path / "dry.json"
+    sim = subprocess.Popen(cmd + ["sim-bus", "--servos", ",".join(map(str, ids)), "--baud",
+                                  str(BAUD), "--return-delay", "0", "--plan", str(out),
+                                  "--record", str(rec)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        device = sim.stdout.readline().strip()
+        assert device.startswith("/dev/"), sim.stderr.read()
+        log_path = tmp_path / "run.csv"
+        run = subprocess.run([sys.executable, "-m", "rig", "run", str(out), "--port", device,
+                              "--baud", str(BAUD), "--log", str(log_path), "--yes"],
+                             capture_output=True, text=True, timeout=120)
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        _, sim_err = sim.communicate(timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "winch 5: servo 5 <- L5: reel in 15.24 mm" in run.stdout
+    assert "done:" in run.stdout and "torque off" in run.stdout
+    lines = log_path.read_text().splitlines()
+    assert lines[0].startswith("time_s,s1_commanded_mm,s1_present_mm,s1_current_ma")
+    assert lines[-1] == "# stop_reason: completed"
+    summary = json.loads(rec.read_text())
+    assert summary["hausdorff_rel_to_final_target"] < 0.05, sim_err
+    assert [w["reeled_mm"] for w in summary["winches"]] == pytest.approx(
+        summary["schedule_reel_mm"], abs=0.2)
