@@ -20,25 +20,40 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import cv2
 import numpy as np
 
-from .schemas import CAMERA_SCHEMA, CAMERA_SCHEMA_ID, CalibrationError, validate_document
+from .schemas import (
+    CAMERA_SCHEMA,
+    CAMERA_SCHEMA_ID,
+    CalibrationError,
+    validate_document,
+)
 
-__all__ = ["CameraModel", "CharucoCalibration", "CalibrationError", "aruco_dictionary",
-           "make_charuco_board", "charuco_board_image", "write_charuco_board_png",
-           "detect_charuco", "calibrate_charuco", "load_images", "MM_PER_INCH"]
+__all__ = [
+    "MM_PER_INCH",
+    "CalibrationError",
+    "CameraModel",
+    "CharucoCalibration",
+    "aruco_dictionary",
+    "calibrate_charuco",
+    "charuco_board_image",
+    "detect_charuco",
+    "load_images",
+    "make_charuco_board",
+    "write_charuco_board_png",
+]
 
 log = logging.getLogger(__name__)
 
 MM_PER_INCH = 25.4
 
 
-def aruco_dictionary(name: str) -> "cv2.aruco.Dictionary":
+def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
     """The predefined ArUco dictionary called ``name`` (e.g. ``"DICT_4X4_50"``).
 
     Raises
@@ -141,7 +156,7 @@ class CameraModel:
         }
 
     @classmethod
-    def from_dict(cls, doc: object, where: str = "camera.json") -> "CameraModel":
+    def from_dict(cls, doc: object, where: str = "camera.json") -> CameraModel:
         """Build from a ``camera.json`` object, checked against the schema.
 
         Raises
@@ -169,7 +184,7 @@ class CameraModel:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "CameraModel":
+    def load(cls, path: str | Path) -> CameraModel:
         """Read a ``camera.json``.
 
         Raises
@@ -193,7 +208,7 @@ class CameraModel:
 
 def make_charuco_board(squares_x: int = 7, squares_y: int = 5, square_mm: float = 30.0,
                        marker_mm: float = 22.0,
-                       dictionary: str = "DICT_5X5_100") -> "cv2.aruco.CharucoBoard":
+                       dictionary: str = "DICT_5X5_100") -> cv2.aruco.CharucoBoard:
     """A ChArUco board with its lengths in mm.
 
     Parameters
@@ -233,7 +248,7 @@ def make_charuco_board(squares_x: int = 7, squares_y: int = 5, square_mm: float 
                                   float(marker_mm), d)
 
 
-def charuco_board_image(board: "cv2.aruco.CharucoBoard", dpi: float = 300.0,
+def charuco_board_image(board: cv2.aruco.CharucoBoard, dpi: float = 300.0,
                         margin_mm: float = 10.0) -> np.ndarray:
     """The board as a grayscale image at ``dpi`` with a white margin.
 
@@ -254,13 +269,13 @@ def charuco_board_image(board: "cv2.aruco.CharucoBoard", dpi: float = 300.0,
     sx, sy = board.getChessboardSize()
     sq = board.getSquareLength()
     px_per_mm = dpi / MM_PER_INCH
-    w = int(round((sx * sq + 2 * margin_mm) * px_per_mm))
-    h = int(round((sy * sq + 2 * margin_mm) * px_per_mm))
-    margin_px = int(round(margin_mm * px_per_mm))
+    w = round((sx * sq + 2 * margin_mm) * px_per_mm)
+    h = round((sy * sq + 2 * margin_mm) * px_per_mm)
+    margin_px = round(margin_mm * px_per_mm)
     return board.generateImage((w, h), marginSize=margin_px, borderBits=1)
 
 
-def write_charuco_board_png(path: str | Path, board: "cv2.aruco.CharucoBoard",
+def write_charuco_board_png(path: str | Path, board: cv2.aruco.CharucoBoard,
                             dpi: float = 300.0, margin_mm: float = 10.0) -> dict:
     """Write a printable PNG of the board (its dpi in the file, so it prints 1:1).
 
@@ -315,7 +330,7 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return image
 
 
-def detect_charuco(image: np.ndarray, board: "cv2.aruco.CharucoBoard"
+def detect_charuco(image: np.ndarray, board: cv2.aruco.CharucoBoard
                    ) -> tuple[np.ndarray, np.ndarray]:
     """ChArUco corners seen in one image.
 
@@ -367,7 +382,7 @@ class CharucoCalibration:
                 "used": [bool(u) for u in self.used]}
 
 
-def calibrate_charuco(images: Sequence[np.ndarray], board: "cv2.aruco.CharucoBoard",
+def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoard,
                       min_views: int = 5, min_corners: int = 8, flags: int = 0,
                       names: Sequence[str] | None = None) -> CharucoCalibration:
     """Calibrate a camera from views of a ChArUco board.

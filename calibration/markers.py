@@ -38,11 +38,22 @@ import cv2
 import numpy as np
 
 from .camera import aruco_dictionary
-from .schemas import (MARKER_LAYOUT_SCHEMA, MARKER_LAYOUT_SCHEMA_ID, CalibrationError,
-                      validate_document)
+from .schemas import (
+    MARKER_LAYOUT_SCHEMA,
+    MARKER_LAYOUT_SCHEMA_ID,
+    CalibrationError,
+    validate_document,
+)
 
-__all__ = ["MarkerLayout", "make_marker_layout", "layout_for_plan", "panel_regions",
-           "marker_points", "marker_bits", "FOLDING_ASSIGNMENTS"]
+__all__ = [
+    "FOLDING_ASSIGNMENTS",
+    "MarkerLayout",
+    "layout_for_plan",
+    "make_marker_layout",
+    "marker_bits",
+    "marker_points",
+    "panel_regions",
+]
 
 log = logging.getLogger(__name__)
 
@@ -165,7 +176,7 @@ class MarkerLayout:
         }
 
     @classmethod
-    def from_dict(cls, doc: object, where: str = "markers.json") -> "MarkerLayout":
+    def from_dict(cls, doc: object, where: str = "markers.json") -> MarkerLayout:
         """Build from a ``markers.json`` object, checked against the schema.
 
         Raises
@@ -173,8 +184,6 @@ class MarkerLayout:
         CalibrationError
             Naming ``where`` and the first bad field.
         """
-        if isinstance(doc, dict) and doc.get("mesh") is None:
-            doc = {k: v for k, v in doc.items() if k != "mesh"}
         validate_document(doc, MARKER_LAYOUT_SCHEMA, where)
         aruco_dictionary(doc["dictionary"])
         ms = doc["markers"]
@@ -202,7 +211,7 @@ class MarkerLayout:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "MarkerLayout":
+    def load(cls, path: str | Path) -> MarkerLayout:
         """Read a ``markers.json``.
 
         Raises
@@ -224,11 +233,12 @@ class MarkerLayout:
         W, H = self.sheet_size
         cell = self.marker_mm / (aruco_dictionary(self.dictionary).markerSize
                                  + 2 * self.border_bits)
-        out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W:.4f}mm" height="{H:.4f}mm" '
-               f'viewBox="0 0 {W:.4f} {H:.4f}">',
-               f"<title>{escape(self.source or 'stringfold markers')}: {len(self)} ArUco "
-               f"markers {self.dictionary}, {self.marker_mm:g} mm, 1:1 (units mm, y up on the "
-               "sheet is up on the page)</title>"]
+        head = (f'<svg xmlns="http://www.w3.org/2000/svg" width="{W:.4f}mm" '
+                f'height="{H:.4f}mm" viewBox="0 0 {W:.4f} {H:.4f}">')
+        title = (f"<title>{escape(self.source or 'stringfold markers')}: {len(self)} ArUco "
+                 f"markers {self.dictionary}, {self.marker_mm:g} mm, 1:1 (units mm, y up on "
+                 "the sheet is up on the page)</title>")
+        out = [head, title]
         if len(self.outline):
             pts = " ".join(f"{x:.4f},{H - y:.4f}" for x, y in self.outline)
             out.append(f'<polygon id="outline" points="{pts}" fill="none" stroke="#000" '
@@ -396,7 +406,6 @@ def make_marker_layout(rest_vertices: np.ndarray, faces: np.ndarray, edges: np.n
         When no marker fits anywhere (markers too large for the panels).
     """
     import shapely
-    from shapely.geometry import Polygon
 
     rest2 = np.asarray(rest_vertices, dtype=float)[:, :2]
     faces = np.asarray(faces, dtype=int)

@@ -15,8 +15,14 @@ from __future__ import annotations
 
 import logging
 
-__all__ = ["CalibrationError", "CAMERA_SCHEMA_ID", "CAMERA_SCHEMA", "MARKER_LAYOUT_SCHEMA_ID",
-           "MARKER_LAYOUT_SCHEMA", "validate_document"]
+__all__ = [
+    "CAMERA_SCHEMA",
+    "CAMERA_SCHEMA_ID",
+    "MARKER_LAYOUT_SCHEMA",
+    "MARKER_LAYOUT_SCHEMA_ID",
+    "CalibrationError",
+    "validate_document",
+]
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +89,7 @@ MARKER_LAYOUT_SCHEMA: dict = {
         "sheet_size_mm": {"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
         "outline_mm": {"description": "sheet outline polygon on the flat sheet, mm",
                        "type": "array", "items": _POINT2},
-        "mesh": {"type": "object",
+        "mesh": {"type": ["object", "null"],
                  "properties": {"vertices": {"type": "integer", "minimum": 0},
                                 "faces": {"type": "integer", "minimum": 0}}},
         "source": {"type": ["string", "null"]},

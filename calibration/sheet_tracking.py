@@ -45,7 +45,7 @@ from .camera import CameraModel, aruco_dictionary
 from .markers import MarkerLayout, marker_points
 from .schemas import CalibrationError
 
-__all__ = ["SheetTracker", "Observation", "TrackResult", "TrackingError", "kabsch"]
+__all__ = ["Observation", "SheetTracker", "TrackResult", "TrackingError", "kabsch"]
 
 log = logging.getLogger(__name__)
 

@@ -27,8 +27,15 @@ import numpy as np
 from .camera import CameraModel, aruco_dictionary
 from .markers import MarkerLayout, marker_points
 
-__all__ = ["look_at", "render_sheet", "render_board", "apply_distortion",
-           "marker_image_corners", "paint_over_markers", "finish_image"]
+__all__ = [
+    "apply_distortion",
+    "finish_image",
+    "look_at",
+    "marker_image_corners",
+    "paint_over_markers",
+    "render_board",
+    "render_sheet",
+]
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +136,7 @@ def finish_image(image: np.ndarray, camera: CameraModel, supersample: int = 1,
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def render_board(board: "cv2.aruco.CharucoBoard", camera: CameraModel, R: np.ndarray,
+def render_board(board: cv2.aruco.CharucoBoard, camera: CameraModel, R: np.ndarray,
                  t: np.ndarray, background: float = 90.0, supersample: int = 2,
                  noise_sigma: float = 0.0, blur_sigma: float = 0.0,
                  seed: int | None = 0, texture_px_per_mm: float = 8.0) -> np.ndarray:
@@ -152,7 +159,7 @@ def render_board(board: "cv2.aruco.CharucoBoard", camera: CameraModel, R: np.nda
     """
     sx, sy = board.getChessboardSize()
     sq = board.getSquareLength()
-    tw, th = int(round(sx * sq * texture_px_per_mm)), int(round(sy * sq * texture_px_per_mm))
+    tw, th = round(sx * sq * texture_px_per_mm), round(sy * sq * texture_px_per_mm)
     tex = board.generateImage((tw, th), marginSize=0, borderBits=1).astype(np.float32)
     # texture pixel centre (c, r) is the board point ((c + 0.5) / ppm, (r + 0.5) / ppm)
     A = np.array([[1 / texture_px_per_mm, 0, 0.5 / texture_px_per_mm],

@@ -7,9 +7,16 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import (CalibrationError, CameraModel, calibrate_charuco,
-                                charuco_board_image, detect_charuco, load_images,
-                                make_charuco_board, write_charuco_board_png)
+from calibration.camera import (
+    CalibrationError,
+    CameraModel,
+    calibrate_charuco,
+    charuco_board_image,
+    detect_charuco,
+    load_images,
+    make_charuco_board,
+    write_charuco_board_png,
+)
 from calibration.synthetic_camera import look_at, render_board
 
 TRUE = CameraModel([[800.0, 0, 322.0], [0, 805.0, 238.0], [0, 0, 1]],
