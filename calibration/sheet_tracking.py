@@ -344,7 +344,15 @@ class SheetTracker:
             seen.pop(mid, None)  # seen twice: neither can be trusted
         if unknown:
             log.info("ignored marker ids %s (not in the layout or seen twice)", unknown)
-        keep = sorted(seen)
+        poses = {}
+        for mid in sorted(seen):
+            ok, rvec, tvec = cv2.solvePnP(self._obj, seen[mid], self.camera.K,
+                                          self.camera.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            if ok:
+                poses[mid] = (rvec, tvec)
+            else:
+                log.warning("marker %d: solvePnP found no pose; left out", mid)
+        keep = sorted(poses)
         k = len(keep)
         cpx = np.zeros((k, 4, 2))
         ccam = np.zeros((k, 4, 3))
@@ -352,10 +360,7 @@ class SheetTracker:
         rep = np.zeros(k)
         for j, mid in enumerate(keep):
             c = seen[mid]
-            ok, rvec, tvec = cv2.solvePnP(self._obj, c, self.camera.K, self.camera.dist,
-                                          flags=cv2.SOLVEPNP_IPPE_SQUARE)
-            if not ok:
-                raise TrackingError(f"solvePnP failed for marker {mid}", "observe")
+            rvec, tvec = poses[mid]
             Rm = cv2.Rodrigues(rvec)[0]
             proj, _ = cv2.projectPoints(self._obj, rvec, tvec, self.camera.K, self.camera.dist)
             rep[j] = np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - c) ** 2, axis=1)))
