@@ -24,7 +24,7 @@ import subprocess
 import sys
 import time
 
-from rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+from rig import FoldRunner, MotorsBus, RigError, SafetyEnvelope, Winch
 
 
 def floor_s(baud: int, n: int) -> float:
@@ -46,7 +46,7 @@ def measure(path: str, baud: int, n: int, repeat: int) -> tuple[list[float], int
                 t = time.perf_counter()
                 try:
                     runner.exchange(goals)
-                except Exception:  # a lost reply (counted; the rig retries it)
+                except RigError:  # a lost reply (counted; the rig retries it)
                     failed += 1
                     time.sleep(0.05)
                     continue

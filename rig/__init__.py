@@ -43,7 +43,24 @@ from .registers import Model, OperatingMode, Reg
 from .rig_config import RigConfig, RigConfigError, load_config
 from .winch import Winch
 
-__all__ = ["MotorsBus", "Reg", "Model", "OperatingMode", "Winch", "SafetyEnvelope", "FoldRunner",
-           "RunLog", "RigConfig", "RigConfigError", "load_config", "RigError", "RigInputError",
-           "PortError", "CommError", "ServoStatusError", "HardwareAlert", "EnvelopeError",
-           "RunStopped"]
+__all__ = [
+    "CommError",
+    "EnvelopeError",
+    "FoldRunner",
+    "HardwareAlert",
+    "Model",
+    "MotorsBus",
+    "OperatingMode",
+    "PortError",
+    "Reg",
+    "RigConfig",
+    "RigConfigError",
+    "RigError",
+    "RigInputError",
+    "RunLog",
+    "RunStopped",
+    "SafetyEnvelope",
+    "ServoStatusError",
+    "Winch",
+    "load_config",
+]

@@ -29,7 +29,7 @@ from .registers import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["register_rig", "add_rig_actions", "EXIT_OK", "EXIT_BAD_INPUT", "EXIT_FAULT"]
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAULT", "EXIT_OK", "add_rig_actions", "register_rig"]
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 4, 130
 BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
@@ -274,10 +274,10 @@ def _summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
     idx = np.asarray(sched.winch)
     duration = (sched.time_s[-1] - sched.time_s[0]) / speed_scale
     t = (np.asarray(sched.time_s) - sched.time_s[0]) / speed_scale
-    lines = [f"plan {record.doc.get('source', '?')}: {sched.kind} schedule, {len(idx)} loop(s), "
-             f"{len(winches)} winch(es), {len(t)} rows",
-             f"port {cfg.port} at {cfg.baud} baud, control {cfg.control_hz:g} Hz, speed scale "
-             f"{speed_scale:g}: duration {duration:.1f} s"]
+    lines = [(f"plan {record.doc.get('source', '?')}: {sched.kind} schedule, {len(idx)} "
+              f"loop(s), {len(winches)} winch(es), {len(t)} rows"),
+             (f"port {cfg.port} at {cfg.baud} baud, control {cfg.control_hz:g} Hz, speed scale "
+              f"{speed_scale:g}: duration {duration:.1f} s")]
     for j, w in enumerate(winches):
         loops = ", ".join(names[q] for q in np.flatnonzero(idx == w.loop_index))
         final = reel[-1, j]

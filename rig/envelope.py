@@ -18,7 +18,7 @@ import numpy as np
 from .errors import EnvelopeError, RigInputError
 from .winch import Winch, winch_reels
 
-__all__ = ["SafetyEnvelope", "EnvelopeError"]
+__all__ = ["EnvelopeError", "SafetyEnvelope"]
 
 #: Slack for floating-point round-off in comparisons (mm, mm/s).
 _EPS = 1e-9
@@ -119,14 +119,24 @@ class SafetyEnvelope:
                                         f"(rows {i - 1}-{i}, speed scale {speed_scale:g})")
         return reel
 
-    def check_command(self, winch: Winch, reel_mm: float, time_s: float) -> None:
+    def check_command(self, winch: Winch, reel_mm: float, time_s: float, *,
+                      previous_mm: float | None = None, dt_s: float | None = None) -> None:
         """Refuse one live command of ``reel_mm`` (mm from home) for ``winch``.
+
+        With ``previous_mm`` and ``dt_s`` (the last command and the seconds since it) the
+        step's mean speed is checked too (1 % slack for timing round-off).
 
         Raises
         ------
         EnvelopeError
         """
         who = f"winch {winch.loop_index + 1} (servo {winch.servo_id})"
+        if previous_mm is not None and dt_s is not None and dt_s > 0:
+            speed = abs(reel_mm - previous_mm) / dt_s
+            if speed > self.max_speed_mm_s * 1.01 + _EPS:
+                raise EnvelopeError(who, None, time_s,
+                                    f"max_speed_mm_s = {self.max_speed_mm_s:g} mm/s",
+                                    f"a command step at {speed:.3f} mm/s")
         if not math.isfinite(reel_mm):
             raise EnvelopeError(who, None, time_s, "a finite command", f"reel {reel_mm}")
         if reel_mm > self.max_reel_mm + _EPS:

@@ -10,8 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-__all__ = ["RigError", "RigInputError", "PortError", "CommError", "ServoStatusError",
-           "HardwareAlert", "EnvelopeError", "RunStopped"]
+__all__ = [
+    "CommError",
+    "EnvelopeError",
+    "HardwareAlert",
+    "PortError",
+    "RigError",
+    "RigInputError",
+    "RunStopped",
+    "ServoStatusError",
+]
 
 
 def _ids_text(ids: Iterable[int]) -> str:

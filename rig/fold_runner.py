@@ -36,7 +36,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .envelope import SafetyEnvelope
-from .errors import CommError, EnvelopeError, HardwareAlert, RigError, RigInputError, RunStopped
+from .errors import (
+    CommError,
+    EnvelopeError,
+    HardwareAlert,
+    RigError,
+    RigInputError,
+    RunStopped,
+)
 from .motors_bus import MotorsBus
 from .registers import (
     CURRENT_UNIT_MA,
@@ -47,14 +54,14 @@ from .registers import (
     Model,
     OperatingMode,
     Reg,
-    has_register,
     hardware_error_names,
+    has_register,
 )
 from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FoldRunner", "RunLog", "MONITOR_BLOCK", "RunStopped"]
+__all__ = ["MONITOR_BLOCK", "FoldRunner", "RunLog", "RunStopped"]
 
 #: The monitor block: (register, offset in the block), mapped through Indirect Address 1..8.
 MONITOR_BLOCK = ((Reg.TORQUE_ENABLE, 0), (Reg.HARDWARE_ERROR_STATUS, 1),
@@ -224,7 +231,7 @@ class FoldRunner:
         mode = OperatingMode.CURRENT_BASED_POSITION if has_current else OperatingMode.EXTENDED_POSITION
         b.write(Reg.OPERATING_MODE, sid, int(mode), num_retry=n)  # resets profile, goal current
         if has_current:
-            units = int(math.floor(self.envelope.current_limit_ma / CURRENT_UNIT_MA))
+            units = math.floor(self.envelope.current_limit_ma / CURRENT_UNIT_MA)
             if units < 1:
                 raise RigInputError(f"envelope current_limit_ma {self.envelope.current_limit_ma} "
                                     f"is below one current unit ({CURRENT_UNIT_MA} mA)")
@@ -234,7 +241,7 @@ class FoldRunner:
             log.warning("servo %d (%s) has no current limit: thread tension is bounded only by "
                         "its overload shutdown", sid, name)
         rpm = self.envelope.max_speed_mm_s / (2 * math.pi * w.spool_radius_mm) * 60.0
-        pv = int(math.floor(rpm / VELOCITY_UNIT_RPM))
+        pv = math.floor(rpm / VELOCITY_UNIT_RPM)
         if pv < 1:
             raise RigInputError(f"servo {sid}: max speed {self.envelope.max_speed_mm_s} mm/s on a "
                                 f"{w.spool_radius_mm} mm spool is below one velocity unit "
@@ -452,6 +459,7 @@ class FoldRunner:
         settle_tol = np.array([max(0.1, 2.0 / x.ticks_per_mm) for x in winches])
         is_xm = [has_register(self.models.get(s, Model.XM430_W350), Reg.CURRENT_LIMIT) for s in ids]
         prev_cmd = np.zeros(w)
+        prev_elapsed = 0.0
         t0 = self.clock()
         cycle = 0
         while True:
@@ -464,7 +472,9 @@ class FoldRunner:
             cmd = np.array([np.interp(t_cmd, times, reel[:, j]) for j in range(w)])
             goals = {}
             for j, x in enumerate(winches):
-                self.envelope.check_command(x, float(cmd[j]), elapsed)
+                self.envelope.check_command(x, float(cmd[j]), elapsed,
+                                            previous_mm=float(prev_cmd[j]),
+                                            dt_s=elapsed - prev_elapsed)
                 goals[x.servo_id] = x.ticks_for(float(cmd[j]))
             pos_mm = np.full(w, np.nan)
             cur_ma = np.full(w, np.nan)
@@ -527,7 +537,7 @@ class FoldRunner:
                 if comm_stop is not None:
                     raise comm_stop
             finally:
-                prev_cmd = cmd
+                prev_cmd, prev_elapsed = cmd, elapsed
                 rows_t.append(elapsed)
                 rows_cmd.append(cmd)
                 rows_pos.append(pos_mm)

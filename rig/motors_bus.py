@@ -28,13 +28,11 @@ from .registers import ALERT_BIT, Reg, decode, encode, status_error_names
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MotorsBus", "CommError", "ServoStatusError", "HardwareAlert", "PortError"]
+__all__ = ["CommError", "HardwareAlert", "MotorsBus", "PortError", "ServoStatusError"]
 
 #: Pause between tries of a failed transaction (s): lets a late reply drain.
 RETRY_PAUSE_S = 0.002
 BROADCAST_ID = 0xFE
-
-RegLike = "Reg | tuple[int, int]"
 
 
 def _addr_size(reg) -> tuple[int, int]:
@@ -56,7 +54,7 @@ def _decode(reg, raw: int) -> int:
 
 
 def _encode(reg, value: int) -> bytes:
-    a, size = _addr_size(reg)
+    size = _addr_size(reg)[1]
     if isinstance(reg, Reg):
         raw = encode(reg, value)
     else:
@@ -146,7 +144,7 @@ class MotorsBus:
             finally:
                 self._port = None
 
-    def __enter__(self) -> MotorsBus:
+    def __enter__(self) -> MotorsBus:  # noqa: PYI034 (not meant for subclassing)
         return self.connect()
 
     def __exit__(self, *exc) -> None:

@@ -12,10 +12,28 @@ from __future__ import annotations
 import math
 from enum import Enum, IntEnum, IntFlag
 
-__all__ = ["Reg", "SIGNED", "EEPROM_END", "Model", "MODEL_NAMES", "OperatingMode",
-           "HardwareError", "StatusError", "ALERT_BIT", "TICKS_PER_REV", "CURRENT_UNIT_MA",
-           "VELOCITY_UNIT_RPM", "ACCELERATION_UNIT_RPM2", "VOLTAGE_UNIT_V", "BAUD_VALUES",
-           "decode", "encode", "hardware_error_names", "status_error_names", "has_register"]
+__all__ = [
+    "ACCELERATION_UNIT_RPM2",
+    "ALERT_BIT",
+    "BAUD_VALUES",
+    "CURRENT_UNIT_MA",
+    "EEPROM_END",
+    "MODEL_NAMES",
+    "SIGNED",
+    "TICKS_PER_REV",
+    "VELOCITY_UNIT_RPM",
+    "VOLTAGE_UNIT_V",
+    "HardwareError",
+    "Model",
+    "OperatingMode",
+    "Reg",
+    "StatusError",
+    "decode",
+    "encode",
+    "hardware_error_names",
+    "has_register",
+    "status_error_names",
+]
 
 
 class Reg(Enum):

@@ -35,7 +35,7 @@ from .envelope import SafetyEnvelope
 from .errors import RigInputError
 from .winch import Winch
 
-__all__ = ["RigConfig", "RigConfigError", "RIG_CONFIG_SCHEMA", "load_config", "config_from_dict"]
+__all__ = ["RIG_CONFIG_SCHEMA", "RigConfig", "RigConfigError", "config_from_dict", "load_config"]
 
 _POS = {"type": "number", "exclusiveMinimum": 0}
 

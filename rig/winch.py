@@ -69,7 +69,7 @@ class Winch:
 
     def ticks_for(self, reel_mm: float) -> int:
         """Goal position (ticks) that has reeled in ``reel_mm`` (mm) since homing."""
-        return self._home() + self.sense * int(round(reel_mm * self.ticks_per_mm))
+        return self._home() + self.sense * round(reel_mm * self.ticks_per_mm)
 
     def reel_for(self, ticks: float) -> float:
         """Thread reeled in (mm) since homing at position ``ticks``."""

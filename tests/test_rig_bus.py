@@ -88,7 +88,7 @@ def test_one_lock_lets_threads_share_the_bus(bus):
         try:
             for _ in range(30):
                 assert bus.read(Reg.ID, sid, num_retry=3) == sid
-        except Exception as exc:  # collected for the assertion below
+        except Exception as exc:  # noqa: BLE001 (collected for the assertion below)
             errors.append(exc)
 
     threads = [threading.Thread(target=worker, args=(i,)) for i in (1, 2, 3)]

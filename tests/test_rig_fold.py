@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 
 from firmware_sim.bus import SimBus
-from firmware_sim.control_table import Item
 from firmware_sim.winch_plant import plant_from_plan
 from planner import load_pattern
 from planner.plan_export import save_plan
 from planner.plan_pipeline import PlanOptions, make_plan
 from planner.string_planning import StringOptions
 from planner.string_simulation import hausdorff_rel
-from rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+from rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
 from rig.__main__ import main as rig_main
 
 pytest.importorskip("dynamixel_sdk")
@@ -95,8 +94,9 @@ def test_rig_stop_turns_torque_off(capsys):
         assert "servo 1: torque off" in out and "servo 7: NOT REACHED" in out
 
 
+@pytest.mark.slow  # the plan fixture takes ~8 s
 def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys):
-    _, record, out = small_plan
+    _, _, out = small_plan
     assert rig_main(["run", str(tmp_path), "--port", "/dev/null", "--yes"]) == 2
     assert "no plan.json" in capsys.readouterr().err
     cfg = tmp_path / "rig.json"
@@ -120,7 +120,7 @@ def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys):
 def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
     """``python -m rig run PLAN --yes`` against ``stringfold sim-bus --plan`` in its own
     process: exit 0, the log, and the dry run reports the sheet folded into the target."""
-    plan, record, out = small_plan
+    _, record, out = small_plan
     ids = list(range(1, record.schedule.lengths.shape[1] + 1))
     exe = shutil.which("stringfold")
     cmd = [exe] if exe else [sys.executable, "-m", "planner.cli"]
@@ -135,7 +135,7 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
         log_path = tmp_path / "run.csv"
         run = subprocess.run([sys.executable, "-m", "rig", "run", str(out), "--port", device,
                               "--baud", str(BAUD), "--log", str(log_path), "--yes"],
-                             capture_output=True, text=True, timeout=120)
+                             capture_output=True, text=True, timeout=120, check=False)
     finally:
         sim.send_signal(signal.SIGTERM)
         _, sim_err = sim.communicate(timeout=60)
@@ -149,3 +149,40 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
     assert summary["hausdorff_rel_to_final_target"] < 0.05, sim_err
     assert [w["reeled_mm"] for w in summary["winches"]] == pytest.approx(
         summary["schedule_reel_mm"], abs=0.2)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsys):
+    """SIGINT to ``python -m rig run`` mid-fold: exit 130, then ``rig check`` on the same
+    bus finds every servo torque-off."""
+    _, record, out = small_plan
+    ids = list(range(1, record.schedule.lengths.shape[1] + 1))
+    servos = ",".join(map(str, ids))
+    sim = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--servos", servos, "--baud",
+                            str(BAUD), "--return-delay", "0"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        device = sim.stdout.readline().strip()
+        assert device.startswith("/dev/"), sim.stderr.read()
+        run = subprocess.Popen([sys.executable, "-m", "rig", "run", str(out), "--port", device,
+                                "--baud", str(BAUD), "--yes"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5)  # the fold takes 4.9 s
+        run.send_signal(signal.SIGINT)
+        stdout, stderr = run.communicate(timeout=60)
+        assert run.returncode == 130, stdout + stderr
+        assert "interrupted" in stderr
+        capsys.readouterr()
+        rig_main(["check", "--port", device, "--servos", servos, "--baud", str(BAUD)])
+        table = capsys.readouterr().out.splitlines()[1:]
+        with MotorsBus(device, ids, baud=BAUD) as bus:
+            present = bus.sync_read(Reg.PRESENT_POSITION, num_retry=3)
+            goal = bus.sync_read(Reg.GOAL_POSITION, num_retry=3)
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.communicate(timeout=60)
+    assert len(table) == len(ids)
+    assert all(row.split()[4] == "off" for row in table), table
+    assert goal == present  # held where they were
+    reel = (present[5] - 2048) / (4096 / (2 * np.pi * 10))  # L5 reels 15.2 mm in 4.9 s
+    assert 0.5 < reel < 14.5, "stopped part way through the fold"

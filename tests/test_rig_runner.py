@@ -12,7 +12,14 @@ from firmware_sim.bus import SimBus
 from firmware_sim.control_table import Item
 from firmware_sim.control_table import Model as SimModel
 from planner.schedules import Schedule
-from rig import EnvelopeError, FoldRunner, MotorsBus, Reg, RunStopped, SafetyEnvelope, Winch
+from rig import (
+    EnvelopeError,
+    FoldRunner,
+    MotorsBus,
+    RunStopped,
+    SafetyEnvelope,
+    Winch,
+)
 
 pytest.importorskip("dynamixel_sdk")
 
@@ -77,7 +84,7 @@ def test_prepare_sets_mode_limits_and_the_monitor_block(rig):
 
 
 def test_a_run_tracks_the_schedule_and_ends_torque_off(rig):
-    sim, bus, runner = rig
+    sim, _bus, runner = rig
     log = runner.run(_sched([20.0, 30.0, -2.0]))
     assert log.completed and log.stop_reason == "completed"
     assert log.max_tracking_error_mm.max() < 2.0
@@ -89,7 +96,7 @@ def test_a_run_tracks_the_schedule_and_ends_torque_off(rig):
 
 
 def test_a_schedule_outside_the_envelope_is_refused_before_any_goal(rig):
-    sim, bus, runner = rig
+    sim, _bus, runner = rig
     before = _state(sim)
     with pytest.raises(EnvelopeError, match=r"L2 \(servo 2\), row \d+ .*max_reel_mm = 100"):
         runner.run(_sched([20.0, 150.0, 0.0]))
@@ -100,7 +107,7 @@ def test_a_schedule_outside_the_envelope_is_refused_before_any_goal(rig):
 
 
 def test_ctrl_c_mid_run_leaves_every_servo_held_and_torque_off(rig):
-    sim, bus, runner = rig
+    sim, _bus, runner = rig
 
     def interrupt():
         raise KeyboardInterrupt
@@ -114,7 +121,7 @@ def test_ctrl_c_mid_run_leaves_every_servo_held_and_torque_off(rig):
 
 
 def test_an_overload_mid_run_stops_naming_the_servo_and_the_bits(rig):
-    sim, bus, runner = rig
+    sim, _bus, runner = rig
 
     def overload():
         with sim.lock:
@@ -129,7 +136,7 @@ def test_an_overload_mid_run_stops_naming_the_servo_and_the_bits(rig):
 
 
 def test_an_unplugged_servo_stops_the_run_after_n_failed_cycles(rig):
-    sim, bus, runner = rig
+    sim, _bus, runner = rig
     runner.max_comm_failures = 3
 
     def unplug():
@@ -210,3 +217,21 @@ def test_xl430_runs_in_extended_position_mode(caplog):
         log = runner.run(_sched([5.0], duration=1.0))
         assert log.completed and np.isnan(log.current_ma).all()
         assert abs(log.present_mm[-1, 0] - 5.0) < 0.1 and not sim.servo(4).torque_on
+
+
+def test_a_shared_winch_schedule_drives_one_servo_per_winch():
+    """Loops L1 and L2 share winch 1: its servo follows their common reel."""
+    t = np.linspace(0, 1, 9)
+    reel = np.column_stack([8 * t, 8 * t, 3 * t ** 2])
+    sched = Schedule("shared-winch", t, 2.0 * t, 150 - reel, np.array([0, 0, 1]))
+    with SimBus.from_ids([7, 9], baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, [7, 9], baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(7, 0), Winch(9, 1, spool_radius_mm=5.0)],
+                            SafetyEnvelope())
+        runner.prepare()
+        runner.home()
+        log = runner.run(sched, loop_names=["L1", "L2", "L3"])
+        assert log.completed and log.servo_ids == [7, 9]
+        np.testing.assert_allclose(log.present_mm[-1], [8.0, 3.0], atol=0.05)
+        turns = (sim.servo(9).get(Item.PRESENT_POSITION) - 2048) / 4096
+        assert turns == pytest.approx(3.0 / (2 * np.pi * 5.0), abs=2e-3)  # its 5 mm spool

@@ -97,6 +97,9 @@ def test_envelope_refuses_travel_and_speed_naming_loop_row_and_limit():
     env.check_command(w, 20.0, 1.0)
     with pytest.raises(EnvelopeError, match="winch 1 \\(servo 1\\).*reel in 20.5"):
         env.check_command(w, 20.5, 1.0)
+    env.check_command(w, 5.0, 1.0, previous_mm=4.8, dt_s=0.05)  # 4 mm/s
+    with pytest.raises(EnvelopeError, match="a command step at 6.000 mm/s is beyond max_speed"):
+        env.check_command(w, 5.0, 1.0, previous_mm=4.7, dt_s=0.05)
     with pytest.raises(ValueError, match="max_speed_mm_s must be a positive"):
         SafetyEnvelope(max_speed_mm_s=0)
 
@@ -149,3 +152,33 @@ def test_run_log_csv_has_units_and_the_stop_reason():
     assert lines[2] == "0.0500,0.1000,0.0500,2.7,0.2000,,"
     assert lines[-1] == "# stop_reason: completed"
     np.testing.assert_allclose(rl.max_tracking_error_mm, [0.05, 0.0])
+
+
+def test_rig_never_imports_the_emulator():
+    """firmware_sim is the tests' hardware, an independent witness: rig must not use it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, rig, rig.commands, rig.__main__, rig.fold_runner, rig.rig_config; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'firmware_sim'); "
+            "print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_register_rig_plugs_into_a_stringfold_style_parser():
+    import argparse
+
+    from rig.commands import cmd_check, cmd_run, cmd_stop, register_rig
+
+    top = argparse.ArgumentParser(prog="stringfold")
+    register_rig(top.add_subparsers(dest="command"))
+    a = top.parse_args(["rig", "check", "--port", "/dev/ttyUSB0", "--servos", "1-3"])
+    assert a.func is cmd_check and a.servos == [1, 2, 3] and a.baud is None
+    a = top.parse_args(["rig", "run", "plan", "--speed-scale", "0.5", "--yes"])
+    assert a.func is cmd_run and a.speed_scale == 0.5 and a.port is None
+    assert top.parse_args(["rig", "stop", "--port", "p", "--servos", "4"]).func is cmd_stop
+    with pytest.raises(SystemExit):
+        top.parse_args(["rig", "run", "plan", "--speed-scale", "-1"])
+    with pytest.raises(SystemExit):
+        top.parse_args(["rig", "check", "--port", "p", "--servos", "1,1"])
