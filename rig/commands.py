@@ -66,7 +66,7 @@ rig.json (--config; every field optional, options on the command line win):
    "envelope": {"max_reel_mm": 200, "max_payout_mm": 5, "max_speed_mm_s": 10,
                 "current_limit_ma": 1000},
    "monitor": {"tracking_tolerance_mm": 3, "tracking_grace_s": 0.5,
-               "max_comm_failures": 5, "num_retry": 2}}
+               "max_comm_failures": 5, "num_retry": 2, "watchdog_s": 1.0}}
 
 examples:
   stringfold rig check --port /dev/ttyUSB0 --servos 1-5
@@ -336,7 +336,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     runner = FoldRunner(bus, winches, cfg.envelope, control_hz=cfg.control_hz,
                         num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
                         tracking_tolerance_mm=cfg.tracking_tolerance_mm,
-                        tracking_grace_s=cfg.tracking_grace_s)
+                        tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
     code = EXIT_OK
     bar = None
     try:

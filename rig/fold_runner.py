@@ -9,12 +9,14 @@
    (Torque Enable, Hardware Error Status, Present Current, Present Position: 8 bytes at
    Indirect Data 1) so one Sync Read per cycle sees everything the monitor needs. It
    refuses a servo with a hardware error, an input voltage outside its limits or a
-   temperature within 10 C of its limit.
+   temperature within 10 C of its limit. (The block also holds Bus Watchdog.)
 2. :meth:`FoldRunner.home` reads the present positions (the rigged state: the schedule's
    time 0), sets goal := present and turns torque on.
 3. :meth:`FoldRunner.run` interpolates each winch's reel along the schedule at the control
    rate, checks every command against the envelope, and per cycle makes ONE Sync Write of
-   goal positions and ONE Sync Read of the monitor block. It stops on a hardware error
+   goal positions and ONE Sync Read of the monitor block, with each servo's Bus Watchdog
+   set (default 1 s) so a servo that stops hearing the host stops too. It stops on a
+   hardware error
    (Alert bit or Hardware Error Status), a tracking error beyond a tolerance for longer
    than a grace time (a snag or a stall), more than ``max_comm_failures`` consecutive
    failed reads, or a servo found with torque off or a position jump of about a whole
@@ -32,6 +34,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -61,12 +64,24 @@ from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MONITOR_BLOCK", "FoldRunner", "RunLog", "RunStopped"]
+__all__ = ["MONITOR_BLOCK", "FoldRunner", "Monitor", "RunLog", "RunStopped"]
 
 #: The monitor block: (register, offset in the block), mapped through Indirect Address 1..8.
-MONITOR_BLOCK = ((Reg.TORQUE_ENABLE, 0), (Reg.HARDWARE_ERROR_STATUS, 1),
-                 (Reg.PRESENT_CURRENT, 2), (Reg.PRESENT_POSITION, 4))
-MONITOR_SIZE = 8
+MONITOR_BLOCK = ((Reg.TORQUE_ENABLE, 0), (Reg.HARDWARE_ERROR_STATUS, 1), (Reg.BUS_WATCHDOG, 2),
+                 (Reg.PRESENT_CURRENT, 3), (Reg.PRESENT_POSITION, 5))
+MONITOR_SIZE = 9
+#: Bus Watchdog (98) unit (s).
+WATCHDOG_UNIT_S = 0.020
+
+
+class Monitor(NamedTuple):
+    """One servo's monitor block as read in a cycle."""
+
+    torque: int          # Torque Enable
+    hardware_error: int  # Hardware Error Status bits
+    watchdog: int        # Bus Watchdog: -1 once it expired
+    current: int         # Present Current (2.69 mA units; XL430: load, 0.1 %)
+    position: int        # Present Position (ticks)
 #: A servo this close to its Temperature Limit (C) is not started.
 TEMPERATURE_MARGIN_C = 10
 
@@ -148,6 +163,10 @@ class FoldRunner:
         the servo has had a cycle to reach), beyond which ...
     tracking_grace_s : float
         ... for longer than this (s) the run stops (a snag or a stall).
+    watchdog_s : float
+        Bus Watchdog (98) set on every servo for the run (s, 0.02 .. 2.54; 0: off): a
+        servo that hears no instruction for that long (the host crashed, the cable came
+        off) stops where it is. Cleared by :meth:`safe_stop`.
     settle_s : float
         After the last row, how long (s) the winches may take to reach the final command.
     clock : callable
@@ -157,7 +176,8 @@ class FoldRunner:
     def __init__(self, bus: MotorsBus, winches: Sequence[Winch], envelope: SafetyEnvelope, *,
                  control_hz: float = 20.0, num_retry: int = 2, max_comm_failures: int = 5,
                  tracking_tolerance_mm: float = 3.0, tracking_grace_s: float = 0.5,
-                 settle_s: float = 2.0, clock: Callable[[], float] = time.monotonic) -> None:
+                 watchdog_s: float = 1.0, settle_s: float = 2.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         if not winches:
             raise RigInputError("no winches")
         if not (math.isfinite(control_hz) and 0 < control_hz <= 1000):
@@ -174,6 +194,9 @@ class FoldRunner:
         self.tracking_tolerance_mm = float(tracking_tolerance_mm)
         self.tracking_grace_s = float(tracking_grace_s)
         self.settle_s = float(settle_s)
+        if not (watchdog_s == 0 or WATCHDOG_UNIT_S <= watchdog_s <= 127 * WATCHDOG_UNIT_S):
+            raise RigInputError(f"watchdog must be 0 (off) or 0.02..2.54 s, got {watchdog_s!r}")
+        self.watchdog_s = float(watchdog_s)
         self.clock = clock
         self.models: dict[int, int] = {}
         self.prepared = False
@@ -261,8 +284,8 @@ class FoldRunner:
                  sid, name, mode.name, pv, self.envelope.max_speed_mm_s,
                  f"{self.envelope.current_limit_ma:g} mA" if has_current else "none")
 
-    def _read_monitor(self) -> dict[int, tuple[int, int, int, int]]:
-        """One Sync Read of the monitor block: ID -> (torque, hw error, current, position)."""
+    def _read_monitor(self) -> dict[int, Monitor]:
+        """One Sync Read of the monitor block: servo ID -> :class:`Monitor`."""
         try:
             raw = self.bus.sync_read_bytes(Reg.INDIRECT_DATA_1.address, MONITOR_SIZE,
                                            self.servo_ids, num_retry=self.num_retry)
@@ -271,15 +294,15 @@ class FoldRunner:
             raise
         return {sid: _unpack(b) for sid, b in raw.items()}
 
-    def exchange(self, goals: dict[int, int]) -> dict[int, tuple[int, int, int, int]]:
+    def exchange(self, goals: dict[int, int]) -> dict[int, Monitor]:
         """One control cycle's bus traffic: ONE Sync Write of goal positions (ticks) and ONE
         Sync Read of the monitor block.
 
         Returns
         -------
         dict
-            Servo ID -> (torque enable, hardware error status, present current (units),
-            present position (ticks)).
+            Servo ID -> :class:`Monitor` (torque enable, hardware error status, bus
+            watchdog, present current (units), present position (ticks)).
 
         Raises
         ------
@@ -310,7 +333,7 @@ class FoldRunner:
                 w.home_ticks = pos
                 homes[w.servo_id] = pos
             mon = self._read_monitor()
-            off = [sid for sid, (torque, *_rest) in mon.items() if not torque]
+            off = [sid for sid, m in mon.items() if not m.torque]
             if off:
                 raise RunStopped(f"servo(s) {off} did not take torque on", off)
         except BaseException:
@@ -338,6 +361,10 @@ class FoldRunner:
         for w in self.winches:
             sid, n = w.servo_id, self.num_retry
             try:
+                try:  # an expired watchdog would refuse the goal below
+                    self.bus.write(Reg.BUS_WATCHDOG, sid, 0, num_retry=n, allow_alert=True)
+                except RigError as exc:
+                    log.debug("safe stop: servo %d: watchdog not cleared: %s", sid, exc)
                 try:
                     pos = self.bus.read(Reg.PRESENT_POSITION, sid, num_retry=n, allow_alert=True)
                     self.bus.write(Reg.GOAL_POSITION, sid, pos, num_retry=n, allow_alert=True)
@@ -422,6 +449,10 @@ class FoldRunner:
             raise
         times = (np.asarray(schedule.time_s, dtype=float) - schedule.time_s[0]) / speed_scale
         try:
+            if self.watchdog_s > 0:
+                units = round(self.watchdog_s / WATCHDOG_UNIT_S)
+                for x in self.winches:
+                    self.bus.write(Reg.BUS_WATCHDOG, x.servo_id, units, num_retry=self.num_retry)
             self._loop(times, reel, progress, rows_t, rows_cmd, rows_pos, rows_cur)
         except KeyboardInterrupt:
             log.warning("interrupted: stopping the winches")
@@ -500,9 +531,15 @@ class FoldRunner:
                     for j, x in enumerate(winches):
                         if x.servo_id not in mon:
                             continue
-                        torque, hw, cur, pos = mon[x.servo_id]
-                        if hw:
+                        m = mon[x.servo_id]
+                        pos = m.position
+                        if m.hardware_error:
                             self._raise_hardware_fault([x.servo_id])
+                        if m.watchdog < 0:
+                            raise RunStopped(
+                                f"servo {x.servo_id}: its bus watchdog expired (no instruction "
+                                f"for {self.watchdog_s:g} s: the host or the bus stalled); it "
+                                "stopped and refuses goals", [x.servo_id])
                         jump = pos - prev_pos[x.servo_id]
                         if abs(jump) >= TICKS_PER_REV // 2:
                             raise RunStopped(
@@ -510,14 +547,14 @@ class FoldRunner:
                                 f"({jump / TICKS_PER_REV:+.2f} turns) in one cycle: it rebooted and "
                                 "lost its multi-turn count; re-home the winches (re-rig the "
                                 "threads) before running again", [x.servo_id])
-                        if not torque:
+                        if not m.torque:
                             raise RunStopped(
                                 f"servo {x.servo_id}: torque found off during the run (rebooted or "
                                 "lost power?): its multi-turn count may be lost; re-home the "
                                 "winches (re-rig the threads) before running again", [x.servo_id])
                         prev_pos[x.servo_id] = pos
                         pos_mm[j] = x.reel_for(pos)
-                        cur_ma[j] = cur * CURRENT_UNIT_MA if is_xm[j] else np.nan
+                        cur_ma[j] = m.current * CURRENT_UNIT_MA if is_xm[j] else np.nan
                     # against the previous command: the one the servo has had a cycle to reach
                     err = np.abs(prev_cmd - pos_mm)
                     for j, x in enumerate(winches):
@@ -566,9 +603,7 @@ class FoldRunner:
                          "servo and re-home the winches", list(ids))
 
 
-def _unpack(b: bytes) -> tuple[int, int, int, int]:
-    torque = b[0]
-    hw = b[1]
-    cur = int.from_bytes(b[2:4], "little", signed=True)
-    pos = int.from_bytes(b[4:8], "little", signed=True)
-    return torque, hw, cur, pos
+def _unpack(b: bytes) -> Monitor:
+    return Monitor(b[0], b[1], int.from_bytes(b[2:3], "little", signed=True),
+                   int.from_bytes(b[3:5], "little", signed=True),
+                   int.from_bytes(b[5:9], "little", signed=True))

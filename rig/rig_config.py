@@ -18,7 +18,8 @@ i.e. thread ``L{k+1}`` of a per-loop plan)::
         "tracking_tolerance_mm": 3.0,    //   present vs commanded thread ...
         "tracking_grace_s": 0.5,         //   ... for longer than this: a snag or stall
         "max_comm_failures": 5,          //   consecutive failed cycles before stopping
-        "num_retry": 2}                  //   retries of each read in a cycle
+        "num_retry": 2,                  //   retries of each read in a cycle
+        "watchdog_s": 1.0}               //   servos' Bus Watchdog during a run (0: off)
     }
 
 :data:`RIG_CONFIG_SCHEMA` is the JSON Schema of it; :func:`load_config` validates a file
@@ -63,6 +64,8 @@ RIG_CONFIG_SCHEMA: dict[str, Any] = {
             "tracking_tolerance_mm": _POS,
             "tracking_grace_s": {"type": "number", "minimum": 0},
             "max_comm_failures": {"type": "integer", "minimum": 1},
+            "watchdog_s": {"oneOf": [{"const": 0},
+                                     {"type": "number", "minimum": 0.02, "maximum": 2.54}]},
             "num_retry": {"type": "integer", "minimum": 0, "maximum": 10}}},
     },
 }
@@ -93,6 +96,7 @@ class RigConfig:
     envelope : SafetyEnvelope
     tracking_tolerance_mm, tracking_grace_s : float
     max_comm_failures, num_retry : int
+    watchdog_s : float
     """
 
     port: str | None = None
@@ -106,6 +110,7 @@ class RigConfig:
     tracking_grace_s: float = 0.5
     max_comm_failures: int = 5
     num_retry: int = 2
+    watchdog_s: float = 1.0
     source: str = "<defaults>"
 
     def with_overrides(self, **kw) -> RigConfig:

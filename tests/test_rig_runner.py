@@ -79,8 +79,9 @@ def test_prepare_sets_mode_limits_and_the_monitor_block(rig):
     assert s.get(Item.CURRENT_LIMIT) == s.get(Item.GOAL_CURRENT) == int(1000 / 2.69)
     assert s.get(Item.PROFILE_VELOCITY) == int(40 / (2 * np.pi * 10) * 60 / 0.229)
     assert [w.home_ticks for w in runner.winches] == [2048] * 3
-    raw = bus.sync_read_bytes(224, 8, [2], num_retry=3)[2]
-    assert raw[0] == 1 and raw[1] == 0 and int.from_bytes(raw[4:8], "little") == 2048
+    raw = bus.sync_read_bytes(224, 9, [2], num_retry=3)[2]
+    assert raw[0] == 1 and raw[1] == 0 and int.from_bytes(raw[5:9], "little") == 2048
+    assert s.get(Item.BUS_WATCHDOG) == 0  # set for runs only
 
 
 def test_a_run_tracks_the_schedule_and_ends_torque_off(rig):
@@ -235,3 +236,23 @@ def test_a_shared_winch_schedule_drives_one_servo_per_winch():
         np.testing.assert_allclose(log.present_mm[-1], [8.0, 3.0], atol=0.05)
         turns = (sim.servo(9).get(Item.PRESENT_POSITION) - 2048) / 4096
         assert turns == pytest.approx(3.0 / (2 * np.pi * 5.0), abs=2e-3)  # its 5 mm spool
+
+
+def test_a_stalled_host_trips_the_bus_watchdog_and_the_run_stops(rig):
+    """The servos' Bus Watchdog is set during a run: when the host goes quiet for longer
+    (here the progress callback blocks for 1.5 s), the servos' watchdogs expire (they stop
+    and refuse goals), and the run stops on it when the host comes back."""
+    import time
+
+    sim, _bus, runner = rig
+    seen = {}
+
+    def stall():
+        seen["watchdog"] = sim.servo(1).get(Item.BUS_WATCHDOG)
+        time.sleep(1.5)
+
+    with pytest.raises(RunStopped, match="servo 1: its bus watchdog expired"):
+        runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(0.5, stall))
+    assert seen["watchdog"] == 50  # 1 s in 20 ms units
+    _all_safe(sim)
+    assert all(sim.servo(i).get(Item.BUS_WATCHDOG) == 0 for i in IDS)  # cleared

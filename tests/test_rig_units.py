@@ -118,7 +118,7 @@ def test_rig_json_defaults_and_errors_name_file_and_field(tmp_path):
     cfg = load_config(p)
     assert cfg.port == "/dev/ttyUSB0" and cfg.baud == 57600 and cfg.control_hz == 20
     assert cfg.envelope.max_reel_mm == 50 and cfg.envelope.max_speed_mm_s == 10
-    assert cfg.tracking_grace_s == 1.0 and cfg.max_comm_failures == 5
+    assert cfg.tracking_grace_s == 1.0 and cfg.max_comm_failures == 5 and cfg.watchdog_s == 1.0
     ws = cfg.winches(2)
     assert [(w.servo_id, w.loop_index, w.spool_radius_mm) for w in ws] == [(4, 0, 8), (5, 1, 12)]
     with pytest.raises(RigConfigError, match="servos: 2 servo"):
