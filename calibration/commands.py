@@ -54,9 +54,11 @@ def _guarded(run):
     from rig.errors import RigError
 
     def wrapped(args) -> int:
+        from planner.errors import PatternError
+
         try:
             return run(args)
-        except (RigError, ValueError, TimeoutError) as exc:
+        except (RigError, PatternError, ValueError, TimeoutError, OSError) as exc:
             print(f"stringfold calibrate {args.what}: error: {exc}", file=sys.stderr)
             return 2
 
@@ -103,6 +105,80 @@ def cmd_tension(args) -> int:
     return 0
 
 
+def _board(args):
+    from .camera import make_charuco_board
+
+    return make_charuco_board(args.squares_x, args.squares_y, args.square, args.marker,
+                              args.dictionary)
+
+
+def cmd_board(args) -> int:
+    from .camera import write_charuco_board_png
+
+    info = write_charuco_board_png(args.output, _board(args), dpi=args.dpi)
+    print(f"wrote {args.output}: {info['size_mm'][0]:.0f} x {info['size_mm'][1]:.0f} mm at "
+          f"{args.dpi:g} dpi; print it at 100% and check that a square measures "
+          f"{info['square_mm']:g} mm")
+    return 0
+
+
+def cmd_camera(args) -> int:
+    from .camera import calibrate_charuco, load_images
+
+    images = load_images(args.images)
+    cal = calibrate_charuco(images, _board(args), names=[str(p) for p in args.images])
+    cal.camera.save(args.output)
+    used = int(sum(cal.used))
+    print(f"camera: fx {cal.camera.fx:.1f} fy {cal.camera.fy:.1f} cx {cal.camera.cx:.1f} "
+          f"cy {cal.camera.cy:.1f} px, reprojection {cal.rms_px:.3f} px over {used} of "
+          f"{len(images)} views; wrote {args.output}")
+    return 0
+
+
+def cmd_markers(args) -> int:
+    from .markers import layout_for_plan
+
+    layout = layout_for_plan(args.plan, marker_mm=args.marker_mm, count=args.count)
+    out = Path(args.output)
+    layout.save(out)
+    svg = out.with_suffix(".svg")
+    layout.write_layout_svg(svg)
+    print(f"{len(layout.ids)} markers of {args.marker_mm:g} mm; wrote {out} and {svg} (print "
+          "the SVG at 100% on the sheet, or glue the markers at the positions it shows)")
+    return 0
+
+
+def cmd_track(args) -> int:
+    from .camera import load_images
+    from .sheet_tracking import SheetTracker
+
+    tracker = SheetTracker(args.camera, args.markers, args.plan, threshold_rel=args.threshold / 100,
+                           angle_threshold_deg=args.angle_threshold)
+    (image,) = load_images([args.image])
+    obs = tracker.observe(image)
+    result = tracker.match(obs) if args.t is None else tracker.compare_to(args.t, obs)
+    doc = {"image": str(args.image), **result.to_dict()}
+    if args.output:
+        _write_json(Path(args.output), doc)
+    state = "DEVIATES from" if result.deviation else "follows"
+    print(f"{len(result.ids_matched)} markers; the sheet {state} the plan at t = "
+          f"{result.t_est:.3f}: max {100 * result.max_rel:.2f}%, rms {100 * result.rms_rel:.2f}% "
+          f"of the diagonal, markers tilted up to {result.normal_deg_max:.1f} deg")
+    return 3 if result.deviation else 0
+
+
+def _add_board_arguments(p) -> None:
+    g = p.add_argument_group("ChArUco board")
+    g.add_argument("--squares-x", type=int, default=7, help="squares across (default 7)")
+    g.add_argument("--squares-y", type=int, default=5, help="squares down (default 5)")
+    g.add_argument("--square", type=float, default=30.0, metavar="MM",
+                   help="square side (default 30 mm)")
+    g.add_argument("--marker", type=float, default=22.0, metavar="MM",
+                   help="marker side (default 22 mm)")
+    g.add_argument("--dictionary", default="DICT_5X5_100", help="ArUco dictionary (default "
+                                                                 "DICT_5X5_100)")
+
+
 def _add_winch_arguments(p) -> None:
     p.add_argument("--port", required=True, metavar="DEV", help="serial device of the bus")
     p.add_argument("--servo", type=int, required=True, metavar="ID", help="the winch's servo ID")
@@ -141,3 +217,50 @@ def register_calibrate(sub) -> None:
     t.add_argument("-o", "--output", default="tension.json", metavar="FILE",
                    help="where to write the fit (default %(default)s)")
     t.set_defaults(func=_guarded(cmd_tension))
+    b = cs.add_parser("board", help="a printable ChArUco board for camera calibration",
+                      description="Write a PNG of a ChArUco board with its dpi, to print at "
+                                  "100%% and photograph from 10-20 angles for 'calibrate "
+                                  "camera'.")
+    _add_board_arguments(b)
+    b.add_argument("--dpi", type=float, default=300.0, help="print resolution (default 300)")
+    b.add_argument("-o", "--output", default="charuco.png", metavar="FILE",
+                   help="PNG to write (default %(default)s)")
+    b.set_defaults(func=_guarded(cmd_board))
+    c = cs.add_parser("camera", help="camera intrinsics from photos of the ChArUco board",
+                      description="Detect the board in each image and calibrate focal "
+                                  "lengths, centre and distortion (OpenCV); writes "
+                                  "camera.json (schema stringfold.camera/1, pixels).")
+    c.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="photos of the board")
+    _add_board_arguments(c)
+    c.add_argument("-o", "--output", default="camera.json", metavar="FILE",
+                   help="where to write the camera (default %(default)s)")
+    c.set_defaults(func=_guarded(cmd_camera))
+    m = cs.add_parser("markers", help="ArUco markers to put on a plan's sheet",
+                      description="Place ArUco markers on the panels of a plan's sheet, away "
+                                  "from creases and each other; writes markers.json (schema "
+                                  "stringfold.markers/1, mm) and a 1:1 SVG to print.")
+    m.add_argument("plan", type=Path, metavar="PLAN_DIR", help="a 'stringfold plan' folder")
+    m.add_argument("--marker-mm", type=float, default=16.0, metavar="MM",
+                   help="marker side (default %(default)s mm)")
+    m.add_argument("--count", type=int, help="markers to place (default: as many as fit)")
+    m.add_argument("-o", "--output", default="markers.json", metavar="FILE",
+                   help="layout to write; the SVG goes beside it (default %(default)s)")
+    m.set_defaults(func=_guarded(cmd_markers))
+    k = cs.add_parser("track", help="where the sheet in a photo is along the plan",
+                      description="Detect the sheet's markers in an image, fit the plan's "
+                                  "poses and say the fold progress t the sheet is at and how "
+                                  "far it is from that pose (over the sheet diagonal); with "
+                                  "--t, compare against the pose at that t instead. Exit "
+                                  "status 3 when the sheet deviates beyond --threshold.")
+    k.add_argument("plan", type=Path, metavar="PLAN_DIR")
+    k.add_argument("image", type=Path, metavar="IMAGE")
+    k.add_argument("--camera", required=True, type=Path, metavar="FILE", help="camera.json")
+    k.add_argument("--markers", required=True, type=Path, metavar="FILE", help="markers.json")
+    k.add_argument("--t", type=float, help="fold progress the sheet should be at")
+    k.add_argument("--threshold", type=float, default=3.0, metavar="PCT",
+                   help="deviation threshold, %% of the sheet diagonal (default %(default)s)")
+    k.add_argument("--angle-threshold", type=float, default=10.0, metavar="DEG",
+                   help="deviation when a marker is tilted more than this from the fitted "
+                        "pose (default %(default)s)")
+    k.add_argument("-o", "--output", metavar="FILE", help="also write the result as JSON")
+    k.set_defaults(func=_guarded(cmd_track))

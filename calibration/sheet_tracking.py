@@ -31,12 +31,17 @@ Two fits (``fit=``):
 Residuals are in mm and over the flat sheet's diagonal (the plan's validation measures in
 the same unit). A result is flagged ``deviation`` when the chosen measure (default the
 largest residual, like the plan's Hausdorff check) exceeds ``threshold_rel`` (default 3% of
-the diagonal).
+the diagonal), or when a marker's plane as seen (its own PnP pose, well determined even
+where its depth is not) is turned more than ``angle_threshold_deg`` (default 10 degrees)
+from where the fitted pose puts it. The angle covers the positional residual's blind spot:
+measured on rendered sheets (camera 500 mm away), comparing a pose at t = 0.6 with the flat
+sheet leaves only 1.7-1.9% of positional residual but 26-34 degrees of marker tilt; the
+right pose gives under 2 degrees.
 """
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -167,6 +172,13 @@ class TrackResult:
         ``"match"`` or ``"compare"``.
     fit : str
         ``"reprojection"`` or ``"kabsch"``.
+    normal_deg : ndarray, shape (k,)
+        Per matched marker, the angle between its plane as seen (its own PnP pose) and as
+        the fitted pose puts it, degrees: what the positional residual cannot see along the
+        viewing rays (measured on rendered sheets: under 2 degrees at the right pose, 9-12
+        at a pose 0.2 of fold progress away, 13-50 against the flat sheet).
+    angle_threshold_deg : float
+        ``deviation`` is also set when the largest ``normal_deg`` exceeds this.
     """
 
     t_est: float
@@ -187,6 +199,12 @@ class TrackResult:
     pose_rms_mm: np.ndarray
     mode: str = "match"
     fit: str = "reprojection"
+    normal_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    angle_threshold_deg: float = 10.0
+
+    @property
+    def normal_deg_max(self) -> float:
+        return float(self.normal_deg.max()) if len(self.normal_deg) else 0.0
 
     @property
     def matched(self) -> int:
@@ -205,7 +223,16 @@ class TrackResult:
                 "residuals_mm": self.residuals_mm.round(4).tolist(),
                 "R": self.R.round(9).tolist(), "t": self.t.round(6).tolist(),
                 "pose_t": self.pose_t.round(6).tolist(),
-                "pose_rms_mm": self.pose_rms_mm.round(4).tolist()}
+                "pose_rms_mm": self.pose_rms_mm.round(4).tolist(),
+                "normal_deg": self.normal_deg.round(3).tolist(),
+                "normal_deg_max": round(self.normal_deg_max, 3),
+                "angle_threshold_deg": float(self.angle_threshold_deg)}
+
+
+def _unit_normals(corners: np.ndarray) -> np.ndarray:
+    """(k, 3) unit normals of squares given by their corners (k, 4, 3), ArUco order."""
+    n = np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
 class SheetTracker:
@@ -243,7 +270,7 @@ class SheetTracker:
     """
 
     def __init__(self, camera, layout, record, threshold_rel: float = 0.03,
-                 measure: str = "max", min_markers: int = 4,
+                 measure: str = "max", min_markers: int = 4, angle_threshold_deg: float = 10.0,
                  corner_refinement: str = "subpix", fit: str = "reprojection",
                  robust_px: float | None = 1.0):
         if not isinstance(camera, CameraModel):
@@ -265,6 +292,7 @@ class SheetTracker:
                                    "points)", "tracker")
         self.camera, self.layout, self.record = camera, layout, record
         self.threshold_rel, self.measure, self.min_markers = threshold_rel, measure, min_markers
+        self.angle_threshold_deg = float(angle_threshold_deg)
         z = record.arrays
         self.faces = np.asarray(z["faces"])
         rest = np.asarray(z["rest_vertices"], dtype=float)
@@ -458,12 +486,17 @@ class SheetTracker:
         R, tr, res, _ = fitted
         rms, mx = float(np.sqrt(np.mean(res ** 2))), float(res.max())
         value = mx if self.measure == "max" else rms
-        dev = value > self.threshold_rel * self.diagonal_mm
+        _, corners = self.points_at(t)
+        seen = _unit_normals(obs.corners_cam)
+        fitted_n = _unit_normals(corners[self._rows(obs)] @ R.T)
+        angles = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", seen, fitted_n), -1, 1)))
+        dev = (value > self.threshold_rel * self.diagonal_mm
+               or (len(angles) and angles.max() > self.angle_threshold_deg))
         missing = np.setdiff1d(self.layout.ids, obs.ids)
         return TrackResult(float(t), rms, mx, rms / self.diagonal_mm, mx / self.diagonal_mm,
                            self.diagonal_mm, self.threshold_rel, self.measure, bool(dev),
                            obs.ids.copy(), missing, res, R, tr, self.pose_t.copy(), pose_rms,
-                           mode, self.fit)
+                           mode, self.fit, angles, self.angle_threshold_deg)
 
     def match(self, observation: Observation) -> TrackResult:
         """The fold progress that fits the observation best, and how well.

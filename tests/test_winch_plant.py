@@ -4,25 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import load_pattern
 from planner.errors import PatternError
-from planner.plan_export import save_plan
-from planner.plan_pipeline import PlanOptions, make_plan
-from planner.string_planning import StringOptions
 from planner.string_simulation import hausdorff_rel
 
 from firmware_sim.faults import FaultSchedule
 from firmware_sim.winch_plant import WinchSettings, plant_from_plan, shaft_angle_for
-
-
-@pytest.fixture(scope="module")
-def small_plan(tmp_path_factory):
-    pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
-    plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1),
-                     edge_length=12.0, compare=False)
-    out = tmp_path_factory.mktemp("plan")
-    record, _ = save_plan(plan, out)
-    return plan, record, out
 
 
 def _reel(plant, record, rows=None, t0=0.0, dt=0.1, angle0=None):
