@@ -4,13 +4,14 @@
                                    [--in-process] [--json]
 
 One control cycle of rig.fold_runner.FoldRunner is ONE Sync Write of goal positions and ONE
-Sync Read of its 8-byte monitor block (torque enable, hardware error status, present
-current, present position, mapped through indirect addresses): FoldRunner.exchange(). The
+Sync Read of its 9-byte monitor block (torque enable, hardware error status, bus
+watchdog, present current, present position, mapped through indirect addresses):
+FoldRunner.exchange(). The
 servos are ``python -m firmware_sim`` in its own process (return delay 0), or in this
 process with ``--in-process``. The floor is the wire time at 10 bits per byte:
 
     sync write   14 + 5 n bytes
-    sync read    (14 + n) + n * (11 + 8) bytes
+    sync read    (14 + n) + n * (11 + 9) bytes
 
 For 1..N winches it prints the median and 90th percentile cycle time, the floor, and the
 highest control rate the median allows; ``--json`` prints one JSON object per row instead.
@@ -25,10 +26,11 @@ import sys
 import time
 
 from rig import FoldRunner, MotorsBus, RigError, SafetyEnvelope, Winch
+from rig.fold_runner import MONITOR_SIZE
 
 
 def floor_s(baud: int, n: int) -> float:
-    return ((14 + 5 * n) + (14 + n) + n * (11 + 8)) * 10.0 / baud
+    return ((14 + 5 * n) + (14 + n) + n * (11 + MONITOR_SIZE)) * 10.0 / baud
 
 
 def measure(path: str, baud: int, n: int, repeat: int) -> tuple[list[float], int]:
@@ -104,7 +106,7 @@ def main() -> None:
         for r in rows:
             print(json.dumps(r))
         return
-    print(f"control cycle = 1 sync write + 1 sync read (8 B), {args.repeat} cycles, "
+    print(f"control cycle = 1 sync write + 1 sync read ({MONITOR_SIZE} B), {args.repeat} cycles, "
           f"bus {'in-process' if args.in_process else 'in a subprocess'}, return delay 0")
     print(f"{'baud':>8} {'winches':>7} {'median ms':>10} {'p90 ms':>8} {'floor ms':>9} "
           f"{'max Hz':>7} {'failed':>6}")

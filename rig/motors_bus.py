@@ -6,7 +6,8 @@ Every bus transaction (one instruction and its replies) runs under one
 bus. Errors are decided in one place (:meth:`MotorsBus._outcome`):
 
 - no valid reply after ``num_retry + 1`` tries: :class:`~rig.errors.CommError` naming the
-  servo IDs, the instruction, the number of tries and the SDK's message;
+  servo IDs, the instruction, the number of tries and the SDK's message (after every
+  failed try the input is drained, so a late reply is never taken for the next one's);
 - an error number in a status packet: :class:`~rig.errors.ServoStatusError` naming the
   error bits (not retried: the servo heard and refused);
 - the Alert bit (0x80) in a status: :class:`~rig.errors.HardwareAlert` with the servo IDs
@@ -30,8 +31,10 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CommError", "HardwareAlert", "MotorsBus", "PortError", "ServoStatusError"]
 
-#: Pause between tries of a failed transaction (s): lets a late reply drain.
-RETRY_PAUSE_S = 0.002
+#: After a failed try, wait this long (s) and then discard what arrived: a late reply to
+#: the failed request would otherwise be taken for the reply to the next one (Protocol 2.0
+#: status packets carry no sequence number; same ID, same length: indistinguishable).
+DRAIN_S = 0.03
 BROADCAST_ID = 0xFE
 
 
@@ -177,10 +180,18 @@ class MotorsBus:
                 return self._outcome(instruction, values, errors, allow_alert)
             message = ph.getTxRxResult(result)
             log.debug("%s: %s (try %d of %d)", instruction, message, tries, num_retry + 1)
-            if attempt < num_retry:
-                time.sleep(RETRY_PAUSE_S)
+            self._drain(port)
         raise CommError(silent or ids, instruction, tries, message,
                         values if isinstance(values, dict) else None)
+
+    def _drain(self, port) -> None:
+        """Let a late reply arrive, then drop it (and any noise) from the input buffer."""
+        time.sleep(DRAIN_S)
+        with self.lock:
+            try:
+                port.clearPort()
+            except (OSError, AttributeError) as exc:  # a port gone away: the next try says so
+                log.debug("could not clear %s: %s", self.port, exc)
 
     def _outcome(self, instruction: str, values, errors: Mapping[int, int], allow_alert: bool):
         for sid, err in errors.items():
