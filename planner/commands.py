@@ -1,4 +1,4 @@
-"""The planner's sub-commands: ``inspect``, ``mesh`` and (for now) ``demo``.
+"""The planner's sub-commands: ``inspect``, ``mesh``, ``fold`` and ``strings``.
 
 Each ``register_*`` adds one command to the CLI (see :mod:`planner.cli`). Commands compute
 everything before they write, and write through temporary files, so bad input leaves
@@ -329,9 +329,6 @@ def register_strings(sub) -> None:
     p.set_defaults(func=cmd_strings)
 
 
-DEMO_PATTERN = "builtin:curved-pleat"
-
-
 def _progress_bar(quiet: bool, desc: str):
     """A tqdm bar on stderr and the callback that drives it."""
     from tqdm import tqdm
@@ -348,69 +345,3 @@ def _progress_bar(quiet: bool, desc: str):
     return bar, progress
 
 
-def cmd_demo(args) -> int:
-    from .motion_export import save_motion
-    from .plan_commands import StageProgress, print_plan_summary
-    from .plan_export import save_plan
-    from .plan_pipeline import PlanOptions, make_plan
-    from .strings_export import write_strings_json, write_strings_svg
-
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise PatternError("exists and is not a folder", str(out))
-    pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
-    print(_format_inspect(pattern.summary()))
-    progress = StageProgress(args.quiet)
-    try:
-        plan = make_plan(pattern, PlanOptions(), edge_length=args.edge_length, progress=progress)
-    finally:
-        progress.close()
-    sp = plan.string_plans[plan.solution.round]
-    strings = sp.document(pattern.source, plan.options.strings)
-    record, _ = save_plan(plan, out)
-    write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
-    export_mesh(plan.mesh, out / "mesh.ply")
-    save_motion(plan.motion, out)
-    write_strings_json(out / "strings.json", strings)
-    write_strings_svg(out / "strings.svg", pattern, sp.points, sp.pairs, strings)
-    motion = plan.motion
-    report = {"pattern": pattern.summary(), "mesh": plan.mesh.summary(), "motion": motion.summary(),
-              "strings": {k: strings[k] for k in ("candidates", "solutions", "symmetries")},
-              "plan": {"validated": record.doc["validated"], "chosen": record.solution,
-                       "comparisons": record.doc["comparisons"]},
-              "files": {"pattern.fold": "crease pattern, FOLD 1.2, mm",
-                        "mesh.ply": "crease-conforming mesh, mm",
-                        "motion.*": "target folding motion (see motion.json 'files')",
-                        "strings.json": "the chosen round's strings (see its schema field)",
-                        "strings.svg": "candidate strings and solutions",
-                        **record.doc["files"]}}
-    write_json_atomic(out / "report.json", report)
-    m = report["mesh"]
-    print(f"mesh           {m['faces']} faces, {m['vertices']} vertices, min angle "
-          f"{m['min_angle_deg']:.1f} deg")
-    last = motion.metrics[-1]
-    worst = max(p["max_rel_edge_change"] for p in motion.metrics)
-    print(f"motion         {len(motion.metrics)} poses in {motion.seconds:.1f} s, mean fold "
-          f"{last['mean_abs_fold_angle_deg']:.1f} deg, max strain {worst * 100:.2f}%: "
-          f"{motion.stop_reason}")
-    print_plan_summary(record, out)
-    print(f"open           {out / 'report.html'} in a browser")
-    return 0
-
-
-def register_demo(sub) -> None:
-    p = sub.add_parser(
-        "demo", help="run the pipeline on the bundled pattern",
-        description=f"Plan the bundled pattern {DEMO_PATTERN} end to end ('stringfold plan' "
-                    "with its defaults: mesh, target motion, strings, threads, validated "
-                    "per-loop schedule, props and the paper's uniform pull for comparison) and "
-                    "write its files to a folder: the plan (plan.json, schedule.csv, plan.fold, "
-                    "target.glb, simulated.glb, report.html), the pattern (FOLD), the mesh "
-                    "(PLY), the folding motion (npz, glb, FOLD, JSON), the strings (JSON, SVG) "
-                    "and report.json. The demo grows with the pipeline (the emulated rig "
-                    "comes next).",
-    )
-    p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
-                   help="output folder (default %(default)s)")
-    p.add_argument("--edge-length", type=float, metavar="MM", help="target edge length in mm")
-    p.set_defaults(func=cmd_demo)

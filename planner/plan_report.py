@@ -16,7 +16,7 @@ import io
 
 import numpy as np
 
-__all__ = ["report_html", "png_data_uri", "FIGURES"]
+__all__ = ["report_html", "png_data_uri", "draw_sheet", "align_rigidly", "FIGURES"]
 
 COLOURS = {"M": "#d62728", "V": "#1f77b4", "B": "black", "F": "#c8c850", "U": "#cc00cc",
            "C": "#2ca02c", "J": "#c8c850"}
@@ -92,14 +92,16 @@ def fig_pattern(record) -> str:
     return _png(fig)
 
 
-def _kabsch(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+def align_rigidly(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """``moving`` (n, 3) moved rigidly onto ``fixed`` (n, 3) (Kabsch), for side-by-side views."""
     ca, cb = fixed.mean(axis=0), moving.mean(axis=0)
     U, _, Vt = np.linalg.svd((moving - cb).T @ (fixed - ca))
     D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
     return (moving - cb) @ (U @ D @ Vt) + ca
 
 
-def _draw_sheet(ax, V, F, lim, colour):
+def draw_sheet(ax, V, F, lim, colour):
+    """A shaded sheet (V (n, 3) mm, F (f, 3)) on a 3D axis, a cube of half-side ``lim`` mm."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     tri = V[F]
@@ -130,12 +132,12 @@ def fig_motion(record, columns: int = 4) -> str:
         i = int(np.abs(tt - t).argmin())
         k = int(np.abs(st - t).argmin())
         target = z["target_vertices"][i]
-        sim = _kabsch(z["simulated_vertices"][k], target)
+        sim = align_rigidly(z["simulated_vertices"][k], target)
         ax = fig.add_subplot(2, columns, c + 1, projection="3d")
-        _draw_sheet(ax, target, F, lim, (0.92, 0.86, 0.72))
+        draw_sheet(ax, target, F, lim, (0.92, 0.86, 0.72))
         ax.set_title(f"target t = {tt[i]:.2f}", fontsize=9)
         ax = fig.add_subplot(2, columns, columns + c + 1, projection="3d")
-        _draw_sheet(ax, sim, F, lim, (0.70, 0.80, 0.95))
+        draw_sheet(ax, sim, F, lim, (0.70, 0.80, 0.95))
         ax.set_title(f"simulated t = {st[k]:.2f}\nHausdorff {100 * h[k]:.1f}% of diagonal",
                      fontsize=9)
     fig.tight_layout()

@@ -165,17 +165,9 @@ def test_rendered_flat_sheet_shows_markers_where_they_project(mesh, layout):
 
 
 @pytest.fixture(scope="module")
-def plan(tmp_path_factory):
-    from planner import load_pattern
-    from planner.plan_export import save_plan
-    from planner.plan_pipeline import PlanOptions, make_plan
-    from planner.string_planning import StringOptions
-
-    pattern = load_pattern(SPEC, epsilon=12.0)
-    plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1),
-                                          rounds=1), edge_length=12.0, compare=False)
-    record, _ = save_plan(plan, tmp_path_factory.mktemp("plan"))
-    return record
+def plan(small_plan):
+    """The session's small plan (conftest), as its record."""
+    return small_plan[1]
 
 
 @pytest.fixture(scope="module")

@@ -49,27 +49,39 @@ def test_mesh_unknown_format_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("args", [[], ["inspect"], ["mesh"], ["fold"], ["demo"]])
+@pytest.mark.parametrize("args", [[], ["inspect"], ["mesh"], ["fold"], ["strings"], ["plan"], ["export"],
+                                  ["sim-bus"], ["rig"], ["rig", "run"], ["calibrate"],
+                                  ["calibrate", "track"], ["demo"]])
 def test_help_everywhere(args):
     r = run(*args, "--help")
     assert r.returncode == 0 and "usage: stringfold" in r.stdout
     assert len(r.stdout.splitlines()) > 5
 
 
-def test_demo_writes_report(tmp_path):
-    r = run("demo", "-o", str(tmp_path / "d"), "--edge-length", "10")
+@pytest.mark.slow
+def test_demo_plans_folds_on_the_emulated_rig_and_reports(tmp_path):
+    cmd = [EXE] if EXE else [sys.executable, "-m", "planner.cli"]
+    r = subprocess.run(cmd + ["demo", "-o", str(tmp_path / "d"), "--edge-length", "10"],
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    report = json.loads((tmp_path / "d" / "report.json").read_text())
+    d = tmp_path / "d"
+    report = json.loads((d / "report.json").read_text())
     assert report["pattern"]["creases_by_assignment"] == {"M": 3, "V": 2, "B": 4}
     assert report["mesh"]["faces"] > 300
     assert report["motion"]["poses"][-1]["mean_abs_fold_angle_deg"] > 80
-    assert len(report["strings"]["solutions"]) >= 1
-    assert report["strings"]["solutions"][0]["strings"]
-    for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold",
-                 "strings.json", "strings.svg", "plan.json", "schedule.csv", "report.html"):
-        assert (tmp_path / "d" / name).stat().st_size > 0
     assert report["plan"]["validated"]
-    assert "builtin:curved-pleat" in r.stdout
+    # the rehearsal: the rig software folded the emulated sheet into the target
+    rehearsal = report["rehearsal"]
+    assert rehearsal["completed"] and rehearsal["hausdorff_rel_to_final_target"] < 0.05
+    assert max(rehearsal["max_tracking_error_mm"]) < 2.0
+    assert rehearsal["reeled_mm"] == pytest.approx(rehearsal["planned_reel_mm"], abs=0.2)
+    for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold",
+                 "strings.json", "strings.svg", "plan.json", "schedule.csv", "plan.fold",
+                 "target.glb", "simulated.glb", "rig_log.csv", "rehearsal.json"):
+        assert (d / name).stat().st_size > 0, name
+    page = (d / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 7 and "Rehearsal on the emulated rig" in page
+    assert "builtin:curved-pleat" in r.stdout and "rehearsal" in r.stdout
 
 
 def test_strict_flag(write_svg):

@@ -14,10 +14,6 @@ import pytest
 
 from firmware_sim.bus import SimBus
 from firmware_sim.winch_plant import plant_from_plan
-from planner import load_pattern
-from planner.plan_export import save_plan
-from planner.plan_pipeline import PlanOptions, make_plan
-from planner.string_planning import StringOptions
 from planner.string_simulation import hausdorff_rel
 from rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
 from rig.__main__ import main as rig_main
@@ -25,16 +21,6 @@ from rig.__main__ import main as rig_main
 pytest.importorskip("dynamixel_sdk")
 
 BAUD = 1_000_000
-
-
-@pytest.fixture(scope="module")
-def small_plan(tmp_path_factory):
-    pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
-    plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1),
-                     edge_length=12.0, compare=False)
-    out = tmp_path_factory.mktemp("plan")
-    record, _ = save_plan(plan, out)
-    return plan, record, out
 
 
 @pytest.mark.slow

@@ -1,0 +1,239 @@
+"""``stringfold demo``: plan the bundled pattern, fold it on the emulated rig, write the report.
+
+1. ``stringfold plan`` on :data:`DEMO_PATTERN` with its defaults (mesh, target motion,
+   strings, one thread per string, a per-thread schedule validated by simulation, the
+   paper's uniform pull with props for comparison);
+2. a rehearsal: an emulated bus (:mod:`firmware_sim`, one XM430-W350 winch per thread at
+   1 Mbaud, 10 mm spools) whose winches pull the plan's simulated sheet, driven by the
+   rig's :class:`~rig.fold_runner.FoldRunner` exactly as a real rig would be (prepare,
+   home, one sync write and one sync read per control cycle, the safety envelope, safe
+   stop), then how far the sheet the rig folded is from the plan's target;
+3. the files: the plan's (report.html gets a "Rehearsal on the emulated rig" section),
+   the pattern, mesh, motion and strings, ``rig_log.csv``, ``rehearsal.json`` and
+   ``report.json``.
+
+This module is where the rig meets the emulator; the rig itself never imports it.
+"""
+from __future__ import annotations
+
+import html
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DEMO_PATTERN", "register_demo", "rehearse"]
+
+DEMO_PATTERN = "builtin:curved-pleat"
+BAUD = 1_000_000
+
+
+def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20) -> dict:
+    """Fold the plan on an emulated rig; returns the rehearsal figures (JSON-ready) with
+    the rig's :class:`RunLog` under ``"log"`` and the folded sheet under ``"vertices"``.
+
+    The envelope allows the plan's reel plus 10% and its fastest thread speed plus 20%.
+    """
+    from firmware_sim.bus import SimBus
+    from firmware_sim.winch_plant import plant_from_plan
+    from planner.string_simulation import hausdorff_rel
+
+    from .envelope import SafetyEnvelope
+    from .fold_runner import FoldRunner
+    from .motors_bus import MotorsBus
+    from .winch import Winch
+
+    sched = record.schedule
+    q = sched.lengths.shape[1]
+    ids = list(range(1, q + 1))
+    reel = sched.lengths[0] - sched.lengths[-1]
+    envelope = SafetyEnvelope(max_reel_mm=float(1.1 * reel.max() + 1.0),
+                              max_speed_mm_s=float(1.2 * np.abs(sched.rates).max() + 0.1))
+    plant = plant_from_plan(plan_dir, ids)
+    t0 = time.perf_counter()
+    with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant) as sim, \
+            MotorsBus(sim.device_path, ids, baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)], envelope)
+        runner.prepare()
+        runner.home()
+        run_log = runner.run(sched, progress=progress, loop_names=record.doc["schedule"]["loops"])
+        steps, deadline = plant.snapshot()["steps"], time.monotonic() + 30
+        while plant.snapshot()["steps"] < steps + settle_steps and time.monotonic() < deadline:
+            time.sleep(0.05)  # the sheet settles under the stopped winches
+    snap = plant.snapshot()
+    z = record.arrays
+    diag = float(np.hypot(*np.ptp(z["rest_vertices"][:, :2], axis=0)))
+    h = hausdorff_rel(z["target_vertices"][-1], snap["vertices"], diag)
+    return {
+        "units": {"length": "mm", "time": "s", "tension": "N"},
+        "servos": ids, "model": "XM430-W350", "baud": BAUD, "spool_radius_mm": 10.0,
+        "envelope": {"max_reel_mm": envelope.max_reel_mm, "max_speed_mm_s": envelope.max_speed_mm_s,
+                     "current_limit_ma": envelope.current_limit_ma},
+        "completed": bool(run_log.completed), "stop_reason": run_log.stop_reason,
+        "cycles": int(len(run_log.time_s)),
+        "max_tracking_error_mm": np.round(run_log.max_tracking_error_mm, 4).tolist(),
+        "reeled_mm": np.round(snap["reeled_mm"], 4).tolist(),
+        "planned_reel_mm": np.round(reel, 4).tolist(),
+        "tension_n": np.round(snap["tension_n"], 4).tolist(),
+        "max_strain": round(snap["max_strain"], 6),
+        "hausdorff_rel_to_final_target": round(h, 6),
+        "hausdorff_rel_planned": record.solution["validation"]["hausdorff_rel"][-1],
+        "seconds": round(time.perf_counter() - t0, 2),
+        "log": run_log, "vertices": snap["vertices"],
+    }
+
+
+def _rehearsal_section(record, r: dict) -> str:
+    """HTML of the rehearsal: a verdict, a table, the commanded/present plot, the sheet."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planner.plan_report import align_rigidly, draw_sheet, png_data_uri
+
+    run_log = r["log"]
+    names = record.doc["schedule"]["loops"]
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    cmap = plt.get_cmap("tab10")
+    for k in range(run_log.commanded_mm.shape[1]):
+        ax.plot(run_log.time_s, run_log.commanded_mm[:, k], color=cmap(k % 10), lw=1.5,
+                label=names[k] if k < len(names) else str(k))
+        ax.plot(run_log.time_s, run_log.present_mm[:, k], ":", color=cmap(k % 10), lw=1.5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("thread reeled in (mm)")
+    ax.set_title("Winches: commanded (solid) and measured (dotted)", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    plot = png_data_uri(fig)
+    z = record.arrays
+    target = z["target_vertices"][-1]
+    lim = 0.5 * float(np.ptp(z["rest_vertices"], axis=0).max())
+    fig = plt.figure(figsize=(7.0, 3.4))
+    a = fig.add_subplot(1, 2, 1, projection="3d")
+    draw_sheet(a, target, z["faces"], lim, (0.92, 0.86, 0.72))
+    a.set_title("target, t = 1", fontsize=9)
+    b = fig.add_subplot(1, 2, 2, projection="3d")
+    draw_sheet(b, align_rigidly(r["vertices"], target), z["faces"], lim, (0.75, 0.88, 0.75))
+    b.set_title(f"folded on the emulated rig\n{100 * r['hausdorff_rel_to_final_target']:.1f}% "
+                "of the diagonal from the target", fontsize=9)
+    fig.tight_layout()
+    sheets = png_data_uri(fig)
+    rows = "".join(
+        f"<tr><td class='l'>{html.escape(names[k])}</td><td>{sid}</td>"
+        f"<td>{r['planned_reel_mm'][k]:.2f}</td><td>{r['reeled_mm'][k]:.2f}</td>"
+        f"<td>{r['max_tracking_error_mm'][k]:.2f}</td><td>{r['tension_n'][k]:.2f}</td></tr>"
+        for k, sid in enumerate(r["servos"]))
+    verdict = ("completed" if r["completed"] else f"stopped: {html.escape(r['stop_reason'])}")
+    return (
+        f"<p>The schedule was run by the rig software on an emulated bus of {len(r['servos'])} "
+        f"{r['model']} winches ({r['baud']} baud, {r['spool_radius_mm']:g} mm spools) whose "
+        f"threads pull the simulated sheet: {verdict} in {r['cycles']} control cycles. The "
+        f"folded sheet ends {100 * r['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
+        f"from the target (the plan's simulation: "
+        f"{100 * r['hausdorff_rel_planned']:.2f}%).</p>"
+        f"<img alt='winch positions' src='{plot}'><img alt='folded sheet' src='{sheets}'>"
+        "<table><tr><th class='l'>thread</th><th>servo</th><th>planned reel (mm)</th>"
+        "<th>reeled (mm)</th><th>max tracking error (mm)</th><th>tension at the end (N)</th>"
+        f"</tr>{rows}</table>"
+    )
+
+
+def cmd_demo(args) -> int:
+    from planner.commands import _format_inspect
+    from planner.errors import PatternError
+    from planner.fold_format import pattern_to_fold, write_json_atomic
+    from planner.meshing import export_mesh
+    from planner.motion_export import save_motion
+    from planner.pattern_io import load_pattern
+    from planner.plan_commands import StageProgress, print_plan_summary
+    from planner.plan_export import save_plan
+    from planner.plan_pipeline import PlanOptions, make_plan
+    from planner.plan_report import report_html
+    from planner.strings_export import write_strings_json, write_strings_svg, write_text_atomic
+
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise PatternError("exists and is not a folder", str(out))
+    pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
+    print(_format_inspect(pattern.summary()))
+    progress = StageProgress(args.quiet)
+    try:
+        plan = make_plan(pattern, PlanOptions(), edge_length=args.edge_length, progress=progress)
+    finally:
+        progress.close()
+    sp = plan.string_plans[plan.solution.round]
+    strings = sp.document(pattern.source, plan.options.strings)
+    record, _ = save_plan(plan, out)
+    write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
+    export_mesh(plan.mesh, out / "mesh.ply")
+    save_motion(plan.motion, out)
+    write_strings_json(out / "strings.json", strings)
+    write_strings_svg(out / "strings.svg", pattern, sp.points, sp.pairs, strings)
+    print_plan_summary(record, out)
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(float(record.schedule.time_s[-1]), 1), unit="s",
+               desc="rehearsal on the emulated rig", file=sys.stderr, leave=False,
+               disable=args.quiet or None)
+
+    def rig_progress(elapsed, total):
+        bar.n = round(min(elapsed, total), 1)
+        bar.refresh()
+
+    try:
+        rehearsal = rehearse(out, record, progress=rig_progress)
+    finally:
+        bar.close()
+    run_log = rehearsal.pop("log")
+    write_text_atomic(out / "rig_log.csv", run_log.to_csv())
+    section = _rehearsal_section(record, {**rehearsal, "log": run_log})
+    rehearsal.pop("vertices")
+    write_json_atomic(out / "rehearsal.json", rehearsal)
+    write_text_atomic(out / "report.html",
+                      report_html(record, [("Rehearsal on the emulated rig", section)]))
+    motion = plan.motion
+    report = {"pattern": pattern.summary(), "mesh": plan.mesh.summary(), "motion": motion.summary(),
+              "strings": {k: strings[k] for k in ("candidates", "solutions", "symmetries")},
+              "plan": {"validated": record.doc["validated"], "chosen": record.solution,
+                       "comparisons": record.doc["comparisons"]},
+              "rehearsal": rehearsal,
+              "files": {"pattern.fold": "crease pattern, FOLD 1.2, mm",
+                        "mesh.ply": "crease-conforming mesh, mm",
+                        "motion.*": "target folding motion (see motion.json 'files')",
+                        "strings.json": "the chosen round's strings (see its schema field)",
+                        "strings.svg": "candidate strings and solutions",
+                        "rig_log.csv": "the rehearsal's control cycles: commanded and measured "
+                                       "reel (mm) and current (mA) per servo",
+                        "rehearsal.json": "the rehearsal's figures",
+                        **record.doc["files"]}}
+    write_json_atomic(out / "report.json", report)
+    state = "completed" if rehearsal["completed"] else f"STOPPED: {rehearsal['stop_reason']}"
+    print(f"rehearsal      {len(rehearsal['servos'])} emulated winches, {state}; the sheet "
+          f"ends {100 * rehearsal['hausdorff_rel_to_final_target']:.2f}% of the diagonal from "
+          f"the target, tracking error at most {max(rehearsal['max_tracking_error_mm']):.2f} mm")
+    print(f"open           {out / 'report.html'} in a browser")
+    return 0 if rehearsal["completed"] else 4
+
+
+def register_demo(sub) -> None:
+    p = sub.add_parser(
+        "demo", help="plan the bundled pattern, fold it on the emulated rig, write the report",
+        description=f"Plan the bundled pattern {DEMO_PATTERN} end to end ('stringfold plan' "
+                    "with its defaults), then rehearse the fold: the rig software drives an "
+                    "emulated Dynamixel bus whose winches pull the simulated sheet along the "
+                    "plan's schedule. Writes to a folder: report.html (open it in a browser), "
+                    "plan.json, schedule.csv, plan.fold, target.glb, simulated.glb, "
+                    "rig_log.csv, rehearsal.json, the pattern (FOLD), the mesh (PLY), the "
+                    "folding motion (npz, glb, FOLD, JSON), the strings (JSON, SVG) and "
+                    "report.json. Exit status 4 when the rehearsal stopped on a fault.",
+    )
+    p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
+                   help="output folder (default %(default)s)")
+    p.add_argument("--edge-length", type=float, metavar="MM", help="target edge length in mm")
+    p.set_defaults(func=cmd_demo)
