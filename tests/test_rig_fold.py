@@ -150,9 +150,12 @@ def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsy
     try:
         device = sim.stdout.readline().strip()
         assert device.startswith("/dev/"), sim.stderr.read()
+        # A child of a shell's background job inherits SIGINT ignored (and Python then keeps
+        # it ignored): give it the default disposition, as in an operator's terminal.
         run = subprocess.Popen([sys.executable, "-m", "rig", "run", str(out), "--port", device,
                                 "--baud", str(BAUD), "--yes"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         time.sleep(2.5)  # the fold takes 4.9 s
         run.send_signal(signal.SIGINT)
         stdout, stderr = run.communicate(timeout=60)
