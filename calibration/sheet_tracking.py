@@ -120,6 +120,9 @@ class Observation:
     image_size: tuple[int, int]
     unknown_ids: list
     seconds: float = 0.0
+    #: (k, 2, 3) unit normals of each marker's two IPPE pose solutions, camera frame (a
+    #: small square seen nearly head-on is ambiguous between two tilts: both are kept)
+    normals_cam: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -373,11 +376,16 @@ class SheetTracker:
         if unknown:
             log.info("ignored marker ids %s (not in the layout or seen twice)", unknown)
         poses = {}
+        tilts = {}
         for mid in sorted(seen):
-            ok, rvec, tvec = cv2.solvePnP(self._obj, seen[mid], self.camera.K,
-                                          self.camera.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-            if ok:
-                poses[mid] = (rvec, tvec)
+            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(self._obj, seen[mid], self.camera.K,
+                                                     self.camera.dist,
+                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            if n:  # solutions come best first
+                poses[mid] = (rvecs[0], tvecs[0])
+                # -z of the marker frame: the normal _unit_normals gives its corners
+                normals = [-cv2.Rodrigues(r)[0][:, 2] for r in rvecs[:2]]
+                tilts[mid] = np.array(normals + normals[:1])[:2]
             else:
                 log.warning("marker %d: solvePnP found no pose; left out", mid)
         keep = sorted(poses)
@@ -395,8 +403,9 @@ class SheetTracker:
             cpx[j] = c
             ccam[j] = self._obj @ Rm.T + tvec.ravel()
             cen[j] = tvec.ravel()
+        normals = np.array([tilts[mid] for mid in keep]).reshape(k, 2, 3)
         return Observation(np.array(keep, dtype=int), cpx, ccam, cen, rep, size,
-                           sorted(set(unknown)), time.perf_counter() - t0)
+                           sorted(set(unknown)), time.perf_counter() - t0, normals)
 
     # ------------------------------------------------------------------ match
 
@@ -487,9 +496,12 @@ class SheetTracker:
         rms, mx = float(np.sqrt(np.mean(res ** 2))), float(res.max())
         value = mx if self.measure == "max" else rms
         _, corners = self.points_at(t)
-        seen = _unit_normals(obs.corners_cam)
         fitted_n = _unit_normals(corners[self._rows(obs)] @ R.T)
-        angles = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", seen, fitted_n), -1, 1)))
+        if obs.normals_cam is not None:  # the nearer of a marker's two IPPE tilts
+            cos = np.einsum("ksd,kd->ks", obs.normals_cam, fitted_n).max(axis=1)
+        else:
+            cos = np.einsum("ij,ij->i", _unit_normals(obs.corners_cam), fitted_n)
+        angles = np.degrees(np.arccos(np.clip(cos, -1, 1)))
         dev = (value > self.threshold_rel * self.diagonal_mm
                or (len(angles) and angles.max() > self.angle_threshold_deg))
         missing = np.setdiff1d(self.layout.ids, obs.ids)

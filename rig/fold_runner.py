@@ -105,6 +105,11 @@ class RunLog:
     stop_reason : str
         ``"completed"``, ``"interrupted by the operator"`` or the fault.
     completed : bool
+    unreachable : list of int
+        Servos the safe stop could not reach.
+    schedule_s : (c,) float
+        Where the schedule's clock was at each cycle (s): ``time_s`` unless a pace slowed
+        the run.
     """
 
     servo_ids: list[int]
@@ -115,6 +120,7 @@ class RunLog:
     stop_reason: str
     completed: bool = False
     unreachable: list[int] = field(default_factory=list)
+    schedule_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def max_tracking_error_mm(self) -> np.ndarray:
@@ -394,7 +400,8 @@ class FoldRunner:
     # ------------------------------------------------------------------ running
 
     def run(self, schedule, *, progress: Callable[[float, float], None] | None = None,
-            speed_scale: float = 1.0, loop_names: Sequence[str] | None = None) -> RunLog:
+            speed_scale: float = 1.0, loop_names: Sequence[str] | None = None,
+            pace: Callable[[float, float], float] | None = None) -> RunLog:
         """Run ``schedule`` from the homed state; always ends with :meth:`safe_stop`.
 
         Parameters
@@ -407,6 +414,13 @@ class FoldRunner:
             Time scale (2 runs twice as fast; the envelope is checked at that speed).
         loop_names : sequence of str, optional
             The schedule's loop names, for messages.
+        pace : callable, optional
+            ``pace(schedule_s, duration_s) -> rate`` once per cycle: how fast the schedule's
+            clock runs this cycle, clipped to [0, 1] (0 holds the winches where they are, 1
+            is the planned speed: a pace can slow a run down, never speed it past the plan,
+            so the envelope holds). It may raise :class:`RunStopped` to end the run (the
+            safe stop follows). Closed-loop tracking (:mod:`calibration.closed_loop`) paces
+            a run by where a camera sees the sheet.
 
         Returns
         -------
@@ -429,6 +443,7 @@ class FoldRunner:
         rows_cmd: list[np.ndarray] = []
         rows_pos: list[np.ndarray] = []
         rows_cur: list[np.ndarray] = []
+        rows_sched: list[float] = []
 
         def make_log(reason: str, completed: bool, unreachable=()) -> RunLog:
             shape = (len(rows_t), w)
@@ -436,7 +451,7 @@ class FoldRunner:
                         np.array(rows_cmd, dtype=float).reshape(shape),
                         np.array(rows_pos, dtype=float).reshape(shape),
                         np.array(rows_cur, dtype=float).reshape(shape), reason, completed,
-                        list(unreachable))
+                        list(unreachable), np.array(rows_sched[:len(rows_t)], dtype=float))
             self.last_log = rl
             return rl
 
@@ -453,7 +468,8 @@ class FoldRunner:
                 units = round(self.watchdog_s / WATCHDOG_UNIT_S)
                 for x in self.winches:
                     self.bus.write(Reg.BUS_WATCHDOG, x.servo_id, units, num_retry=self.num_retry)
-            self._loop(times, reel, progress, rows_t, rows_cmd, rows_pos, rows_cur)
+            self._loop(times, reel, progress, rows_t, rows_cmd, rows_pos, rows_cur, pace,
+                       rows_sched)
         except KeyboardInterrupt:
             log.warning("interrupted: stopping the winches")
             unreachable = self.safe_stop()
@@ -478,7 +494,8 @@ class FoldRunner:
                              unreachable, rl)
         return rl
 
-    def _loop(self, times, reel, progress, rows_t, rows_cmd, rows_pos, rows_cur) -> None:
+    def _loop(self, times, reel, progress, rows_t, rows_cmd, rows_pos, rows_cur, pace=None,
+              rows_sched=None) -> None:
         winches = self.winches
         w = len(winches)
         ids = self.servo_ids
@@ -491,6 +508,9 @@ class FoldRunner:
         is_xm = [has_register(self.models.get(s, Model.XM430_W350), Reg.CURRENT_LIMIT) for s in ids]
         prev_cmd = np.zeros(w)
         prev_elapsed = 0.0
+        t_sched = 0.0  # the schedule's clock: the wall clock unless a pace slows it
+        t_done = None  # wall time the schedule reached its end
+        rows_sched = [] if rows_sched is None else rows_sched
         t0 = self.clock()
         cycle = 0
         while True:
@@ -499,7 +519,9 @@ class FoldRunner:
                 time.sleep(wait)
             cycle += 1
             elapsed = self.clock() - t0
-            t_cmd = min(elapsed, duration)
+            rate = 1.0 if pace is None else float(np.clip(pace(min(t_sched, duration), duration), 0.0, 1.0))
+            t_sched += rate * (elapsed - prev_elapsed)
+            t_cmd = min(t_sched, duration)
             cmd = np.array([np.interp(t_cmd, times, reel[:, j]) for j in range(w)])
             goals = {}
             for j, x in enumerate(winches):
@@ -576,15 +598,17 @@ class FoldRunner:
             finally:
                 prev_cmd, prev_elapsed = cmd, elapsed
                 rows_t.append(elapsed)
+                rows_sched.append(t_cmd)
                 rows_cmd.append(cmd)
                 rows_pos.append(pos_mm)
                 rows_cur.append(cur_ma)
             if progress is not None:
-                progress(min(elapsed, duration), duration)
-            if elapsed >= duration:
+                progress(t_cmd, duration)
+            if t_sched >= duration:
+                t_done = elapsed if t_done is None else t_done
                 if complete and (np.abs(cmd - pos_mm) <= settle_tol).all():
                     return
-                if elapsed >= duration + self.settle_s:
+                if elapsed >= t_done + self.settle_s:
                     log.warning("winches did not settle within %.1f s of the end: final error "
                                 "%s mm", self.settle_s, np.round(np.abs(cmd - pos_mm), 3).tolist())
                     return

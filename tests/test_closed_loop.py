@@ -1,0 +1,89 @@
+"""Closed-loop tracking on the emulated rig: a camera (rendering the simulated sheet) paces
+the run, holding the winches while a snag blocks the sheet and resuming after it."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dynamixel_sdk")
+
+from calibration.camera import CameraModel
+from calibration.closed_loop import CameraWatch, TrackingPace
+from calibration.markers import layout_for_plan
+from calibration.sheet_tracking import SheetTracker
+from calibration.synthetic_camera import look_at, render_sheet
+from firmware_sim.bus import SimBus
+from firmware_sim.faults import FaultSchedule
+from firmware_sim.winch_plant import plant_from_plan
+from planner.string_simulation import hausdorff_rel
+from rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+from rig.errors import RunStopped
+
+BAUD = 1_000_000
+CAMERA = CameraModel([[900.0, 0, 320.0], [0, 900.0, 240.0], [0, 0, 1]], [0.0] * 5, (640, 480))
+
+
+def _rig_run(small_plan, faults=None, **pace_kw):
+    plan, record, folder = small_plan
+    sched = record.schedule
+    ids = list(range(1, sched.lengths.shape[1] + 1))
+    plant = plant_from_plan(folder, ids)
+    tracker = SheetTracker(CAMERA, layout_for_plan(record), record)
+    centre = record.arrays["rest_vertices"].mean(axis=0)
+    R, t = look_at(centre + [0.0, -200.0, 420.0], centre)
+    faces = record.arrays["faces"]
+
+    def grab():  # the camera: what it would see of the simulated sheet now
+        return render_sheet(plant.snapshot()["vertices"], faces, tracker.layout, CAMERA, R, t,
+                            supersample=1, noise_sigma=1.0, seed=0)
+
+    with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant, faults=faults) as sim, \
+            MotorsBus(sim.device_path, ids, baud=BAUD) as bus, \
+            CameraWatch(grab, tracker, period_s=0.1) as watch:
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
+                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
+        runner.prepare()
+        runner.home()
+        pace = TrackingPace(watch, sched, **pace_kw)
+        try:
+            run_log = runner.run(sched, pace=pace)
+        except RunStopped as exc:
+            run_log = exc.run_log
+        steps, deadline = plant.snapshot()["steps"], time.monotonic() + 30
+        while plant.snapshot()["steps"] < steps + 20 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        torque = [sim.servo(i).torque_on for i in ids]
+    return plan, run_log, pace, plant.snapshot(), torque
+
+
+@pytest.mark.slow
+def test_the_camera_holds_the_winches_through_a_snag_and_the_fold_completes(small_plan):
+    duration = float(small_plan[1].schedule.time_s[-1])
+    faults = FaultSchedule.from_dict({"events": [
+        {"type": "snag", "servo": 1, "at_s": 1.5, "duration_s": 2.5}]})
+    plan, run_log, pace, snap, torque = _rig_run(small_plan, faults)
+    assert run_log.completed and not any(torque)
+    # the schedule's clock was held while the sheet was blocked: the run took longer
+    wall, sched_s = run_log.time_s, run_log.schedule_s
+    assert wall[-1] > duration + 1.0
+    held = [r for r in pace.history if r[2] == 0.0]
+    assert held, "the pace never held the winches"
+    lags = [r[4] for r in pace.history if r[4] is not None]
+    assert max(lags) > pace.tol  # it saw the sheet lag ...
+    assert abs(lags[-1]) < 2 * pace.tol  # ... and catch up
+    assert np.all(np.diff(sched_s) >= -1e-12) and sched_s[-1] == pytest.approx(duration)
+    diag = plan.pattern.diagonal
+    assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], diag) < 0.05
+
+
+@pytest.mark.slow
+def test_a_sheet_that_never_follows_stops_the_run_safely(small_plan):
+    faults = FaultSchedule.from_dict({"events": [{"type": "snag", "servo": 1, "at_s": 0.0}]})
+    plan, run_log, pace, snap, torque = _rig_run(small_plan, faults, max_hold_s=1.5)
+    assert not run_log.completed and "has not followed the schedule" in run_log.stop_reason
+    assert not any(torque)  # the safe stop ran
+    # held early: the winches reeled in only a fraction of the plan
+    reel = small_plan[1].schedule.lengths[0] - small_plan[1].schedule.lengths[-1]
+    assert (np.nanmax(run_log.commanded_mm, axis=0) < 0.5 * reel).all()
