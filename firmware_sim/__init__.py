@@ -13,8 +13,12 @@ control_table
     The models' control tables as data (:class:`Item` -> :class:`Entry`).
 servo
     One servo: memory, instructions, errors, motion on a clock.
+motion_profile
+    Its velocity-based trapezoids and velocity ramps (:class:`Trajectory`).
 plant
-    The plant contract (:class:`Plant`) and :class:`NoLoadPlant`.
+    The plant contract (:class:`Plant`), :class:`NoLoadPlant`, :class:`ConstantLoadPlant`.
+winch_plant
+    Winches reeling a plan's threads against the planner's simulated sheet.
 bus
     :class:`SimBus`: servos on a pty with wire timing, a plant thread beside it.
 faults

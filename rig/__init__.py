@@ -8,7 +8,9 @@ Modules (flat, by feature):
 - :mod:`rig.envelope`: :class:`SafetyEnvelope`, travel, speed and current limits;
 - :mod:`rig.rig_config`: the ``rig.json`` file (JSON Schema, defaults);
 - :mod:`rig.fold_runner`: :class:`FoldRunner` (prepare, home, run, safe stop), :class:`RunLog`;
-- :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m rig``).
+- :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m rig``);
+- :mod:`rig.demo`: ``stringfold demo``, the one place besides the tests where the rig
+  meets the emulator (a rehearsal of the fold on emulated winches).
 
 Usage::
 
@@ -23,8 +25,8 @@ Usage::
         runner.home()                 # threads rigged at the flat sheet
         log = runner.run(schedule)    # ends torque-off, or raises RunStopped
 
-The rig uses the planner's schedule types; it never imports ``firmware_sim`` (the tests
-use it as the hardware).
+The rig uses the planner's schedule types; it never imports ``firmware_sim`` outside the
+demo (the tests use it as the hardware).
 """
 from .envelope import SafetyEnvelope
 from .errors import (
