@@ -75,10 +75,14 @@ def _leaves_on_side(V, faces, ring, v, d, sgn, delta):
 def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
     """(m,) bool: segment A-B passes through a face farther than ``tol`` from its ends."""
     m = len(A)
+    if m == 0:
+        return np.zeros(0, bool)
     length = np.linalg.norm(B - A, axis=1)
     n_samp = np.maximum(2, np.ceil(length / step).astype(int) + 1)
     seg = np.repeat(np.arange(m), n_samp)
-    frac = np.concatenate([np.linspace(0, 1, k) for k in n_samp])
+    # sample k of segment j at k / (n_j - 1), vectorised
+    local = np.arange(len(seg)) - np.repeat(np.cumsum(n_samp) - n_samp, n_samp)
+    frac = local / np.repeat(n_samp - 1, n_samp)
     pts = A[seg] + frac[:, None] * (B - A)[seg]
     p = V[faces]
     centre = p.mean(axis=1)

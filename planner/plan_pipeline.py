@@ -341,7 +341,12 @@ def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
         if accepted:
             return string_plans, results, min(accepted, key=lambda k: results[k].validation.hausdorff_rel_max), anchor
     if not results:
-        raise PatternError("no round selected any string; lower --omega", pattern.source)
+        kept = string_plans[-1].candidates.counts()["after_pruning"]
+        raise PatternError(
+            f"no round selected any string (omega down to {o.strings.omega * o.omega_factor ** (o.rounds - 1):.3g}; "
+            f"{kept} candidate strings kept after pruning, none of which helps the fold): try "
+            "a finer --sampling, the other --side, more --rounds or a lower --omega",
+            pattern.source)
     chosen = min(range(len(results)), key=lambda k: results[k].validation.hausdorff_rel_max)
     return string_plans, results, chosen, anchor
 

@@ -224,3 +224,16 @@ def test_export_of_a_folder_without_a_plan(tmp_path, capsys):
     (tmp_path / "plan.json").write_text('{"schema": "stringfold.plan/1",\n "x": ]')
     assert main(["export", str(tmp_path), "--format", "csv"]) == 2
     assert "plan.json:2" in capsys.readouterr().err
+
+
+def test_a_pattern_no_string_can_fold_is_refused_clearly(tmp_path, capsys):
+    """One straight crease: every actuation point lies on it, so no string across it can
+    help the fold; the plan says why and what to try, and writes nothing."""
+    out = tmp_path / "p"
+    assert main(["plan", "builtin:straight-crease", "--edge-length", "25", "--max-angle", "60",
+                 "--motion-poses", "5", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "builtin:straight-crease" in err and "error:" in err
+    assert "selected any string" in err or "survives pruning" in err
+    assert "--sampling" in err  # what to try
+    assert not out.exists()
