@@ -6,6 +6,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
                        load_from_args, string_options_from_args)
 from .errors import PatternError
@@ -91,7 +93,14 @@ def print_plan_summary(record, out: Path) -> None:
         if c:
             print(f"{label}: {100 * c['validation']['hausdorff_rel_max']:.2f}%, "
                   f"{len(c['props'])} props")
-    print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {len(d['schedule']['loops'])} winches")
+    lengths = d["schedule"]["length_mm"]
+    reel = [a - b for a, b in zip(lengths[0], lengths[-1])]
+    diag = float(np.hypot(*d["pattern"]["sheet_size_mm"]))
+    print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {len(d['schedule']['loops'])} winches, "
+          f"each reels in {min(reel):.1f} to {max(reel):.1f} mm")
+    if max(reel) < 0.005 * diag:
+        print(f"warning: no thread shortens by more than {max(reel):.2f} mm over the whole fold: "
+              "these strings cannot fold this sheet (try a finer --sampling)")
     print(f"wrote {out}/ ({', '.join(sorted(d['files']))})")
 
 
