@@ -111,9 +111,6 @@ def cmd_plan(args) -> int:
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
-    if not 0 < args.max_angle <= 180:
-        raise PatternError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}",
-                           args.pattern)
     options = plan_options_from_args(args)
     options.check(args.pattern)  # before any work
     pattern = load_from_args(args)

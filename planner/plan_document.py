@@ -151,7 +151,8 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
     rounds = []
     for r, s in enumerate(plan.string_plans):
         ids = [k for k, x in enumerate(plan.results) if x.round == r]
-        rounds.append({"round": r + 1, "omega": plan.results[ids[0]].omega if ids else None,
+        omega = o.strings.omega * o.omega_factor**r
+        rounds.append({"round": r + 1, "omega": omega,
                        "solutions": ids, "candidates": s.candidates.counts(),
                        "accepted": any(plan.results[k].validation.accepted for k in ids)})
     return {
@@ -289,9 +290,9 @@ class PlanRecord:
 
     def thread_segments(self) -> list[list[tuple[int, int]]]:
         """Per thread of the chosen solution, its strings as mesh-vertex pairs."""
-        pv = self.arrays["point_vertex"]
-        return [[(int(pv[a]), int(pv[b])) for a, b in zip(lp["points"][:-1], lp["points"][1:])]
-                for lp in self.solution["loops"]]
+        from .plan_validation import thread_segments
+
+        return thread_segments(self.loops, self.arrays["point_vertex"])
 
     @property
     def holes(self) -> list[dict]:

@@ -21,14 +21,13 @@ half-written file.
 """
 from __future__ import annotations
 
-import csv
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
 from .file_writing import write_files
+from .schedules import schedule_csv_text
 from .plan_document import NPZ_KEYS, PlanRecord, npz_bytes, plan_arrays, plan_document
 
 __all__ = ["PLAN_EXPORTERS", "EXPORT_FORMATS", "schedule_csv", "plan_fold", "save_plan",
@@ -36,15 +35,10 @@ __all__ = ["PLAN_EXPORTERS", "EXPORT_FORMATS", "schedule_csv", "plan_fold", "sav
 
 
 def schedule_csv(record: PlanRecord) -> bytes:
-    """``time_s,loop,length_mm,rate_mm_s``, one row per scheduled time and loop."""
+    """``time_s,loop,length_mm,rate_mm_s``, one row per scheduled time and loop, with the
+    figures of ``plan.json``."""
     s = record.doc["schedule"]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["time_s", "loop", "length_mm", "rate_mm_s"])
-    for ts, lengths, rates in zip(s["time_s"], s["length_mm"], s["rate_mm_s"]):
-        for q, (length, rate) in enumerate(zip(lengths, rates)):
-            w.writerow([f"{ts:.4f}", q + 1, f"{length:.4f}", f"{rate:.5f}"])
-    return buf.getvalue().encode()
+    return schedule_csv_text(s["time_s"], s["length_mm"], s["rate_mm_s"]).encode()
 
 
 def plan_fold(record: PlanRecord) -> bytes:

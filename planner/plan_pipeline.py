@@ -122,6 +122,8 @@ class PlanOptions:
             problems.append("--jobs must be 0 (one per core) or more")
         if self.winches is not None and self.winches < 1:
             problems.append("--winches must be at least 1")
+        if not 0 < self.max_angle_deg <= 180:
+            problems.append(f"--max-angle must be in (0, 180] degrees, got {self.max_angle_deg}")
         if self.poses < 3:
             problems.append("--poses must be at least 3")
         if not 0 < self.uniform_step < 1:
@@ -131,6 +133,10 @@ class PlanOptions:
             problems.append("--anchor must be three finite numbers X,Y,Z (mm)")
         if problems:
             raise PatternError("; ".join(problems), where)
+
+    def prop_tol(self, diagonal: float) -> float:
+        """Shortfall (mm) that needs a prop on a sheet of this diagonal."""
+        return self.prop_tolerance if self.prop_tolerance is not None else 0.005 * diagonal
 
     @property
     def timing(self) -> dict:
@@ -321,7 +327,7 @@ def _worker_pool(o: PlanOptions):
 
 
 def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
-    prop_tol = o.prop_tolerance if o.prop_tolerance is not None else 0.005 * pattern.diagonal
+    prop_tol = o.prop_tol(pattern.diagonal)
     string_plans, results = [], []
     for r in range(o.rounds):
         omega = o.strings.omega * o.omega_factor**r
@@ -432,7 +438,7 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     uniform = propped = shared = None
     if compare:
         t0 = time.perf_counter()
-        prop_tol = o.prop_tolerance if o.prop_tolerance is not None else 0.005 * pattern.diagonal
+        prop_tol = o.prop_tol(pattern.diagonal)
         res = results[chosen]
         uniform, propped, shared = _comparisons(mesh, motion, sps[res.round], res, o, prop_tol,
                                                 progress)

@@ -16,7 +16,9 @@ import io
 
 import numpy as np
 
-__all__ = ["report_html", "png_data_uri", "draw_sheet", "align_rigidly", "FIGURES"]
+from .string_simulation import align_rigidly
+
+__all__ = ["report_html", "png_data_uri", "draw_sheet", "FIGURES"]
 
 COLOURS = {"M": "#d62728", "V": "#1f77b4", "B": "black", "F": "#c8c850", "U": "#cc00cc",
            "C": "#2ca02c", "J": "#c8c850"}
@@ -36,10 +38,6 @@ def _png(fig) -> str:
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     _plt().close(fig)
     return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
-def _loop_vertices(record, lp: dict) -> np.ndarray:
-    return record.arrays["point_vertex"][lp["points"]]
 
 
 def fig_pattern(record) -> str:
@@ -92,14 +90,6 @@ def fig_pattern(record) -> str:
     return _png(fig)
 
 
-def align_rigidly(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-    """``moving`` (n, 3) moved rigidly onto ``fixed`` (n, 3) (Kabsch), for side-by-side views."""
-    ca, cb = fixed.mean(axis=0), moving.mean(axis=0)
-    U, _, Vt = np.linalg.svd((moving - cb).T @ (fixed - ca))
-    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
-    return (moving - cb) @ (U @ D @ Vt) + ca
-
-
 def draw_sheet(ax, V, F, lim, colour):
     """A shaded sheet (V (n, 3) mm, F (f, 3)) on a 3D axis, a cube of half-side ``lim`` mm."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -146,12 +136,10 @@ def fig_motion(record, columns: int = 4) -> str:
 
 def target_lengths(record) -> np.ndarray:
     """(p, q) pulled length per thread along the target motion (mm)."""
-    T = record.arrays["target_vertices"]
-    out = []
-    for lp in record.solution["loops"]:
-        v = _loop_vertices(record, lp)
-        out.append(np.linalg.norm(np.diff(T[:, v], axis=1), axis=2).sum(axis=1))
-    return np.array(out).T
+    from .plan_validation import target_thread_lengths
+
+    z = record.arrays
+    return target_thread_lengths(record.loops, z["point_vertex"], z["target_vertices"])
 
 
 def fig_lengths(record) -> str:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Schedule", "per_loop_schedule", "shared_winch_schedule", "uniform_schedule"]
+__all__ = ["Schedule", "schedule_csv_text", "per_loop_schedule", "shared_winch_schedule", "uniform_schedule"]
 
 
 @dataclass
@@ -58,14 +58,19 @@ class Schedule:
 
     def to_csv(self) -> str:
         """``time_s,loop,length_mm,rate_mm_s`` rows, loops numbered from 1."""
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["time_s", "loop", "length_mm", "rate_mm_s"])
-        rates = self.rates
-        for k, ts in enumerate(self.time_s):
-            for q in range(self.lengths.shape[1]):
-                w.writerow([f"{ts:.4f}", q + 1, f"{self.lengths[k, q]:.4f}", f"{rates[k, q]:.5f}"])
-        return buf.getvalue()
+        return schedule_csv_text(self.time_s, self.lengths, self.rates)
+
+
+def schedule_csv_text(time_s, lengths, rates) -> str:
+    """``time_s,loop,length_mm,rate_mm_s``: one row per time (s) and loop (numbered from 1),
+    ``lengths`` (mm) and ``rates`` (mm/s) of shape (k, q)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["time_s", "loop", "length_mm", "rate_mm_s"])
+    for ts, row_l, row_r in zip(time_s, lengths, rates):
+        for q, (length, rate) in enumerate(zip(row_l, row_r)):
+            w.writerow([f"{ts:.4f}", q + 1, f"{length:.4f}", f"{rate:.5f}"])
+    return buf.getvalue()
 
 
 def _timing(t: np.ndarray, lengths: np.ndarray, duration: float | None, max_speed: float | None):

@@ -36,7 +36,7 @@ from .string_term import vertex_velocity_matrix
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "hausdorff_rel",
+__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "hausdorff_rel", "align_rigidly",
            "SimulatedMotion"]
 
 
@@ -277,13 +277,19 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
                            np.array(L), np.array(strain))
 
 
+def align_rigidly(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """``moving`` (n, 3) moved by the rigid motion that best fits it onto ``fixed`` (n, 3),
+    vertices in correspondence (Kabsch)."""
+    ca, cb = fixed.mean(axis=0), moving.mean(axis=0)
+    U, _, Vt = np.linalg.svd((moving - cb).T @ (fixed - ca))
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    return (moving - cb) @ (U @ D @ Vt) + ca
+
+
 def hausdorff_rel(target: np.ndarray, simulated: np.ndarray, diagonal: float) -> float:
     """Symmetric Hausdorff distance of two poses of one mesh after the best rigid fit,
     over the sheet diagonal."""
-    ca, cb = target.mean(axis=0), simulated.mean(axis=0)
-    U, _, Vt = np.linalg.svd((simulated - cb).T @ (target - ca))
-    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
-    fitted = (simulated - cb) @ (U @ D @ Vt) + ca
+    fitted = align_rigidly(simulated, target)
     d1, _ = cKDTree(target).query(fitted)
     d2, _ = cKDTree(fitted).query(target)
     return float(max(d1.max(), d2.max()) / diagonal)

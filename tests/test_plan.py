@@ -87,7 +87,7 @@ def test_plan_json_validates_and_loads_back_into_the_same_plan(planned):
     jsonschema.Draft202012Validator(plan_schema()).validate(doc)
     assert doc["schema"] == "stringfold.plan/1" and doc["units"]["length"] == "mm"
     back = read_plan(out)
-    assert back.document() == doc
+    assert back.document() == doc == record.doc  # what was written is what the plan said
     s, orig = back.schedule, plan.solution.schedule
     assert s.kind == "per-loop"
     np.testing.assert_allclose(s.time_s, orig.time_s, atol=1e-4)
@@ -135,6 +135,11 @@ def test_schedule_csv_matches_the_plan(planned):
     last = [r for r in rows if float(r["time_s"]) == pytest.approx(sched.time_s[-1], abs=1e-4)]
     assert [float(r["length_mm"]) for r in last] == pytest.approx(sched.lengths[-1], abs=1e-3)
     assert {int(r["loop"]) for r in rows} == set(range(1, len(plan.solution.loops) + 1))
+    # every row, time-major: lengths and rates as the schedule has them
+    assert [float(r["length_mm"]) for r in rows] == pytest.approx(sched.lengths.ravel(), abs=1e-3)
+    assert [float(r["rate_mm_s"]) for r in rows] == pytest.approx(sched.rates.ravel(), abs=1e-3)
+    assert [float(r["time_s"]) for r in rows] == pytest.approx(
+        np.repeat(sched.time_s, sched.lengths.shape[1]), abs=1e-3)
 
 
 @pytest.mark.slow
@@ -188,7 +193,7 @@ def test_report_is_one_self_contained_page_with_every_figure(planned):
         head, data = src.split(",", 1)
         assert head == "data:image/png;base64"
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "validated" in text and "Precrease the sheet" in text
+    assert "<span class='ok'>validated</span>" in text and "Precrease the sheet" in text
     for hole in record.holes:  # rigging: every hole to punch, in mm
         assert f"P{hole['id']}" in text and f"{hole['u'][0]:.2f}" in text
     for lp in record.solution["loops"]:
