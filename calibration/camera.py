@@ -18,7 +18,6 @@ points and :func:`cv2.calibrateCamera` solves for ``K`` and ``dist``.
 """
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -31,8 +30,11 @@ from .schemas import (
     CAMERA_SCHEMA,
     CAMERA_SCHEMA_ID,
     CalibrationError,
+    read_json,
     validate_document,
 )
+
+from planner.fold_format import write_json_atomic
 
 __all__ = [
     "MM_PER_INCH",
@@ -180,7 +182,7 @@ class CameraModel:
     def save(self, path: str | Path) -> Path:
         """Write ``camera.json`` to ``path``; returns it."""
         path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n", "utf-8")
+        write_json_atomic(path, self.to_dict())
         return path
 
     @classmethod
@@ -193,14 +195,7 @@ class CameraModel:
             A missing file, malformed JSON (with the line) or a field that does not follow
             the schema, naming the file and the field.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise CalibrationError("no such camera file", str(path))
-        try:
-            doc = json.loads(path.read_text("utf-8"))
-        except json.JSONDecodeError as exc:
-            raise CalibrationError(f"malformed JSON: {exc.msg}", f"{path}:{exc.lineno}") from None
-        return cls.from_dict(doc, str(path))
+        return cls.from_dict(read_json(path, "camera"), str(path))
 
 
 # --------------------------------------------------------------------------- boards

@@ -118,9 +118,7 @@ class TrackingPace:
     watch : CameraWatch
     schedule : planner.schedules.Schedule
         The schedule the rig runs (its ``t`` and ``time_s`` map schedule time to fold
-        progress).
-    speed_scale : float
-        As given to the run.
+        progress; a run's speed scale is read off the duration it passes).
     lag_tolerance : float
         ``tol``, in fold progress (0..1).
     deviation_frames, max_hold_s, stale_s : int, float, float
@@ -132,13 +130,12 @@ class TrackingPace:
         Per call ``(wall_s, schedule_s, rate, t_est or None, lag or None)``.
     """
 
-    def __init__(self, watch: CameraWatch, schedule, *, speed_scale: float = 1.0,
-                 lag_tolerance: float = 0.1, deviation_frames: int = 3,
+    def __init__(self, watch: CameraWatch, schedule, *, lag_tolerance: float = 0.1, deviation_frames: int = 3,
                  max_hold_s: float = 15.0, stale_s: float = 3.0):
         if not 0 < lag_tolerance < 1:
             raise ValueError("lag_tolerance must be in (0, 1)")
         self.watch = watch
-        self.times = (np.asarray(schedule.time_s, dtype=float) - schedule.time_s[0]) / speed_scale
+        self.times = np.asarray(schedule.time_s, dtype=float) - schedule.time_s[0]
         self.progress = np.asarray(schedule.t, dtype=float)
         self.tol, self.deviation_frames = lag_tolerance, deviation_frames
         self.max_hold_s, self.stale_s = max_hold_s, stale_s
@@ -179,7 +176,9 @@ class TrackingPace:
                         f"the camera sees the sheet off the plan in {self._deviating} frames in a "
                         f"row (at t = {r.t_est:.2f}: {100 * r.max_rel:.1f}% of the diagonal, "
                         f"markers tilted up to {r.normal_deg_max:.0f} deg)", [])
-                t_plan = float(np.interp(self._schedule_at(frame.wall_s), self.times, self.progress))
+                scale = self.times[-1] / duration_s if duration_s > 0 else 1.0
+                t_plan = float(np.interp(self._schedule_at(frame.wall_s) * scale, self.times,
+                                         self.progress))
                 t_est = float(r.t_est)
                 lag = t_plan - t_est
                 self._rate = float(np.clip(1.0 - (lag - self.tol) / self.tol, 0.0, 1.0))

@@ -8,10 +8,11 @@ torque-off however they end.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from pathlib import Path
+
+from planner.fold_format import write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -26,12 +27,6 @@ def _floats(text: str) -> list[float]:
     if not values:
         raise argparse.ArgumentTypeError("expected at least one number")
     return values
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-    tmp.replace(path)
 
 
 def _ask_number(question: str) -> float:
@@ -79,7 +74,7 @@ def cmd_spool(args) -> int:
     finally:
         bus.disconnect()
     doc = {"servo": args.servo, **fit.to_dict()}
-    _write_json(Path(args.output), doc)
+    write_json_atomic(Path(args.output), doc)
     print(f"spool of servo {args.servo}: radius {fit.radius_mm:.3f} mm, build-up "
           f"{fit.growth_mm_per_turn:.4f} mm/turn, fit residual {fit.rms_mm:.2f} mm; wrote "
           f"{args.output}")
@@ -99,7 +94,7 @@ def cmd_tension(args) -> int:
     finally:
         bus.disconnect()
     doc = {"servo": args.servo, **fit.to_dict()}
-    _write_json(Path(args.output), doc)
+    write_json_atomic(Path(args.output), doc)
     print(f"servo {args.servo}: {fit.kt_nm_per_a:.3f} N m/A, holding {1000 * fit.i0_a:.1f} mA, "
           f"residual {fit.rms_n:.3f} N; wrote {args.output}")
     return 0
@@ -159,7 +154,7 @@ def cmd_track(args) -> int:
     result = tracker.match(obs) if args.t is None else tracker.compare_to(args.t, obs)
     doc = {"image": str(args.image), **result.to_dict()}
     if args.output:
-        _write_json(Path(args.output), doc)
+        write_json_atomic(Path(args.output), doc)
     state = "DEVIATES from" if result.deviation else "follows"
     print(f"{len(result.ids_matched)} markers; the sheet {state} the plan at t = "
           f"{result.t_est:.3f}: max {100 * result.max_rel:.2f}%, rms {100 * result.rms_rel:.2f}% "

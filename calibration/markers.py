@@ -28,7 +28,6 @@ any pose of the same mesh without the rest of the mesh.
 """
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,8 +41,11 @@ from .schemas import (
     MARKER_LAYOUT_SCHEMA,
     MARKER_LAYOUT_SCHEMA_ID,
     CalibrationError,
+    read_json,
     validate_document,
 )
+
+from planner.fold_format import write_json_atomic
 
 __all__ = [
     "FOLDING_ASSIGNMENTS",
@@ -207,7 +209,7 @@ class MarkerLayout:
     def save(self, path: str | Path) -> Path:
         """Write ``markers.json``; returns the path."""
         path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=1) + "\n", "utf-8")
+        write_json_atomic(path, self.to_dict())
         return path
 
     @classmethod
@@ -219,14 +221,7 @@ class MarkerLayout:
         CalibrationError
             Missing file, malformed JSON (with the line) or a bad field, naming the file.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise CalibrationError("no such marker layout file", str(path))
-        try:
-            doc = json.loads(path.read_text("utf-8"))
-        except json.JSONDecodeError as exc:
-            raise CalibrationError(f"malformed JSON: {exc.msg}", f"{path}:{exc.lineno}") from None
-        return cls.from_dict(doc, str(path))
+        return cls.from_dict(read_json(path, "marker layout"), str(path))
 
     def svg(self, draw_creases: bool = True) -> str:
         """The printable 1:1 SVG (see :meth:`write_layout_svg`) as text."""

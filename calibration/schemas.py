@@ -136,3 +136,18 @@ def validate_document(doc: object, schema: dict, where: str) -> None:
         e = errors[0]
         field = "/".join(str(p) for p in e.absolute_path) or "(top level)"
         raise CalibrationError(f"not a {schema['$id']} file: field {field}: {e.message}", where)
+
+
+def read_json(path, what: str) -> dict:
+    """The JSON document at ``path`` (a ``what`` file), or CalibrationError naming the file
+    (and the line of malformed JSON)."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError(f"no such {what} file", str(path))
+    try:
+        return json.loads(path.read_text("utf-8"))
+    except json.JSONDecodeError as exc:
+        raise CalibrationError(f"malformed JSON: {exc.msg}", f"{path}:{exc.lineno}") from None

@@ -20,20 +20,40 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from rig.registers import CURRENT_UNIT_MA, TICKS_PER_REV, OperatingMode, Reg
+from rig.registers import CURRENT_UNIT_MA, TICKS_PER_REV, OperatingMode, Reg, has_register
 
 from .spool import SpoolFit, fit_spool
 from .tension import TensionFit, fit_tension
 
 log = logging.getLogger(__name__)
 
-__all__ = ["hold", "release", "present_current_a", "calibrate_spool", "calibrate_tension"]
+__all__ = ["CALIBRATION_CURRENT_MA", "hold", "release", "present_current_a", "calibrate_spool", "calibrate_tension"]
 
 
-def hold(bus, servo_id: int, *, num_retry: int = 2) -> int:
-    """Torque on in extended position mode, holding where the shaft is; returns its ticks."""
+#: Goal Current (mA) the procedures allow: a snag stops the winch instead of tearing the
+#: thread (XM430 only; the XL430 has no current limit).
+CALIBRATION_CURRENT_MA = 500.0
+
+
+def hold(bus, servo_id: int, *, num_retry: int = 2,
+         current_limit_ma: float = CALIBRATION_CURRENT_MA) -> int:
+    """Torque on holding where the shaft is, multi-turn; returns its ticks.
+
+    Current-based position mode with Goal Current ``current_limit_ma`` where the model has
+    a current limit (the mode change resets Goal Current to the EEPROM limit, so it is
+    written after), extended position mode otherwise.
+    """
+    model = bus.ping(servo_id, num_retry=num_retry)
+    bounded = has_register(model, Reg.CURRENT_LIMIT)
+    mode = OperatingMode.CURRENT_BASED_POSITION if bounded else OperatingMode.EXTENDED_POSITION
     bus.write(Reg.TORQUE_ENABLE, servo_id, 0, num_retry=num_retry)
-    bus.write(Reg.OPERATING_MODE, servo_id, int(OperatingMode.EXTENDED_POSITION), num_retry=num_retry)
+    bus.write(Reg.OPERATING_MODE, servo_id, int(mode), num_retry=num_retry)
+    if bounded:
+        bus.write(Reg.GOAL_CURRENT, servo_id, max(1, int(current_limit_ma / CURRENT_UNIT_MA)),
+                  num_retry=num_retry)
+    else:
+        log.warning("servo %d has no current limit: a snag is stopped only by its overload "
+                    "shutdown", servo_id)
     bus.write(Reg.TORQUE_ENABLE, servo_id, 1, num_retry=num_retry)
     here = bus.read(Reg.PRESENT_POSITION, servo_id, num_retry=num_retry)
     bus.write(Reg.GOAL_POSITION, servo_id, here, num_retry=num_retry)
@@ -113,6 +133,10 @@ def calibrate_tension(bus, servo_id: int, masses_kg: Sequence[float], radius_mm:
     motor push the reeling-in way).
     """
     sense = 1.0 if reel_in_positive else -1.0
+    model = bus.ping(servo_id, num_retry=2)
+    if not has_register(model, Reg.CURRENT_LIMIT):
+        raise ValueError(f"servo {servo_id} reports load, not current (an XL430): its "
+                         "tension cannot be calibrated from current")
     currents = []
     try:
         hold(bus, servo_id)

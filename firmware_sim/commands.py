@@ -160,11 +160,7 @@ def run_sim_bus(args: argparse.Namespace) -> int:
         return _error(f"--return-delay {args.return_delay} outside 0..254")
     plant: Plant = NoLoadPlant()
     if args.plan is not None:
-        try:
-            from .winch_plant import plant_from_plan  # provided with the winch plant
-        except ImportError:
-            return _error("--plan needs the winch plant (not available)")
-        from .winch_plant import WinchSettings
+        from .winch_plant import WinchSettings, plant_from_plan
 
         if not args.spool_radius > 0:
             return _error(f"--spool-radius must be positive, got {args.spool_radius}")
@@ -216,8 +212,6 @@ def run_sim_bus(args: argparse.Namespace) -> int:
 
 def _report_dry_run(plant, record_path) -> None:
     """One line per winch on stderr, and the JSON file of ``--record``."""
-    import json
-
     from .winch_plant import dry_run_summary
 
     summary = dry_run_summary(plant)
@@ -228,9 +222,9 @@ def _report_dry_run(plant, record_path) -> None:
         print(f"sheet: {100 * summary['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
               "from the plan's final target", file=sys.stderr)
     if record_path is not None:
-        tmp = Path(str(record_path) + ".part")
-        tmp.write_text(json.dumps(summary, indent=1) + "\n")
-        tmp.replace(record_path)
+        from planner.fold_format import write_json_atomic
+
+        write_json_atomic(record_path, summary)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -372,6 +372,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+        if runner.homed:  # stopped between homing and the run: the run's own stop did not happen
+            runner.safe_stop()
         bus.disconnect()
     if args.log is not None and runner.last_log is not None:
         try:

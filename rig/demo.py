@@ -36,51 +36,60 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20) -
     """Fold the plan on an emulated rig; returns the rehearsal figures (JSON-ready) with
     the rig's :class:`RunLog` under ``"log"`` and the folded sheet under ``"vertices"``.
 
-    The envelope allows the plan's reel plus 10% and its fastest thread speed plus 20%.
+    The envelope allows the plan's reel plus 10% and its fastest step plus 20%; a run the
+    rig stops (a fault) is reported, not raised.
     """
     from firmware_sim.bus import SimBus
-    from firmware_sim.winch_plant import plant_from_plan
-    from planner.string_simulation import hausdorff_rel
+    from firmware_sim.winch_plant import dry_run_summary, plant_from_plan
 
     from .envelope import SafetyEnvelope
+    from .errors import RunStopped
     from .fold_runner import FoldRunner
     from .motors_bus import MotorsBus
-    from .winch import Winch
+    from .winch import Winch, winch_reels
 
     sched = record.schedule
     q = sched.lengths.shape[1]
     ids = list(range(1, q + 1))
-    reel = sched.lengths[0] - sched.lengths[-1]
-    envelope = SafetyEnvelope(max_reel_mm=float(1.1 * reel.max() + 1.0),
-                              max_speed_mm_s=float(1.2 * np.abs(sched.rates).max() + 0.1))
     plant = plant_from_plan(plan_dir, ids)
+    winches = [Winch(i, k, spool_radius_mm=plant.settings.spool_radius_mm) for k, i in enumerate(ids)]
+    # the envelope as SafetyEnvelope.check measures: reel per row and speed per step
+    reel = winch_reels(sched, winches)
+    speed = np.abs(np.diff(reel, axis=0)) / np.diff(sched.time_s)[:, None]
+    envelope = SafetyEnvelope(max_reel_mm=float(1.1 * reel.max() + 1.0),
+                              max_payout_mm=float(max(0.0, -reel.min()) + 1.0),
+                              max_speed_mm_s=float(1.2 * speed.max() + 0.1))
     t0 = time.perf_counter()
     with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant) as sim, \
             MotorsBus(sim.device_path, ids, baud=BAUD) as bus:
-        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)], envelope)
+        runner = FoldRunner(bus, winches, envelope)
         runner.prepare()
         runner.home()
-        run_log = runner.run(sched, progress=progress, loop_names=record.doc["schedule"]["loops"])
+        try:
+            run_log = runner.run(sched, progress=progress,
+                                 loop_names=record.doc["schedule"]["loops"])
+        except RunStopped as exc:  # the servos are safe; the rehearsal reports the fault
+            run_log = exc.run_log
         steps, deadline = plant.snapshot()["steps"], time.monotonic() + 30
         while plant.snapshot()["steps"] < steps + settle_steps and time.monotonic() < deadline:
             time.sleep(0.05)  # the sheet settles under the stopped winches
+    dry = dry_run_summary(plant)
     snap = plant.snapshot()
-    z = record.arrays
-    diag = float(np.hypot(*np.ptp(z["rest_vertices"][:, :2], axis=0)))
-    h = hausdorff_rel(z["target_vertices"][-1], snap["vertices"], diag)
     return {
         "units": {"length": "mm", "time": "s", "tension": "N"},
-        "servos": ids, "model": "XM430-W350", "baud": BAUD, "spool_radius_mm": 10.0,
-        "envelope": {"max_reel_mm": envelope.max_reel_mm, "max_speed_mm_s": envelope.max_speed_mm_s,
+        "servos": ids, "model": "XM430-W350", "baud": BAUD,
+        "spool_radius_mm": plant.settings.spool_radius_mm,
+        "envelope": {"max_reel_mm": envelope.max_reel_mm, "max_payout_mm": envelope.max_payout_mm,
+                     "max_speed_mm_s": envelope.max_speed_mm_s,
                      "current_limit_ma": envelope.current_limit_ma},
         "completed": bool(run_log.completed), "stop_reason": run_log.stop_reason,
         "cycles": int(len(run_log.time_s)),
         "max_tracking_error_mm": np.round(run_log.max_tracking_error_mm, 4).tolist(),
-        "reeled_mm": np.round(snap["reeled_mm"], 4).tolist(),
-        "planned_reel_mm": np.round(reel, 4).tolist(),
-        "tension_n": np.round(snap["tension_n"], 4).tolist(),
-        "max_strain": round(snap["max_strain"], 6),
-        "hausdorff_rel_to_final_target": round(h, 6),
+        "reeled_mm": [w["reeled_mm"] for w in dry["winches"]],
+        "planned_reel_mm": dry["schedule_reel_mm"],
+        "tension_n": [w["tension_n"] for w in dry["winches"]],
+        "max_strain": dry["max_strain"],
+        "hausdorff_rel_to_final_target": dry["hausdorff_rel_to_final_target"],
         "hausdorff_rel_planned": record.solution["validation"]["hausdorff_rel"][-1],
         "seconds": round(time.perf_counter() - t0, 2),
         "log": run_log, "vertices": snap["vertices"],
@@ -94,7 +103,8 @@ def _rehearsal_section(record, r: dict) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from planner.plan_report import align_rigidly, draw_sheet, png_data_uri
+    from planner.plan_report import draw_sheet, png_data_uri
+    from planner.string_simulation import align_rigidly
 
     run_log = r["log"]
     names = record.doc["schedule"]["loops"]

@@ -6,10 +6,10 @@
    5, on XM430, so Current Limit bounds the thread tension; extended position, 4, on
    XL430, which has no mode 5 and no current limit), Current Limit and Goal Current from
    the envelope, Profile Velocity from its maximum speed, and an indirect-address block
-   (Torque Enable, Hardware Error Status, Present Current, Present Position: 8 bytes at
-   Indirect Data 1) so one Sync Read per cycle sees everything the monitor needs. It
-   refuses a servo with a hardware error, an input voltage outside its limits or a
-   temperature within 10 C of its limit. (The block also holds Bus Watchdog.)
+   (:data:`MONITOR_BLOCK`: Torque Enable, Hardware Error Status, Bus Watchdog, Present
+   Current, Present Position, 9 bytes at Indirect Data 1) so one Sync Read per cycle sees
+   everything the monitor needs. It refuses a servo with a hardware error, an input
+   voltage outside its limits or a temperature within 10 C of its limit.
 2. :meth:`FoldRunner.home` reads the present positions (the rigged state: the schedule's
    time 0), sets goal := present and turns torque on.
 3. :meth:`FoldRunner.run` interpolates each winch's reel along the schedule at the control
@@ -57,6 +57,7 @@ from .registers import (
     Model,
     OperatingMode,
     Reg,
+    decode,
     hardware_error_names,
     has_register,
 )
@@ -66,10 +67,11 @@ log = logging.getLogger(__name__)
 
 __all__ = ["MONITOR_BLOCK", "FoldRunner", "Monitor", "RunLog", "RunStopped"]
 
-#: The monitor block: (register, offset in the block), mapped through Indirect Address 1..8.
+#: The monitor block: (register, offset in the block), mapped through Indirect Addresses
+#: 1..MONITOR_SIZE, in the order of :class:`Monitor`.
 MONITOR_BLOCK = ((Reg.TORQUE_ENABLE, 0), (Reg.HARDWARE_ERROR_STATUS, 1), (Reg.BUS_WATCHDOG, 2),
                  (Reg.PRESENT_CURRENT, 3), (Reg.PRESENT_POSITION, 5))
-MONITOR_SIZE = 9
+MONITOR_SIZE = max(offset + reg.size for reg, offset in MONITOR_BLOCK)
 #: Bus Watchdog (98) unit (s).
 WATCHDOG_UNIT_S = 0.020
 
@@ -124,10 +126,13 @@ class RunLog:
 
     @property
     def max_tracking_error_mm(self) -> np.ndarray:
-        """(w,) largest |commanded - present| per winch over the run (mm)."""
-        if len(self.time_s) == 0:
+        """(w,) largest |commanded - present| per winch over the run (mm), each position
+        against the previous cycle's command (the one the servo has had a cycle to reach), as
+        the run's tracking check measures."""
+        if len(self.time_s) < 2:
             return np.zeros(len(self.servo_ids))
-        return np.nanmax(np.abs(self.commanded_mm - self.present_mm), axis=0)
+        err = np.abs(self.commanded_mm[:-1] - self.present_mm[1:])
+        return np.where(np.isnan(err), 0.0, err).max(axis=0)  # unread cycles count as 0
 
     def to_csv(self) -> str:
         """CSV with units in the header: ``time_s`` then per servo N ``sN_commanded_mm``,
@@ -280,7 +285,6 @@ class FoldRunner:
             log.warning("servo %d: Velocity Limit %d units is below the envelope's max speed "
                         "(%d units): the servo will be slower", sid, vlim, pv)
         b.write(Reg.PROFILE_VELOCITY, sid, pv, num_retry=n)
-        k = 0
         for reg, offset in MONITOR_BLOCK:
             for i in range(reg.size):
                 k = offset + i
@@ -628,6 +632,5 @@ class FoldRunner:
 
 
 def _unpack(b: bytes) -> Monitor:
-    return Monitor(b[0], b[1], int.from_bytes(b[2:3], "little", signed=True),
-                   int.from_bytes(b[3:5], "little", signed=True),
-                   int.from_bytes(b[5:9], "little", signed=True))
+    return Monitor(*(decode(reg, int.from_bytes(b[offset:offset + reg.size], "little"))
+                     for reg, offset in MONITOR_BLOCK))

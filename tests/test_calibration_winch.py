@@ -37,12 +37,15 @@ def test_spool_calibration_recovers_the_spool_the_thread_is_wound_on():
     try:
         fit = calibrate_spool(bus, 1, [0.5, 1, 2, 3], measure, profile_velocity=0)
         torque = sim.servo(1).get(Item.TORQUE_ENABLE)
+        mode, goal_current = sim.servo(1).get(Item.OPERATING_MODE), sim.servo(1).get(Item.GOAL_CURRENT)
     finally:
         bus.disconnect()
         sim.stop()
     assert fit.radius_mm == pytest.approx(r_true, rel=0.005)
     assert fit.growth_mm_per_turn == pytest.approx(g_true, abs=0.01)
     assert torque == 0  # left safe
+    # reeled with its current bounded (a snag stalls the winch, it does not tear the thread)
+    assert mode == 5 and goal_current == int(500 / 2.69)
 
 
 def test_tension_calibration_finds_the_motor_torque_constant():

@@ -1,7 +1,6 @@
 """The emulated bus on a pty with the real dynamixel_sdk as the client."""
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 import signal
@@ -359,7 +358,4 @@ def test_sim_bus_cli_refuses_bad_input(tmp_path):
     r = subprocess.run(cmd + ["--servos", "1", "--plan", str(tmp_path / "no-plan")],
                        capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2
-    if importlib.util.find_spec("firmware_sim.winch_plant") is None:
-        assert "--plan needs the winch plant (not available)" in r.stderr
-    else:
-        assert "--plan" in r.stderr  # not a plan directory
+    assert "--plan" in r.stderr and "no plan.json" in r.stderr  # not a plan directory

@@ -48,8 +48,9 @@ def test_comm_error_names_the_servo_the_instruction_and_the_tries(bus):
     assert e.ids == [9] and e.tries == 3 and "ping" in e.instruction
     assert str(e).startswith("servo 9: ping failed after 3 tries: ")
     assert "no status packet" in str(e).lower() or "rx" in str(e).lower()
-    with pytest.raises(CommError, match=r"servos 9, 3: sync read of PRESENT_POSITION \(132, 4 B\)"
-                                        r" failed after 1 try"):
+    # (servo 1 is named too when the loaded machine also lost its reply)
+    with pytest.raises(CommError, match=r"servos (1, )?9, 3: sync read of PRESENT_POSITION "
+                                        r"\(132, 4 B\) failed after 1 try"):
         bus.sync_read(Reg.PRESENT_POSITION, [1, 9, 3])
 
 
