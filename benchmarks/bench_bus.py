@@ -4,7 +4,7 @@
                                    [--return-delay 0] [--in-process]
 
 Client: the real dynamixel_sdk (ping of one servo, GroupSyncRead and its fastSyncRead of
-Present Position from every servo). Server: ``python -m firmware_sim`` in its own process
+Present Position from every servo). Server: ``python -m stringfold.firmware_sim`` in its own process
 (so client and bus do not share an interpreter lock), or in this process with
 ``--in-process``. The floor is the wire time of the bytes at 10 bits per byte, request plus
 replies, plus the Return Delay Time of every answering servo (one for a fast read):
@@ -91,12 +91,12 @@ def main() -> None:
     rows = []
     for baud in args.bauds:
         if args.in_process:
-            from firmware_sim.bus import SimBus
+            from stringfold.firmware_sim.bus import SimBus
             bus = SimBus.from_ids(ids, baud=baud, return_delay=args.return_delay).start()
             path, stop = bus.device_path, bus.stop
         else:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "firmware_sim", "--servos", ",".join(map(str, ids)),
+                [sys.executable, "-m", "stringfold.firmware_sim", "--servos", ",".join(map(str, ids)),
                  "--baud", str(baud), "--return-delay", str(args.return_delay)],
                 stdout=subprocess.PIPE, text=True)
             path = proc.stdout.readline().strip()

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from planner import load_pattern
-from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
-from planner.meshing import mesh_pattern
-from planner.primo import RigidState, SparseSPDSolver
+from stringfold.planner import load_pattern
+from stringfold.planner.motion.folding import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
 
 
 def best(func, repeat=3):

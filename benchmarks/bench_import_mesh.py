@@ -14,8 +14,8 @@ import math
 import time
 from pathlib import Path
 
-from planner import load_pattern
-from planner.meshing import mesh_pattern
+from stringfold.planner import load_pattern
+from stringfold.planner.mesh.meshing import mesh_pattern
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "patterns"
 

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import load_pattern
-from planner.folding_motion import FoldSettings, fold_motion
-from planner.meshing import mesh_pattern
-from planner.plan_pipeline import PlanOptions, make_plan
-from planner.plan_validation import per_string_loops, target_thread_lengths, thread_segments
-from planner.string_planning import StringOptions, plan_strings
-from planner.string_simulation import SimSettings, StringDrivenSheet
+from stringfold.planner import load_pattern
+from stringfold.planner.motion.folding import FoldSettings, fold_motion
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.plan.pipeline import PlanOptions, make_plan
+from stringfold.planner.plan.validation import per_string_loops, target_thread_lengths, thread_segments
+from stringfold.planner.strings.planning import StringOptions, plan_strings
+from stringfold.planner.plan.simulation import SimSettings, StringDrivenSheet
 
 WAVY = Path(__file__).resolve().parents[2] / "shared/patterns/origamisimulator/Curved_wavy_pleats.svg"
 

@@ -7,7 +7,7 @@ One control cycle of rig.fold_runner.FoldRunner is ONE Sync Write of goal positi
 Sync Read of its 9-byte monitor block (torque enable, hardware error status, bus
 watchdog, present current, present position, mapped through indirect addresses):
 FoldRunner.exchange(). The
-servos are ``python -m firmware_sim`` in its own process (return delay 0), or in this
+servos are ``python -m stringfold.firmware_sim`` in its own process (return delay 0), or in this
 process with ``--in-process``. The floor is the wire time at 10 bits per byte:
 
     sync write   14 + 5 n bytes
@@ -25,8 +25,8 @@ import subprocess
 import sys
 import time
 
-from rig import FoldRunner, MotorsBus, RigError, SafetyEnvelope, Winch
-from rig.fold_runner import MONITOR_SIZE
+from stringfold.rig import FoldRunner, MotorsBus, RigError, SafetyEnvelope, Winch
+from stringfold.rig.fold_runner import MONITOR_SIZE
 
 
 def floor_s(baud: int, n: int) -> float:
@@ -76,13 +76,13 @@ def main() -> None:
     rows = []
     for baud in args.bauds:
         if args.in_process:
-            from firmware_sim.bus import SimBus
+            from stringfold.firmware_sim.bus import SimBus
 
             bus = SimBus.from_ids(ids, baud=baud, return_delay=0).start()
             path, stop = bus.device_path, bus.stop
         else:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "firmware_sim", "--servos", ",".join(map(str, ids)),
+                [sys.executable, "-m", "stringfold.firmware_sim", "--servos", ",".join(map(str, ids)),
                  "--baud", str(baud), "--return-delay", "0"], stdout=subprocess.PIPE, text=True)
             path = proc.stdout.readline().strip()
 

@@ -17,10 +17,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from planner import load_pattern
-from planner.folding_motion import FoldSettings, build_model
-from planner.meshing import mesh_pattern
-from planner.primo import RigidState, SparseSPDSolver, helical_update
+from stringfold.planner import load_pattern
+from stringfold.planner.motion.folding import FoldSettings, build_model
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.sim.primo import RigidState, SparseSPDSolver, helical_update
 
 
 def timed(func, repeat=3):

@@ -19,14 +19,14 @@ import time
 
 import numpy as np
 
-from planner import load_pattern
-from planner.actuation_modes import compute_modes
-from planner.actuation_points import actuation_points
-from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
-from planner.meshing import mesh_pattern
-from planner.primo import RigidState, SparseSPDSolver
-from planner.string_selection import SelectionProblem, solve_ours, solve_paper
-from planner.string_term import length_jacobians, vertex_velocity_matrix
+from stringfold.planner import load_pattern
+from stringfold.planner.strings.modes import compute_modes
+from stringfold.planner.strings.points import actuation_points
+from stringfold.planner.motion.folding import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
+from stringfold.planner.strings.selection import SelectionProblem, solve_ours, solve_paper
+from stringfold.planner.sim.string_lengths import length_jacobians, vertex_velocity_matrix
 
 
 def main() -> None:

@@ -34,7 +34,7 @@ from .schemas import (
     validate_document,
 )
 
-from planner.fold_format import write_json_atomic
+from stringfold.planner.patterns.fold import write_json_atomic
 
 __all__ = [
     "MM_PER_INCH",

@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from rig.errors import RunStopped
+from stringfold.rig.errors import RunStopped
 
 from .schemas import CalibrationError
 

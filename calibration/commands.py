@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from planner.fold_format import write_json_atomic
+from stringfold.planner.patterns.fold import write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -39,17 +39,17 @@ def _ask_number(question: str) -> float:
 
 
 def _bus(args):
-    from rig.motors_bus import MotorsBus
+    from stringfold.rig.motors_bus import MotorsBus
 
     return MotorsBus(args.port, [args.servo], baud=args.baud).connect()
 
 
 def _guarded(run):
     """Run a procedure; rig faults and bad measurements end in a message and status 2."""
-    from rig.errors import RigError
+    from stringfold.rig.errors import RigError
 
     def wrapped(args) -> int:
-        from planner.errors import PatternError
+        from stringfold.planner.errors import PatternError
 
         try:
             return run(args)

@@ -45,7 +45,7 @@ from .schemas import (
     validate_document,
 )
 
-from planner.fold_format import write_json_atomic
+from stringfold.planner.patterns.fold import write_json_atomic
 
 __all__ = [
     "FOLDING_ASSIGNMENTS",
@@ -498,7 +498,7 @@ def layout_for_plan(record, marker_mm: float = 16.0, margin_mm: float = 3.0,
     Other parameters as :func:`make_marker_layout`.
     """
     if not hasattr(record, "arrays"):
-        from planner.plan_document import read_plan
+        from stringfold.planner.formats.plan_files import read_plan
         record = read_plan(record)
     z = record.arrays
     src = record.doc.get("source") if isinstance(record.doc, dict) else None

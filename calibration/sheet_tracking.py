@@ -281,7 +281,7 @@ class SheetTracker:
         if not isinstance(layout, MarkerLayout):
             layout = MarkerLayout.load(layout)
         if not hasattr(record, "arrays"):
-            from planner.plan_document import read_plan
+            from stringfold.planner.formats.plan_files import read_plan
             record = read_plan(record)
         if measure not in ("max", "rms"):
             raise CalibrationError(f"measure must be 'max' or 'rms', not {measure!r}", "tracker")

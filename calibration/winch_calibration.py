@@ -20,7 +20,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from rig.registers import CURRENT_UNIT_MA, TICKS_PER_REV, OperatingMode, Reg, has_register
+from stringfold.rig.registers import CURRENT_UNIT_MA, TICKS_PER_REV, OperatingMode, Reg, has_register
 
 from .spool import SpoolFit, fit_spool
 from .tension import TensionFit, fit_tension

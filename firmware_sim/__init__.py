@@ -24,7 +24,7 @@ bus
 faults
     Seeded fault scenarios (:class:`FaultSchedule`).
 commands
-    The ``stringfold sim-bus`` command (also ``python -m firmware_sim``).
+    The ``stringfold sim-bus`` command (also ``python -m stringfold.firmware_sim``).
 
 Examples
 --------

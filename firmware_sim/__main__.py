@@ -1,4 +1,4 @@
-"""``python -m firmware_sim --servos 1,2,3 ...``: the same as ``stringfold sim-bus ...``."""
+"""``python -m stringfold.firmware_sim --servos 1,2,3 ...``: the same as ``stringfold sim-bus ...``."""
 import sys
 
 from .commands import main

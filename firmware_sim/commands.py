@@ -1,6 +1,6 @@
 """The ``sim-bus`` sub-command: serve emulated servos on a pseudo-terminal.
 
-``stringfold sim-bus --servos 1,2,3`` (or ``python -m firmware_sim --servos 1,2,3``) prints
+``stringfold sim-bus --servos 1,2,3`` (or ``python -m stringfold.firmware_sim --servos 1,2,3``) prints
 the device path on its first line, then serves until SIGINT or SIGTERM.
 
 ``--plan DIR`` calls ``firmware_sim.winch_plant.plant_from_plan(DIR, servo_ids)`` for the
@@ -55,7 +55,7 @@ fault scenario (--faults FILE, JSON; times in seconds since start, "servo" = ini
 examples:
   stringfold sim-bus --servos 1,2,3,4 --baud 1000000
   stringfold sim-bus --servos 1 --model xl430-w250 --link /tmp/ttyDXL
-  python -m firmware_sim --servos 1,2 --faults faults.json
+  python -m stringfold.firmware_sim --servos 1,2 --faults faults.json
   stringfold sim-bus --servos 1-7 --baud 1000000 --plan plan-dir --record dry-run.json
 """
 
@@ -108,7 +108,7 @@ def _baud_type(text: str) -> int:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``sim-bus`` (shared by ``python -m firmware_sim``)."""
+    """The options of ``sim-bus`` (shared by ``python -m stringfold.firmware_sim``)."""
     p.add_argument("--servos", type=_ids_type, required=True, metavar="IDS",
                    help="servo IDs on the bus, e.g. 1,2,3 or 1-4")
     p.add_argument("--model", type=_model_type, default=Model.XM430_W350,
@@ -222,14 +222,14 @@ def _report_dry_run(plant, record_path) -> None:
         print(f"sheet: {100 * summary['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
               "from the plan's final target", file=sys.stderr)
     if record_path is not None:
-        from planner.fold_format import write_json_atomic
+        from stringfold.planner.patterns.fold import write_json_atomic
 
         write_json_atomic(record_path, summary)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m firmware_sim``: the same as ``stringfold sim-bus``."""
-    p = argparse.ArgumentParser(prog="python -m firmware_sim", description=DESCRIPTION,
+    """``python -m stringfold.firmware_sim``: the same as ``stringfold sim-bus``."""
+    p = argparse.ArgumentParser(prog="python -m stringfold.firmware_sim", description=DESCRIPTION,
                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     add_arguments(p)

@@ -173,7 +173,7 @@ class WinchPlant(Plant):
 def dry_run_summary(plant: WinchPlant) -> dict:
     """JSON-ready account of a dry run: what each winch reeled, the tensions, and how far
     the simulated sheet is from the plan's final target (rigid fit, over the diagonal)."""
-    from planner.string_simulation import hausdorff_rel
+    from stringfold.planner.plan.simulation import hausdorff_rel
 
     snap = plant.snapshot()
     out = {"units": {"length": "mm", "tension": "N", "time": "s"},
@@ -207,12 +207,12 @@ def plant_from_plan(plan_dir: str | Path, servo_ids: Sequence[int],
     planner.errors.PatternError
         A missing or damaged plan, or a pattern that no longer gives the plan's sheet.
     """
-    from planner.plan_document import read_plan
-    from planner.string_simulation import SimSettings, StringDrivenSheet
+    from stringfold.planner.formats.plan_files import read_plan
+    from stringfold.planner.plan.simulation import SimSettings, StringDrivenSheet
 
     record = read_plan(plan_dir)
     if not record.arrays:
-        from planner.errors import PatternError
+        from stringfold.planner.errors import PatternError
 
         raise PatternError("plan.npz is missing: the winches need the plan's sheet", str(plan_dir))
     mesh = record.rebuild_mesh()

@@ -60,5 +60,5 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":  # python -m planner.cli
+if __name__ == "__main__":  # python -m stringfold
     sys.exit(main())

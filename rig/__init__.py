@@ -8,14 +8,14 @@ Modules (flat, by feature):
 - :mod:`rig.envelope`: :class:`SafetyEnvelope`, travel, speed and current limits;
 - :mod:`rig.rig_config`: the ``rig.json`` file (JSON Schema, defaults);
 - :mod:`rig.fold_runner`: :class:`FoldRunner` (prepare, home, run, safe stop), :class:`RunLog`;
-- :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m rig``);
+- :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m stringfold.rig``);
 - :mod:`rig.demo`: ``stringfold demo``, the one place besides the tests where the rig
   meets the emulator (a rehearsal of the fold on emulated winches).
 
 Usage::
 
-    from planner.plan_document import read_plan
-    from rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+    from stringfold.planner.formats.plan_files import read_plan
+    from . import FoldRunner, MotorsBus, SafetyEnvelope, Winch
 
     schedule = read_plan("plan-dir").schedule
     winches = [Winch(servo_id=k + 1, loop_index=k) for k in range(schedule.winch.max() + 1)]

@@ -1,4 +1,4 @@
-"""``python -m rig ACTION ...``: the same as ``stringfold rig ACTION ...``."""
+"""``python -m stringfold.rig ACTION ...``: the same as ``stringfold rig ACTION ...``."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +9,7 @@ from .commands import DESCRIPTION, add_rig_actions
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m rig", description=DESCRIPTION,
+    p = argparse.ArgumentParser(prog="python -m stringfold.rig", description=DESCRIPTION,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="count", default=0,
                    help="more log output (-vv for debugging)")

@@ -1,7 +1,7 @@
 """The ``stringfold rig`` command: check, run and stop the winch rig.
 
 ``register_rig(subparsers)`` adds ``rig`` with three actions (entry point of the
-``stringfold.commands`` group); ``python -m rig ACTION ...`` is the same without the
+``stringfold.commands`` group); ``python -m stringfold.rig ACTION ...`` is the same without the
 ``stringfold`` front end.
 
 Exit codes: 0 done, 2 bad input (plan, config, options, port, a schedule outside the
@@ -293,8 +293,8 @@ def _summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from planner.errors import PatternError
-    from planner.plan_document import read_plan
+    from stringfold.planner.errors import PatternError
+    from stringfold.planner.formats.plan_files import read_plan
 
     from .fold_runner import FoldRunner
     from .motors_bus import MotorsBus

@@ -39,8 +39,8 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20) -
     The envelope allows the plan's reel plus 10% and its fastest step plus 20%; a run the
     rig stops (a fault) is reported, not raised.
     """
-    from firmware_sim.bus import SimBus
-    from firmware_sim.winch_plant import dry_run_summary, plant_from_plan
+    from stringfold.firmware_sim.bus import SimBus
+    from stringfold.firmware_sim.winch_plant import dry_run_summary, plant_from_plan
 
     from .envelope import SafetyEnvelope
     from .errors import RunStopped
@@ -103,8 +103,8 @@ def _rehearsal_section(record, r: dict) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from planner.plan_report import draw_sheet, png_data_uri
-    from planner.string_simulation import align_rigidly
+    from stringfold.planner.formats.report import draw_sheet, png_data_uri
+    from stringfold.planner.plan.simulation import align_rigidly
 
     run_log = r["log"]
     names = record.doc["schedule"]["loops"]
@@ -154,17 +154,17 @@ def _rehearsal_section(record, r: dict) -> str:
 
 
 def cmd_demo(args) -> int:
-    from planner.commands import _format_inspect
-    from planner.errors import PatternError
-    from planner.fold_format import pattern_to_fold, write_json_atomic
-    from planner.meshing import export_mesh
-    from planner.motion_export import save_motion
-    from planner.pattern_io import load_pattern
-    from planner.plan_commands import StageProgress, print_plan_summary
-    from planner.plan_export import save_plan
-    from planner.plan_pipeline import PlanOptions, make_plan
-    from planner.plan_report import report_html
-    from planner.strings_export import write_strings_json, write_strings_svg, write_text_atomic
+    from stringfold.planner.commands.pattern_commands import _format_inspect
+    from stringfold.planner.errors import PatternError
+    from stringfold.planner.patterns.fold import pattern_to_fold, write_json_atomic
+    from stringfold.planner.mesh.meshing import export_mesh
+    from stringfold.planner.formats.motion_files import save_motion
+    from stringfold.planner.patterns.loading import load_pattern
+    from stringfold.planner.commands.plan_commands import StageProgress, print_plan_summary
+    from stringfold.planner.formats.plan_folder import save_plan
+    from stringfold.planner.plan.pipeline import PlanOptions, make_plan
+    from stringfold.planner.formats.report import report_html
+    from stringfold.planner.formats.strings_files import write_strings_json, write_strings_svg, write_text_atomic
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():

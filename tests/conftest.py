@@ -40,10 +40,10 @@ def write_svg(tmp_path):
 def small_plan(tmp_path_factory):
     """A small validated plan (built-in pleat, 3 pleats, 12 mm edges; about 10 s), written to
     a folder: ``(plan, record, folder)``."""
-    from planner import load_pattern
-    from planner.plan_export import save_plan
-    from planner.plan_pipeline import PlanOptions, make_plan
-    from planner.string_planning import StringOptions
+    from stringfold.planner import load_pattern
+    from stringfold.planner.formats.plan_folder import save_plan
+    from stringfold.planner.plan.pipeline import PlanOptions, make_plan
+    from stringfold.planner.strings.planning import StringOptions
 
     pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
     plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1),

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from planner import PatternError, load_pattern
-from planner.cli import main
+from stringfold.planner import PatternError, load_pattern
+from stringfold.planner.cli import main
 
 SQUARE_FOLD = {
     "file_spec": 1.2, "frame_unit": "mm",

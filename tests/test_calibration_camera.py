@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import (
+from stringfold.calibration.camera import (
     CalibrationError,
     CameraModel,
     calibrate_charuco,
@@ -17,7 +17,7 @@ from calibration.camera import (
     make_charuco_board,
     write_charuco_board_png,
 )
-from calibration.synthetic_camera import look_at, render_board
+from stringfold.calibration.synthetic_camera import look_at, render_board
 
 TRUE = CameraModel([[800.0, 0, 322.0], [0, 805.0, 238.0], [0, 0, 1]],
                    [-0.12, 0.05, 0.001, -0.0005, 0.0], (640, 480))

@@ -10,14 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import CameraModel
-from calibration.markers import MarkerLayout
-from calibration.synthetic_camera import look_at, render_sheet
+from stringfold.calibration.camera import CameraModel
+from stringfold.calibration.markers import MarkerLayout
+from stringfold.calibration.synthetic_camera import look_at, render_sheet
 
 
 def _stringfold(*args):
     exe = shutil.which("stringfold")
-    cmd = [exe] if exe else [sys.executable, "-m", "planner.cli"]
+    cmd = [exe] if exe else [sys.executable, "-m", "stringfold"]
     return subprocess.run(cmd + list(args), capture_output=True, text=True, timeout=300)
 
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from calibration.spool import fit_spool
-from calibration.tension import G, fit_tension
+from stringfold.calibration.spool import fit_spool
+from stringfold.calibration.tension import G, fit_tension
 
 
 def test_spool_fit_recovers_radius_and_build_up():

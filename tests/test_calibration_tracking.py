@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 import shapely
 
-from calibration.camera import CameraModel
-from calibration.markers import (
+from stringfold.calibration.camera import CameraModel
+from stringfold.calibration.markers import (
     MarkerLayout,
     make_marker_layout,
     marker_bits,
     marker_points,
     panel_regions,
 )
-from calibration.schemas import CalibrationError
-from calibration.sheet_tracking import SheetTracker, TrackingError, kabsch
-from calibration.synthetic_camera import (
+from stringfold.calibration.schemas import CalibrationError
+from stringfold.calibration.sheet_tracking import SheetTracker, TrackingError, kabsch
+from stringfold.calibration.synthetic_camera import (
     look_at,
     marker_image_corners,
     paint_over_markers,
@@ -34,8 +34,8 @@ SPEC = "builtin:curved-pleat?pleats=3"
 @pytest.fixture(scope="module")
 def mesh():
     """The pleated sheet's mesh (150 x 150 mm, 4 panels) with FOLD assignments per edge."""
-    from planner import load_pattern
-    from planner.meshing import mesh_pattern
+    from stringfold.planner import load_pattern
+    from stringfold.planner.mesh.meshing import mesh_pattern
 
     pattern = load_pattern(SPEC, epsilon=12.0)
     m = mesh_pattern(pattern, 12.0)
@@ -172,7 +172,7 @@ def plan(small_plan):
 
 @pytest.fixture(scope="module")
 def tracker(plan):
-    from calibration.markers import layout_for_plan
+    from stringfold.calibration.markers import layout_for_plan
 
     return SheetTracker(CAMERA, layout_for_plan(plan), plan)
 

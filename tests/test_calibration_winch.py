@@ -7,12 +7,12 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from calibration.tension import G
-from calibration.winch_calibration import calibrate_spool, calibrate_tension
-from firmware_sim.bus import SimBus
-from firmware_sim.control_table import MOTORS, Item, Model
-from firmware_sim.plant import ConstantLoadPlant, NoLoadPlant
-from rig.motors_bus import MotorsBus
+from stringfold.calibration.tension import G
+from stringfold.calibration.winch_calibration import calibrate_spool, calibrate_tension
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.control_table import MOTORS, Item, Model
+from stringfold.firmware_sim.plant import ConstantLoadPlant, NoLoadPlant
+from stringfold.rig.motors_bus import MotorsBus
 
 BAUD = 1_000_000
 
@@ -90,7 +90,7 @@ def _stringfold():
     import sys
 
     exe = shutil.which("stringfold")
-    return [exe] if exe else [sys.executable, "-m", "planner.cli"]
+    return [exe] if exe else [sys.executable, "-m", "stringfold"]
 
 
 @pytest.mark.slow

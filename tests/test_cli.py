@@ -9,13 +9,13 @@ import sys
 import pytest
 import trimesh
 
-from planner.cli import main
+from stringfold.planner.cli import main
 
 EXE = shutil.which("stringfold")
 
 
 def run(*args, cwd=None):
-    cmd = [EXE, *args] if EXE else [sys.executable, "-m", "planner.cli", *args]
+    cmd = [EXE, *args] if EXE else [sys.executable, "-m", "stringfold", *args]
     return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=120)
 
 
@@ -60,7 +60,7 @@ def test_help_everywhere(args):
 
 @pytest.mark.slow
 def test_demo_plans_folds_on_the_emulated_rig_and_reports(tmp_path):
-    cmd = [EXE] if EXE else [sys.executable, "-m", "planner.cli"]
+    cmd = [EXE] if EXE else [sys.executable, "-m", "stringfold"]
     r = subprocess.run(cmd + ["demo", "-o", str(tmp_path / "d"), "--edge-length", "10"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -9,17 +9,17 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from calibration.camera import CameraModel
-from calibration.closed_loop import CameraWatch, TrackingPace
-from calibration.markers import layout_for_plan
-from calibration.sheet_tracking import SheetTracker
-from calibration.synthetic_camera import look_at, render_sheet
-from firmware_sim.bus import SimBus
-from firmware_sim.faults import FaultSchedule
-from firmware_sim.winch_plant import plant_from_plan
-from planner.string_simulation import hausdorff_rel
-from rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
-from rig.errors import RunStopped
+from stringfold.calibration.camera import CameraModel
+from stringfold.calibration.closed_loop import CameraWatch, TrackingPace
+from stringfold.calibration.markers import layout_for_plan
+from stringfold.calibration.sheet_tracking import SheetTracker
+from stringfold.calibration.synthetic_camera import look_at, render_sheet
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.faults import FaultSchedule
+from stringfold.firmware_sim.winch_plant import plant_from_plan
+from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+from stringfold.rig.errors import RunStopped
 
 BAUD = 1_000_000
 CAMERA = CameraModel([[900.0, 0, 320.0], [0, 900.0, 240.0], [0, 0, 1]], [0.0] * 5, (640, 480))

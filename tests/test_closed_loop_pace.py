@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from calibration.closed_loop import Frame, TrackingPace
-from rig.errors import RunStopped
+from stringfold.calibration.closed_loop import Frame, TrackingPace
+from stringfold.rig.errors import RunStopped
 
 
 class FakeWatch:

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from firmware_sim.bus import SimBus
-from firmware_sim.control_table import HardwareError, Model
-from firmware_sim.faults import FaultSchedule
-from firmware_sim.plant import ConstantLoadPlant
-from firmware_sim.protocol import Instruction, build_instruction
-from firmware_sim.servo import ACCELERATION_UNIT_CPS2, VELOCITY_UNIT_CPS, Servo
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.control_table import HardwareError, Model
+from stringfold.firmware_sim.faults import FaultSchedule
+from stringfold.firmware_sim.plant import ConstantLoadPlant
+from stringfold.firmware_sim.protocol import Instruction, build_instruction
+from stringfold.firmware_sim.servo import ACCELERATION_UNIT_CPS2, VELOCITY_UNIT_CPS, Servo
 
 sdk = pytest.importorskip("dynamixel_sdk")
 
@@ -321,7 +321,7 @@ def test_slow_plant_does_not_delay_the_bus():
 
 def _sim_bus_cmd():
     exe = shutil.which("stringfold", path=str(Path(sys.executable).parent))
-    return [exe, "sim-bus"] if exe else [sys.executable, "-m", "firmware_sim"]
+    return [exe, "sim-bus"] if exe else [sys.executable, "-m", "stringfold.firmware_sim"]
 
 
 def test_sim_bus_cli_prints_device_and_answers_via_link(tmp_path):

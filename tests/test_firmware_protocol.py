@@ -5,7 +5,7 @@ import random
 
 import pytest
 
-from firmware_sim.protocol import (
+from stringfold.firmware_sim.protocol import (
     BROADCAST_ID,
     FastSegment,
     Instruction,

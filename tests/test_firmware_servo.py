@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from firmware_sim.control_table import (
+from stringfold.firmware_sim.control_table import (
     CONTROL_TABLES,
     MOTORS,
     HardwareError,
@@ -15,8 +15,8 @@ from firmware_sim.control_table import (
     indirect_address_of,
     indirect_data_of,
 )
-from firmware_sim.faults import FAULTS_SCHEMA, FaultFileError, FaultSchedule, PlantFault
-from firmware_sim.protocol import (
+from stringfold.firmware_sim.faults import FAULTS_SCHEMA, FaultFileError, FaultSchedule, PlantFault
+from stringfold.firmware_sim.protocol import (
     ALERT_BIT,
     BROADCAST_ID,
     CLEAR_MULTI_TURN_KEY,
@@ -26,7 +26,7 @@ from firmware_sim.protocol import (
     build_instruction,
     le_bytes,
 )
-from firmware_sim.servo import (
+from stringfold.firmware_sim.servo import (
     ACCELERATION_UNIT_CPS2,
     OVERLOAD_TRIP_S,
     VELOCITY_UNIT_CPS,

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from planner import load_pattern, save_pattern_fold
+from stringfold.planner import load_pattern, save_pattern_fold
 
 
 @pytest.mark.parametrize("spec", ["builtin:curved-pleat", "origamisimulator/Curved_huffmanTower.svg",

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from planner import load_pattern
-from planner.cli import main
-from planner.collision import edge_face_intersections
-from planner.folding_motion import FoldSettings, build_model, fold_motion
-from planner.meshing import mesh_pattern
-from planner.motion_export import load_motion_npz
+from stringfold.planner import load_pattern
+from stringfold.planner.cli import main
+from stringfold.planner.sim.collision import edge_face_intersections
+from stringfold.planner.motion.folding import FoldSettings, build_model, fold_motion
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.formats.motion_files import load_motion_npz
 
 TRIFOLD = """<svg xmlns="http://www.w3.org/2000/svg" width="100mm" height="40mm" viewBox="0 0 100 40">
 <rect x="0" y="0" width="100" height="40" fill="none" stroke="#000"/>

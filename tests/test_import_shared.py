@@ -8,7 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from planner import load_pattern
+from stringfold.planner import load_pattern
 
 # Crease polylines per assignment, counted from each file by hand: a path with several
 # subpaths draws several creases, a rect draws four sides, a curve (also one drawn in

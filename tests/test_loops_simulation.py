@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import load_pattern
-from planner.loops import loop_lengths, place_anchor, trace_loops
-from planner.meshing import mesh_pattern
-from planner.string_simulation import SimSettings, ThreadTerm, hausdorff_rel, sim_model, simulate
-from planner.primo import RigidState
+from stringfold.planner import load_pattern
+from stringfold.planner.plan.loops import loop_lengths, place_anchor, trace_loops
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.plan.simulation import SimSettings, ThreadTerm, hausdorff_rel, sim_model, simulate
+from stringfold.planner.sim.primo import RigidState
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -10,8 +10,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from planner import load_pattern
-from planner.meshing import export_mesh, mesh_pattern
+from stringfold.planner import load_pattern
+from stringfold.planner.mesh.meshing import export_mesh, mesh_pattern
 
 SHARED_SVG = ["Curved_wavy_pleats.svg", "SimpleFolds_simpleVertex.svg", "Bases_waterbombBase.svg",
               "Bistable_curvedPleatSimple.svg", "Tessellations_miura-ori.svg",

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from planner import load_pattern
-from planner.cli import main
-from planner.errors import PatternError
-from planner.plan_document import plan_schema, read_plan
-from planner.plan_export import save_plan
-from planner.plan_pipeline import PlanOptions, make_plan
-from planner.string_planning import StringOptions
-from planner.string_simulation import hausdorff_rel
+from stringfold.planner import load_pattern
+from stringfold.planner.cli import main
+from stringfold.planner.errors import PatternError
+from stringfold.planner.formats.plan_files import plan_schema, read_plan
+from stringfold.planner.formats.plan_folder import save_plan
+from stringfold.planner.plan.pipeline import PlanOptions, make_plan
+from stringfold.planner.strings.planning import StringOptions
+from stringfold.planner.plan.simulation import hausdorff_rel
 
 PLEAT = "builtin:curved-pleat?pleats=3"
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import load_pattern
-from planner.folding_motion import FoldSettings, fold_motion
-from planner.meshing import mesh_pattern
-from planner.plan_validation import per_string_loops, target_thread_lengths, validate_schedule
-from planner.schedules import per_loop_schedule, uniform_schedule
-from planner.string_planning import StringOptions, plan_strings
-from planner.string_simulation import hausdorff_rel
+from stringfold.planner import load_pattern
+from stringfold.planner.motion.folding import FoldSettings, fold_motion
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.plan.validation import per_string_loops, target_thread_lengths, validate_schedule
+from stringfold.planner.plan.schedules import per_loop_schedule, uniform_schedule
+from stringfold.planner.strings.planning import StringOptions, plan_strings
+from stringfold.planner.plan.simulation import hausdorff_rel
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def test_per_string_schedule_tracks_the_target_better_than_uniform_pull(planned)
 
 
 def test_props_for_strings_that_end_too_short():
-    from planner.plan_validation import find_props
+    from stringfold.planner.plan.validation import find_props
 
     props = find_props(np.array([100.0, 50.0, 80.0]), np.array([99.95, 44.0, 70.0]), tol=0.5)
     assert props == [(1, 50.0), (2, 80.0)]
@@ -56,7 +56,7 @@ def test_props_for_strings_that_end_too_short():
 
 @pytest.mark.slow
 def test_props_fix_the_uniform_pull(planned):
-    from planner.plan_validation import find_props
+    from stringfold.planner.plan.validation import find_props
 
     pattern, mesh, motion, plan, loops, lengths = planned
     sched = uniform_schedule(motion.t, lengths, step_fraction=0.01, max_speed=5.0)
@@ -74,7 +74,7 @@ def test_props_fix_the_uniform_pull(planned):
 
 @pytest.mark.slow
 def test_rounds_lower_omega_until_the_schedule_validates(planned):
-    from planner.plan_pipeline import PlanOptions, plan_rounds
+    from stringfold.planner.plan.pipeline import PlanOptions, plan_rounds
 
     pattern, mesh, motion, plan, loops, lengths = planned
     opts = PlanOptions(strings=StringOptions(omega=0.3, solutions=1), threshold=1e-9, rounds=2)

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import load_pattern
-from planner.meshing import mesh_pattern
-from planner.primo import PrismModel, RigidState, helical_update
+from stringfold.planner import load_pattern
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.sim.primo import PrismModel, RigidState, helical_update
 
 
 def model_for(spec, edge_length, h_rel=0.25):

@@ -5,9 +5,9 @@ import threading
 
 import pytest
 
-from firmware_sim.bus import SimBus
-from firmware_sim.control_table import Model as SimModel
-from rig import CommError, HardwareAlert, MotorsBus, PortError, Reg, ServoStatusError
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.control_table import Model as SimModel
+from stringfold.rig import CommError, HardwareAlert, MotorsBus, PortError, Reg, ServoStatusError
 
 pytest.importorskip("dynamixel_sdk")
 
@@ -29,7 +29,7 @@ def bus(sim):
 def test_ping_read_write_and_signed_sync_read(sim, bus):
     assert bus.ping(2, num_retry=3) == 1020
     assert bus.read(Reg.FIRMWARE_VERSION, 1, num_retry=3) == sim.servo(1).get(
-        __import__("firmware_sim.control_table", fromlist=["Item"]).Item.FIRMWARE_VERSION)
+        __import__("stringfold.firmware_sim.control_table", fromlist=["Item"]).Item.FIRMWARE_VERSION)
     bus.write(Reg.OPERATING_MODE, 1, 4, num_retry=3)
     bus.write(Reg.HOMING_OFFSET, 1, -10000, num_retry=3)  # EEPROM, torque off: accepted
     assert bus.read(Reg.HOMING_OFFSET, 1, num_retry=3) == -10000

@@ -12,11 +12,11 @@ import time
 import numpy as np
 import pytest
 
-from firmware_sim.bus import SimBus
-from firmware_sim.winch_plant import plant_from_plan
-from planner.string_simulation import hausdorff_rel
-from rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
-from rig.__main__ import main as rig_main
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.winch_plant import plant_from_plan
+from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
+from stringfold.rig.__main__ import main as rig_main
 
 pytest.importorskip("dynamixel_sdk")
 
@@ -104,12 +104,12 @@ def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys):
 
 @pytest.mark.slow
 def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
-    """``python -m rig run PLAN --yes`` against ``stringfold sim-bus --plan`` in its own
+    """``python -m stringfold.rig run PLAN --yes`` against ``stringfold sim-bus --plan`` in its own
     process: exit 0, the log, and the dry run reports the sheet folded into the target."""
     _, record, out = small_plan
     ids = list(range(1, record.schedule.lengths.shape[1] + 1))
     exe = shutil.which("stringfold")
-    cmd = [exe] if exe else [sys.executable, "-m", "planner.cli"]
+    cmd = [exe] if exe else [sys.executable, "-m", "stringfold"]
     rec = tmp_path / "dry.json"
     sim = subprocess.Popen(cmd + ["sim-bus", "--servos", ",".join(map(str, ids)), "--baud",
                                   str(BAUD), "--return-delay", "0", "--plan", str(out),
@@ -119,7 +119,7 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
         device = sim.stdout.readline().strip()
         assert device.startswith("/dev/"), sim.stderr.read()
         log_path = tmp_path / "run.csv"
-        run = subprocess.run([sys.executable, "-m", "rig", "run", str(out), "--port", device,
+        run = subprocess.run([sys.executable, "-m", "stringfold.rig", "run", str(out), "--port", device,
                               "--baud", str(BAUD), "--log", str(log_path), "--yes"],
                              capture_output=True, text=True, timeout=120, check=False)
     finally:
@@ -139,12 +139,12 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsys):
-    """SIGINT to ``python -m rig run`` mid-fold: exit 130, then ``rig check`` on the same
+    """SIGINT to ``python -m stringfold.rig run`` mid-fold: exit 130, then ``rig check`` on the same
     bus finds every servo torque-off."""
     _, record, out = small_plan
     ids = list(range(1, record.schedule.lengths.shape[1] + 1))
     servos = ",".join(map(str, ids))
-    sim = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--servos", servos, "--baud",
+    sim = subprocess.Popen([sys.executable, "-m", "stringfold.firmware_sim", "--servos", servos, "--baud",
                             str(BAUD), "--return-delay", "0"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -152,7 +152,7 @@ def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsy
         assert device.startswith("/dev/"), sim.stderr.read()
         # A child of a shell's background job inherits SIGINT ignored (and Python then keeps
         # it ignored): give it the default disposition, as in an operator's terminal.
-        run = subprocess.Popen([sys.executable, "-m", "rig", "run", str(out), "--port", device,
+        run = subprocess.Popen([sys.executable, "-m", "stringfold.rig", "run", str(out), "--port", device,
                                 "--baud", str(BAUD), "--yes"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

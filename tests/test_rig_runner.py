@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_sim.bus import SimBus
-from firmware_sim.control_table import Item
-from firmware_sim.control_table import Model as SimModel
-from planner.schedules import Schedule
-from rig import (
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.control_table import Item
+from stringfold.firmware_sim.control_table import Model as SimModel
+from stringfold.planner.plan.schedules import Schedule
+from stringfold.rig import (
     EnvelopeError,
     FoldRunner,
     MotorsBus,
@@ -174,7 +174,7 @@ def test_a_reboot_within_one_turn_is_found_as_torque_off(rig):
 
 def test_a_stalled_winch_stops_on_its_tracking_error():
     """A load beyond the current limit stalls the shaft: tracking error, then a stop."""
-    from firmware_sim.plant import ConstantLoadPlant
+    from stringfold.firmware_sim.plant import ConstantLoadPlant
 
     with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0,
                          plant=ConstantLoadPlant({2: -0.5})) as sim, \

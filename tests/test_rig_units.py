@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from planner.schedules import Schedule, per_loop_schedule, shared_winch_schedule
-from rig import EnvelopeError, RigConfigError, SafetyEnvelope, Winch, load_config
-from rig.fold_runner import RunLog
-from rig.registers import (
+from stringfold.planner.plan.schedules import Schedule, per_loop_schedule, shared_winch_schedule
+from stringfold.rig import EnvelopeError, RigConfigError, SafetyEnvelope, Winch, load_config
+from stringfold.rig.fold_runner import RunLog
+from stringfold.rig.registers import (
     Reg,
     decode,
     encode,
@@ -18,8 +18,8 @@ from rig.registers import (
     has_register,
     status_error_names,
 )
-from rig.rig_config import RIG_CONFIG_SCHEMA, RigConfig, config_from_dict
-from rig.winch import winch_reels
+from stringfold.rig.rig_config import RIG_CONFIG_SCHEMA, RigConfig, config_from_dict
+from stringfold.rig.winch import winch_reels
 
 
 def _sched(reel_mm, duration=4.0, rows=9, rigged=100.0):
@@ -169,7 +169,7 @@ def test_rig_never_imports_the_emulator():
 def test_register_rig_plugs_into_a_stringfold_style_parser():
     import argparse
 
-    from rig.commands import cmd_check, cmd_run, cmd_stop, register_rig
+    from stringfold.rig.commands import cmd_check, cmd_run, cmd_stop, register_rig
 
     top = argparse.ArgumentParser(prog="stringfold")
     register_rig(top.add_subparsers(dest="command"))

@@ -7,7 +7,7 @@ import io
 import numpy as np
 import pytest
 
-from planner.schedules import per_loop_schedule, shared_winch_schedule, uniform_schedule
+from stringfold.planner.plan.schedules import per_loop_schedule, shared_winch_schedule, uniform_schedule
 
 T = np.linspace(0, 1, 11)
 # Three loops: two that reel in alike (by 30 mm and 33 mm), one that hardly moves.

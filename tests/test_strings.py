@@ -6,17 +6,17 @@ import json
 import numpy as np
 import pytest
 
-from planner import load_pattern
-from planner.actuation_modes import compute_modes, rigid_basis, vertex_masses
-from planner.actuation_points import actuation_points
-from planner.candidate_strings import candidate_strings
-from planner.cli import main
-from planner.folding_motion import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
-from planner.meshing import mesh_pattern
-from planner.primo import RigidState, SparseSPDSolver
-from planner.string_selection import SelectionProblem, solve_many, solve_ours, solve_paper
-from planner.string_simulation import ThreadTerm
-from planner.string_term import length_jacobians, vertex_velocity_matrix
+from stringfold.planner import load_pattern
+from stringfold.planner.strings.modes import compute_modes, rigid_basis, vertex_masses
+from stringfold.planner.strings.points import actuation_points
+from stringfold.planner.strings.candidates import candidate_strings
+from stringfold.planner.cli import main
+from stringfold.planner.motion.folding import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
+from stringfold.planner.strings.selection import SelectionProblem, solve_many, solve_ours, solve_paper
+from stringfold.planner.plan.simulation import ThreadTerm
+from stringfold.planner.sim.string_lengths import length_jacobians, vertex_velocity_matrix
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +94,7 @@ def test_pruning_counts_and_side(pleat):
     assert 0 < counts["after_pruning"] < counts["before_pruning"]
     assert counts["side"] in ("front", "back")
     # Kept strings never pass through the sheet at the sampled poses.
-    from planner.candidate_strings import _segments_hit_faces
+    from stringfold.planner.strings.candidates import _segments_hit_faces
 
     tol = mesh.edge_lengths().mean()
     for V in motion.vertices[1:]:
@@ -175,7 +175,7 @@ def test_strings_command_writes_json_and_svg(tmp_path):
 
 
 def test_symmetry_detection():
-    from planner.symmetry import detect_symmetries
+    from stringfold.planner.strings.symmetry import detect_symmetries
 
     names = {s.name for s in detect_symmetries(load_pattern("builtin:curved-pleat"))}
     assert names == {"rotation 180"}  # like Mitani's wavy pleats: no mirror
@@ -186,14 +186,14 @@ def test_symmetry_detection():
 
 
 def test_wavy_pleats_have_the_half_turn(shared_patterns):
-    from planner.symmetry import detect_symmetries
+    from stringfold.planner.strings.symmetry import detect_symmetries
 
     p = load_pattern(shared_patterns / "origamisimulator" / "Curved_wavy_pleats.svg")
     assert {s.name for s in detect_symmetries(p)} == {"rotation 180"}
 
 
 def test_symmetric_pattern_gives_a_symmetric_solution(pleat):
-    from planner.symmetry import detect_symmetries, string_groups
+    from stringfold.planner.strings.symmetry import detect_symmetries, string_groups
 
     mesh, motion, points, cands, va, vb = pleat
     kept = np.flatnonzero(cands.kept)

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from planner import PatternError, load_pattern
-from planner.svg_import import classify_colour
+from stringfold.planner import PatternError, load_pattern
+from stringfold.planner.patterns.svg import classify_colour
 
 
 @pytest.mark.parametrize("text, letter", [

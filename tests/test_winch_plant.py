@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.errors import PatternError
-from planner.string_simulation import hausdorff_rel
+from stringfold.planner.errors import PatternError
+from stringfold.planner.plan.simulation import hausdorff_rel
 
-from firmware_sim.faults import FaultSchedule
-from firmware_sim.winch_plant import WinchSettings, plant_from_plan, shaft_angle_for
+from stringfold.firmware_sim.faults import FaultSchedule
+from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan, shaft_angle_for
 
 
 def _reel(plant, record, rows=None, t0=0.0, dt=0.1, angle0=None):
@@ -128,7 +128,7 @@ def test_the_plan_schedule_sent_over_the_emulated_bus_folds_the_sheet(small_plan
     import math
     import time
 
-    from firmware_sim.bus import SimBus
+    from stringfold.firmware_sim.bus import SimBus
 
     plan, record, out = small_plan
     ids = list(range(1, len(plan.solution.loops) + 1))
@@ -170,7 +170,7 @@ def test_sim_bus_cli_with_a_plan_is_a_dry_run_of_the_fold(small_plan, tmp_path):
     plan, record, out = small_plan
     ids = list(range(1, len(plan.solution.loops) + 1))
     exe = shutil.which("stringfold")
-    cmd = [exe] if exe else [sys.executable, "-m", "planner.cli"]
+    cmd = [exe] if exe else [sys.executable, "-m", "stringfold"]
     rec = tmp_path / "dry.json"
     proc = subprocess.Popen(cmd + ["sim-bus", "--servos", ",".join(map(str, ids)), "--baud",
                                    "1000000", "--return-delay", "0", "--plan", str(out),

@@ -18,8 +18,8 @@ import triangle
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .crease_pattern import Assignment, CreasePattern
-from .errors import PatternError
+from ..patterns.model import Assignment, CreasePattern
+from ..errors import PatternError
 
 log = logging.getLogger(__name__)
 
@@ -369,7 +369,7 @@ def mesh_to_fold(mesh: CreaseMesh) -> dict:
 
 
 def _export_fold(mesh: CreaseMesh, path: Path) -> None:
-    from .fold_format import write_json_atomic
+    from ..patterns.fold import write_json_atomic
 
     write_json_atomic(path, mesh_to_fold(mesh))
 

@@ -17,9 +17,9 @@ from urllib.parse import parse_qsl
 
 import svgelements as se
 
-from .crease_pattern import Assignment, SourceRef
-from .errors import PatternError
-from .pattern_builder import PhysicalScale, Stroke
+from .model import Assignment, SourceRef
+from ..errors import PatternError
+from .builder import PhysicalScale, Stroke
 
 __all__ = ["BUILTIN_PATTERNS", "read_builtin_strokes"]
 

@@ -13,12 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .actuation_modes import ModeSet, compute_modes
-from .actuation_points import ActuationPoints, actuation_points, parse_sampling
-from .candidate_strings import Candidates, candidate_strings, string_crossings
-from .errors import PatternError
-from .string_selection import SelectionProblem, Solution, solve_many
-from .strings_export import strings_document
+from .modes import ModeSet, compute_modes
+from .points import ActuationPoints, actuation_points, parse_sampling
+from .candidates import Candidates, candidate_strings, string_crossings
+from ..errors import PatternError
+from .selection import SelectionProblem, Solution, solve_many
+from ..formats.strings_files import strings_document
 from .symmetry import detect_symmetries, string_groups
 
 log = logging.getLogger(__name__)

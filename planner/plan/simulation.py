@@ -29,10 +29,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .folding_motion import ContactGuard, FoldSettings, _crease_drive, _pin_face, build_model, contact_step
-from .meshing import CreaseMesh
-from .primo import PrismModel, RigidState
-from .string_term import vertex_velocity_matrix
+from ..motion.folding import ContactGuard, FoldSettings, _crease_drive, _pin_face, build_model, contact_step
+from ..mesh.meshing import CreaseMesh
+from ..sim.primo import PrismModel, RigidState
+from ..sim.string_lengths import vertex_velocity_matrix
 
 log = logging.getLogger(__name__)
 

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .file_writing import write_files
-from .schedules import schedule_csv_text
-from .plan_document import NPZ_KEYS, PlanRecord, npz_bytes, plan_arrays, plan_document
+from .atomic import write_files
+from ..plan.schedules import schedule_csv_text
+from .plan_files import NPZ_KEYS, PlanRecord, npz_bytes, plan_arrays, plan_document
 
 __all__ = ["PLAN_EXPORTERS", "EXPORT_FORMATS", "schedule_csv", "plan_fold", "save_plan",
            "export_plan"]
@@ -103,7 +103,7 @@ def _json(record: PlanRecord) -> bytes:
 
 
 def _report(record: PlanRecord) -> bytes:
-    from .plan_report import report_html
+    from .report import report_html
 
     return report_html(record).encode()
 

@@ -18,9 +18,9 @@ from scipy.spatial import cKDTree
 
 from scipy.sparse import csr_matrix
 
-from .actuation_points import ActuationPoints
-from .collision import point_triangle_distance, segment_triangle_hits
-from .meshing import CreaseMesh
+from .points import ActuationPoints
+from ..sim.collision import point_triangle_distance, segment_triangle_hits
+from ..mesh.meshing import CreaseMesh
 
 __all__ = ["Candidates", "candidate_strings", "segment_distances", "string_crossings"]
 

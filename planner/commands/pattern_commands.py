@@ -12,11 +12,11 @@ import logging
 import sys
 from pathlib import Path
 
-from .crease_pattern import ASSIGNMENT_ORDER
-from .errors import PatternError
-from .fold_format import pattern_to_fold, write_json_atomic
-from .meshing import DEFAULT_MIN_ANGLE_DEG, MESH_EXPORTERS, export_mesh, mesh_pattern
-from .pattern_io import load_pattern
+from ..patterns.model import ASSIGNMENT_ORDER
+from ..errors import PatternError
+from ..patterns.fold import pattern_to_fold, write_json_atomic
+from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, MESH_EXPORTERS, export_mesh, mesh_pattern
+from ..patterns.loading import load_pattern
 
 log = logging.getLogger(__name__)
 
@@ -143,8 +143,8 @@ def register_mesh(sub) -> None:
 
 
 def cmd_fold(args) -> int:
-    from .folding_motion import FoldSettings, fold_motion
-    from .motion_export import MOTION_EXPORTERS, save_motion
+    from ..motion.folding import FoldSettings, fold_motion
+    from ..formats.motion_files import MOTION_EXPORTERS, save_motion
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -178,7 +178,7 @@ def cmd_fold(args) -> int:
 
 
 def register_fold(sub) -> None:
-    from .folding_motion import FoldSettings
+    from ..motion.folding import FoldSettings
 
     d = FoldSettings()
     p = sub.add_parser(
@@ -226,10 +226,10 @@ def _print_strings(doc: dict, out: Path) -> None:
 def cmd_strings(args) -> int:
     import time
 
-    from .folding_motion import FoldSettings, fold_motion
-    from .motion_export import load_motion
-    from .string_planning import plan_strings
-    from .strings_export import write_strings_json, write_strings_svg
+    from ..motion.folding import FoldSettings, fold_motion
+    from ..formats.motion_files import load_motion
+    from ..strings.planning import plan_strings
+    from ..formats.strings_files import write_strings_json, write_strings_svg
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -298,7 +298,7 @@ def add_string_arguments(p: argparse.ArgumentParser, omega: float = 0.1):
 
 
 def string_options_from_args(args, **overrides):
-    from .string_planning import StringOptions
+    from ..strings.planning import StringOptions
 
     kw = dict(sampling=args.sampling, poses=args.poses, omega=args.omega,
               solutions=args.solutions, solver=args.solver, side=args.side,

@@ -30,9 +30,9 @@ import tinycss2
 from cssselect import GenericTranslator, SelectorError, parse as css_parse
 from lxml import etree
 
-from .crease_pattern import Assignment, SourceRef
-from .errors import PatternError
-from .pattern_builder import PhysicalScale, Stroke
+from .model import Assignment, SourceRef
+from ..errors import PatternError
+from .builder import PhysicalScale, Stroke
 
 log = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import PatternError
-from .meshing import CreaseMesh
+from ..errors import PatternError
+from ..mesh.meshing import CreaseMesh
 
 __all__ = ["ActuationPoints", "actuation_points", "parse_sampling"]
 

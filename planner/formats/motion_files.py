@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .file_writing import write_files
-from .folding_motion import FoldingMotion
-from .meshing import mesh_to_fold
+from .atomic import write_files
+from ..motion.folding import FoldingMotion
+from ..mesh.meshing import mesh_to_fold
 
 __all__ = ["MOTION_EXPORTERS", "save_motion", "load_motion", "load_motion_npz"]
 
@@ -129,8 +129,8 @@ def load_motion(folder: str | Path, mesh) -> FoldingMotion:
     """
     from dataclasses import fields
 
-    from .errors import PatternError
-    from .folding_motion import FoldSettings
+    from ..errors import PatternError
+    from ..motion.folding import FoldSettings
 
     folder = Path(folder)
     npz, js = folder / "motion.npz", folder / "motion.json"

@@ -1,6 +1,6 @@
 """``plan.json`` ("schema": "stringfold.plan/1") and ``plan.npz``: a plan on disk.
 
-``plan.json`` (JSON Schema: ``planner/schemas/plan.json``, shipped in the package). Lengths
+``plan.json`` (JSON Schema: ``planner/formats/schemas/plan.json``, shipped in the package). Lengths
 in mm, times in s, angles in degrees; ``u`` positions are on the flat sheet (x right, y up
 from its lower-left corner), 3D points in the frame of the target motion (the flat sheet in
 z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last target pose).
@@ -45,11 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import PatternError
-from .loops import Loop
-from .meshing import mesh_to_fold
-from .schedules import Schedule
-from .strings_export import string_name
+from ..errors import PatternError
+from ..plan.loops import Loop
+from ..mesh.meshing import mesh_to_fold
+from ..plan.schedules import Schedule
+from .strings_files import string_name
 
 __all__ = ["SCHEMA_ID", "plan_document", "plan_arrays", "plan_schema", "validate_plan_document",
            "PlanRecord", "read_plan", "loop_name", "NPZ_KEYS"]
@@ -220,7 +220,7 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 
 def plan_schema() -> dict:
     """The JSON Schema of ``plan.json`` shipped with the package."""
-    return json.loads(resources.files("planner").joinpath("schemas/plan.json").read_text("utf-8"))
+    return json.loads(resources.files(__package__).joinpath("schemas/plan.json").read_text("utf-8"))
 
 
 def validate_plan_document(doc: dict, where: str) -> None:
@@ -290,7 +290,7 @@ class PlanRecord:
 
     def thread_segments(self) -> list[list[tuple[int, int]]]:
         """Per thread of the chosen solution, its strings as mesh-vertex pairs."""
-        from .plan_validation import thread_segments
+        from ..plan.validation import thread_segments
 
         return thread_segments(self.loops, self.arrays["point_vertex"])
 
@@ -303,8 +303,8 @@ class PlanRecord:
 
 
 def _rebuild_mesh(record: "PlanRecord"):
-    from .meshing import mesh_pattern
-    from .pattern_io import load_pattern
+    from ..mesh.meshing import mesh_pattern
+    from ..patterns.loading import load_pattern
 
     inp = dict(record.doc["inputs"])
     spec = inp.pop("pattern")

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import svgelements as se
 
-from .crease_pattern import Assignment, CreasePattern, SourceRef
-from .errors import PatternError
-from .pattern_builder import PhysicalScale, Stroke
+from .model import Assignment, CreasePattern, SourceRef
+from ..errors import PatternError
+from .builder import PhysicalScale, Stroke
 
 __all__ = ["read_fold_strokes", "pattern_to_fold", "write_json_atomic"]
 

@@ -28,11 +28,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .collision import edge_face_intersections, min_clearance, vertex_face_pairs
-from .contact_barrier import ContactBarrier
-from .crease_pattern import Assignment
-from .meshing import CreaseMesh
-from .primo import PrismModel, RigidState
+from ..sim.collision import edge_face_intersections, min_clearance, vertex_face_pairs
+from ..sim.contact import ContactBarrier
+from ..patterns.model import Assignment
+from ..mesh.meshing import CreaseMesh
+from ..sim.primo import PrismModel, RigidState
 
 log = logging.getLogger(__name__)
 

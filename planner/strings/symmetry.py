@@ -18,7 +18,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .crease_pattern import CreasePattern
+from ..patterns.model import CreasePattern
 
 __all__ = ["Symmetry", "detect_symmetries", "string_groups"]
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .loops import Loop
 from .schedules import Schedule
-from .string_simulation import SimSettings, SimulatedMotion, hausdorff_rel, simulate
+from .simulation import SimSettings, SimulatedMotion, hausdorff_rel, simulate
 
 __all__ = ["per_string_loops", "thread_segments", "target_thread_lengths", "Validation",
            "validate_schedule", "find_props"]

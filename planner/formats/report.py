@@ -16,7 +16,7 @@ import io
 
 import numpy as np
 
-from .string_simulation import align_rigidly
+from ..plan.simulation import align_rigidly
 
 __all__ = ["report_html", "png_data_uri", "draw_sheet", "FIGURES"]
 
@@ -136,7 +136,7 @@ def fig_motion(record, columns: int = 4) -> str:
 
 def target_lengths(record) -> np.ndarray:
     """(p, q) pulled length per thread along the target motion (mm)."""
-    from .plan_validation import target_thread_lengths
+    from ..plan.validation import target_thread_lengths
 
     z = record.arrays
     return target_thread_lengths(record.loops, z["point_vertex"], z["target_vertices"])

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .folding_motion import FoldSettings, _crease_drive, _pin_face, build_model
-from .meshing import CreaseMesh
-from .primo import RigidState, SparseSPDSolver
-from .string_term import length_jacobians, vertex_velocity_matrix
+from ..motion.folding import FoldSettings, _crease_drive, _pin_face, build_model
+from ..mesh.meshing import CreaseMesh
+from ..sim.primo import RigidState, SparseSPDSolver
+from ..sim.string_lengths import length_jacobians, vertex_velocity_matrix
 
 log = logging.getLogger(__name__)
 

@@ -22,9 +22,9 @@ import numpy as np
 import shapely
 import svgelements as se
 
-from .crease_pattern import Assignment, Crease, CreasePattern, SourceRef
-from .errors import PatternError
-from .planar_graph import OverlapError, chain_edges, node_segments, polygonize_outline
+from .model import Assignment, Crease, CreasePattern, SourceRef
+from ..errors import PatternError
+from .noding import OverlapError, chain_edges, node_segments, polygonize_outline
 
 log = logging.getLogger(__name__)
 

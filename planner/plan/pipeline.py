@@ -34,15 +34,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import PatternError
-from .folding_motion import FoldSettings, FoldingMotion, fold_motion
+from ..errors import PatternError
+from ..motion.folding import FoldSettings, FoldingMotion, fold_motion
 from .loops import Loop, loop_lengths, place_anchor, trace_loops
-from .meshing import CreaseMesh, mesh_pattern
-from .plan_validation import (Validation, find_props, per_string_loops, target_thread_lengths,
+from ..mesh.meshing import CreaseMesh, mesh_pattern
+from .validation import (Validation, find_props, per_string_loops, target_thread_lengths,
                               validate_schedule)
 from .schedules import Schedule, per_loop_schedule, shared_winch_schedule, uniform_schedule
-from .string_planning import StringOptions, StringPlan, plan_strings
-from .string_simulation import SimSettings
+from ..strings.planning import StringOptions, StringPlan, plan_strings
+from .simulation import SimSettings
 
 log = logging.getLogger(__name__)
 

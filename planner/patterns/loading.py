@@ -7,12 +7,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .builtin_patterns import PREFIX as BUILTIN_PREFIX, read_builtin_strokes
-from .crease_pattern import CreasePattern
-from .errors import PatternError
-from .fold_format import pattern_to_fold, read_fold_strokes, write_json_atomic
-from .pattern_builder import build_pattern
-from .svg_import import read_svg_strokes
+from .builtins import PREFIX as BUILTIN_PREFIX, read_builtin_strokes
+from .model import CreasePattern
+from ..errors import PatternError
+from .fold import pattern_to_fold, read_fold_strokes, write_json_atomic
+from .builder import build_pattern
+from .svg import read_svg_strokes
 
 __all__ = ["READERS", "load_pattern", "save_pattern_fold"]
 

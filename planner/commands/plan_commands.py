@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
+from .pattern_commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
                        load_from_args, string_options_from_args)
-from .errors import PatternError
+from ..errors import PatternError
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +59,8 @@ def _anchor(text: str | None, where: str):
 
 
 def plan_options_from_args(args):
-    from .plan_pipeline import PlanOptions
-    from .string_simulation import SimSettings
+    from ..plan.pipeline import PlanOptions
+    from ..plan.simulation import SimSettings
 
     return PlanOptions(
         strings=string_options_from_args(args), max_angle_deg=args.max_angle,
@@ -105,8 +105,8 @@ def print_plan_summary(record, out: Path) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .plan_export import save_plan
-    from .plan_pipeline import make_plan
+    from ..formats.plan_folder import save_plan
+    from ..plan.pipeline import make_plan
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -135,7 +135,7 @@ def cmd_plan(args) -> int:
 
 
 def register_plan(sub) -> None:
-    from .string_simulation import SimSettings
+    from ..plan.simulation import SimSettings
 
     sim = SimSettings()
     p = sub.add_parser(
@@ -206,8 +206,8 @@ def register_plan(sub) -> None:
 
 
 def cmd_export(args) -> int:
-    from .plan_document import read_plan
-    from .plan_export import EXPORT_FORMATS, export_plan
+    from ..formats.plan_files import read_plan
+    from ..formats.plan_folder import EXPORT_FORMATS, export_plan
 
     record = read_plan(args.plan)
     names = [n for f in args.format for n in EXPORT_FORMATS[f]]
@@ -222,7 +222,7 @@ def cmd_export(args) -> int:
 
 
 def register_export(sub) -> None:
-    from .plan_export import EXPORT_FORMATS
+    from ..formats.plan_folder import EXPORT_FORMATS
 
     p = sub.add_parser(
         "export", help="write a plan's files again (schedule, plan, FOLD, glTF, report)",
