@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from stringfold.planner.patterns.fold import write_json_atomic
+from stringfold.planner.formats.atomic import write_json_atomic
 
 log = logging.getLogger(__name__)
 

@@ -45,7 +45,7 @@ from .schemas import (
     validate_document,
 )
 
-from stringfold.planner.patterns.fold import write_json_atomic
+from stringfold.planner.formats.atomic import write_json_atomic
 
 __all__ = [
     "FOLDING_ASSIGNMENTS",

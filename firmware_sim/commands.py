@@ -222,7 +222,7 @@ def _report_dry_run(plant, record_path) -> None:
         print(f"sheet: {100 * summary['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
               "from the plan's final target", file=sys.stderr)
     if record_path is not None:
-        from stringfold.planner.patterns.fold import write_json_atomic
+        from stringfold.planner.formats.atomic import write_json_atomic
 
         write_json_atomic(record_path, summary)
 

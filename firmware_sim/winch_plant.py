@@ -173,7 +173,7 @@ class WinchPlant(Plant):
 def dry_run_summary(plant: WinchPlant) -> dict:
     """JSON-ready account of a dry run: what each winch reeled, the tensions, and how far
     the simulated sheet is from the plan's final target (rigid fit, over the diagonal)."""
-    from stringfold.planner.plan.simulation import hausdorff_rel
+    from stringfold.planner import hausdorff_rel
 
     snap = plant.snapshot()
     out = {"units": {"length": "mm", "tension": "N", "time": "s"},

@@ -4,7 +4,9 @@ Sub-commands are plug-ins found by convention: every entry point in the group
 ``stringfold.commands`` names a function ``register(subparsers)`` that adds one command
 and sets ``func`` on it (pyserial-style). So each package (planner, rig, firmware_sim,
 calibration) brings its own commands and none has to import another. Logging is
-configured here and nowhere else.
+configured by :func:`configure_logging`, here and nowhere else; errors of the
+:class:`~stringfold.planner.errors.StringfoldError` family become one line on stderr and
+their exit code in :func:`main`, and nowhere else.
 """
 from __future__ import annotations
 
@@ -13,11 +15,30 @@ import logging
 import sys
 from importlib.metadata import entry_points
 
-from .errors import PatternError
+from .errors import EXIT_INTERRUPTED, StringfoldError
 
 log = logging.getLogger("stringfold")
 
 ENTRY_POINT_GROUP = "stringfold.commands"
+
+__all__ = ["ENTRY_POINT_GROUP", "build_parser", "configure_logging", "main", "run_command"]
+
+
+def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
+    """Log to stderr: warnings by default, ``-v`` info, ``-vv`` debug, ``-q`` errors only.
+
+    The one place where stringfold configures logging (library modules only log to
+    ``logging.getLogger(__name__)``); every entry point (``stringfold``, ``python -m
+    stringfold.rig``, ``python -m stringfold.firmware_sim``) calls it.
+    """
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr, force=True)
+
+
+def version_text() -> str:
+    from stringfold import __version__
+    return f"stringfold {__version__}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,8 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
             "mesh it, plan strings and drive Dynamixel winches. Lengths are millimetres, "
             "angles degrees on the command line."
         ),
-        epilog="Run 'stringfold COMMAND --help' for the options of a command.",
+        epilog=("Run 'stringfold COMMAND --help' for the options of a command. Exit codes: 0 done, "
+                "2 bad input, 3 a negative verdict (plan not validated with --require-valid, "
+                "sheet deviating), 4 a hardware or run fault, 130 interrupted."),
     )
+    parser.add_argument("--version", action="version", version=version_text())
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-vv for debugging)")
     parser.add_argument("-q", "--quiet", action="store_true", help="only errors")
@@ -45,20 +69,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def run_command(prog: str, func, args) -> int:
+    """Run ``func(args)``; a :class:`StringfoldError` becomes ``prog: error: message`` on
+    stderr and its exit code, Ctrl-C exit 130."""
+    try:
+        return int(func(args) or 0)
+    except StringfoldError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = logging.ERROR if args.quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    try:
-        return int(args.func(args) or 0)
-    except PatternError as exc:
-        print(f"stringfold {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"stringfold {args.command}: interrupted", file=sys.stderr)
-        return 130
+    configure_logging(args.verbose, args.quiet)
+    return run_command(f"stringfold {args.command}", args.func, args)
 
 
-if __name__ == "__main__":  # python -m stringfold
+if __name__ == "__main__":  # python -m stringfold.planner.cli
     sys.exit(main())

@@ -104,7 +104,7 @@ def _rehearsal_section(record, r: dict) -> str:
     import matplotlib.pyplot as plt
 
     from stringfold.planner.formats.report import draw_sheet, png_data_uri
-    from stringfold.planner.plan.simulation import align_rigidly
+    from stringfold.planner import align_rigidly
 
     run_log = r["log"]
     names = record.doc["schedule"]["loops"]
@@ -154,9 +154,10 @@ def _rehearsal_section(record, r: dict) -> str:
 
 
 def cmd_demo(args) -> int:
-    from stringfold.planner.commands.pattern_commands import _format_inspect
+    from stringfold.planner.commands.pattern_commands import format_inspect
     from stringfold.planner.errors import PatternError
-    from stringfold.planner.patterns.fold import pattern_to_fold, write_json_atomic
+    from stringfold.planner.formats.atomic import write_json_atomic, write_text_atomic
+    from stringfold.planner.patterns.fold import pattern_to_fold
     from stringfold.planner.mesh.meshing import export_mesh
     from stringfold.planner.formats.motion_files import save_motion
     from stringfold.planner.patterns.loading import load_pattern
@@ -164,13 +165,13 @@ def cmd_demo(args) -> int:
     from stringfold.planner.formats.plan_folder import save_plan
     from stringfold.planner.plan.pipeline import PlanOptions, make_plan
     from stringfold.planner.formats.report import report_html
-    from stringfold.planner.formats.strings_files import write_strings_json, write_strings_svg, write_text_atomic
+    from stringfold.planner.formats.strings_files import write_strings_json, write_strings_svg
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
     pattern = load_pattern(DEMO_PATTERN, epsilon=args.edge_length)
-    print(_format_inspect(pattern.summary()))
+    print(format_inspect(pattern.summary()))
     progress = StageProgress(args.quiet)
     try:
         plan = make_plan(pattern, PlanOptions(), edge_length=args.edge_length, progress=progress)

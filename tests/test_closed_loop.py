@@ -17,7 +17,7 @@ from stringfold.calibration.synthetic_camera import look_at, render_sheet
 from stringfold.firmware_sim.bus import SimBus
 from stringfold.firmware_sim.faults import FaultSchedule
 from stringfold.firmware_sim.winch_plant import plant_from_plan
-from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.planner import hausdorff_rel
 from stringfold.rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
 from stringfold.rig.errors import RunStopped
 

@@ -7,7 +7,8 @@ import pytest
 from stringfold.planner import load_pattern
 from stringfold.planner.plan.loops import loop_lengths, place_anchor, trace_loops
 from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.plan.simulation import SimSettings, ThreadTerm, hausdorff_rel, sim_model, simulate
+from stringfold.planner import hausdorff_rel
+from stringfold.planner.plan.simulation import SimSettings, ThreadTerm, sim_model, simulate
 from stringfold.planner.sim.primo import RigidState
 
 

@@ -21,7 +21,7 @@ from stringfold.planner.formats.plan_files import plan_schema, read_plan
 from stringfold.planner.formats.plan_folder import save_plan
 from stringfold.planner.plan.pipeline import PlanOptions, make_plan
 from stringfold.planner.strings.planning import StringOptions
-from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.planner import hausdorff_rel
 
 PLEAT = "builtin:curved-pleat?pleats=3"
 

@@ -10,7 +10,7 @@ from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.plan.validation import per_string_loops, target_thread_lengths, validate_schedule
 from stringfold.planner.plan.schedules import per_loop_schedule, uniform_schedule
 from stringfold.planner.strings.planning import StringOptions, plan_strings
-from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.planner import hausdorff_rel
 
 
 @pytest.fixture(scope="module")

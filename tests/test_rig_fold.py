@@ -14,7 +14,7 @@ import pytest
 
 from stringfold.firmware_sim.bus import SimBus
 from stringfold.firmware_sim.winch_plant import plant_from_plan
-from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.planner import hausdorff_rel
 from stringfold.rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
 from stringfold.rig.__main__ import main as rig_main
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from stringfold.planner.errors import PatternError
-from stringfold.planner.plan.simulation import hausdorff_rel
+from stringfold.planner import hausdorff_rel
 
 from stringfold.firmware_sim.faults import FaultSchedule
 from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan, shaft_angle_for

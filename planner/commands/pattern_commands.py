@@ -14,7 +14,8 @@ from pathlib import Path
 
 from ..patterns.model import ASSIGNMENT_ORDER
 from ..errors import PatternError
-from ..patterns.fold import pattern_to_fold, write_json_atomic
+from ..formats.atomic import write_json_atomic
+from ..patterns.fold import pattern_to_fold
 from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, MESH_EXPORTERS, export_mesh, mesh_pattern
 from ..patterns.loading import load_pattern
 
@@ -57,7 +58,7 @@ def load_from_args(args: argparse.Namespace):
                         strict=args.strict, frame=args.frame)
 
 
-def _format_inspect(s: dict) -> str:
+def format_inspect(s: dict) -> str:
     w, h = s["sheet_size_mm"]
     counts = ", ".join(f"{k} {v}" for k, v in s["creases_by_assignment"].items())
     lengths = ", ".join(f"{k} {v:.1f}" for k, v in s["crease_length_mm_by_assignment"].items())
@@ -84,7 +85,7 @@ def cmd_inspect(args) -> int:
         json.dump(summary, sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
-        print(_format_inspect(summary))
+        print(format_inspect(summary))
     return 0
 
 

@@ -16,7 +16,7 @@ import io
 
 import numpy as np
 
-from ..plan.simulation import align_rigidly
+from ..sim.alignment import align_rigidly
 
 __all__ = ["report_html", "png_data_uri", "draw_sheet", "FIGURES"]
 

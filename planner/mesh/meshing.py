@@ -369,7 +369,7 @@ def mesh_to_fold(mesh: CreaseMesh) -> dict:
 
 
 def _export_fold(mesh: CreaseMesh, path: Path) -> None:
-    from ..patterns.fold import write_json_atomic
+    from ..formats.atomic import write_json_atomic
 
     write_json_atomic(path, mesh_to_fold(mesh))
 

@@ -29,7 +29,7 @@ from .model import Assignment, CreasePattern, SourceRef
 from ..errors import PatternError
 from .builder import PhysicalScale, Stroke
 
-__all__ = ["read_fold_strokes", "pattern_to_fold", "write_json_atomic"]
+__all__ = ["read_fold_strokes", "pattern_to_fold"]
 
 _UNIT_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4, "pt": 25.4 / 72, "um": 1e-3,
             "nm": 1e-6, "px": 25.4 / 96}
@@ -329,11 +329,3 @@ def pattern_to_fold(pattern: CreasePattern, creator: str = "stringfold") -> dict
         "stringfold:source": pattern.source,
     }
     return doc
-
-
-def write_json_atomic(path: str | Path, obj) -> None:
-    """Write JSON through a temporary file, so a failure leaves nothing half-written."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n", encoding="utf-8")
-    tmp.replace(path)

@@ -10,7 +10,8 @@ from pathlib import Path
 from .builtins import PREFIX as BUILTIN_PREFIX, read_builtin_strokes
 from .model import CreasePattern
 from ..errors import PatternError
-from .fold import pattern_to_fold, read_fold_strokes, write_json_atomic
+from ..formats.atomic import write_json_atomic
+from .fold import pattern_to_fold, read_fold_strokes
 from .builder import build_pattern
 from .svg import read_svg_strokes
 

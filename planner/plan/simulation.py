@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 from ..motion.folding import ContactGuard, FoldSettings, _crease_drive, _pin_face, build_model, contact_step
 from ..mesh.meshing import CreaseMesh
@@ -36,8 +35,7 @@ from ..sim.string_lengths import vertex_velocity_matrix
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "hausdorff_rel", "align_rigidly",
-           "SimulatedMotion"]
+__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "SimulatedMotion"]
 
 
 @dataclass(frozen=True)
@@ -275,21 +273,3 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
             progress(k + 1, len(schedule_t), {"t": float(t)})
     return SimulatedMotion(np.asarray(schedule_t), np.array(R), np.array(T), np.array(Vs),
                            np.array(L), np.array(strain))
-
-
-def align_rigidly(moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-    """``moving`` (n, 3) moved by the rigid motion that best fits it onto ``fixed`` (n, 3),
-    vertices in correspondence (Kabsch)."""
-    ca, cb = fixed.mean(axis=0), moving.mean(axis=0)
-    U, _, Vt = np.linalg.svd((moving - cb).T @ (fixed - ca))
-    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
-    return (moving - cb) @ (U @ D @ Vt) + ca
-
-
-def hausdorff_rel(target: np.ndarray, simulated: np.ndarray, diagonal: float) -> float:
-    """Symmetric Hausdorff distance of two poses of one mesh after the best rigid fit,
-    over the sheet diagonal."""
-    fitted = align_rigidly(simulated, target)
-    d1, _ = cKDTree(target).query(fitted)
-    d2, _ = cKDTree(fitted).query(target)
-    return float(max(d1.max(), d2.max()) / diagonal)

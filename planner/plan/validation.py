@@ -19,7 +19,8 @@ import numpy as np
 
 from .loops import Loop
 from .schedules import Schedule
-from .simulation import SimSettings, SimulatedMotion, hausdorff_rel, simulate
+from ..sim.alignment import hausdorff_rel
+from .simulation import SimSettings, SimulatedMotion, simulate
 
 __all__ = ["per_string_loops", "thread_segments", "target_thread_lengths", "Validation",
            "validate_schedule", "find_props"]
