@@ -45,6 +45,7 @@ _API: dict[str, str] = {
     "SimSettings": ".plan.simulation", "StringDrivenSheet": ".plan.simulation",
     "Plan": ".plan.pipeline", "PlanOptions": ".plan.pipeline", "make_plan": ".plan.pipeline",
     "align_rigidly": ".sim.alignment", "hausdorff_rel": ".sim.alignment",
+    "rigid_fit": ".sim.alignment",
     # files
     "PlanRecord": ".formats.plan_files", "read_plan": ".formats.plan_files",
     "save_plan": ".formats.plan_folder", "export_plan": ".formats.plan_folder",
@@ -100,5 +101,5 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazi
     from .plan.pipeline import Plan, PlanOptions, make_plan
     from .plan.schedules import Schedule
     from .plan.simulation import SimSettings, StringDrivenSheet
-    from .sim.alignment import align_rigidly, hausdorff_rel
+    from .sim.alignment import align_rigidly, hausdorff_rel, rigid_fit
     from .strings.planning import StringOptions, StringPlan, plan_strings
