@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from stringfold.planner import load_pattern
-from stringfold.planner.mesh.meshing import export_mesh, mesh_pattern
+from stringfold.planner import export_mesh, mesh_pattern
 
 SHARED_SVG = ["Curved_wavy_pleats.svg", "SimpleFolds_simpleVertex.svg", "Bases_waterbombBase.svg",
               "Bistable_curvedPleatSimple.svg", "Tessellations_miura-ori.svg",

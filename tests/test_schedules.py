@@ -7,6 +7,7 @@ import io
 import numpy as np
 import pytest
 
+from stringfold.planner.formats.schedule_csv import schedule_csv
 from stringfold.planner.plan.schedules import per_loop_schedule, shared_winch_schedule, uniform_schedule
 
 T = np.linspace(0, 1, 11)
@@ -49,7 +50,7 @@ def test_uniform_pull_shortens_every_loop_by_the_same_fraction():
 
 def test_csv_has_a_row_per_time_and_loop():
     s = per_loop_schedule(T, TARGET, duration=20.0)
-    rows = list(csv.reader(io.StringIO(s.to_csv())))
+    rows = list(csv.reader(io.StringIO(schedule_csv(s.time_s, s.lengths, s.rates).decode())))
     assert rows[0] == ["time_s", "loop", "length_mm", "rate_mm_s"]
     assert len(rows) == 1 + len(T) * 3
     last = rows[-1]

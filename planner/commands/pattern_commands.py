@@ -15,8 +15,9 @@ from pathlib import Path
 from ..patterns.model import ASSIGNMENT_ORDER
 from ..errors import PatternError
 from ..formats.atomic import write_json_atomic
-from ..patterns.fold import pattern_to_fold
-from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, MESH_EXPORTERS, export_mesh, mesh_pattern
+from ..formats.fold import pattern_to_fold
+from ..formats.mesh_files import MESH_EXPORTERS, export_mesh
+from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, mesh_pattern
 from ..patterns.loading import load_pattern
 
 log = logging.getLogger(__name__)
@@ -230,7 +231,8 @@ def cmd_strings(args) -> int:
     from ..motion.folding import FoldSettings, fold_motion
     from ..formats.motion_files import load_motion
     from ..strings.planning import plan_strings
-    from ..formats.strings_files import write_strings_json, write_strings_svg
+    from ..formats.atomic import write_files
+    from ..formats.strings_files import strings_document, strings_json, strings_svg
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -254,10 +256,9 @@ def cmd_strings(args) -> int:
     log.info("motion: %s", motion.stop_reason)
     plan = plan_strings(pattern, mesh, motion, options)
     plan.seconds = {"mesh": t_mesh, "motion": t_motion, **plan.seconds}
-    doc = plan.document(pattern.source, options)
-    out.mkdir(parents=True, exist_ok=True)
-    write_strings_json(out / "strings.json", doc)
-    write_strings_svg(out / "strings.svg", pattern, plan.points, plan.pairs, doc)
+    doc = strings_document(plan, pattern.source, options)
+    write_files(out, {"strings.json": strings_json(doc),
+                      "strings.svg": strings_svg(pattern, plan.points, plan.pairs, doc)})
     _print_strings(doc, out)
     print(f"wrote {out / 'strings.json'}, {out / 'strings.svg'}")
     return 0

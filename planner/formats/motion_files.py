@@ -27,8 +27,8 @@ per pose (``stringfold:t``, ``stringfold:drive_deg``, achieved ``edges_foldAngle
 ``faces``, ``vertices``, and a list ``poses`` with ``t``, ``max_rel_edge_change``,
 ``mean_abs_fold_angle_deg``, ``min_clearance_mm``, per-crease angles, ...).
 
-Every file is written to a temporary name and renamed, so an interrupted run leaves
-nothing half-written.
+Every exporter returns bytes; :func:`save_motion` writes them with the atomic writer, so an
+interrupted run leaves nothing half-written.
 """
 from __future__ import annotations
 
@@ -38,9 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_files
 from ..motion.folding import FoldingMotion
-from ..mesh.meshing import mesh_to_fold
+from .atomic import json_bytes, write_files
+from .fold import motion_fold
+from .gltf import poses_glb
 
 __all__ = ["MOTION_EXPORTERS", "save_motion", "load_motion", "load_motion_npz"]
 
@@ -63,52 +64,17 @@ def _npz(motion: FoldingMotion) -> bytes:
     return buf.getvalue()
 
 
-def _glb(motion: FoldingMotion) -> bytes:
-    import trimesh
-    from trimesh.visual.material import PBRMaterial
-
-    scene = trimesh.Scene()
-    material = PBRMaterial(baseColorFactor=[230, 220, 200, 255], doubleSided=True,
-                           metallicFactor=0.0, roughnessFactor=0.9)
-    for i, V in enumerate(motion.vertices):
-        tm = trimesh.Trimesh(V, motion.mesh.faces, process=False)
-        tm.visual = trimesh.visual.TextureVisuals(material=material)
-        name = f"pose_{i:03d}"
-        scene.add_geometry(tm, node_name=name, geom_name=name)
-    return scene.export(file_type="glb")
-
-
-def _fold(motion: FoldingMotion) -> bytes:
-    doc = mesh_to_fold(motion.mesh)
-    doc["file_classes"] = ["singleModel", "animation"]
-    doc["file_frames"] = []
-    for i, V in enumerate(motion.vertices):
-        angles = np.nan_to_num(motion.fold_angle_deg[i], nan=0.0)
-        doc["file_frames"].append({
-            "frame_classes": ["foldedForm"],
-            "frame_parent": 0,
-            "frame_inherit": True,
-            "frame_attributes": ["3D"],
-            "frame_unit": "mm",
-            "vertices_coords": np.round(V, 6).tolist(),
-            "edges_foldAngle": np.round(angles, 4).tolist(),
-            "stringfold:t": float(motion.t[i]),
-            "stringfold:drive_deg": float(motion.drive_deg[i]),
-        })
-    return (json.dumps(doc) + "\n").encode()
-
-
 def _json(motion: FoldingMotion) -> bytes:
     doc = motion.summary()
     doc["files"] = {name: desc for name, (_, desc) in MOTION_EXPORTERS.items()}
-    return (json.dumps(doc, indent=1) + "\n").encode()
+    return json_bytes(doc)
 
 
 #: file name -> (writer returning bytes, description)
 MOTION_EXPORTERS = {
     "motion.npz": (_npz, "poses, transforms, fold angles and metrics (numpy; mm, deg)"),
-    "motion.glb": (_glb, "every pose as a node pose_NNN (glTF binary, mm)"),
-    "motion.fold": (_fold, "FOLD 1.2: the crease pattern and one foldedForm frame per pose (mm)"),
+    "motion.glb": (lambda m: poses_glb(m.vertices, m.mesh.faces, "pose"), "every pose as a node pose_NNN (glTF binary, mm)"),
+    "motion.fold": (motion_fold, "FOLD 1.2: the crease pattern and one foldedForm frame per pose (mm)"),
     "motion.json": (_json, "metrics per pose, settings, stop reason, timings"),
 }
 

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..errors import PatternError
 from ..plan.loops import Loop
-from ..mesh.meshing import mesh_to_fold
+from .fold import mesh_to_fold
 from ..plan.schedules import Schedule
 from .strings_files import string_name
 

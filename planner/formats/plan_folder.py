@@ -16,90 +16,30 @@ simulated.glb      glb      the simulated motion of the chosen schedule (``simul
 report.html        html     the operator's page (:mod:`planner.plan_report`)
 =================  =======  =============================================================
 
-Every file is written to a temporary name and renamed: an interrupted run leaves no
-half-written file.
+Every exporter returns bytes and everything is computed before the first file is written,
+by the atomic writer: an interrupted run leaves no half-written file.
 """
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import numpy as np
-
-from .atomic import write_files
-from ..plan.schedules import schedule_csv_text
+from .atomic import json_bytes, write_files
+from .fold import plan_fold
+from .gltf import SHEET_COLOUR, SIMULATED_COLOUR, poses_glb
 from .plan_files import NPZ_KEYS, PlanRecord, npz_bytes, plan_arrays, plan_document
+from .schedule_csv import plan_schedule_csv
 
-__all__ = ["PLAN_EXPORTERS", "EXPORT_FORMATS", "schedule_csv", "plan_fold", "save_plan",
-           "export_plan"]
-
-
-def schedule_csv(record: PlanRecord) -> bytes:
-    """``time_s,loop,length_mm,rate_mm_s``, one row per scheduled time and loop, with the
-    figures of ``plan.json``."""
-    s = record.doc["schedule"]
-    return schedule_csv_text(s["time_s"], s["length_mm"], s["rate_mm_s"]).encode()
-
-
-def plan_fold(record: PlanRecord) -> bytes:
-    """FOLD 1.2 with the crease pattern, the rigging and every pose."""
-    d, z = record.doc, record.arrays
-    sol = record.solution
-    angles = np.nan_to_num(z["target_fold_angle_deg"], nan=0.0)
-    doc = {
-        "file_spec": 1.2, "file_creator": "stringfold",
-        "file_classes": ["singleModel", "animation"],
-        "frame_title": f"stringfold plan of {d['source']}",
-        "frame_classes": ["creasePattern"], "frame_attributes": ["2D"], "frame_unit": "mm",
-        "vertices_coords": np.round(z["rest_vertices"][:, :2], 9).tolist(),
-        "faces_vertices": z["faces"].tolist(), "edges_vertices": z["edges"].tolist(),
-        "edges_assignment": z["edge_assignment"].tolist(),
-        "edges_foldAngle": np.round(z["edge_target_deg"], 9).tolist(),
-        "stringfold:edges_crease": z["edge_crease"].tolist(),
-        "stringfold:source": d["source"],
-        "stringfold:schema": d["schema"],
-        "stringfold:holes": [{"id": h["id"], "u": h["u"],
-                              "vertex": int(z["point_vertex"][h["id"]])} for h in record.holes],
-        "stringfold:strings": sol["strings"], "stringfold:loops": sol["loops"],
-        "stringfold:anchor_mm": d["anchor_mm"], "stringfold:side": d["side"],
-        "file_frames": [],
-    }
-    for i, V in enumerate(z["target_vertices"]):
-        doc["file_frames"].append({
-            "frame_classes": ["foldedForm"], "frame_parent": 0, "frame_inherit": True,
-            "frame_attributes": ["3D"], "frame_unit": "mm",
-            "vertices_coords": np.round(V, 6).tolist(),
-            "edges_foldAngle": np.round(angles[i], 4).tolist(),
-            "stringfold:kind": "target", "stringfold:t": float(z["target_t"][i])})
-    for i, V in enumerate(z["simulated_vertices"]):
-        doc["file_frames"].append({
-            "frame_classes": ["foldedForm"], "frame_parent": 0, "frame_inherit": True,
-            "frame_attributes": ["3D"], "frame_unit": "mm",
-            "vertices_coords": np.round(V, 6).tolist(),
-            "stringfold:kind": "simulated", "stringfold:t": float(z["simulated_t"][i]),
-            "stringfold:time_s": float(z["simulated_time_s"][i]),
-            "stringfold:loop_lengths_mm": np.round(z["simulated_lengths_mm"][i], 4).tolist()})
-    return (json.dumps(doc) + "\n").encode()
-
-
-def _glb(record: PlanRecord, key: str, prefix: str) -> bytes:
-    import trimesh
-    from trimesh.visual.material import PBRMaterial
-
-    scene = trimesh.Scene()
-    colour = [230, 220, 200, 255] if prefix == "target" else [200, 215, 235, 255]
-    material = PBRMaterial(baseColorFactor=colour, doubleSided=True, metallicFactor=0.0,
-                           roughnessFactor=0.9)
-    for i, V in enumerate(record.arrays[key]):
-        tm = trimesh.Trimesh(V, record.arrays["faces"], process=False)
-        tm.visual = trimesh.visual.TextureVisuals(material=material)
-        name = f"{prefix}_{i:03d}"
-        scene.add_geometry(tm, node_name=name, geom_name=name)
-    return scene.export(file_type="glb")
+__all__ = ["PLAN_EXPORTERS", "EXPORT_FORMATS", "save_plan", "export_plan"]
 
 
 def _json(record: PlanRecord) -> bytes:
-    return (json.dumps(record.doc, indent=1) + "\n").encode()
+    return json_bytes(record.doc)
+
+
+def _glb(record: PlanRecord, kind: str) -> bytes:
+    colour = SHEET_COLOUR if kind == "target" else SIMULATED_COLOUR
+    return poses_glb(record.arrays[f"{kind}_vertices"], record.arrays["faces"], kind, colour)
 
 
 def _report(record: PlanRecord) -> bytes:
@@ -111,12 +51,12 @@ def _report(record: PlanRecord) -> bytes:
 #: file name -> (writer(record) -> bytes, description)
 PLAN_EXPORTERS = {
     "plan.json": (_json, "the plan (schema stringfold.plan/1; mm, s, deg)"),
-    "schedule.csv": (schedule_csv, "time_s,loop,length_mm,rate_mm_s per scheduled time and loop"),
+    "schedule.csv": (plan_schedule_csv, "time_s,loop,length_mm,rate_mm_s per scheduled time and loop"),
     "plan.fold": (plan_fold, "FOLD 1.2: crease pattern with holes, strings, loops, anchor; "
                              "target and simulated poses (mm)"),
-    "target.glb": (lambda r: _glb(r, "target_vertices", "target"),
+    "target.glb": (lambda r: _glb(r, "target"),
                    "target motion, node per pose (glTF binary, mm)"),
-    "simulated.glb": (lambda r: _glb(r, "simulated_vertices", "simulated"),
+    "simulated.glb": (lambda r: _glb(r, "simulated"),
                       "simulated motion of the chosen schedule (glTF binary, mm)"),
     "report.html": (_report, "the operator's page: pattern, strings, motion, validation, "
                              "props, schedule, rigging"),

@@ -15,12 +15,13 @@ lower-left corner; times are fold progress in [0, 1]):
 """
 from __future__ import annotations
 
-import json
-from pathlib import Path
+import io
 
 import numpy as np
 
-__all__ = ["string_name", "strings_document", "write_strings_svg", "write_text_atomic"]
+from .atomic import json_bytes
+
+__all__ = ["string_name", "strings_document", "strings_json", "strings_svg"]
 
 
 def string_name(k: int) -> str:
@@ -33,18 +34,14 @@ def string_name(k: int) -> str:
     return name
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
-def strings_document(*, source, sampling, omega, times, side, points, candidates, pairs,
-                     solutions, crossings, seconds) -> dict:
-    """The JSON object of ``strings.json`` (see the module docstring)."""
+def strings_document(plan, source: str, options) -> dict:
+    """The JSON object of ``strings.json`` (see the module docstring) of a
+    :class:`~stringfold.planner.strings.planning.StringPlan` found with ``options``
+    (:class:`~stringfold.planner.strings.planning.StringOptions`) on the pattern ``source``."""
+    points, pairs = plan.points, plan.pairs
     pos = points.position
     sols, counter = [], 0
-    for sol, cross in zip(solutions, crossings):
+    for sol, cross in zip(plan.solutions, plan.crossings):
         strings = []
         for k, cand in enumerate(sol.strings):
             a, b = pairs[cand]
@@ -68,18 +65,36 @@ def strings_document(*, source, sampling, omega, times, side, points, candidates
         "schema": "stringfold.strings/1",
         "source": source,
         "units": {"length": "mm", "time": "fold progress 0..1"},
-        "sampling": sampling, "omega": omega, "times": [round(float(t), 6) for t in times],
-        "side": side,
+        "sampling": options.sampling, "omega": options.omega,
+        "times": [round(float(t), 6) for t in plan.times],
+        "side": plan.candidates.side,
         "actuation_points": [{"id": i, "u": np.round(p, 4).tolist(), "kind": k}
                              for i, (p, k) in enumerate(zip(pos, points.kind))],
-        "candidates": {**candidates, "pairs": [[int(a), int(b)] for a, b in pairs]},
+        "candidates": {**plan.candidates.counts(), "pairs": [[int(a), int(b)] for a, b in pairs]},
         "solutions": sols,
-        "seconds": {k: round(v, 3) for k, v in seconds.items()},
+        "seconds": {k: round(v, 3) for k, v in plan.seconds.items()},
+        "symmetries": [s.name for s in plan.symmetries],
+        "symmetry_tied": plan.tied,
     }
 
 
-def write_strings_svg(path: Path, pattern, points, pairs, doc: dict) -> None:
-    """Crease pattern with the candidate strings, then one panel per solution."""
+def strings_json(doc: dict) -> bytes:
+    """``strings.json`` of a :func:`strings_document`."""
+    return json_bytes(doc)
+
+
+def strings_svg(pattern, points, pairs: np.ndarray, doc: dict) -> bytes:
+    """``strings.svg``: the crease pattern with the candidate strings, then one panel per
+    solution of ``doc`` (a :func:`strings_document`).
+
+    Parameters
+    ----------
+    pattern : CreasePattern
+    points : ActuationPoints
+    pairs : (m, 2) int
+        Actuation point ids of the candidate strings.
+    doc : dict
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -113,11 +128,7 @@ def write_strings_svg(path: Path, pattern, points, pairs, doc: dict) -> None:
         ax.set_aspect("equal")
         ax.set_axis_off()
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".part")
-    fig.savefig(tmp, format="svg")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="svg")
     plt.close(fig)
-    tmp.replace(path)
-
-
-def write_strings_json(path: Path, doc: dict) -> None:
-    write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
+    return buf.getvalue()

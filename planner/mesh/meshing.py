@@ -23,8 +23,7 @@ from ..errors import PatternError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CreaseMesh", "mesh_pattern", "MESH_EXPORTERS", "export_mesh", "mesh_to_fold",
-           "DEFAULT_MIN_ANGLE_DEG"]
+__all__ = ["CreaseMesh", "mesh_pattern", "DEFAULT_MIN_ANGLE_DEG"]
 
 #: Triangle's area bound over the equilateral area of the target edge length: with it the
 #: mean edge length comes out near the target (measured: 0.98 L on the curved pleat).
@@ -335,65 +334,3 @@ def _cut_open(vertices, faces, edges, edge_faces, is_cut, chains, pattern_vertex
         cv_all = np.where(right, 3 * (cu // 3) + (cu % 3 + 2) % 3, 3 * (cu // 3) + (cu % 3 + 1) % 3)
         new_chains.append(np.r_[new_of_corner[cu], new_of_corner[cv_all[-1]]])
     return new_vertices, new_faces, old_to_new[pattern_vertex], new_chains
-
-
-def _export_trimesh(mesh: CreaseMesh, path: Path, file_type: str) -> None:
-    data = mesh.to_trimesh().export(file_type=file_type)
-    path.write_bytes(data if isinstance(data, bytes) else data.encode())
-
-
-def mesh_to_fold(mesh: CreaseMesh) -> dict:
-    """FOLD 1.2 crease-pattern frame of a mesh (mm): panel edges are F."""
-    letters = np.array([c.assignment.value for c in mesh.pattern.creases] + ["F"], dtype="<U1")
-    assignment = letters[mesh.edge_crease]
-    boundary = mesh.edge_faces[:, 1] < 0
-    assignment = np.where(boundary & (mesh.edge_crease < 0), "B", assignment)
-    angles = np.array([0.0 if c.fold_angle is None else math.degrees(c.fold_angle)
-                       for c in mesh.pattern.creases] + [0.0])
-    doc = {
-        "file_spec": 1.2,
-        "file_creator": "stringfold",
-        "file_classes": ["singleModel"],
-        "frame_classes": ["creasePattern"],
-        "frame_attributes": ["2D"],
-        "frame_unit": "mm",
-        "vertices_coords": np.round(mesh.vertices[:, :2], 9).tolist(),
-        "faces_vertices": mesh.faces.tolist(),
-        "edges_vertices": mesh.edges.tolist(),
-        "edges_assignment": assignment.tolist(),
-        "edges_foldAngle": np.round(angles[mesh.edge_crease], 9).tolist(),
-        "stringfold:edges_crease": mesh.edge_crease.tolist(),
-        "stringfold:source": mesh.pattern.source,
-    }
-    return doc
-
-
-def _export_fold(mesh: CreaseMesh, path: Path) -> None:
-    from ..formats.atomic import write_json_atomic
-
-    write_json_atomic(path, mesh_to_fold(mesh))
-
-
-#: suffix -> writer(mesh, path); every writer writes the whole file or nothing.
-MESH_EXPORTERS = {
-    ".ply": lambda mesh, path: _export_trimesh(mesh, path, "ply"),
-    ".obj": lambda mesh, path: _export_trimesh(mesh, path, "obj"),
-    ".fold": _export_fold,
-}
-
-
-def export_mesh(mesh: CreaseMesh, path: str | Path) -> None:
-    """Write a mesh; the format is chosen by suffix (see :data:`MESH_EXPORTERS`)."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in MESH_EXPORTERS:
-        raise PatternError(f"unknown mesh format {suffix!r}; use one of "
-                           + ", ".join(MESH_EXPORTERS), str(path))
-    tmp = path.with_name(path.name + ".part")
-    try:
-        MESH_EXPORTERS[suffix](mesh, tmp if suffix != ".fold" else path)
-        if suffix != ".fold":
-            tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

@@ -29,7 +29,7 @@ from .model import Assignment, CreasePattern, SourceRef
 from ..errors import PatternError
 from .builder import PhysicalScale, Stroke
 
-__all__ = ["read_fold_strokes", "pattern_to_fold"]
+__all__ = ["read_fold_strokes"]
 
 _UNIT_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4, "pt": 25.4 / 72, "um": 1e-3,
             "nm": 1e-6, "px": 25.4 / 96}
@@ -306,26 +306,3 @@ def read_fold_strokes(path: str | Path, *, frame: int | None = None):
         key = crease_key[i] if crease_key is not None else None
         strokes.append(Stroke([seg], a, angle, ref("edges_vertices", i), key))
     return strokes, physical, warnings
-
-
-def pattern_to_fold(pattern: CreasePattern, creator: str = "stringfold") -> dict:
-    """FOLD 1.2 object of a crease pattern, in millimetres."""
-    target = pattern.edge_fold_angle
-    target_deg = [None if np.isnan(t) else round(math.degrees(t), 9) for t in target]
-    doc = {
-        "file_spec": 1.2,
-        "file_creator": creator,
-        "file_classes": ["singleModel"],
-        "frame_classes": ["creasePattern"],
-        "frame_attributes": ["2D"],
-        "frame_unit": "mm",
-        "vertices_coords": np.round(pattern.vertices, 9).tolist(),
-        "edges_vertices": pattern.edges.tolist(),
-        "edges_assignment": pattern.edge_assignment.tolist(),
-        "edges_foldAngle": [0.0 if t is None else t for t in target_deg],
-        "stringfold:edges_crease": pattern.edge_crease.tolist(),
-        "stringfold:edges_target_deg": target_deg,
-        "stringfold:epsilon_mm": pattern.epsilon,
-        "stringfold:source": pattern.source,
-    }
-    return doc

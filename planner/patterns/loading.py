@@ -11,7 +11,8 @@ from .builtins import PREFIX as BUILTIN_PREFIX, read_builtin_strokes
 from .model import CreasePattern
 from ..errors import PatternError
 from ..formats.atomic import write_json_atomic
-from .fold import pattern_to_fold, read_fold_strokes
+from ..formats.fold import pattern_to_fold
+from .fold import read_fold_strokes
 from .builder import build_pattern
 from .svg import read_svg_strokes
 

@@ -13,17 +13,16 @@ while reeling in):
 
 Time comes from a ``duration`` or from a maximum thread speed: the schedule is stretched
 until its fastest loop moves at exactly that speed. A schedule says nothing about whether
-it folds the sheet: it is checked by simulating it (:mod:`planner.string_simulation`).
+it folds the sheet: it is checked by simulating it (:mod:`stringfold.planner.plan.validation`); its CSV is
+:mod:`stringfold.planner.formats.schedule_csv`.
 """
 from __future__ import annotations
 
-import csv
-import io
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Schedule", "schedule_csv_text", "per_loop_schedule", "shared_winch_schedule", "uniform_schedule"]
+__all__ = ["Schedule", "per_loop_schedule", "shared_winch_schedule", "uniform_schedule"]
 
 
 @dataclass
@@ -55,22 +54,6 @@ class Schedule:
         if len(self.time_s) < 2:
             return np.zeros_like(self.lengths)
         return np.gradient(self.lengths, self.time_s, axis=0)
-
-    def to_csv(self) -> str:
-        """``time_s,loop,length_mm,rate_mm_s`` rows, loops numbered from 1."""
-        return schedule_csv_text(self.time_s, self.lengths, self.rates)
-
-
-def schedule_csv_text(time_s, lengths, rates) -> str:
-    """``time_s,loop,length_mm,rate_mm_s``: one row per time (s) and loop (numbered from 1),
-    ``lengths`` (mm) and ``rates`` (mm/s) of shape (k, q)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["time_s", "loop", "length_mm", "rate_mm_s"])
-    for ts, row_l, row_r in zip(time_s, lengths, rates):
-        for q, (length, rate) in enumerate(zip(row_l, row_r)):
-            w.writerow([f"{ts:.4f}", q + 1, f"{length:.4f}", f"{rate:.5f}"])
-    return buf.getvalue()
 
 
 def _timing(t: np.ndarray, lengths: np.ndarray, duration: float | None, max_speed: float | None):

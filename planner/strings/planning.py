@@ -18,7 +18,6 @@ from .points import ActuationPoints, actuation_points, parse_sampling
 from .candidates import Candidates, candidate_strings, string_crossings
 from ..errors import PatternError
 from .selection import SelectionProblem, Solution, solve_many
-from ..formats.strings_files import strings_document
 from .symmetry import detect_symmetries, string_groups
 
 log = logging.getLogger(__name__)
@@ -63,16 +62,6 @@ class StringPlan:
     symmetries: list
     tied: bool
     seconds: dict = field(default_factory=dict)
-
-    def document(self, source: str, options: StringOptions) -> dict:
-        doc = strings_document(source=source, sampling=options.sampling, omega=options.omega,
-                               times=self.times, side=self.candidates.side, points=self.points,
-                               candidates=self.candidates.counts(), pairs=self.pairs,
-                               solutions=self.solutions, crossings=self.crossings,
-                               seconds=self.seconds)
-        doc["symmetries"] = [s.name for s in self.symmetries]
-        doc["symmetry_tied"] = self.tied
-        return doc
 
 
 def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) -> StringPlan:
