@@ -4,7 +4,7 @@
                                    [--in-process] [--json]
 
 One control cycle of rig.fold_runner.FoldRunner is ONE Sync Write of goal positions and ONE
-Sync Read of its 9-byte monitor block (torque enable, hardware error status, bus
+Sync Read of its 9-byte monitor block (rig.monitor) (torque enable, hardware error status, bus
 watchdog, present current, present position, mapped through indirect addresses):
 FoldRunner.exchange(). The
 servos are ``python -m stringfold.firmware_sim`` in its own process (return delay 0), or in this
@@ -26,7 +26,7 @@ import sys
 import time
 
 from stringfold.rig import FoldRunner, MotorsBus, RigError, SafetyEnvelope, Winch
-from stringfold.rig.fold_runner import MONITOR_SIZE
+from stringfold.rig.monitor import MONITOR_SIZE
 
 
 def floor_s(baud: int, n: int) -> float:

@@ -1,21 +1,29 @@
 """Drive one Dynamixel winch per thread of a plan over a serial bus (Protocol 2.0), safely.
 
-Modules (flat, by feature):
+Modules (flat, each one job):
 
 - :mod:`rig.registers`: the X-series control-table facts the rig uses (its own data);
+- :mod:`rig.errors`: the rig's exceptions (in stringfold's error family, with exit codes);
 - :mod:`rig.motors_bus`: :class:`MotorsBus` over dynamixel_sdk, one lock, one error policy;
 - :mod:`rig.winch`: :class:`Winch`, millimetres of thread <-> encoder ticks from home;
 - :mod:`rig.envelope`: :class:`SafetyEnvelope`, travel, speed and current limits;
 - :mod:`rig.rig_config`: the ``rig.json`` file (JSON Schema, defaults);
-- :mod:`rig.fold_runner`: :class:`FoldRunner` (prepare, home, run, safe stop), :class:`RunLog`;
+- :mod:`rig.monitor`: the monitor block (its register layout, mapping, unpacking, read);
+- :mod:`rig.servo_setup`: servo setup for a run (mode, limits, watchdog, homing) and the
+  safe stop;
+- :mod:`rig.cycle_check`: the pure per-cycle fault check, ``CycleCheck.check(monitor,
+  previous, command) -> Verdict``;
+- :mod:`rig.run_log`: the run record, :class:`RunLog` and its CSV;
+- :mod:`rig.fold_runner`: :class:`FoldRunner` (prepare, home, run, safe stop), the control
+  loop;
 - :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m stringfold.rig``);
 - :mod:`rig.demo`: ``stringfold demo``, the one place besides the tests where the rig
   meets the emulator (a rehearsal of the fold on emulated winches).
 
 Usage::
 
-    from stringfold.planner.formats.plan_files import read_plan
-    from . import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+    from stringfold.planner import read_plan
+    from stringfold.rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
 
     schedule = read_plan("plan-dir").schedule
     winches = [Winch(servo_id=k + 1, loop_index=k) for k in range(schedule.winch.max() + 1)]
@@ -25,9 +33,11 @@ Usage::
         runner.home()                 # threads rigged at the flat sheet
         log = runner.run(schedule)    # ends torque-off, or raises RunStopped
 
-The rig uses the planner's schedule types; it never imports ``firmware_sim`` outside the
-demo (the tests use it as the hardware).
+The rig uses the planner only through its public API (``from stringfold.planner import
+NAME``); it never imports ``firmware_sim`` outside the demo (the tests use it as the
+hardware), nor ``calibration``.
 """
+from .cycle_check import CycleCheck, Fault, Verdict
 from .envelope import SafetyEnvelope
 from .errors import (
     CommError,
@@ -39,15 +49,18 @@ from .errors import (
     RunStopped,
     ServoStatusError,
 )
-from .fold_runner import FoldRunner, RunLog
+from .fold_runner import FoldRunner
 from .motors_bus import MotorsBus
 from .registers import Model, OperatingMode, Reg
 from .rig_config import RigConfig, RigConfigError, load_config
+from .run_log import RunLog
 from .winch import Winch
 
 __all__ = [
     "CommError",
+    "CycleCheck",
     "EnvelopeError",
+    "Fault",
     "FoldRunner",
     "HardwareAlert",
     "Model",
@@ -63,6 +76,7 @@ __all__ = [
     "RunStopped",
     "SafetyEnvelope",
     "ServoStatusError",
+    "Verdict",
     "Winch",
     "load_config",
 ]

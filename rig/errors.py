@@ -1,14 +1,20 @@
-"""The rig's exceptions, in one place.
+"""The rig's exceptions, in one place, in stringfold's error family.
 
-``RigError`` is the base of all of them. Bus errors (:class:`CommError`,
-:class:`ServoStatusError`, :class:`HardwareAlert`, :class:`PortError`) come from
-:mod:`rig.motors_bus`; :class:`EnvelopeError` and :class:`RigInputError` are bad input
-found before anything moves; :class:`RunStopped` is a run that a fault stopped (the
-servos have been made safe when it is raised).
+``RigError`` is the base of all of them and a
+:class:`~stringfold.planner.errors.StringfoldError` with exit code
+:data:`~stringfold.planner.errors.EXIT_FAULT` (4): the CLI turns any of them into one line
+and that code. Bus errors (:class:`CommError`, :class:`ServoStatusError`,
+:class:`HardwareAlert`, :class:`PortError`) come from :mod:`rig.motors_bus`;
+:class:`EnvelopeError` and :class:`RigInputError` are bad input found before anything moves
+(also :class:`~stringfold.planner.errors.InputError`, exit 2), and so is a port that cannot
+be opened; :class:`RunStopped` is a run that a fault stopped (the servos have been made
+safe when it is raised).
 """
 from __future__ import annotations
 
 from collections.abc import Iterable
+
+from stringfold.planner import EXIT_BAD_INPUT, EXIT_FAULT, InputError, StringfoldError
 
 __all__ = [
     "CommError",
@@ -27,16 +33,27 @@ def _ids_text(ids: Iterable[int]) -> str:
     return ("servo " if len(ids) == 1 else "servos ") + ", ".join(str(i) for i in ids)
 
 
-class RigError(Exception):
-    """Base class of the rig's errors."""
+class RigError(StringfoldError):
+    """Base class of the rig's errors: a hardware or run fault (exit code 4)."""
+
+    exit_code = EXIT_FAULT
 
 
-class RigInputError(RigError, ValueError):
-    """Bad input (a config file, a schedule that does not fit the winches, ...)."""
+class RigInputError(RigError, InputError):
+    """Bad input (a config file, a schedule that does not fit the winches, ...): exit code 2.
+
+    Also an :class:`~stringfold.planner.errors.InputError` (and so a ``ValueError``).
+    """
+
+    # set here: the MRO (RigError before InputError) would otherwise give EXIT_FAULT
+    exit_code = EXIT_BAD_INPUT
 
 
 class PortError(RigError):
-    """The serial port cannot be opened or set to the baud rate."""
+    """The serial port cannot be opened or set to the baud rate (a wrong path or rate given
+    by the operator: exit code 2)."""
+
+    exit_code = EXIT_BAD_INPUT
 
     def __init__(self, port: str, why: str) -> None:
         self.port = port

@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import threading
 
+import dynamixel_sdk  # noqa: F401 (a required dependency: fail loudly without it)
 import pytest
 
 from stringfold.firmware_sim.bus import SimBus
 from stringfold.firmware_sim.control_table import Model as SimModel
 from stringfold.rig import CommError, HardwareAlert, MotorsBus, PortError, Reg, ServoStatusError
-
-pytest.importorskip("dynamixel_sdk")
 
 BAUD = 1_000_000
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import dynamixel_sdk  # noqa: F401 (a required dependency: fail loudly without it)
 import numpy as np
 import pytest
 
@@ -17,8 +18,6 @@ from stringfold.firmware_sim.winch_plant import plant_from_plan
 from stringfold.planner import hausdorff_rel
 from stringfold.rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
 from stringfold.rig.__main__ import main as rig_main
-
-pytest.importorskip("dynamixel_sdk")
 
 BAUD = 1_000_000
 

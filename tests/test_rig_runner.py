@@ -5,6 +5,7 @@ objects from the run's progress callback, so they happen at a known point of the
 """
 from __future__ import annotations
 
+import dynamixel_sdk  # noqa: F401 (a required dependency: fail loudly without it)
 import numpy as np
 import pytest
 
@@ -20,8 +21,6 @@ from stringfold.rig import (
     SafetyEnvelope,
     Winch,
 )
-
-pytest.importorskip("dynamixel_sdk")
 
 BAUD = 1_000_000
 IDS = [1, 2, 3]

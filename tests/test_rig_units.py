@@ -9,7 +9,6 @@ import pytest
 
 from stringfold.planner.plan.schedules import Schedule, per_loop_schedule, shared_winch_schedule
 from stringfold.rig import EnvelopeError, RigConfigError, SafetyEnvelope, Winch, load_config
-from stringfold.rig.fold_runner import RunLog
 from stringfold.rig.registers import (
     Reg,
     decode,
@@ -19,6 +18,7 @@ from stringfold.rig.registers import (
     status_error_names,
 )
 from stringfold.rig.rig_config import RIG_CONFIG_SCHEMA, RigConfig, config_from_dict
+from stringfold.rig.run_log import RunLog
 from stringfold.rig.winch import winch_reels
 
 
@@ -159,7 +159,7 @@ def test_rig_never_imports_the_emulator():
     import subprocess
     import sys
 
-    code = ("import sys, rig, rig.commands, rig.__main__, rig.fold_runner, rig.rig_config; "
+    code = ("import sys, rig, rig.commands, rig.__main__, rig.fold_runner, rig.cycle_check, rig.servo_setup, rig.rig_config; "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'firmware_sim'); "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False)

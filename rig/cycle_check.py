@@ -1,0 +1,287 @@
+"""The per-cycle check of a run: does this cycle's monitor read let the run go on?
+
+Pure: no bus, no clock, no logging. :meth:`CycleCheck.check` takes what one cycle read
+(:class:`CycleRead`), what the check remembers of the cycles before (:class:`Watch`) and
+the command just sent (:class:`Command`), and returns a :class:`Verdict`: continue (with
+the cycle's measurements in mm and mA and the :class:`Watch` for the next cycle), or the
+:class:`Fault` that stops the run and the servos it concerns. In the order they are
+looked for:
+
+==========================  ==========================================================
+:attr:`Fault.HARDWARE_ERROR`  the Alert bit in a servo's status, or Hardware Error
+                              Status bits in its monitor block (it cut its torque)
+:attr:`Fault.WATCHDOG`        its Bus Watchdog expired (the host or the bus stalled)
+:attr:`Fault.REBOOT`          Present Position jumped by half a turn or more in one
+                              cycle (a reboot: the multi-turn count is lost)
+:attr:`Fault.TORQUE_OFF`      torque found off (a reboot within a turn, or lost power)
+:attr:`Fault.TRACKING_ERROR`  more than ``tracking_tolerance_mm`` off the previous
+                              cycle's command for longer than ``tracking_grace_s`` (a
+                              snag, a stall at the current limit, a jammed spool)
+:attr:`Fault.LOST_SERVO`      no reply in more than ``max_comm_failures`` consecutive
+                              cycles (the servos that did answer are still checked)
+==========================  ==========================================================
+
+The first four are looked for servo by servo in winch order; the first fault found ends
+the check (its measurements are NaN from that servo on, as nothing after it was taken).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from .errors import CommError, RunStopped
+from .monitor import Monitor
+from .registers import CURRENT_UNIT_MA, TICKS_PER_REV, hardware_error_names
+from .winch import Winch
+
+__all__ = ["Command", "CycleCheck", "CycleRead", "Fault", "Verdict", "Watch"]
+
+
+class Fault(Enum):
+    """What stops a run (the value is how an operator would say it)."""
+
+    HARDWARE_ERROR = "hardware error"
+    WATCHDOG = "bus watchdog expired"
+    REBOOT = "rebooted"
+    TORQUE_OFF = "torque off"
+    TRACKING_ERROR = "tracking error"
+    LOST_SERVO = "lost servo"
+
+
+@dataclass(frozen=True)
+class CycleRead:
+    """What one cycle's Sync Read of the monitor block brought back.
+
+    Attributes
+    ----------
+    monitors : mapping
+        Servo ID -> :class:`~rig.monitor.Monitor` of the servos that answered.
+    alerted : tuple of int
+        Servos whose status carried the Alert bit (a hardware error).
+    comm_error : CommError or None
+        The read failed for some servos (``comm_error.ids``) after every try.
+    """
+
+    monitors: Mapping[int, Monitor]
+    alerted: tuple[int, ...] = ()
+    comm_error: CommError | None = None
+
+
+@dataclass(frozen=True)
+class Command:
+    """The command just sent: ``reel_mm`` (w,) mm reeled in from home per winch, at
+    ``time_s`` (s since the run started)."""
+
+    reel_mm: np.ndarray
+    time_s: float
+
+
+@dataclass(frozen=True)
+class Watch:
+    """What the check remembers between cycles.
+
+    Attributes
+    ----------
+    positions : mapping
+        Servo ID -> the last Present Position accepted (ticks).
+    command_mm : (w,) float
+        The previous cycle's command (mm): the one the servos have had a cycle to reach.
+    over_since : tuple of (float or None)
+        (w,) since when (s) each winch has been off its command beyond the tolerance.
+    comm_failures : int
+        Consecutive cycles with a failed read.
+    """
+
+    positions: Mapping[int, int]
+    command_mm: np.ndarray
+    over_since: tuple[float | None, ...]
+    comm_failures: int = 0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The check's answer for one cycle.
+
+    Attributes
+    ----------
+    fault : Fault or None
+        None: the run goes on.
+    servo_ids : tuple of int
+        The servos the fault concerns (empty when there is none).
+    message : str
+        What an operator reads: the servo(s), what happened, what to do.
+    present_mm : (w,) float
+        Thread reeled in as measured (mm; NaN where not read or not taken).
+    current_ma : (w,) float
+        Present current (mA; NaN where not read, or on a servo without current sensing).
+    watch : Watch
+        What to pass as ``previous`` to the next cycle's check.
+    cause : BaseException or None
+        The error behind the fault (the last failed read of a lost servo).
+    """
+
+    fault: Fault | None
+    servo_ids: tuple[int, ...]
+    message: str
+    present_mm: np.ndarray
+    current_ma: np.ndarray
+    watch: Watch
+    cause: BaseException | None = field(default=None, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.fault is None
+
+    def error(self) -> RunStopped:
+        """The :class:`~rig.errors.RunStopped` to raise for the fault."""
+        exc = RunStopped(self.message, self.servo_ids)
+        exc.__cause__ = self.cause
+        return exc
+
+
+@dataclass(frozen=True)
+class CycleCheck:
+    """The fault checks of a run with ``winches`` (homed: their ``home_ticks`` are set).
+
+    Parameters
+    ----------
+    winches : sequence of Winch
+        (w,) in the order of the commands' columns.
+    reports_current : sequence of bool
+        (w,) whether the servo reports Present Current (XM430; XL430 reports load).
+    tracking_tolerance_mm : float
+        |previous command - present| (mm) beyond which ...
+    tracking_grace_s : float
+        ... for longer than this (s) the run stops.
+    max_comm_failures : int
+        Consecutive failed reads tolerated; one more stops the run.
+    watchdog_s : float
+        The servos' Bus Watchdog (s), for the message.
+    """
+
+    winches: Sequence[Winch]
+    reports_current: Sequence[bool]
+    tracking_tolerance_mm: float = 3.0
+    tracking_grace_s: float = 0.5
+    max_comm_failures: int = 5
+    watchdog_s: float = 1.0
+
+    def start(self) -> Watch:
+        """The :class:`Watch` of a run's first cycle: at home, nothing commanded yet."""
+        return Watch({w.servo_id: w.home_ticks for w in self.winches},
+                     np.zeros(len(self.winches)), (None,) * len(self.winches))
+
+    def check(self, monitor: CycleRead, previous: Watch, command: Command) -> Verdict:
+        """Judge one cycle.
+
+        Parameters
+        ----------
+        monitor : CycleRead
+            This cycle's read of the monitor block.
+        previous : Watch
+            From the previous cycle's verdict (or :meth:`start`).
+        command : Command
+            The command sent this cycle.
+
+        Returns
+        -------
+        Verdict
+        """
+        w = len(self.winches)
+        present = np.full(w, np.nan)
+        current = np.full(w, np.nan)
+        failures = previous.comm_failures + 1 if monitor.comm_error is not None else 0
+        watch = Watch(dict(previous.positions), np.asarray(command.reel_mm, dtype=float),
+                      previous.over_since, failures)
+
+        def stop(fault: Fault, ids, message: str, cause=None) -> Verdict:
+            return Verdict(fault, tuple(ids), message, present, current, watch, cause)
+
+        if monitor.alerted:
+            return stop(Fault.HARDWARE_ERROR, sorted(monitor.alerted),
+                        _hardware_message(sorted(monitor.alerted), monitor.monitors))
+        for j, x in enumerate(self.winches):
+            m = monitor.monitors.get(x.servo_id)
+            if m is None:
+                continue
+            found = self._servo_fault(x.servo_id, m, previous.positions[x.servo_id])
+            if found is not None:
+                return stop(found[0], [x.servo_id], found[1])
+            watch.positions[x.servo_id] = m.position
+            present[j] = x.reel_for(m.position)
+            current[j] = m.current * CURRENT_UNIT_MA if self.reports_current[j] else np.nan
+        over_since, late = self._track(previous, present, command.time_s)
+        watch = Watch(watch.positions, watch.command_mm, over_since, failures)
+        if late is not None:
+            x = self.winches[late]
+            err = abs(previous.command_mm[late] - present[late])
+            return stop(Fault.TRACKING_ERROR, [x.servo_id],
+                        f"servo {x.servo_id} (winch {x.loop_index + 1}): {err:.2f} mm off its "
+                        f"command for {command.time_s - previous.over_since[late]:.2f} s "
+                        f"(tolerance {self.tracking_tolerance_mm:g} mm): a snag, a stall at the "
+                        "current limit or a jammed spool")
+        if failures > self.max_comm_failures:
+            exc = monitor.comm_error
+            return stop(Fault.LOST_SERVO, exc.ids,
+                        f"servo(s) {', '.join(map(str, exc.ids))} did not answer in {failures} "
+                        f"consecutive cycles ({exc}): check the cable and power", exc)
+        return Verdict(None, (), "", present, current, watch)
+
+    def _servo_fault(self, sid: int, m: Monitor, last_position: int) -> tuple[Fault, str] | None:
+        """The fault one servo's monitor block shows, with its message, or None."""
+        if m.hardware_error:
+            return Fault.HARDWARE_ERROR, _hardware_message([sid], {sid: m})
+        if m.watchdog < 0:
+            return Fault.WATCHDOG, (
+                f"servo {sid}: its bus watchdog expired (no instruction for "
+                f"{self.watchdog_s:g} s: the host or the bus stalled); it stopped and refuses "
+                "goals")
+        jump = m.position - last_position
+        if abs(jump) >= TICKS_PER_REV // 2:
+            return Fault.REBOOT, (
+                f"servo {sid}: present position jumped by {jump} ticks "
+                f"({jump / TICKS_PER_REV:+.2f} turns) in one cycle: it rebooted and lost its "
+                "multi-turn count; re-home the winches (re-rig the threads) before running again")
+        if not m.torque:
+            return Fault.TORQUE_OFF, (
+                f"servo {sid}: torque found off during the run (rebooted or lost power?): its "
+                "multi-turn count may be lost; re-home the winches (re-rig the threads) before "
+                "running again")
+        return None
+
+    def _track(self, previous: Watch, present_mm: np.ndarray, time_s: float
+               ) -> tuple[tuple[float | None, ...], int | None]:
+        """Each winch's time off its command, and the first winch past its grace (or None).
+
+        Against the previous command: the one the servo has had a cycle to reach. A winch
+        not read this cycle keeps its time.
+        """
+        err = np.abs(previous.command_mm - present_mm)
+        over = list(previous.over_since)
+        for j in range(len(self.winches)):
+            if np.isnan(err[j]):
+                continue
+            if err[j] <= self.tracking_tolerance_mm:
+                over[j] = None
+            elif over[j] is None:
+                over[j] = time_s
+            elif time_s - over[j] > self.tracking_grace_s:
+                return tuple(over), j
+        return tuple(over), None
+
+
+def _hardware_message(ids: Sequence[int], monitors: Mapping[int, Monitor]) -> str:
+    parts = []
+    for sid in ids:
+        m = monitors.get(sid)
+        if m is None:
+            parts.append(f"servo {sid}: hardware error alert (status not read)")
+            continue
+        hw = m.hardware_error
+        parts.append(f"servo {sid}: hardware error "
+                     f"{', '.join(hardware_error_names(hw)) or 'alert'} (0x{hw:02x})")
+    return ("; ".join(parts) + ": torque cut; find the cause, then reboot the servo and "
+            "re-home the winches")
