@@ -8,17 +8,30 @@ its own data, kept independent of the rig's.
 Modules
 -------
 protocol
-    CRC-16, byte stuffing, the incremental packet parser, status and fast-read replies.
+    CRC-16, byte stuffing, the incremental packet parser, status and fast-read replies;
+    the error numbers and :class:`ServoError` that carries one.
 control_table
-    The models' control tables as data (:class:`Item` -> :class:`Entry`).
-servo
-    One servo: memory, instructions, errors, motion on a clock.
+    The models' control tables as data (:class:`Item` -> :class:`Entry`), register units,
+    motors, baud rates.
+register_file
+    One servo's control-table memory: indirect address/data, the write checks (EEPROM with
+    torque off only, read-only registers, ranges, limits).
+motor_model
+    One servo's physics: shaft, trajectory, load, heat, overload, hardware errors,
+    shutdown, and the live registers.
 motion_profile
-    Its velocity-based trapezoids and velocity ramps (:class:`Trajectory`).
+    Velocity-based trapezoids and velocity ramps (:class:`Trajectory`).
+instructions
+    The Protocol 2.0 instruction handlers: who answers what (:class:`Reply`).
+servo
+    :class:`Servo`: composes the three above on a clock, with the firmware logic between
+    them (torque, goals, bus watchdog, reboot, factory reset, fault hooks).
 plant
     The plant contract (:class:`Plant`), :class:`NoLoadPlant`, :class:`ConstantLoadPlant`.
 winch_plant
     Winches reeling a plan's threads against the planner's simulated sheet.
+pty_line
+    The pseudo-terminal: pty pair, the client's line speed, the device link, paced writes.
 bus
     :class:`SimBus`: servos on a pty with wire timing, a plant thread beside it.
 faults
@@ -26,9 +39,13 @@ faults
 commands
     The ``stringfold sim-bus`` command (also ``python -m stringfold.firmware_sim``).
 
+Errors a user can cause (:class:`FaultFileError`, :class:`DeviceLinkError`, an unknown
+model or baud rate) are :class:`stringfold.planner.InputError`; :class:`ServoError` is a
+protocol condition a servo answers on the wire, not a user error.
+
 Examples
 --------
->>> from firmware_sim import SimBus                                 # doctest: +SKIP
+>>> from stringfold.firmware_sim import SimBus                                 # doctest: +SKIP
 >>> with SimBus.from_ids([1, 2, 3], baud=1_000_000) as bus:         # doctest: +SKIP
 ...     print(bus.device_path)
 """
@@ -42,13 +59,16 @@ from .control_table import (
     OperatingMode,
 )
 from .faults import FaultFileError, FaultSchedule, PlantFault
+from .instructions import Reply
 from .plant import ConstantLoadPlant, NoLoadPlant, Plant
-from .protocol import ErrorCode, Instruction, PacketParser, crc16
-from .servo import Reply, Servo, ServoError
+from .protocol import ErrorCode, Instruction, PacketParser, ServoError, crc16
+from .pty_line import DeviceLinkError
+from .register_file import RegisterFile
+from .servo import Servo
 
 __all__ = [
-    "CONTROL_TABLES", "ConstantLoadPlant", "Entry", "ErrorCode", "FaultFileError",
-    "FaultSchedule", "HardwareError", "Instruction", "Item", "Model", "NoLoadPlant",
-    "OperatingMode", "PacketParser", "Plant", "PlantFault", "Reply", "Servo", "ServoError",
-    "SimBus", "crc16",
+    "CONTROL_TABLES", "ConstantLoadPlant", "DeviceLinkError", "Entry", "ErrorCode",
+    "FaultFileError", "FaultSchedule", "HardwareError", "Instruction", "Item", "Model",
+    "NoLoadPlant", "OperatingMode", "PacketParser", "Plant", "PlantFault", "RegisterFile",
+    "Reply", "Servo", "ServoError", "SimBus", "crc16",
 ]

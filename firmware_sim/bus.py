@@ -9,14 +9,16 @@ Wire facts it keeps:
 - Timing: a request of ``n`` bytes is taken to end ``n * 10 / baud`` seconds after its
   first byte was read; each servo answers after its Return Delay Time (2 us units) and
   its reply bytes are released no earlier than they would have arrived at 10 bits per
-  byte (written in slices of about 1 ms of wire time). Multi-device replies (Sync/Bulk
-  Read, broadcast Ping in ID order) follow one another on the wire.
-- Line speed: the client's speed is read from the pty (``tcgetattr`` on the master sees
-  the slave's termios); a servo whose Baud Rate register names another speed neither
-  answers nor executes (it would only see garbage).
-- The slave side is kept open by the bus in raw mode, so the client may close and reopen
-  the device (dynamixel-sdk does on every ``setBaudRate``) without the master seeing a
-  hang-up.
+  byte (:func:`firmware_sim.pty_line.write_paced`, in slices of a few ms of wire time).
+  Multi-device replies (Sync/Bulk Read, broadcast Ping in ID order) follow one another
+  on the wire; a Fast Sync/Bulk Read is one packet that stops at the first silent device.
+- Line speed: the client's speed is read from the pty
+  (:func:`firmware_sim.pty_line.line_speed`); a servo whose Baud Rate register names
+  another speed neither answers nor executes (it would only see garbage).
+- The slave side is kept open by the bus (:func:`firmware_sim.pty_line.open_pty`), so
+  the client may close and reopen the device without the master seeing a hang-up.
+- Communication faults of a :class:`~firmware_sim.faults.FaultSchedule` drop, corrupt or
+  delay replies as they are put on the wire.
 
 Threads: one serves the pty; one runs the plant (:mod:`firmware_sim.plant`) on its own
 clock every ``plant.period_s``. One lock (:attr:`SimBus.lock`) guards every servo: each bus
@@ -32,19 +34,15 @@ its own process.
 from __future__ import annotations
 
 import errno
-import fcntl
 import logging
 import os
 import select
-import struct
-import termios
 import threading
 import time
-import tty
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .control_table import BAUD_RATES, Model
+from .control_table import BAUD_RATES, Model, baud_value_of
 from .faults import FaultSchedule
 from .plant import NoLoadPlant, Plant
 from .protocol import (
@@ -58,63 +56,14 @@ from .protocol import (
     fast_reply_length,
     reply_order,
 )
-from .servo import Reply, Servo
+from .instructions import Reply
+from .pty_line import BITS_PER_BYTE, line_speed, make_link, open_pty, remove_link, write_paced
+from .servo import Servo
 
 log = logging.getLogger(__name__)
 
 #: A partial packet older than this is dropped (the servos' inter-byte timeout).
 INTER_BYTE_TIMEOUT_S = 0.02
-#: Bits per byte on the wire (start, 8 data, stop).
-BITS_PER_BYTE = 10
-#: Longest piece of a reply written at once (wire time); each piece is released when its
-#: last byte would have arrived.
-_SLICE_S = 0.004
-#: Waits shorter than this spin (keeping the interpreter lock) instead of sleeping: an
-#: in-process client that busy-polls (dynamixel_sdk does) would otherwise hold the lock
-#: for a whole switch interval (5 ms) each time the bus thread gives it up.
-_SPIN_S = 0.002
-
-_SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios)
-           if n.startswith("B") and n[1:].isdigit()}
-_BOTHER = getattr(termios, "BOTHER", 0o010000)
-_TCGETS2 = 0x802C542A  # Linux x86/ARM: _IOR('T', 0x2A, struct termios2)
-
-
-def baud_value_of(bps: int) -> int:
-    """Baud Rate register value for ``bps`` (ValueError if no servo speaks it)."""
-    for value, rate in BAUD_RATES.items():
-        if rate == bps:
-            return value
-    raise ValueError(f"{bps} baud is not a Dynamixel rate: choose one of "
-                     + ", ".join(str(r) for r in BAUD_RATES.values()))
-
-
-def line_speed(fd: int) -> int | None:
-    """Line speed (bits/s) the client set on the pty, or None if unknown."""
-    try:
-        attrs = termios.tcgetattr(fd)
-    except termios.error:
-        return None
-    speed = attrs[4]
-    if speed in _SPEEDS:
-        return _SPEEDS[speed]
-    if speed == _BOTHER:  # custom rate set through TCSETS2 (pyserial does for odd rates)
-        try:
-            buf = fcntl.ioctl(fd, _TCGETS2, bytes(44))
-            return struct.unpack("IIIIB19sII", buf)[6]
-        except OSError:
-            return None
-    return None
-
-
-def _wait_until(deadline: float) -> None:
-    rem = deadline - time.monotonic()
-    if rem > _SPIN_S:
-        time.sleep(rem - _SPIN_S / 2)
-    while time.monotonic() < deadline:
-        pass
-
-
 class SimBus:
     """Emulated servos on a pseudo-terminal.
 
@@ -181,14 +130,11 @@ class SimBus:
         """Open the pty, make the link and start the threads."""
         if self._threads:
             return self
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.device_path = os.ttyname(self._slave)
-        os.set_blocking(self._master, False)
+        self._master, self._slave, self.device_path = open_pty()
         self._wake_r, self._wake_w = os.pipe()
         try:
             if self.link is not None:
-                self._make_link()
+                make_link(self.link, self.device_path)
         except BaseException:
             self._close_fds()
             raise
@@ -196,8 +142,7 @@ class SimBus:
         self._t0 = time.monotonic()
         with self.lock:
             for s in self.servos:
-                s._t = 0.0
-                s._last_packet_t = 0.0
+                s.restart_clock(0.0)
         self.plant.faults = self.faults
         self._threads = [threading.Thread(target=self._serve, name="sim-bus-serve", daemon=True),
                          threading.Thread(target=self._run_plant, name="sim-bus-plant",
@@ -222,7 +167,7 @@ class SimBus:
         try:
             self.plant.close()
         finally:
-            self._remove_link()
+            remove_link(self.link, self.device_path)
             self._close_fds()
 
     def __enter__(self) -> SimBus:  # noqa: PYI034 (a plain class, not meant for subclassing)
@@ -240,25 +185,6 @@ class SimBus:
                 except OSError:
                     pass
                 setattr(self, name, -1)
-
-    def _make_link(self) -> None:
-        link = self.link
-        if link.is_symlink():
-            link.unlink()
-        elif link.exists():
-            raise FileExistsError(f"--link {link}: exists and is not a symlink; "
-                                  "refusing to overwrite it")
-        link.symlink_to(self.device_path)
-        log.info("linked %s -> %s", link, self.device_path)
-
-    def _remove_link(self) -> None:
-        link = self.link
-        if link is not None and link.is_symlink():
-            try:
-                if os.readlink(link) == self.device_path:
-                    link.unlink()
-            except OSError as exc:
-                log.warning("could not remove %s: %s", link, exc)
 
     # ------------------------------------------------------------------ plant thread
 
@@ -345,7 +271,7 @@ class SimBus:
                     replies.append((s, r))
             schedule = self._wire_schedule(packet, replies, request_end, byte_s, t)
         if schedule:
-            self._transmit(schedule, byte_s)
+            self.replies_out += write_paced(self._master, schedule, byte_s)
 
     def _wire_schedule(self, packet: InstructionPacket, replies: list[tuple[Servo, Reply]],
                        start: float, byte_s: float, t: float) -> list[tuple[float, bytes]]:
@@ -399,29 +325,6 @@ class SimBus:
         if fate.corrupt:
             data = self.faults.corrupt(data)
         return data, fate.delay_s
-
-    def _transmit(self, schedule: list[tuple[float, bytes]], byte_s: float) -> None:
-        per_slice = max(1, int(_SLICE_S / byte_s))
-        for begin, data in schedule:
-            for i in range(0, len(data), per_slice):
-                chunk = data[i:i + per_slice]
-                _wait_until(begin + (i + len(chunk)) * byte_s)
-                self._write_all(chunk)
-            self.replies_out += 1
-
-    def _write_all(self, data: bytes) -> None:
-        view = memoryview(data)
-        while view:
-            try:
-                n = os.write(self._master, view)
-            except BlockingIOError:
-                select.select([], [self._master], [], 0.01)
-                continue
-            except OSError as exc:
-                log.warning("pty write failed: %s", exc)
-                return
-            view = view[n:]
-
 
 def _fast_lengths(packet: InstructionPacket) -> list[tuple[int, int]]:
     """(ID, data length) of every device a fast read asks, in request order."""

@@ -4,8 +4,10 @@
 the device path on its first line, then serves until SIGINT or SIGTERM.
 
 ``--plan DIR`` calls ``firmware_sim.winch_plant.plant_from_plan(DIR, servo_ids)`` for the
-plant (a :class:`firmware_sim.plant.Plant`); a ValueError or OSError from it (e.g. not a
-plan) is reported and exits 2, as does the module being absent.
+plant (a :class:`firmware_sim.plant.Plant`). Bad input (an option out of range, a plan
+that cannot be read, a malformed ``--faults`` file, a ``--link`` that is not a symlink)
+raises an :class:`~stringfold.planner.errors.InputError`, which
+:func:`stringfold.planner.run_command` turns into one line on stderr and exit 2.
 """
 from __future__ import annotations
 
@@ -16,11 +18,14 @@ import sys
 import threading
 from pathlib import Path
 
-from .bus import SimBus, baud_value_of
-from .control_table import BAUD_RATES, Model, parse_model
-from .faults import FaultFileError, FaultSchedule
+from stringfold.planner import InputError, StringfoldError, configure_logging, run_command
+
+from .bus import SimBus
+from .control_table import BAUD_RATES, Model, baud_value_of, parse_model
+from .faults import FaultSchedule
+from .motor_model import OVERLOAD_TRIP_S
 from .plant import NoLoadPlant, Plant
-from .servo import OVERLOAD_TRIP_S, Servo
+from .servo import Servo
 
 log = logging.getLogger(__name__)
 
@@ -149,41 +154,44 @@ def register_sim_bus(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _error(msg: str) -> int:
-    print(f"sim-bus: error: {msg}", file=sys.stderr)
-    return 2
+def _plant(args: argparse.Namespace) -> Plant:
+    """The plant of ``--plan`` (winches), or no load."""
+    if args.plan is None:
+        if args.record is not None:
+            raise InputError("--record needs --plan (it records the simulated sheet)")
+        return NoLoadPlant()
+    from .winch_plant import WinchSettings, plant_from_plan
+
+    if not args.spool_radius > 0:
+        raise InputError(f"--spool-radius must be positive, got {args.spool_radius}")
+    try:
+        return plant_from_plan(args.plan, args.servos,
+                               WinchSettings(spool_radius_mm=args.spool_radius))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"--plan {args.plan}: {exc}") from exc
 
 
 def run_sim_bus(args: argparse.Namespace) -> int:
-    """Serve until SIGINT/SIGTERM; 0 on a clean stop, 2 on bad input."""
-    if args.return_delay is not None and not 0 <= args.return_delay <= 254:
-        return _error(f"--return-delay {args.return_delay} outside 0..254")
-    plant: Plant = NoLoadPlant()
-    if args.plan is not None:
-        from .winch_plant import WinchSettings, plant_from_plan
+    """Serve until SIGINT/SIGTERM; 0 on a clean stop.
 
-        if not args.spool_radius > 0:
-            return _error(f"--spool-radius must be positive, got {args.spool_radius}")
-        try:
-            plant = plant_from_plan(args.plan, args.servos,
-                                    WinchSettings(spool_radius_mm=args.spool_radius))
-        except (OSError, ValueError) as exc:
-            return _error(f"--plan {args.plan}: {exc}")
-    elif args.record is not None:
-        return _error("--record needs --plan (it records the simulated sheet)")
-    faults = None
-    if args.faults is not None:
-        try:
-            faults = FaultSchedule.from_file(args.faults)
-        except FaultFileError as exc:
-            return _error(str(exc))
+    Raises
+    ------
+    InputError
+        Bad input, found before the bus serves (exit 2 through ``run_command``).
+    """
+    if args.return_delay is not None and not 0 <= args.return_delay <= 254:
+        raise InputError(f"--return-delay {args.return_delay} outside 0..254")
+    plant = _plant(args)
+    faults = FaultSchedule.from_file(args.faults) if args.faults is not None else None
     servos = [Servo(i, args.model, baud_rate=baud_value_of(args.baud),
                     return_delay=args.return_delay) for i in args.servos]
     bus = SimBus(servos, plant=plant, faults=faults, link=args.link)
     try:
         bus.start()
-    except (OSError, FileExistsError) as exc:
-        return _error(str(exc))
+    except StringfoldError:
+        raise
+    except OSError as exc:  # e.g. --link in a folder that does not exist
+        raise InputError(str(exc)) from exc
     stop = threading.Event()
     previous = {}
 
@@ -222,19 +230,20 @@ def _report_dry_run(plant, record_path) -> None:
         print(f"sheet: {100 * summary['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
               "from the plan's final target", file=sys.stderr)
     if record_path is not None:
-        from stringfold.planner.formats.atomic import write_json_atomic
+        from stringfold.planner import write_json_atomic
 
         write_json_atomic(record_path, summary)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m stringfold.firmware_sim``: the same as ``stringfold sim-bus``."""
-    p = argparse.ArgumentParser(prog="python -m stringfold.firmware_sim", description=DESCRIPTION,
-                                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    prog = "python -m stringfold.firmware_sim"
+    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="more log output (-vv for debugging)")
+    p.add_argument("-q", "--quiet", action="store_true", help="only errors")
     add_arguments(p)
     args = p.parse_args(argv)
-    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
-                        stream=sys.stderr)
-    return run_sim_bus(args)
+    configure_logging(args.verbose, args.quiet)
+    return run_command(prog, run_sim_bus, args)

@@ -3,7 +3,7 @@
 Each model is a mapping ``{Item: Entry(address, size, access, default, min, max)}``.
 ``min``/``max`` are the static range of the register (a write outside it is a Data Range
 error); limits that depend on other registers (position, velocity, current, PWM limits)
-are applied by :mod:`firmware_sim.servo` (Data Limit error). A negative ``min`` marks a
+are applied by :mod:`firmware_sim.register_file` (Data Limit error). A negative ``min`` marks a
 signed (two's complement) register. Addresses 0-63 are EEPROM (writable only with Torque
 Enable = 0), 64 and up RAM.
 
@@ -14,9 +14,12 @@ witness of the hardware, so a mistake in one table is not silently shared by the
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
 from enum import Enum, IntEnum, auto
 from typing import NamedTuple
+
+from stringfold.planner import InputError
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +142,12 @@ class DriveMode(IntEnum):
 
     REVERSE = 0x01
     TIME_BASED_PROFILE = 0x04
+    TORQUE_ON_BY_GOAL_UPDATE = 0x08  # accepted and stored; the emulator does not act on it
+
+
+#: The operating modes that follow Goal Position.
+POSITION_MODES = frozenset({OperatingMode.POSITION, OperatingMode.EXTENDED_POSITION,
+                            OperatingMode.CURRENT_BASED_POSITION})
 
 
 class Model(Enum):
@@ -159,6 +168,16 @@ ACCELERATION_UNIT_RPM2 = 214.577
 CURRENT_UNIT_A = 0.00269
 VOLTAGE_UNIT_V = 0.1
 EXTENDED_POSITION_RANGE = 1_048_575  # +-256 revolutions
+#: Return Delay Time (9) unit, seconds.
+RETURN_DELAY_UNIT_S = 2e-6
+#: Bus Watchdog (98) unit, seconds.
+WATCHDOG_UNIT_S = 0.020
+#: Position counts per radian of the output shaft.
+COUNTS_PER_RAD = POSITION_COUNTS_PER_REV / (2 * math.pi)
+#: One Velocity unit (0.229 rpm) in counts per second.
+VELOCITY_UNIT_CPS = VELOCITY_UNIT_RPM / 60.0 * POSITION_COUNTS_PER_REV
+#: One Profile Acceleration unit (214.577 rev/min^2) in counts per second squared.
+ACCELERATION_UNIT_CPS2 = ACCELERATION_UNIT_RPM2 / 3600.0 * POSITION_COUNTS_PER_REV
 
 
 def _common(model_number: int, firmware: int, *, velocity_limit: int, max_voltage: int,
@@ -312,11 +331,37 @@ def indirect_index_of_address(address: int) -> int | None:
     return None
 
 
+def baud_value_of(bps: int) -> int:
+    """Baud Rate (8) register value for a line speed.
+
+    Parameters
+    ----------
+    bps : int
+        Line speed, bits per second.
+
+    Raises
+    ------
+    InputError
+        No servo speaks ``bps`` (a ValueError).
+    """
+    for value, rate in BAUD_RATES.items():
+        if rate == bps:
+            return value
+    raise InputError(f"{bps} baud is not a Dynamixel rate: choose one of "
+                     + ", ".join(str(r) for r in BAUD_RATES.values()))
+
+
 def parse_model(name: str) -> Model:
-    """Model from a command-line name (``xm430-w350``) or a model number (``1020``)."""
+    """Model from a command-line name (``xm430-w350``) or a model number (``1020``).
+
+    Raises
+    ------
+    InputError
+        An unknown model (a ValueError).
+    """
     key = name.strip().lower()
     for m in Model:
         if key in (m.value, m.name.lower(), str(MODEL_NUMBERS[m])):
             return m
-    raise ValueError(f"unknown model {name!r}: choose one of "
+    raise InputError(f"unknown model {name!r}: choose one of "
                      + ", ".join(m.value for m in Model))

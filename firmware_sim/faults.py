@@ -50,11 +50,15 @@ import json
 import logging
 import math
 import random
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Any
+
+from stringfold.planner import InputError
+
+from .control_table import HardwareError
 
 log = logging.getLogger(__name__)
 
@@ -123,8 +127,11 @@ FAULTS_SCHEMA: dict[str, Any] = {
 }
 
 
-class FaultFileError(ValueError):
-    """A fault scenario is malformed; the message names the file and the field."""
+class FaultFileError(InputError):
+    """A fault scenario is malformed or unreadable; the message names the file and the field.
+
+    An :class:`~stringfold.planner.errors.InputError` (exit code 2), so a ValueError.
+    """
 
 
 @dataclass(frozen=True)
@@ -244,13 +251,19 @@ class FaultSchedule:
         seed = data.get("seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise fail("seed", f"expected an integer, got {seed!r}")
+        def entries(key: str) -> Iterator[tuple[str, Mapping]]:
+            """(field name, object) of each entry of the list ``key``, keys checked."""
+            raw = data.get(key, [])
+            if not isinstance(raw, list):
+                raise fail(key, "expected a list")
+            allowed = FAULTS_SCHEMA["properties"][key]["items"]["properties"]
+            for i, obj in enumerate(raw):
+                field = f"{key}[{i}]"
+                check_keys(obj, allowed, field)
+                yield field, obj
+
         comms = []
-        raw_comms = data.get("comms", [])
-        if not isinstance(raw_comms, list):
-            raise fail("comms", "expected a list")
-        for i, c in enumerate(raw_comms):
-            f = f"comms[{i}]"
-            check_keys(c, FAULTS_SCHEMA["properties"]["comms"]["items"]["properties"], f)
+        for f, c in entries("comms"):
             servos = c.get("servos", "all")
             if servos == "all":
                 ids = None
@@ -269,12 +282,7 @@ class FaultSchedule:
                 number(c, "delay_rate", f, default=0.0, lo=0, hi=1),
                 number(c, "delay_ms", f, default=0.0, lo=0)))
         events = []
-        raw_events = data.get("events", [])
-        if not isinstance(raw_events, list):
-            raise fail("events", "expected a list")
-        for i, e in enumerate(raw_events):
-            f = f"events[{i}]"
-            check_keys(e, FAULTS_SCHEMA["properties"]["events"]["items"]["properties"], f)
+        for f, e in entries("events"):
             try:
                 kind = EventType(e.get("type"))
             except ValueError:
@@ -336,9 +344,8 @@ class FaultSchedule:
         """Bring the servos' fault state to time ``t`` (the bus calls it with its lock held).
 
         ``servos`` are :class:`firmware_sim.servo.Servo` objects, matched by ``plant_id``.
+        One-shot events (overload, hardware_error) fire once; the others begin and end.
         """
-        from .control_table import HardwareError
-
         by_id = {s.plant_id: s for s in servos}
         for idx, e in enumerate(self.events):
             servo = by_id.get(e.servo)

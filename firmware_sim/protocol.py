@@ -1,7 +1,7 @@
 """Dynamixel Protocol 2.0 on the wire: CRC, byte stuffing, packet parsing and building.
 
 Everything here is pure byte work with no servo state, so it serves the device side
-(:mod:`firmware_sim.servo`, :mod:`firmware_sim.bus`) and, for tests and benchmarks, the
+(:mod:`firmware_sim.instructions`, :mod:`firmware_sim.bus`) and, for tests and benchmarks, the
 client side (:func:`build_instruction`, :func:`parse_status`).
 
 Packet layouts (little endian)::
@@ -35,6 +35,14 @@ INSTRUCTION_OVERHEAD = 10
 STATUS_OVERHEAD = 11
 #: Magic parameters of the Clear instruction that resets the multi-turn count.
 CLEAR_MULTI_TURN_KEY = b"\x01\x44\x58\x4c\x22"
+
+
+class FactoryResetOption(IntEnum):
+    """The parameter of Factory Reset: what it keeps."""
+
+    RESET_ALL = 0xFF
+    KEEP_ID = 0x01
+    KEEP_ID_AND_BAUD = 0x02
 
 
 class Instruction(IntEnum):
@@ -80,6 +88,25 @@ class ErrorCode(IntEnum):
 
 #: Bit 7 of ERR: a hardware error is present (read Hardware Error Status, address 70).
 ALERT_BIT = 0x80
+
+
+class ServoError(Exception):
+    """An instruction failed with a Protocol 2.0 error number (answered in ERR).
+
+    A condition of the protocol that a servo answers on the wire, not an error of the
+    emulator's user: it never leaves :meth:`firmware_sim.servo.Servo.respond`.
+
+    Parameters
+    ----------
+    code : ErrorCode
+        The error number the servo answers.
+    why : str
+        What failed, for the debug log.
+    """
+
+    def __init__(self, code: ErrorCode, why: str = "") -> None:
+        super().__init__(f"{code.name}: {why}" if why else code.name)
+        self.code = code
 
 
 def _crc_table() -> tuple[int, ...]:

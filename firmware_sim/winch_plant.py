@@ -5,7 +5,7 @@ Each winch servo carries a spool of radius ``spool_radius_mm``; turning its shaf
 (positive angles reel in unless ``reel_in_positive`` is False). A thread's pulled length
 is its length when rigged (the plan's schedule at time 0: the flat sheet) minus what was
 reeled in, and it drives the planner's string-driven simulation of the precreased sheet
-(:class:`planner.string_simulation.StringDrivenSheet`), quasi-statically: every plant step
+(:class:`stringfold.planner.StringDrivenSheet`), quasi-statically: every plant step
 sets the lengths and runs a few Gauss-Newton iterations.
 
 Tension: a thread longer on the sheet than its set length is stretched by the excess x;
@@ -27,11 +27,13 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
+
+from stringfold.planner import InputError
 
 from .faults import PlantFault
 from .plant import Plant
@@ -80,20 +82,31 @@ class WinchPlant(Plant):
     rigged_lengths : (q,) float
         Each thread's pulled length when rigged (mm).
     settings : WinchSettings, optional
+
+    Attributes
+    ----------
+    record : PlanRecord or None
+        The plan the plant was built from (set by :func:`plant_from_plan`).
+
+    Raises
+    ------
+    InputError
+        ``rigged_lengths`` not one per thread, or a servo ID given twice.
     """
 
     def __init__(self, sheet, servo_ids: Sequence[int], rigged_lengths, settings: WinchSettings | None = None):
         super().__init__()
+        self.record = None
         self.settings = s = settings or WinchSettings()
         self.period_s = s.period_s
         self.sheet = sheet
         q = sheet.threads.n
         self.rigged = np.asarray(rigged_lengths, dtype=float)
         if self.rigged.shape != (q,):
-            raise ValueError(f"rigged_lengths: expected {q} threads, got {self.rigged.shape}")
+            raise InputError(f"rigged_lengths: expected {q} threads, got {self.rigged.shape}")
         ids = [int(i) for i in servo_ids]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"servo IDs repeat: {ids}")
+            raise InputError(f"servo IDs repeat: {ids}")
         self.thread_of = {sid: k for k, sid in enumerate(ids[:q])}
         if len(ids) < q:
             log.warning("%d winches for %d threads: threads %s stay slack", len(ids), q,
@@ -184,7 +197,7 @@ def dry_run_summary(plant: WinchPlant) -> dict:
                         "slack": bool(snap["slack"][k])}
                        for sid, k in sorted(plant.thread_of.items(), key=lambda x: x[1])],
            "max_strain": round(snap["max_strain"], 6)}
-    record = getattr(plant, "record", None)
+    record = plant.record
     if record is not None:
         target = record.arrays["target_vertices"][-1]
         diag = float(np.hypot(*np.ptp(record.arrays["rest_vertices"][:, :2], axis=0)))
@@ -204,16 +217,13 @@ def plant_from_plan(plan_dir: str | Path, servo_ids: Sequence[int],
 
     Raises
     ------
-    planner.errors.PatternError
+    stringfold.planner.PatternError
         A missing or damaged plan, or a pattern that no longer gives the plan's sheet.
     """
-    from stringfold.planner.formats.plan_files import read_plan
-    from stringfold.planner.plan.simulation import SimSettings, StringDrivenSheet
+    from stringfold.planner import PatternError, SimSettings, StringDrivenSheet, read_plan
 
     record = read_plan(plan_dir)
     if not record.arrays:
-        from stringfold.planner.errors import PatternError
-
         raise PatternError("plan.npz is missing: the winches need the plan's sheet", str(plan_dir))
     mesh = record.rebuild_mesh()
     sim = SimSettings(**record.doc["options"]["sim"])

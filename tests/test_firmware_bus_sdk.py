@@ -9,16 +9,20 @@ import sys
 import time
 from pathlib import Path
 
+import dynamixel_sdk as sdk
 import pytest
 
 from stringfold.firmware_sim.bus import SimBus
-from stringfold.firmware_sim.control_table import HardwareError, Model
+from stringfold.firmware_sim.control_table import (
+    ACCELERATION_UNIT_CPS2,
+    VELOCITY_UNIT_CPS,
+    HardwareError,
+    Model,
+)
 from stringfold.firmware_sim.faults import FaultSchedule
 from stringfold.firmware_sim.plant import ConstantLoadPlant
 from stringfold.firmware_sim.protocol import Instruction, build_instruction
-from stringfold.firmware_sim.servo import ACCELERATION_UNIT_CPS2, VELOCITY_UNIT_CPS, Servo
-
-sdk = pytest.importorskip("dynamixel_sdk")
+from stringfold.firmware_sim.servo import Servo
 
 BAUD = 1_000_000
 IDS = (1, 2, 3, 4)

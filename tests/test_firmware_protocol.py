@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import random
 
+import dynamixel_sdk as dxl
 import pytest
 
 from stringfold.firmware_sim.protocol import (
@@ -20,8 +21,6 @@ from stringfold.firmware_sim.protocol import (
     stuff,
     unstuff,
 )
-
-dxl = pytest.importorskip("dynamixel_sdk")
 
 
 def test_crc_vector_and_sdk_agree():

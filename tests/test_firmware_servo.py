@@ -6,9 +6,13 @@ import math
 
 import pytest
 
+import jsonschema
+
 from stringfold.firmware_sim.control_table import (
+    ACCELERATION_UNIT_CPS2,
     CONTROL_TABLES,
     MOTORS,
+    VELOCITY_UNIT_CPS,
     HardwareError,
     Item,
     Model,
@@ -26,13 +30,9 @@ from stringfold.firmware_sim.protocol import (
     build_instruction,
     le_bytes,
 )
-from stringfold.firmware_sim.servo import (
-    ACCELERATION_UNIT_CPS2,
-    OVERLOAD_TRIP_S,
-    VELOCITY_UNIT_CPS,
-    Servo,
-    Trajectory,
-)
+from stringfold.firmware_sim.motion_profile import Trajectory
+from stringfold.firmware_sim.motor_model import OVERLOAD_TRIP_S
+from stringfold.firmware_sim.servo import Servo
 
 
 def send(servo, inst, params=b"", t=0.0, sid=None, corrupt=False):
@@ -343,7 +343,6 @@ def test_fault_schedule_is_seeded_and_drives_servos():
            "events": [{"type": "unplug", "servo": 1, "at_s": 1.0, "duration_s": 1.0},
                       {"type": "snag", "servo": 2, "at_s": 0.5, "duration_s": 1.0},
                       {"type": "broken_thread", "servo": 1, "at_s": 3.0}]}
-    jsonschema = pytest.importorskip("jsonschema")
     jsonschema.validate(doc, FAULTS_SCHEMA)
     fates = [FaultSchedule.from_dict(doc).reply_fate(1, 0.0) for _ in range(1)]
     a = FaultSchedule.from_dict(doc)

@@ -1,14 +1,13 @@
 """The winch plant: emulated spools reeling a plan's threads fold the simulated sheet."""
 from __future__ import annotations
 
+import dynamixel_sdk as sdk
 import numpy as np
 import pytest
 
-from stringfold.planner.errors import PatternError
-from stringfold.planner import hausdorff_rel
-
 from stringfold.firmware_sim.faults import FaultSchedule
 from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan, shaft_angle_for
+from stringfold.planner import PatternError, hausdorff_rel
 
 
 def _reel(plant, record, rows=None, t0=0.0, dt=0.1, angle0=None):
@@ -88,7 +87,6 @@ def _drive_schedule(device, ids, thread_of, sched, ticks_per_mm):
     goal positions per schedule row at its time. Returns the client's port and handler."""
     import time
 
-    sdk = pytest.importorskip("dynamixel_sdk")
     port = sdk.PortHandler(device)
     assert port.openPort() and port.setBaudRate(1_000_000)
     ph = sdk.PacketHandler(2.0)
