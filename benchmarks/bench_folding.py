@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from stringfold.planner import load_pattern
-from stringfold.planner.motion.folding import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
 
@@ -41,8 +41,8 @@ def main() -> None:
         mesh = mesh_pattern(load_pattern("builtin:curved-pleat", epsilon=length), length)
         s = FoldSettings(max_angle_deg=args.max_angle)
         model, _ = build_model(mesh, s)
-        target, _, _ = _crease_drive(mesh, model, s)
-        pin = _pin_face(mesh)
+        target, _, _ = crease_drive(mesh, model, s)
+        pin = default_pin_face(mesh)
         state = RigidState.identity(len(mesh.faces))
         for deg in range(1, 31):  # a folded state to time the step on
             model.alpha = np.sign(target) * np.minimum(np.abs(target), math.radians(deg))

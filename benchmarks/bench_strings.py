@@ -22,7 +22,7 @@ import numpy as np
 from stringfold.planner import load_pattern
 from stringfold.planner.strings.modes import compute_modes
 from stringfold.planner.strings.points import actuation_points
-from stringfold.planner.motion.folding import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
 from stringfold.planner.strings.selection import SelectionProblem, solve_ours, solve_paper
@@ -51,8 +51,8 @@ def main() -> None:
     # Modes: one factorisation and all right-hand sides against one factorisation per mode.
     s = FoldSettings()
     model, _ = build_model(mesh, s)
-    target, _, _ = _crease_drive(mesh, model, s)
-    pin = _pin_face(mesh)
+    target, _, _ = crease_drive(mesh, model, s)
+    pin = default_pin_face(mesh)
     kpose = len(motion.t) // 2
     state = RigidState(motion.R[kpose], motion.trans[kpose])
     model.alpha = np.sign(target) * np.minimum(np.abs(target), np.radians(motion.drive_deg[kpose]))

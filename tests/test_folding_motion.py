@@ -10,7 +10,7 @@ import trimesh
 from stringfold.planner import load_pattern
 from stringfold.planner.cli import main
 from stringfold.planner.sim.collision import edge_face_intersections
-from stringfold.planner.motion.folding import FoldSettings, build_model, fold_motion
+from stringfold.planner.motion.folding import FoldSettings, MotionStop, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.formats.motion_files import load_motion_npz
 
@@ -45,7 +45,7 @@ def test_straight_crease_reaches_90_and_halves_stay_planar():
     assert np.nanmax(np.abs(motion.fold_angle_deg[-1][panel])) < 0.5
     assert all(p["max_rel_edge_change"] < 1e-3 for p in motion.metrics)
     assert motion.t[0] == 0 and motion.t[-1] == 1 and np.all(np.diff(motion.t) > 0)
-    assert motion.stop_reason.startswith("reached")
+    assert motion.stop_reason.startswith("reached") and motion.stop is MotionStop.TARGET_REACHED
 
 
 def angle_defects(mesh, V):
@@ -101,7 +101,7 @@ def test_contact_locks_a_trifold_instead_of_passing_through(tmp_path):
     free = fold_motion(mesh, FoldSettings(contact=False, poses=5))
     assert max(penetrations(free)) > 0  # without contact handling the flaps cross
     motion = fold_motion(mesh, FoldSettings(poses=5))
-    assert motion.stop_reason.startswith("locked by contact")
+    assert motion.stop_reason.startswith("locked by contact") and motion.stop.by_contact
     assert penetrations(motion) == [0] * len(motion.vertices)
     assert motion.metrics[-1]["min_clearance_mm"] > 0
     assert 60 < motion.metrics[-1]["mean_abs_fold_angle_deg"] < 170
@@ -139,7 +139,7 @@ def test_fold_cli_writes_documented_files(tmp_path):
     assert len(doc["poses"]) == 5
     for p in doc["poses"]:
         assert {"t", "max_rel_edge_change", "mean_abs_fold_angle_deg", "min_clearance_mm"} <= set(p)
-    assert "drive cap of 45" in doc["stop_reason"]
+    assert "drive cap of 45" in doc["stop_reason"] and doc["stop"] == MotionStop.DRIVE_CAP.value
     arrays = load_motion_npz(out / "motion.npz")
     n, f = len(arrays["rest_vertices"]), len(arrays["faces"])
     assert arrays["vertices"].shape == (5, n, 3)
@@ -170,7 +170,7 @@ def test_wavy_pleats_at_default_resolution(shared_patterns, tmp_path):
     assert main(["fold", str(src), "-o", str(out)]) == 0
     doc = json.loads((out / "motion.json").read_text())
     assert all(p["max_rel_edge_change"] <= 0.01 for p in doc["poses"])
-    if not doc["stop_reason"].startswith("locked"):
+    if not MotionStop(doc["stop"]).by_contact:
         assert doc["poses"][-1]["mean_abs_fold_angle_deg"] >= 90
     arrays = load_motion_npz(out / "motion.npz")
     assert all(len(edge_face_intersections(V, arrays["faces"], arrays["edges"])) == 0

@@ -10,6 +10,7 @@ from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner import hausdorff_rel
 from stringfold.planner.plan.simulation import SimSettings, ThreadTerm, sim_model, simulate
 from stringfold.planner.sim.primo import RigidState
+from stringfold.planner.sim.terms import EnergyTerm
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -52,8 +53,9 @@ def test_threads_pull_only_in_tension_and_props_only_push(sheet):
     pull = ThreadTerm(model, [[(a, b)]], np.zeros(3), 10.0, 1.0)
     L = pull.lengths(st)[0]
     pull.target = np.array([L + 5])  # slack: no force
-    J, d, grad = pull.low_rank(st)
-    assert pull.energy(st) == 0 and not grad.any() and J.shape[0] == 0
+    lin = pull.linearise(st)
+    assert isinstance(pull, EnergyTerm)
+    assert pull.energy(st) == 0 and not lin.grad.any() and lin.low_rank[0].shape[0] == 0
     pull.target = np.array([L - 5])  # taut: pulls, capped beyond 1 mm of excess
     assert pull.energy(st) == pytest.approx(10.0 * (1 + 2 * 1 * 4))
     prop = ThreadTerm(model, [[(a, b)]], np.zeros(3), 10.0, 1.0, "compression")

@@ -11,7 +11,7 @@ from stringfold.planner.strings.modes import compute_modes, rigid_basis, vertex_
 from stringfold.planner.strings.points import actuation_points
 from stringfold.planner.strings.candidates import candidate_strings
 from stringfold.planner.cli import main
-from stringfold.planner.motion.folding import FoldSettings, _crease_drive, _pin_face, build_model, fold_motion
+from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
 from stringfold.planner.strings.selection import SelectionProblem, solve_many, solve_ours, solve_paper
@@ -43,9 +43,9 @@ def test_mode_matches_the_nonlinear_response_to_a_small_shortening():
     mesh = mesh_pattern(load_pattern("builtin:curved-crease?angle=50", epsilon=12.0), 12.0)
     s = FoldSettings()
     model, mean_edge = build_model(mesh, s)
-    target, _, _ = _crease_drive(mesh, model, s)
+    target, _, _ = crease_drive(mesh, model, s)
     model.alpha = target
-    pin = _pin_face(mesh)
+    pin = default_pin_face(mesh)
     state = RigidState.identity(len(mesh.faces))
     for deg in range(1, 51):
         model.alpha = np.sign(target) * np.radians(deg)

@@ -96,7 +96,7 @@ def load_motion(folder: str | Path, mesh) -> FoldingMotion:
     from dataclasses import fields
 
     from ..errors import PatternError
-    from ..motion.folding import FoldSettings
+    from ..motion.folding import FoldSettings, MotionStop
 
     folder = Path(folder)
     npz, js = folder / "motion.npz", folder / "motion.json"
@@ -115,7 +115,8 @@ def load_motion(folder: str | Path, mesh) -> FoldingMotion:
     return FoldingMotion(mesh=mesh, t=a["t"], drive_deg=a["drive_deg"], R=a["face_rotation"],
                          trans=a["face_translation"], vertices=a["vertices"], metrics=metrics,
                          stop_reason=meta.get("stop_reason", ""), seconds=meta.get("seconds", 0.0),
-                         settings=settings, fold_angle_deg=a["fold_angle_deg"])
+                         settings=settings, fold_angle_deg=a["fold_angle_deg"],
+                         stop=MotionStop(meta.get("stop", MotionStop.TARGET_REACHED.value)))
 
 
 def load_motion_npz(path: str | Path) -> dict[str, np.ndarray]:

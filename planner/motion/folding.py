@@ -24,6 +24,7 @@ import logging
 import math
 import time
 from dataclasses import asdict, dataclass, field
+from enum import Enum
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -36,7 +37,23 @@ from ..sim.primo import PrismModel, RigidState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FoldSettings", "FoldingMotion", "fold_motion", "pose_metrics"]
+__all__ = ["FoldSettings", "FoldingMotion", "MotionStop", "build_model", "contact_step",
+           "crease_drive", "default_pin_face", "fold_motion", "pose_metrics"]
+
+
+class MotionStop(str, Enum):
+    """Why a folding motion ended (``FoldingMotion.stop``; ``stop_reason`` says it in words)."""
+
+    TARGET_REACHED = "target_reached"      # the drive of the target fold angles
+    DRIVE_CAP = "drive_cap"                # the ``max_angle_deg`` cap
+    NOTHING_TO_FOLD = "nothing_to_fold"    # no mountain or valley creases
+    LOCKED = "locked"                      # contact: no step without penetration
+    STALLED = "stalled"                    # contact: the fold angles stopped growing
+
+    @property
+    def by_contact(self) -> bool:
+        """The sheet's own contact stopped it before the target."""
+        return self in (MotionStop.LOCKED, MotionStop.STALLED)
 
 
 @dataclass(frozen=True)
@@ -119,8 +136,10 @@ class FoldingMotion:
     metrics : list of dict
         Per pose, see :func:`pose_metrics`.
     stop_reason : str
+        Why the motion ended, in words (``stop`` says it as a value).
     seconds : float
     settings : FoldSettings
+    stop : MotionStop
     """
 
     mesh: CreaseMesh
@@ -135,6 +154,7 @@ class FoldingMotion:
     settings: FoldSettings
     fold_angle_deg: np.ndarray = field(repr=False, default=None)  # (p, e) per mesh edge
     steps: int = 0
+    stop: MotionStop = MotionStop.TARGET_REACHED
 
     def summary(self) -> dict:
         """JSON-ready description (``motion.json``)."""
@@ -145,13 +165,14 @@ class FoldingMotion:
             "vertices": int(len(self.mesh.vertices)),
             "seconds": round(self.seconds, 3),
             "drive_steps": self.steps,
+            "stop": self.stop.value,
             "stop_reason": self.stop_reason,
             "settings": asdict(self.settings),
             "poses": self.metrics,
         }
 
 
-def _crease_drive(mesh: CreaseMesh, model: PrismModel, s: FoldSettings):
+def crease_drive(mesh: CreaseMesh, model: PrismModel, s: FoldSettings):
     """Per interior edge: signed target (rad), whether it folds; the largest uncapped target."""
     crease = mesh.edge_crease[model.edge_index]
     target = np.zeros(len(crease))
@@ -174,7 +195,7 @@ def _crease_drive(mesh: CreaseMesh, model: PrismModel, s: FoldSettings):
     return target, folds, uncapped
 
 
-def _pin_face(mesh: CreaseMesh) -> int:
+def default_pin_face(mesh: CreaseMesh) -> int:
     centre = mesh.vertices[:, :2].mean(axis=0)
     fc = mesh.vertices[mesh.faces, :2].mean(axis=1)
     return int(np.argmin(np.linalg.norm(fc - centre, axis=1)))
@@ -313,21 +334,24 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     s = settings or FoldSettings()
     t0 = time.perf_counter()
     model, mean_edge = build_model(mesh, s)
-    target, folds, uncapped = _crease_drive(mesh, model, s)
+    target, folds, uncapped = crease_drive(mesh, model, s)
     top = float(np.abs(target).max()) if folds.any() else 0.0
     step = math.radians(s.step_deg)
     n_steps = int(math.ceil(top / step - 1e-9)) if top > 0 else 0
-    pin = _pin_face(mesh) if s.pin_face is None else s.pin_face
+    pin = default_pin_face(mesh) if s.pin_face is None else s.pin_face
     contact = ContactGuard(mesh, model, mean_edge, s) if s.contact else None
     sign = np.sign(target)
     mag = np.abs(target)
 
     state = RigidState.identity(len(mesh.faces))
     history = [(0.0, state)]
-    stop = (f"reached the drive cap of {s.max_angle_deg:g} deg" if top < uncapped - 1e-12
-            else f"reached the drive of the target fold angles ({math.degrees(top):.1f} deg)")
     if n_steps == 0:
-        stop = "nothing to fold: the pattern has no mountain or valley creases"
+        kind, stop = MotionStop.NOTHING_TO_FOLD, "nothing to fold: the pattern has no mountain or valley creases"
+    elif top < uncapped - 1e-12:
+        kind, stop = MotionStop.DRIVE_CAP, f"reached the drive cap of {s.max_angle_deg:g} deg"
+    else:
+        kind = MotionStop.TARGET_REACHED
+        stop = f"reached the drive of the target fold angles ({math.degrees(top):.1f} deg)"
     refused = 0
     best_progress, stalled = 0.0, 0
     for k in range(1, n_steps + 1):
@@ -339,6 +363,7 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         if not res.accepted:
             refused += 1
             if refused >= 3:
+                kind = MotionStop.LOCKED
                 stop = (f"locked by contact at a drive of {math.degrees(drive):.1f} deg: every "
                         "step towards more folding would make the sheet penetrate itself")
                 break
@@ -352,6 +377,7 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         elif in_contact:
             stalled += 1
             if stalled >= s.stall_steps:
+                kind = MotionStop.STALLED
                 stop = (f"locked by contact at a drive of {math.degrees(drive):.1f} deg: the "
                         f"fold angles stopped growing (mean {math.degrees(folded):.1f} deg) "
                         "while parts of the sheet touch")
@@ -361,7 +387,7 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
                                   "contacts": n_pairs})
     # Converge at the final drive (Gauss-Newton converges linearly here: stop when an
     # iteration gains less than ``tol_energy`` of the energy or rotates by < tol_rad).
-    if len(history) > 1 and not stop.startswith("locked"):
+    if len(history) > 1 and not kind.by_contact:
         for _ in range(s.final_iterations):
             res, _ = contact_step(model, state, pin, contact)
             if not res.accepted:
@@ -389,7 +415,7 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         Vs.append(V)
         metrics.append(m)
         angles.append(per_edge)
-    if metrics and not stop.startswith("nothing"):
+    if metrics and kind is not MotionStop.NOTHING_TO_FOLD:
         stop += f"; creases reached a mean of {metrics[-1]['mean_abs_fold_angle_deg']:.1f} deg"
     seconds = time.perf_counter() - t0
     log.info("folded %d faces in %.1f s (%d drive steps): %s", len(mesh.faces), seconds,
@@ -398,4 +424,5 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         mesh=mesh, t=drives[idx] / last, drive_deg=np.degrees(drives[idx]), R=np.array(R),
         trans=np.array(T), vertices=np.array(Vs), metrics=metrics, stop_reason=stop,
         seconds=seconds, settings=s, fold_angle_deg=np.array(angles), steps=len(history) - 1,
+        stop=kind,
     )

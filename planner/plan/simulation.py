@@ -28,10 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..motion.folding import ContactGuard, FoldSettings, _crease_drive, _pin_face, build_model, contact_step
+from ..motion.folding import (ContactGuard, FoldSettings, build_model, contact_step, crease_drive,
+                              default_pin_face)
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import PrismModel, RigidState
 from ..sim.string_lengths import vertex_velocity_matrix
+from ..sim.terms import Linearisation
 
 log = logging.getLogger(__name__)
 
@@ -101,8 +103,9 @@ class ThreadTerm:
         quad = np.minimum(x, self.cap)
         return float(self.kappa * (quad**2 + 2 * self.cap * (x - quad)).sum())
 
-    def low_rank(self, state: RigidState):
-        """Gauss-Newton model of the term: ``(J, d, grad)`` with Hessian ``J^T diag(d) J``.
+    def linearise(self, state: RigidState) -> Linearisation:
+        """Gauss-Newton model of the term: a low-rank Hessian ``J^T diag(d) J`` and the
+        gradient.
 
         ``J`` (r, 6f) holds the length gradients of the r threads in excess (taut threads,
         or props pressed), ``d = 2 kappa``; see :meth:`PrismModel.gauss_newton_step`.
@@ -130,7 +133,7 @@ class ThreadTerm:
         # Gauss-Newton curvature of the quadratic even where the pull is capped, so a
         # capped thread still gives the step a sensible length.
         active = np.flatnonzero(x > 0)
-        return J[active], np.full(len(active), 2 * self.kappa), grad
+        return Linearisation(grad, low_rank=(J[active], np.full(len(active), 2 * self.kappa)))
 
 
 @dataclass
@@ -149,7 +152,7 @@ def sim_model(mesh: CreaseMesh, s: SimSettings) -> tuple[PrismModel, np.ndarray]
     """The precreased prism model and its rest-angle drive."""
     fs = FoldSettings(crease_height=s.crease_height)
     model, _ = build_model(mesh, fs)
-    target, _, _ = _crease_drive(mesh, model, fs)
+    target, _, _ = crease_drive(mesh, model, fs)
     model.alpha = np.sign(target) * math.radians(s.rest_angle_deg)
     return model, model.alpha.copy()
 
@@ -179,7 +182,7 @@ class StringDrivenSheet:
         s = self.settings = settings or SimSettings()
         self.mesh = mesh
         self.model, _ = sim_model(mesh, s)
-        self.pin = _pin_face(mesh)
+        self.pin = default_pin_face(mesh)
         anchor = np.zeros(3) if anchor is None else np.asarray(anchor, dtype=float)
         weight = float(self.model.W[:, 0, 0].mean() * 3)
         self.threads = ThreadTerm(self.model, thread_segments, anchor, s.stiffness * weight, s.cap)

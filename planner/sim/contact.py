@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .primo import PrismModel, RigidState
+from .terms import Linearisation
 
 __all__ = ["ContactBarrier"]
 
@@ -75,14 +76,14 @@ class ContactBarrier:
         act = s < self.dhat
         return float(self.kappa * _barrier(s[act], self.dhat)[0].sum())
 
-    def gauss_newton(self, state: RigidState):
-        """COO Hessian entries and gradient of the active pairs (6f unknowns)."""
+    def linearise(self, state: RigidState) -> Linearisation:
+        """Sparse (COO) Hessian entries and gradient of the active pairs (6f unknowns)."""
         n_dof = 6 * self.model.n_faces
         s, y, n = self.distances(state)
         act = (s > 0) & (s < self.dhat)
         if not act.any():
             e = np.zeros(0, dtype=int)
-            return e, e, np.zeros(0), np.zeros(n_dof)
+            return Linearisation(np.zeros(n_dof), sparse=(e, e, np.zeros(0)))
         s, y, n = s[act], y[act], n[act]
         side = self.side[act][:, None]
         _, b1, b2 = _barrier(s, self.dhat)
@@ -97,4 +98,4 @@ class ContactBarrier:
         cols = np.tile(dofs, (1, 12)).ravel()
         grad = np.bincount(dofs.ravel(), weights=(self.kappa * b1[:, None] * grad_s).ravel(),
                            minlength=n_dof)
-        return rows, cols, Hk.ravel(), grad
+        return Linearisation(grad, sparse=(rows, cols, Hk.ravel()))

@@ -359,12 +359,12 @@ class PrismModel:
 
         Parameters
         ----------
-        terms : sequence
-            Extra energy terms with ``energy(state)`` and either ``gauss_newton(state)``
-            returning ``(rows, cols, values, grad)`` in the 6f face unknowns (contact), or
-            ``low_rank(state)`` returning ``(J, d, grad)``: a Hessian ``J^T diag(d) J`` of
-            few rows (threads), added through the Woodbury identity so its long-range
-            couplings cause no fill in the factorisation of the sheet.
+        terms : sequence of EnergyTerm
+            Extra energy terms (:class:`~stringfold.planner.sim.terms.EnergyTerm`): their
+            ``energy(state)`` joins the line search, their ``linearise(state)`` the system:
+            sparse Hessian entries (contact) are added to the sheet's, a low-rank Hessian
+            ``J^T diag(d) J`` of few rows (threads) goes through the Woodbury identity so its
+            long-range couplings cause no fill in the factorisation of the sheet.
         accept : callable, optional
             ``accept(state) -> bool``; a trial state it rejects (e.g. one that penetrates)
             is treated like one that raises the energy: the step is halved.
@@ -376,15 +376,14 @@ class PrismModel:
         H, g = self.system(state)
         low_J, low_d = [], []
         for term in terms:  # each term assembled once, for its Hessian and gradient
-            if hasattr(term, "low_rank"):
-                J, d, gt = term.low_rank(state)
-                if len(d):
-                    low_J.append(J)
-                    low_d.append(d)
-            else:
-                r, c, v, gt = term.gauss_newton(state)
+            lin = term.linearise(state)
+            if lin.sparse is not None:
+                r, c, v = lin.sparse
                 H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
-            g = g + gt
+            if lin.low_rank is not None and len(lin.low_rank[1]):
+                low_J.append(lin.low_rank[0])
+                low_d.append(lin.low_rank[1])
+            g = g + lin.grad
         keep = self._keep(pinned)
         Hk = H[keep][:, keep]
         # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.

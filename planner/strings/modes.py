@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..motion.folding import FoldSettings, _crease_drive, _pin_face, build_model
+from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import RigidState, SparseSPDSolver
 from ..sim.string_lengths import length_jacobians, vertex_velocity_matrix
@@ -117,8 +117,8 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
 
     s = settings or getattr(motion, "settings", None) or FoldSettings()
     model, _ = build_model(mesh, s)
-    target, _, _ = _crease_drive(mesh, model, s)
-    pin = _pin_face(mesh)
+    target, _, _ = crease_drive(mesh, model, s)
+    pin = default_pin_face(mesh)
     mass = vertex_masses(mesh)
     mass3 = np.repeat(mass, 3)
     keep = np.ones(6 * model.n_faces, bool)
