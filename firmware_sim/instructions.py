@@ -199,21 +199,23 @@ def read(servo: Servo, request: Request) -> Reply | None:
     return _status(servo, request, servo.read_bytes(_word(p, 0), _word(p, 2)))
 
 
-def write(servo: Servo, request: Request) -> Reply | None:
-    servo.touch(request.t)
+def _address_and_data(request: Request, name: str) -> tuple[int, bytes]:
+    """(address, data) of a Write or Reg Write."""
     p = request.packet.params
     if len(p) < 3:
-        raise ServoError(ErrorCode.DATA_LENGTH, "write needs address and data")
-    servo.write(_word(p, 0), p[2:], request.t)
+        raise ServoError(ErrorCode.DATA_LENGTH, f"{name} needs address and data")
+    return _word(p, 0), p[2:]
+
+
+def write(servo: Servo, request: Request) -> Reply | None:
+    servo.touch(request.t)
+    servo.write(*_address_and_data(request, "write"), request.t)
     return _status(servo, request)
 
 
 def reg_write(servo: Servo, request: Request) -> Reply | None:
     servo.touch(request.t)
-    p = request.packet.params
-    if len(p) < 3:
-        raise ServoError(ErrorCode.DATA_LENGTH, "reg write needs address and data")
-    servo.register_write(_word(p, 0), p[2:], request.t)
+    servo.register_write(*_address_and_data(request, "reg write"), request.t)
     return _status(servo, request)
 
 
