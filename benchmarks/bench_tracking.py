@@ -27,17 +27,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from stringfold.calibration.camera import CameraModel
-from stringfold.calibration.markers import layout_for_plan
+from stringfold.calibration.camera_model import CameraModel
+from stringfold.calibration.marker_placement import layout_for_plan
 from stringfold.calibration.sheet_tracking import SheetTracker
 from stringfold.calibration.synthetic_camera import look_at, render_sheet
 
 
 def small_plan(folder: Path):
-    from stringfold.planner import load_pattern
-    from stringfold.planner.formats.plan_folder import save_plan
-    from stringfold.planner.plan.pipeline import PlanOptions, make_plan
-    from stringfold.planner.strings.planning import StringOptions
+    from stringfold.planner import PlanOptions, StringOptions, load_pattern, make_plan, save_plan
 
     pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
     plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1),
@@ -74,7 +71,8 @@ def main(argv=None) -> int:
         tmp = tempfile.mkdtemp(prefix="bench-tracking-")
         record = small_plan(Path(tmp))
     else:
-        from stringfold.planner.formats.plan_files import read_plan
+        from stringfold.planner import read_plan
+
         record = read_plan(args.plan)
     z = record.arrays
     i = int(np.argmin(np.abs(z["target_t"] - args.t)))

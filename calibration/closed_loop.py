@@ -28,9 +28,9 @@ from typing import Callable
 
 import numpy as np
 
-from stringfold.rig.errors import RunStopped
+from stringfold.rig import RunStopped
 
-from .schemas import CalibrationError
+from .errors import CalibrationError
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +116,7 @@ class TrackingPace:
     Parameters
     ----------
     watch : CameraWatch
-    schedule : planner.schedules.Schedule
+    schedule : stringfold.planner.Schedule
         The schedule the rig runs (its ``t`` and ``time_s`` map schedule time to fold
         progress; a run's speed scale is read off the duration it passes).
     lag_tolerance : float
@@ -130,10 +130,10 @@ class TrackingPace:
         Per call ``(wall_s, schedule_s, rate, t_est or None, lag or None)``.
     """
 
-    def __init__(self, watch: CameraWatch, schedule, *, lag_tolerance: float = 0.1, deviation_frames: int = 3,
-                 max_hold_s: float = 15.0, stale_s: float = 3.0):
+    def __init__(self, watch: CameraWatch, schedule, *, lag_tolerance: float = 0.1,
+                 deviation_frames: int = 3, max_hold_s: float = 15.0, stale_s: float = 3.0):
         if not 0 < lag_tolerance < 1:
-            raise ValueError("lag_tolerance must be in (0, 1)")
+            raise CalibrationError("lag_tolerance must be in (0, 1)")
         self.watch = watch
         self.times = np.asarray(schedule.time_s, dtype=float) - schedule.time_s[0]
         self.progress = np.asarray(schedule.t, dtype=float)

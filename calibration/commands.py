@@ -1,29 +1,40 @@
-"""``stringfold calibrate``: spools, thread tension and (with the camera modules) the
-camera and the sheet's markers.
+"""``stringfold calibrate``: spools, thread tension, the camera and the sheet's markers.
 
 Each sub-command writes one JSON file (units inside) through a temporary name, so an
 interrupted calibration leaves nothing half-written; the winch procedures leave the servo
 torque-off however they end.
+
+Errors: those of the project's family (:class:`~stringfold.planner.StringfoldError`: a bad
+file, measurement or image, :class:`~calibration.errors.CalibrationError`) go to the CLI,
+which prints them and exits with their code (2 for bad input). The few other exceptions a
+user causes (a rig fault, a serial port that does not open, a spool that does not turn, a
+file that cannot be written) become a :class:`~calibration.errors.CalibrationError` with
+the same message, in :func:`user_errors_as_calibration_errors`. ``track`` exits 3 when the
+sheet deviates from the plan.
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import sys
 from pathlib import Path
 
-from stringfold.planner.formats.atomic import write_json_atomic
+from stringfold.planner import EXIT_OK, EXIT_VERDICT, StringfoldError, write_json_atomic
+
+from .errors import CalibrationError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["register_calibrate"]
+__all__ = ["register_calibrate", "user_errors_as_calibration_errors"]
 
 
 def _floats(text: str) -> list[float]:
     try:
         values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected numbers separated by commas, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expected at least one number")
     return values
@@ -39,23 +50,30 @@ def _ask_number(question: str) -> float:
 
 
 def _bus(args):
-    from stringfold.rig.motors_bus import MotorsBus
+    from stringfold.rig import MotorsBus
 
     return MotorsBus(args.port, [args.servo], baud=args.baud).connect()
 
 
-def _guarded(run):
-    """Run a procedure; rig faults and bad measurements end in a message and status 2."""
-    from stringfold.rig.errors import RigError
+def user_errors_as_calibration_errors(run):
+    """``run(args)`` with the non-stringfold exceptions a user causes as CalibrationError.
 
+    A :class:`~stringfold.rig.RigError` (a port that does not open, a servo that does not
+    answer), a :class:`TimeoutError` (a spool that does not turn) and an :class:`OSError`
+    (a file that cannot be written) are re-raised as :class:`CalibrationError` with the
+    same message (exit code 2, as ``calibrate`` has always ended for them); a
+    :class:`StringfoldError` passes as it is, and anything else is a bug.
+    """
+    from stringfold.rig import RigError
+
+    @functools.wraps(run)
     def wrapped(args) -> int:
-        from stringfold.planner.errors import PatternError
-
         try:
             return run(args)
-        except (RigError, PatternError, ValueError, TimeoutError, OSError) as exc:
-            print(f"stringfold calibrate {args.what}: error: {exc}", file=sys.stderr)
-            return 2
+        except StringfoldError:
+            raise
+        except (RigError, TimeoutError, OSError) as exc:  # RigError: while it is not yet one
+            raise CalibrationError(str(exc)) from exc
 
     return wrapped
 
@@ -78,7 +96,7 @@ def cmd_spool(args) -> int:
     print(f"spool of servo {args.servo}: radius {fit.radius_mm:.3f} mm, build-up "
           f"{fit.growth_mm_per_turn:.4f} mm/turn, fit residual {fit.rms_mm:.2f} mm; wrote "
           f"{args.output}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_tension(args) -> int:
@@ -97,28 +115,29 @@ def cmd_tension(args) -> int:
     write_json_atomic(Path(args.output), doc)
     print(f"servo {args.servo}: {fit.kt_nm_per_a:.3f} N m/A, holding {1000 * fit.i0_a:.1f} mA, "
           f"residual {fit.rms_n:.3f} N; wrote {args.output}")
-    return 0
+    return EXIT_OK
 
 
 def _board(args):
-    from .camera import make_charuco_board
+    from .charuco_calibration import make_charuco_board
 
     return make_charuco_board(args.squares_x, args.squares_y, args.square, args.marker,
                               args.dictionary)
 
 
 def cmd_board(args) -> int:
-    from .camera import write_charuco_board_png
+    from .charuco_calibration import write_charuco_board_png
 
     info = write_charuco_board_png(args.output, _board(args), dpi=args.dpi)
     print(f"wrote {args.output}: {info['size_mm'][0]:.0f} x {info['size_mm'][1]:.0f} mm at "
           f"{args.dpi:g} dpi; print it at 100% and check that a square measures "
           f"{info['square_mm']:g} mm")
-    return 0
+    return EXIT_OK
 
 
 def cmd_camera(args) -> int:
-    from .camera import calibrate_charuco, load_images
+    from .charuco_calibration import calibrate_charuco
+    from .images import load_images
 
     images = load_images(args.images)
     cal = calibrate_charuco(images, _board(args), names=[str(p) for p in args.images])
@@ -127,11 +146,11 @@ def cmd_camera(args) -> int:
     print(f"camera: fx {cal.camera.fx:.1f} fy {cal.camera.fy:.1f} cx {cal.camera.cx:.1f} "
           f"cy {cal.camera.cy:.1f} px, reprojection {cal.rms_px:.3f} px over {used} of "
           f"{len(images)} views; wrote {args.output}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_markers(args) -> int:
-    from .markers import layout_for_plan
+    from .marker_placement import layout_for_plan
 
     layout = layout_for_plan(args.plan, marker_mm=args.marker_mm, count=args.count)
     out = Path(args.output)
@@ -140,11 +159,11 @@ def cmd_markers(args) -> int:
     layout.write_layout_svg(svg)
     print(f"{len(layout.ids)} markers of {args.marker_mm:g} mm; wrote {out} and {svg} (print "
           "the SVG at 100% on the sheet, or glue the markers at the positions it shows)")
-    return 0
+    return EXIT_OK
 
 
 def cmd_track(args) -> int:
-    from .camera import load_images
+    from .images import load_images
     from .sheet_tracking import SheetTracker
 
     tracker = SheetTracker(args.camera, args.markers, args.plan, threshold_rel=args.threshold / 100,
@@ -159,7 +178,7 @@ def cmd_track(args) -> int:
     print(f"{len(result.ids_matched)} markers; the sheet {state} the plan at t = "
           f"{result.t_est:.3f}: max {100 * result.max_rel:.2f}%, rms {100 * result.rms_rel:.2f}% "
           f"of the diagonal, markers tilted up to {result.normal_deg_max:.1f} deg")
-    return 3 if result.deviation else 0
+    return EXIT_VERDICT if result.deviation else EXIT_OK
 
 
 def _add_board_arguments(p) -> None:
@@ -198,7 +217,7 @@ def register_calibrate(sub) -> None:
                    help="cumulative turns to measure at (default 1,2,4,8)")
     s.add_argument("-o", "--output", default="spool.json", metavar="FILE",
                    help="where to write the fit (default %(default)s)")
-    s.set_defaults(func=_guarded(cmd_spool))
+    s.set_defaults(func=user_errors_as_calibration_errors(cmd_spool))
     t = cs.add_parser("tension", help="thread tension from motor current, with known weights",
                       description="Hold the thread, hang each mass on it and read Present "
                                   "Current; fits the torque constant seen at the spool and the "
@@ -211,7 +230,7 @@ def register_calibrate(sub) -> None:
                    help="spool radius (from 'calibrate spool')")
     t.add_argument("-o", "--output", default="tension.json", metavar="FILE",
                    help="where to write the fit (default %(default)s)")
-    t.set_defaults(func=_guarded(cmd_tension))
+    t.set_defaults(func=user_errors_as_calibration_errors(cmd_tension))
     b = cs.add_parser("board", help="a printable ChArUco board for camera calibration",
                       description="Write a PNG of a ChArUco board with its dpi, to print at "
                                   "100%% and photograph from 10-20 angles for 'calibrate "
@@ -220,7 +239,7 @@ def register_calibrate(sub) -> None:
     b.add_argument("--dpi", type=float, default=300.0, help="print resolution (default 300)")
     b.add_argument("-o", "--output", default="charuco.png", metavar="FILE",
                    help="PNG to write (default %(default)s)")
-    b.set_defaults(func=_guarded(cmd_board))
+    b.set_defaults(func=user_errors_as_calibration_errors(cmd_board))
     c = cs.add_parser("camera", help="camera intrinsics from photos of the ChArUco board",
                       description="Detect the board in each image and calibrate focal "
                                   "lengths, centre and distortion (OpenCV); writes "
@@ -229,7 +248,7 @@ def register_calibrate(sub) -> None:
     _add_board_arguments(c)
     c.add_argument("-o", "--output", default="camera.json", metavar="FILE",
                    help="where to write the camera (default %(default)s)")
-    c.set_defaults(func=_guarded(cmd_camera))
+    c.set_defaults(func=user_errors_as_calibration_errors(cmd_camera))
     m = cs.add_parser("markers", help="ArUco markers to put on a plan's sheet",
                       description="Place ArUco markers on the panels of a plan's sheet, away "
                                   "from creases and each other; writes markers.json (schema "
@@ -240,7 +259,7 @@ def register_calibrate(sub) -> None:
     m.add_argument("--count", type=int, help="markers to place (default: as many as fit)")
     m.add_argument("-o", "--output", default="markers.json", metavar="FILE",
                    help="layout to write; the SVG goes beside it (default %(default)s)")
-    m.set_defaults(func=_guarded(cmd_markers))
+    m.set_defaults(func=user_errors_as_calibration_errors(cmd_markers))
     k = cs.add_parser("track", help="where the sheet in a photo is along the plan",
                       description="Detect the sheet's markers in an image, fit the plan's "
                                   "poses and say the fold progress t the sheet is at and how "
@@ -258,4 +277,4 @@ def register_calibrate(sub) -> None:
                    help="deviation when a marker is tilted more than this from the fitted "
                         "pose (default %(default)s)")
     k.add_argument("-o", "--output", metavar="FILE", help="also write the result as JSON")
-    k.set_defaults(func=_guarded(cmd_track))
+    k.set_defaults(func=user_errors_as_calibration_errors(cmd_track))

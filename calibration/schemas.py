@@ -1,26 +1,34 @@
-"""JSON Schemas of the calibration files, and the error raised for a bad file.
+"""JSON Schemas of the calibration files, and reading and checking those files.
 
 - ``camera.json`` (``"schema": "stringfold.camera/1"``): camera intrinsics, see
-  :data:`CAMERA_SCHEMA` and :class:`calibration.camera.CameraModel`. ``K`` in pixels,
+  :data:`CAMERA_SCHEMA` and :class:`calibration.camera_model.CameraModel`. ``K`` in pixels,
   ``dist`` OpenCV distortion coefficients (dimensionless, normalised image coordinates),
   ``image_size`` ``[width, height]`` in pixels.
 - ``markers.json`` (``"schema": "stringfold.markers/1"``): the ArUco markers printed on the
-  sheet, see :data:`MARKER_LAYOUT_SCHEMA` and :class:`calibration.markers.MarkerLayout`.
+  sheet, see :data:`MARKER_LAYOUT_SCHEMA` and :class:`calibration.marker_layout.MarkerLayout`.
   Positions in mm on the flat sheet (x right, y up from its lower-left corner).
 
 :func:`validate_document` checks a loaded document and raises :class:`CalibrationError`
-naming the file and the first offending field.
+naming the file and the first offending field; :func:`read_json` reads one;
+:class:`JsonDocument` gives a file's class its ``save`` and ``load``.
 """
 from __future__ import annotations
 
+import json
 import logging
+from pathlib import Path
+
+from stringfold.planner import write_json_atomic
+
+from .errors import CalibrationError
 
 __all__ = [
     "CAMERA_SCHEMA",
     "CAMERA_SCHEMA_ID",
     "MARKER_LAYOUT_SCHEMA",
     "MARKER_LAYOUT_SCHEMA_ID",
-    "CalibrationError",
+    "JsonDocument",
+    "read_json",
     "validate_document",
 ]
 
@@ -28,23 +36,6 @@ log = logging.getLogger(__name__)
 
 CAMERA_SCHEMA_ID = "stringfold.camera/1"
 MARKER_LAYOUT_SCHEMA_ID = "stringfold.markers/1"
-
-
-class CalibrationError(ValueError):
-    """Calibration input that cannot be used, with where and why.
-
-    Parameters
-    ----------
-    message : str
-        What is wrong, in words an operator can act on.
-    where : object, optional
-        A file name (and field), put in front of the message.
-    """
-
-    def __init__(self, message: str, where: object = None):
-        self.where = where
-        self.reason = message
-        super().__init__(f"{where}: {message}" if where is not None else message)
 
 
 _NUMBER = {"type": "number"}
@@ -138,12 +129,21 @@ def validate_document(doc: object, schema: dict, where: str) -> None:
         raise CalibrationError(f"not a {schema['$id']} file: field {field}: {e.message}", where)
 
 
-def read_json(path, what: str) -> dict:
-    """The JSON document at ``path`` (a ``what`` file), or CalibrationError naming the file
-    (and the line of malformed JSON)."""
-    import json
-    from pathlib import Path
+def read_json(path: str | Path, what: str) -> dict:
+    """The JSON document at ``path``.
 
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file is (``"camera"``, ``"marker layout"``), for the message.
+
+    Raises
+    ------
+    CalibrationError
+        A missing file, or malformed JSON (naming the file and the line).
+    """
     path = Path(path)
     if not path.is_file():
         raise CalibrationError(f"no such {what} file", str(path))
@@ -151,3 +151,31 @@ def read_json(path, what: str) -> dict:
         return json.loads(path.read_text("utf-8"))
     except json.JSONDecodeError as exc:
         raise CalibrationError(f"malformed JSON: {exc.msg}", f"{path}:{exc.lineno}") from None
+
+
+class JsonDocument:
+    """``save`` and ``load`` of a calibration file's class.
+
+    The class defines ``to_dict()``, ``from_dict(doc, where)`` (which checks the document)
+    and :attr:`file_kind`, the kind of file for messages (``"camera"``).
+    """
+
+    file_kind: str = "calibration"
+
+    def save(self, path: str | Path) -> Path:
+        """Write the file (atomically: through a temporary name); returns its path."""
+        path = Path(path)
+        write_json_atomic(path, self.to_dict())
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path):
+        """Read the file.
+
+        Raises
+        ------
+        CalibrationError
+            A missing file, malformed JSON (with the line) or a field that does not follow
+            the schema, naming the file and the field.
+        """
+        return cls.from_dict(read_json(path, cls.file_kind), str(path))

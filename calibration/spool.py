@@ -18,6 +18,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .errors import CalibrationError
+
 __all__ = ["SpoolFit", "fit_spool"]
 
 
@@ -72,16 +74,16 @@ def fit_spool(turns, reeled_mm) -> SpoolFit:
 
     Raises
     ------
-    ValueError
+    CalibrationError
         For no measurement, non-positive turns or lengths, or a fit that gives a
         non-positive radius (measurements that contradict each other).
     """
     n = np.asarray(turns, dtype=float).ravel()
     L = np.asarray(reeled_mm, dtype=float).ravel()
     if n.shape != L.shape or len(n) == 0:
-        raise ValueError("give as many reeled lengths as turn counts, at least one")
+        raise CalibrationError("give as many reeled lengths as turn counts, at least one")
     if not (np.isfinite(n).all() and np.isfinite(L).all()) or (n <= 0).any() or (L <= 0).any():
-        raise ValueError("turns and reeled lengths must be positive numbers")
+        raise CalibrationError("turns and reeled lengths must be positive numbers")
     theta = 2 * math.pi * n
     if len(n) >= 2 and np.ptp(n) > 1e-9 * n.max():
         A = np.stack([theta, theta**2 / (4 * math.pi)], axis=1)
@@ -90,8 +92,8 @@ def fit_spool(turns, reeled_mm) -> SpoolFit:
         r0, g = float((theta @ L) / (theta @ theta)), 0.0
     r_end = r0 + g * n.max()  # the radius with the most thread wound
     if not (r0 > 0 and r_end > 0):
-        raise ValueError(f"the measurements give a spool radius of {min(r0, r_end):.3g} mm: "
-                         "check them")
+        raise CalibrationError(f"the measurements give a spool radius of {min(r0, r_end):.3g} mm: "
+                               "check them")
     fit = SpoolFit(float(r0), float(g), 0.0, len(n))
     rms = float(np.sqrt(np.mean((fit.reeled_mm(n) - L) ** 2)))
     return SpoolFit(fit.radius_mm, fit.growth_mm_per_turn, rms, len(n))

@@ -24,8 +24,9 @@ import logging
 import cv2
 import numpy as np
 
-from .camera import CameraModel, aruco_dictionary
-from .markers import MarkerLayout, marker_points
+from .aruco_dictionaries import aruco_dictionary
+from .camera_model import CameraModel
+from .marker_layout import MarkerLayout, marker_points
 
 __all__ = [
     "apply_distortion",

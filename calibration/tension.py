@@ -14,6 +14,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .errors import CalibrationError
+
 __all__ = ["G", "TensionFit", "fit_tension"]
 
 #: Standard gravity (m/s^2).
@@ -43,12 +45,14 @@ class TensionFit:
 
     def tension_n(self, current_a) -> np.ndarray:
         """Thread tension (N) at a present current (A); 0 where the model says slack."""
-        t = self.kt_nm_per_a * (np.asarray(current_a, dtype=float) - self.i0_a) / (self.radius_mm / 1000)
+        r_m = self.radius_mm / 1000
+        t = self.kt_nm_per_a * (np.asarray(current_a, dtype=float) - self.i0_a) / r_m
         return np.maximum(t, 0.0)
 
     def current_for(self, tension_n) -> np.ndarray:
         """Current (A) that holds a tension (N): for a current limit."""
-        return self.i0_a + np.asarray(tension_n, dtype=float) * (self.radius_mm / 1000) / self.kt_nm_per_a
+        r_m = self.radius_mm / 1000
+        return self.i0_a + np.asarray(tension_n, dtype=float) * r_m / self.kt_nm_per_a
 
     def to_dict(self) -> dict:
         return {"units": {"torque": "N m", "current": "A", "length": "mm", "tension": "N"},
@@ -68,23 +72,23 @@ def fit_tension(masses_kg, currents_a, radius_mm: float) -> TensionFit:
 
     Raises
     ------
-    ValueError
+    CalibrationError
         Fewer than two different masses, or currents that do not grow with the load.
     """
     m = np.asarray(masses_kg, dtype=float).ravel()
     i = np.asarray(currents_a, dtype=float).ravel()
     if m.shape != i.shape or len(m) < 2 or np.ptp(m) <= 0:
-        raise ValueError("give currents for at least two different masses")
+        raise CalibrationError("give currents for at least two different masses")
     if not radius_mm > 0:
-        raise ValueError("the spool radius must be positive")
+        raise CalibrationError("the spool radius must be positive")
     if not (np.isfinite(m).all() and np.isfinite(i).all()) or (m < 0).any():
-        raise ValueError("masses must be non-negative numbers and currents finite")
+        raise CalibrationError("masses must be non-negative numbers and currents finite")
     torque = m * G * radius_mm / 1000
     # torque = kt * i - kt * i0: a line in i
     slope, intercept = np.polyfit(i, torque, 1)
     if not slope > 0:
-        raise ValueError("the current does not grow with the load: is the thread on the "
-                         "spool the reeling-in way, and the motor holding?")
+        raise CalibrationError("the current does not grow with the load: is the thread on the "
+                               "spool the reeling-in way, and the motor holding?")
     kt = float(slope)
     i0 = float(-intercept / slope)
     rms = float(np.sqrt(np.mean((kt * (i - i0) / (radius_mm / 1000) - m * G) ** 2)))

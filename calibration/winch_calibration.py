@@ -20,14 +20,22 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from stringfold.rig.registers import CURRENT_UNIT_MA, TICKS_PER_REV, OperatingMode, Reg, has_register
+from stringfold.rig.registers import (
+    CURRENT_UNIT_MA,
+    TICKS_PER_REV,
+    OperatingMode,
+    Reg,
+    has_register,
+)
 
+from .errors import CalibrationError
 from .spool import SpoolFit, fit_spool
 from .tension import TensionFit, fit_tension
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CALIBRATION_CURRENT_MA", "hold", "release", "present_current_a", "calibrate_spool", "calibrate_tension"]
+__all__ = ["CALIBRATION_CURRENT_MA", "calibrate_spool", "calibrate_tension", "hold",
+           "present_current_a", "release"]
 
 
 #: Goal Current (mA) the procedures allow: a snag stops the winch instead of tearing the
@@ -107,7 +115,7 @@ def calibrate_spool(bus, servo_id: int, turns: Sequence[float],
     """
     turns = [float(n) for n in turns]
     if not turns or any(b <= a for a, b in zip(turns, turns[1:])) or turns[0] <= 0:
-        raise ValueError("turns must be positive and increasing (cumulative from the start)")
+        raise CalibrationError("turns must be positive and increasing (cumulative from the start)")
     sense = 1 if reel_in_positive else -1
     lengths = []
     try:
@@ -135,8 +143,8 @@ def calibrate_tension(bus, servo_id: int, masses_kg: Sequence[float], radius_mm:
     sense = 1.0 if reel_in_positive else -1.0
     model = bus.ping(servo_id, num_retry=2)
     if not has_register(model, Reg.CURRENT_LIMIT):
-        raise ValueError(f"servo {servo_id} reports load, not current (an XL430): its "
-                         "tension cannot be calibrated from current")
+        raise CalibrationError(f"servo {servo_id} reports load, not current (an XL430): its "
+                               "tension cannot be calibrated from current")
     currents = []
     try:
         hold(bus, servo_id)

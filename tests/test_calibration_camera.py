@@ -7,16 +7,16 @@ import cv2
 import numpy as np
 import pytest
 
-from stringfold.calibration.camera import (
-    CalibrationError,
-    CameraModel,
+from stringfold.calibration.camera_model import CameraModel
+from stringfold.calibration.charuco_calibration import (
     calibrate_charuco,
     charuco_board_image,
     detect_charuco,
-    load_images,
     make_charuco_board,
     write_charuco_board_png,
 )
+from stringfold.calibration.errors import CalibrationError
+from stringfold.calibration.images import load_images
 from stringfold.calibration.synthetic_camera import look_at, render_board
 
 TRUE = CameraModel([[800.0, 0, 322.0], [0, 805.0, 238.0], [0, 0, 1]],

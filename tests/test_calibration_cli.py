@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stringfold.calibration.camera import CameraModel
-from stringfold.calibration.markers import MarkerLayout
+from stringfold.calibration.camera_model import CameraModel
+from stringfold.calibration.marker_layout import MarkerLayout
 from stringfold.calibration.synthetic_camera import look_at, render_sheet
 
 

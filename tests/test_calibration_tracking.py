@@ -9,16 +9,17 @@ import numpy as np
 import pytest
 import shapely
 
-from stringfold.calibration.camera import CameraModel
-from stringfold.calibration.markers import (
-    MarkerLayout,
+from stringfold.calibration.aruco_dictionaries import marker_bits
+from stringfold.calibration.camera_model import CameraModel
+from stringfold.calibration.errors import CalibrationError, TrackingError
+from stringfold.calibration.marker_layout import MarkerLayout, marker_points
+from stringfold.calibration.marker_placement import (
+    layout_for_plan,
     make_marker_layout,
-    marker_bits,
-    marker_points,
     panel_regions,
 )
-from stringfold.calibration.schemas import CalibrationError
-from stringfold.calibration.sheet_tracking import SheetTracker, TrackingError, kabsch
+from stringfold.calibration.sheet_tracking import SheetTracker
+from stringfold.planner import load_pattern, mesh_pattern, rigid_fit
 from stringfold.calibration.synthetic_camera import (
     look_at,
     marker_image_corners,
@@ -34,9 +35,6 @@ SPEC = "builtin:curved-pleat?pleats=3"
 @pytest.fixture(scope="module")
 def mesh():
     """The pleated sheet's mesh (150 x 150 mm, 4 panels) with FOLD assignments per edge."""
-    from stringfold.planner import load_pattern
-    from stringfold.planner.mesh.meshing import mesh_pattern
-
     pattern = load_pattern(SPEC, epsilon=12.0)
     m = mesh_pattern(pattern, 12.0)
     kinds = np.array([c.assignment.value for c in pattern.creases])
@@ -172,8 +170,6 @@ def plan(small_plan):
 
 @pytest.fixture(scope="module")
 def tracker(plan):
-    from stringfold.calibration.markers import layout_for_plan
-
     return SheetTracker(CAMERA, layout_for_plan(plan), plan)
 
 
@@ -256,7 +252,8 @@ def test_kabsch_fit_of_centres(plan, tracker):
     obs = k.observe(shoot(k, pose(plan, 0.6), seed=6)[0])
     res = k.match(obs)
     assert res.fit == "kabsch" and abs(res.t_est - 0.6) < 0.1 and res.rms_rel < 0.02
-    R, _, r = kabsch(obs.centres_cam, obs.centres_cam @ res.R.T + res.t)
+    R, t = rigid_fit(obs.centres_cam, obs.centres_cam @ res.R.T + res.t)
+    r = np.linalg.norm(obs.centres_cam @ R.T + t - (obs.centres_cam @ res.R.T + res.t), axis=1)
     assert np.allclose(R, res.R) and r.max() < 1e-9
 
 

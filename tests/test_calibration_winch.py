@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import math
 
+import dynamixel_sdk  # noqa: F401  (required: the rig's bus)
 import pytest
-
-pytest.importorskip("dynamixel_sdk")
 
 from stringfold.calibration.tension import G
 from stringfold.calibration.winch_calibration import calibrate_spool, calibrate_tension
@@ -37,7 +36,8 @@ def test_spool_calibration_recovers_the_spool_the_thread_is_wound_on():
     try:
         fit = calibrate_spool(bus, 1, [0.5, 1, 2, 3], measure, profile_velocity=0)
         torque = sim.servo(1).get(Item.TORQUE_ENABLE)
-        mode, goal_current = sim.servo(1).get(Item.OPERATING_MODE), sim.servo(1).get(Item.GOAL_CURRENT)
+        mode = sim.servo(1).get(Item.OPERATING_MODE)
+        goal_current = sim.servo(1).get(Item.GOAL_CURRENT)
     finally:
         bus.disconnect()
         sim.stop()

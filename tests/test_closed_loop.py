@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import time
 
+import dynamixel_sdk  # noqa: F401  (required: the rig's bus)
 import numpy as np
 import pytest
 
-pytest.importorskip("dynamixel_sdk")
-
-from stringfold.calibration.camera import CameraModel
+from stringfold.calibration.camera_model import CameraModel
 from stringfold.calibration.closed_loop import CameraWatch, TrackingPace
-from stringfold.calibration.markers import layout_for_plan
+from stringfold.calibration.marker_placement import layout_for_plan
 from stringfold.calibration.sheet_tracking import SheetTracker
 from stringfold.calibration.synthetic_camera import look_at, render_sheet
 from stringfold.firmware_sim.bus import SimBus

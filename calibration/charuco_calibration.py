@@ -1,51 +1,32 @@
-"""Camera intrinsics: the model, its JSON file, ChArUco boards and calibration from them.
+"""ChArUco boards and camera calibration from photographs of one.
 
-Units: pixels for the camera matrix and image sizes, millimetres for boards and every 3D
-point, radians for angles. Distortion coefficients are OpenCV's (``k1, k2, p1, p2[, k3
-...]``), dimensionless, on normalised image coordinates.
-
-``camera.json`` (``"schema": "stringfold.camera/1"``, JSON Schema
-:data:`calibration.schemas.CAMERA_SCHEMA`, checked on load)::
-
-    {"schema": "stringfold.camera/1",
-     "units": {"K": "px", "image_size": "px", "dist": "OpenCV coefficients, dimensionless"},
-     "image_size": [1280, 960], "K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]],
-     "dist": [k1, k2, p1, p2, k3], "rms_px": 0.21, "views": 12, "source": "..."}
-
-Calibration uses OpenCV throughout: :class:`cv2.aruco.CharucoDetector` finds the board's
-chessboard corners, :meth:`cv2.aruco.CharucoBoard.matchImagePoints` pairs them with board
-points and :func:`cv2.calibrateCamera` solves for ``K`` and ``dist``.
+Units: millimetres for boards and every 3D point, pixels in images, dots per inch for
+printing. Calibration uses OpenCV throughout: :class:`cv2.aruco.CharucoDetector` finds the
+board's chessboard corners, :meth:`cv2.aruco.CharucoBoard.matchImagePoints` pairs them with
+board points and :func:`cv2.calibrateCamera` solves for the camera matrix ``K`` (px) and
+the distortion ``dist`` of a :class:`calibration.camera_model.CameraModel`.
 """
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .schemas import (
-    CAMERA_SCHEMA,
-    CAMERA_SCHEMA_ID,
-    CalibrationError,
-    read_json,
-    validate_document,
-)
-
-from stringfold.planner.formats.atomic import write_json_atomic
+from .aruco_dictionaries import aruco_dictionary
+from .camera_model import CameraModel
+from .errors import CalibrationError
+from .images import gray_image
 
 __all__ = [
     "MM_PER_INCH",
-    "CalibrationError",
-    "CameraModel",
     "CharucoCalibration",
-    "aruco_dictionary",
     "calibrate_charuco",
     "charuco_board_image",
     "detect_charuco",
-    "load_images",
     "make_charuco_board",
     "write_charuco_board_png",
 ]
@@ -53,149 +34,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MM_PER_INCH = 25.4
-
-
-def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
-    """The predefined ArUco dictionary called ``name`` (e.g. ``"DICT_4X4_50"``).
-
-    Raises
-    ------
-    CalibrationError
-        For a name OpenCV does not know, listing a few it does.
-    """
-    code = getattr(cv2.aruco, str(name), None) if str(name).startswith("DICT_") else None
-    if not isinstance(code, int):
-        raise CalibrationError(f"unknown ArUco dictionary {name!r} (try DICT_4X4_50, "
-                               "DICT_5X5_100, DICT_6X6_250, DICT_APRILTAG_36h11)", "dictionary")
-    return cv2.aruco.getPredefinedDictionary(code)
-
-
-@dataclass
-class CameraModel:
-    """Pinhole camera with OpenCV lens distortion.
-
-    Parameters
-    ----------
-    K : ndarray, shape (3, 3)
-        Camera matrix in pixels, ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``.
-    dist : ndarray, shape (k,)
-        OpenCV distortion coefficients (k = 0, 4, 5, 8, 12 or 14), dimensionless.
-    image_size : tuple of int
-        ``(width, height)`` in pixels.
-    rms_px : float, optional
-        RMS reprojection error of the calibration, pixels.
-    views : int, optional
-        Number of views the calibration used.
-    source : str, optional
-        Where the model came from (free text).
-    """
-
-    K: np.ndarray
-    dist: np.ndarray
-    image_size: tuple[int, int]
-    rms_px: float | None = None
-    views: int | None = None
-    source: str | None = None
-
-    def __post_init__(self):
-        self.K = np.asarray(self.K, dtype=float).reshape(3, 3)
-        self.dist = np.asarray(self.dist, dtype=float).ravel()
-        self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
-
-    @property
-    def fx(self) -> float:
-        return float(self.K[0, 0])
-
-    @property
-    def fy(self) -> float:
-        return float(self.K[1, 1])
-
-    @property
-    def cx(self) -> float:
-        return float(self.K[0, 2])
-
-    @property
-    def cy(self) -> float:
-        return float(self.K[1, 2])
-
-    def project(self, points: np.ndarray, R: np.ndarray | None = None,
-                t: np.ndarray | None = None) -> np.ndarray:
-        """Pixel positions of 3D points (with distortion).
-
-        Parameters
-        ----------
-        points : ndarray, shape (n, 3)
-            Points in mm, in the world frame (or the camera frame when ``R``, ``t`` are None).
-        R : ndarray, shape (3, 3), optional
-            World-to-camera rotation; ``x_cam = R @ x + t``.
-        t : ndarray, shape (3,), optional
-            World-to-camera translation, mm.
-
-        Returns
-        -------
-        ndarray, shape (n, 2)
-            Pixels (x right, y down from the top-left pixel's centre).
-        """
-        pts = np.asarray(points, dtype=float).reshape(-1, 3)
-        rvec = np.zeros(3) if R is None else cv2.Rodrigues(np.asarray(R, dtype=float))[0]
-        tvec = np.zeros(3) if t is None else np.asarray(t, dtype=float).reshape(3)
-        img, _ = cv2.projectPoints(pts, rvec, tvec, self.K, self.dist)
-        return img.reshape(-1, 2)
-
-    def to_dict(self) -> dict:
-        """The ``camera.json`` object (pixels; distortion dimensionless)."""
-        return {
-            "schema": CAMERA_SCHEMA_ID,
-            "units": {"K": "px", "image_size": "px [width, height]",
-                      "dist": "OpenCV coefficients k1,k2,p1,p2[,k3...], dimensionless",
-                      "rms_px": "px"},
-            "image_size": list(self.image_size),
-            "K": [[float(v) for v in row] for row in self.K],
-            "dist": [float(v) for v in self.dist],
-            "rms_px": None if self.rms_px is None else float(self.rms_px),
-            "views": self.views,
-            "source": self.source,
-        }
-
-    @classmethod
-    def from_dict(cls, doc: object, where: str = "camera.json") -> CameraModel:
-        """Build from a ``camera.json`` object, checked against the schema.
-
-        Raises
-        ------
-        CalibrationError
-            Naming ``where`` and the first bad field.
-        """
-        validate_document(doc, CAMERA_SCHEMA, where)
-        K = np.asarray(doc["K"], dtype=float)
-        if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
-            raise CalibrationError("field K: last row must be [0, 0, 1] and K[1][0] zero", where)
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise CalibrationError("field K: focal lengths fx = K[0][0] and fy = K[1][1] must "
-                                   "be positive", where)
-        if len(doc["dist"]) not in (0, 4, 5, 8, 12, 14):
-            raise CalibrationError(f"field dist: {len(doc['dist'])} coefficients; OpenCV takes "
-                                   "0, 4, 5, 8, 12 or 14", where)
-        return cls(K, np.asarray(doc["dist"], dtype=float), tuple(doc["image_size"]),
-                   doc.get("rms_px"), doc.get("views"), doc.get("source"))
-
-    def save(self, path: str | Path) -> Path:
-        """Write ``camera.json`` to ``path``; returns it."""
-        path = Path(path)
-        write_json_atomic(path, self.to_dict())
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> CameraModel:
-        """Read a ``camera.json``.
-
-        Raises
-        ------
-        CalibrationError
-            A missing file, malformed JSON (with the line) or a field that does not follow
-            the schema, naming the file and the field.
-        """
-        return cls.from_dict(read_json(path, "camera"), str(path))
 
 
 # --------------------------------------------------------------------------- boards
@@ -299,32 +137,6 @@ def write_charuco_board_png(path: str | Path, board: cv2.aruco.CharucoBoard,
 # --------------------------------------------------------------------------- calibration
 
 
-def load_images(paths: Iterable[str | Path]) -> list[np.ndarray]:
-    """Read images as grayscale uint8 arrays.
-
-    Raises
-    ------
-    CalibrationError
-        Naming a file OpenCV cannot read.
-    """
-    out = []
-    for p in paths:
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise CalibrationError("cannot read this image (missing or not an image)", str(p))
-        out.append(img)
-    return out
-
-
-def _gray(image: np.ndarray) -> np.ndarray:
-    image = np.asarray(image)
-    if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    if image.dtype != np.uint8:
-        image = np.clip(image, 0, 255).astype(np.uint8)
-    return image
-
-
 def detect_charuco(image: np.ndarray, board: cv2.aruco.CharucoBoard
                    ) -> tuple[np.ndarray, np.ndarray]:
     """ChArUco corners seen in one image.
@@ -337,7 +149,7 @@ def detect_charuco(image: np.ndarray, board: cv2.aruco.CharucoBoard
         Their ids on the board.
     """
     detector = cv2.aruco.CharucoDetector(board)
-    corners, ids, _, _ = detector.detectBoard(_gray(image))
+    corners, ids, _, _ = detector.detectBoard(gray_image(image))
     if corners is None or ids is None or len(ids) == 0:
         return np.zeros((0, 2)), np.zeros(0, dtype=int)
     return corners.reshape(-1, 2).astype(float), ids.ravel().astype(int)
@@ -412,7 +224,7 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
     if len(images) == 0:
         raise CalibrationError("no images to calibrate from", "calibration")
     names = list(names) if names is not None else [f"image {i}" for i in range(len(images))]
-    grays = [_gray(im) for im in images]
+    grays = [gray_image(im) for im in images]
     size = (grays[0].shape[1], grays[0].shape[0])
     for g, n in zip(grays, names):
         if (g.shape[1], g.shape[0]) != size:
