@@ -27,15 +27,30 @@ import time
 
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
 
-ADDR_PRESENT = 132
+from stringfold.firmware_sim.control_table import (
+    CONTROL_TABLES,
+    RETURN_DELAY_UNIT_S,
+    Item,
+    Model,
+)
+from stringfold.firmware_sim.protocol import INSTRUCTION_OVERHEAD, STATUS_OVERHEAD
+from stringfold.firmware_sim.pty_line import BITS_PER_BYTE
+
+PRESENT = CONTROL_TABLES[Model.XM430_W350][Item.PRESENT_POSITION]
+ADDR_PRESENT, SIZE_PRESENT = PRESENT.address, PRESENT.size
 
 
 def floors(baud: int, n: int, delay_s: float) -> dict[str, float]:
-    byte = 10.0 / baud
+    """Wire time (s) of each operation with ``n`` servos answering after ``delay_s``."""
+    byte = BITS_PER_BYTE / baud
+    ping = INSTRUCTION_OVERHEAD + STATUS_OVERHEAD + 3  # model number (2), firmware (1)
+    sync_request = INSTRUCTION_OVERHEAD + 4 + n  # address, length, the IDs
     return {
-        "ping": (10 + 14) * byte + delay_s,
-        "sync read": ((14 + n) + n * (11 + 4)) * byte + n * delay_s,
-        "fast sync read": ((14 + n) + (8 + n * 8)) * byte + delay_s,
+        "ping": ping * byte + delay_s,
+        "sync read": (sync_request + n * (STATUS_OVERHEAD + SIZE_PRESENT)) * byte
+        + n * delay_s,
+        # one packet: header, ID, LEN, INST, then per servo ERR, ID, data, CRC
+        "fast sync read": (sync_request + (8 + n * (4 + SIZE_PRESENT))) * byte + delay_s,
     }
 
 
@@ -44,7 +59,7 @@ def measure(path: str, baud: int, ids: list[int], repeat: int) -> dict[str, list
     if not port.openPort() or not port.setBaudRate(baud):
         raise SystemExit(f"cannot open {path} at {baud}")
     ph = PacketHandler(2.0)
-    sr = GroupSyncRead(port, ph, ADDR_PRESENT, 4)
+    sr = GroupSyncRead(port, ph, ADDR_PRESENT, SIZE_PRESENT)
     for i in ids:
         sr.addParam(i)
     ops = {
@@ -87,7 +102,7 @@ def main() -> None:
                     help="run the bus in this process instead of a subprocess")
     args = ap.parse_args()
     ids = list(range(1, args.servos + 1))
-    delay_s = args.return_delay * 2e-6
+    delay_s = args.return_delay * RETURN_DELAY_UNIT_S
     rows = []
     for baud in args.bauds:
         if args.in_process:

@@ -17,8 +17,9 @@ Rules:
   and 2, the rest at level 2 only; whether an instruction gets a status is decided when it
   arrives, so the write that changes (68) is answered per the old level. Broadcast
   instructions other than Ping and the reads that name the servo get no status.
-- An instruction that fails answers its error number (:class:`~firmware_sim.protocol.
-  ServoError`) and changes nothing; a Sync/Bulk Write part that fails is silent.
+- An instruction that fails answers its error number
+  (:class:`~firmware_sim.protocol.ServoError`) and changes nothing; a broadcast one (a
+  Sync/Bulk Write part, say) fails silently.
 - Every status carries the Alert bit while Hardware Error Status (70) is non-zero.
 - Reboot and Factory Reset answer before they reset (from the old ID, with the Alert
   bit); a broadcast Factory Reset 0xFF (reset all) is not executed (the e-manual).

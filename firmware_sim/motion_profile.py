@@ -1,13 +1,16 @@
 """Profile motion of an emulated servo: piecewise constant-acceleration trajectories.
 
 Velocity-based trapezoids (or triangles) to a goal position, and ramps to a goal
-velocity, in present-position counts and seconds (:mod:`firmware_sim.servo` converts the
-control-table units).
+velocity, in present-position counts and seconds (:mod:`firmware_sim.motor_model`
+converts the control-table units).
 """
 from __future__ import annotations
 
+import logging
 import math
 from typing import NamedTuple
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Trajectory"]
 

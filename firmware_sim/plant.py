@@ -30,11 +30,11 @@ to its :class:`firmware_sim.faults.FaultSchedule` (or None): a plant asks it
 ``faults.plant_faults(servo_id, t)`` for the :class:`firmware_sim.faults.PlantFault`
 conditions active now (a broken thread, a snag) and implements their effect.
 
-The servo side (:mod:`firmware_sim.servo`): the load torque sets Present Current
+The servo side (:mod:`firmware_sim.motor_model`): the load torque sets Present Current
 (``torque / Kt``, Kt from :data:`firmware_sim.control_table.MOTORS`), a servo cannot drive
 against a load above the torque its current limit allows (it stalls and lags its
 trajectory), and a sustained excess trips Overload (see
-:data:`firmware_sim.servo.OVERLOAD_TRIP_S`).
+:data:`firmware_sim.motor_model.OVERLOAD_TRIP_S`).
 """
 from __future__ import annotations
 
