@@ -1,9 +1,14 @@
-"""``python -m stringfold.rig ACTION ...``: the same as ``stringfold rig ACTION ...``."""
+"""``python -m stringfold.rig ACTION ...``: the same as ``stringfold rig ACTION ...``.
+
+Logging and errors as the ``stringfold`` command does them
+(:func:`stringfold.planner.configure_logging`, :func:`stringfold.planner.run_command`).
+"""
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
+
+from stringfold.planner import configure_logging, run_command
 
 from .commands import DESCRIPTION, add_rig_actions
 
@@ -16,15 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-q", "--quiet", action="store_true", help="only errors")
     add_rig_actions(p)
     args = p.parse_args(argv)
-    level = logging.ERROR if args.quiet else (logging.WARNING, logging.INFO,
-                                              logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s",
-                        stream=sys.stderr)
-    try:
-        return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print("rig: interrupted", file=sys.stderr)
-        return 130
+    configure_logging(args.verbose, args.quiet)
+    return run_command(f"rig {args.rig_action}", args.func, args)
 
 
 if __name__ == "__main__":

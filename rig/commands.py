@@ -4,7 +4,10 @@
 ``stringfold.commands`` group); ``python -m stringfold.rig ACTION ...`` is the same without the
 ``stringfold`` front end.
 
-Exit codes: 0 done, 2 bad input (plan, config, options, port, a schedule outside the
+The actions return an exit code or raise: errors of the rig and of the planner (the
+:class:`~stringfold.planner.errors.StringfoldError` family) become one line on stderr and
+their exit code in :func:`stringfold.planner.cli.run_command`, the codes being the
+planner's: 0 done, 2 bad input (plan, config, options, port, a schedule outside the
 envelope), 4 stopped by a fault (a servo missing, a hardware error, a snag ...), 130
 interrupted by the operator (the winches were stopped safely first).
 """
@@ -18,8 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EnvelopeError, PortError, RigError, RigInputError, RunStopped
+from stringfold.planner import EXIT_FAULT, EXIT_OK
+
+from .errors import EnvelopeError, RigError, RigInputError
 from .registers import (
+    BAUD_VALUES,
+    FACTORY_BAUD,
     MODEL_NAMES,
     VOLTAGE_UNIT_V,
     OperatingMode,
@@ -29,10 +36,12 @@ from .registers import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_FAULT", "EXIT_OK", "add_rig_actions", "register_rig"]
+__all__ = ["DESCRIPTION", "add_rig_actions", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 4, 130
-BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
+BAUDS = tuple(sorted(BAUD_VALUES.values()))
+#: Retries of every transaction of ``rig check`` and ``rig stop``.
+CHECK_RETRIES = 2
+STOP_RETRIES = 3
 
 DESCRIPTION = """\
 Drive the winch rig: one Dynamixel servo (XM430-W350 or XL430-W250, Protocol 2.0) per
@@ -127,7 +136,7 @@ def _port_args(p: argparse.ArgumentParser, *, required: bool = True, servos_requ
     p.add_argument("--servos", type=_ids_type, required=servos_required, metavar="IDS",
                    help="servo IDs, e.g. 1,2,3 or 1-4")
     p.add_argument("--baud", type=_baud_type, default=None, metavar="BPS",
-                   help="line speed in bit/s, the servos' Baud Rate (default 57600, the "
+                   help=f"line speed in bit/s, the servos' Baud Rate (default {FACTORY_BAUD}, the "
                    "factory setting)")
 
 
@@ -183,88 +192,85 @@ def register_rig(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _error(action: str, msg) -> int:
-    print(f"rig {action}: error: {msg}", file=sys.stderr)
-    return EXIT_BAD_INPUT
-
-
-def _fault(action: str, msg) -> int:
-    print(f"rig {action}: stopped: {msg}", file=sys.stderr)
-    return EXIT_FAULT
-
-
 # ---------------------------------------------------------------------------- check
 
+CHECK_HEAD = ["servo", "model", "firmware", "mode", "torque", "hardware error", "voltage_V",
+              "temperature_C"]
+
+
 def cmd_check(args: argparse.Namespace) -> int:
+    """Print a table of the servos' state; exit 4 when one is silent or has a hardware error.
+
+    Raises
+    ------
+    PortError
+        The port cannot be opened (exit 2).
+    """
     from .motors_bus import MotorsBus
 
-    bus = MotorsBus(args.port, args.servos, baud=args.baud or 57600)
-    try:
-        bus.connect()
-    except PortError as exc:
-        return _error("check", exc)
     rows = []
     bad = False
-    try:
+    with MotorsBus(args.port, args.servos, baud=args.baud or FACTORY_BAUD) as bus:
         for sid in args.servos:
-            try:
-                model = bus.ping(sid, num_retry=2)
-                fw = bus.read(Reg.FIRMWARE_VERSION, sid, num_retry=2, allow_alert=True)
-                mode = bus.read(Reg.OPERATING_MODE, sid, num_retry=2, allow_alert=True)
-                torque = bus.read(Reg.TORQUE_ENABLE, sid, num_retry=2, allow_alert=True)
-                hw = bus.read(Reg.HARDWARE_ERROR_STATUS, sid, num_retry=2, allow_alert=True)
-                volts = bus.read(Reg.PRESENT_INPUT_VOLTAGE, sid, num_retry=2,
-                                 allow_alert=True) * VOLTAGE_UNIT_V
-                temp = bus.read(Reg.PRESENT_TEMPERATURE, sid, num_retry=2, allow_alert=True)
-            except RigError as exc:
-                rows.append([str(sid), "no reply", "", "", "", str(exc), "", ""])
-                bad = True
-                continue
-            try:
-                mode_name = OperatingMode(mode).name.lower().replace("_", "-")
-            except ValueError:
-                mode_name = str(mode)
-            hw_text = "none" if not hw else f"0x{hw:02x} " + ",".join(hardware_error_names(hw))
-            bad |= bool(hw)
-            rows.append([str(sid), MODEL_NAMES.get(model, str(model)), str(fw), mode_name,
-                         "on" if torque else "off", hw_text, f"{volts:.1f}", str(temp)])
-    finally:
-        bus.disconnect()
-    head = ["servo", "model", "firmware", "mode", "torque", "hardware error", "voltage_V",
-            "temperature_C"]
-    widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
-    for r in [head] + rows:
+            row, fault = _check_row(bus, sid)
+            rows.append(row)
+            bad |= fault
+    widths = [max(len(r[i]) for r in rows + [CHECK_HEAD]) for i in range(len(CHECK_HEAD))]
+    for r in [CHECK_HEAD] + rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
     return EXIT_FAULT if bad else EXIT_OK
+
+
+def _check_row(bus, sid: int) -> tuple[list[str], bool]:
+    """One servo's row of the table, and whether it is at fault."""
+    def read(reg):
+        return bus.read(reg, sid, num_retry=CHECK_RETRIES, allow_alert=True)
+
+    try:
+        model = bus.ping(sid, num_retry=CHECK_RETRIES)
+        fw, mode, torque, hw, volts, temp = (read(reg) for reg in (
+            Reg.FIRMWARE_VERSION, Reg.OPERATING_MODE, Reg.TORQUE_ENABLE,
+            Reg.HARDWARE_ERROR_STATUS, Reg.PRESENT_INPUT_VOLTAGE, Reg.PRESENT_TEMPERATURE))
+    except RigError as exc:
+        return [str(sid), "no reply", "", "", "", str(exc), "", ""], True
+    try:
+        mode_name = OperatingMode(mode).name.lower().replace("_", "-")
+    except ValueError:
+        mode_name = str(mode)
+    hw_text = "none" if not hw else f"0x{hw:02x} " + ",".join(hardware_error_names(hw))
+    return [str(sid), MODEL_NAMES.get(model, str(model)), str(fw), mode_name,
+            "on" if torque else "off", hw_text, f"{volts * VOLTAGE_UNIT_V:.1f}", str(temp)], bool(hw)
 
 
 # ---------------------------------------------------------------------------- stop
 
 def cmd_stop(args: argparse.Namespace) -> int:
+    """Broadcast torque off, then confirm it servo by servo.
+
+    Raises
+    ------
+    PortError
+        The port cannot be opened (exit 2).
+    RigError
+        A servo did not confirm torque off (exit 4).
+    """
     from .motors_bus import MotorsBus
 
-    bus = MotorsBus(args.port, args.servos, baud=args.baud or 57600)
-    try:
-        bus.connect()
-    except PortError as exc:
-        return _error("stop", exc)
     missing = []
-    try:
+    with MotorsBus(args.port, args.servos, baud=args.baud or FACTORY_BAUD) as bus:
         try:
             bus.broadcast_write(Reg.TORQUE_ENABLE, 0)
         except RigError as exc:
             log.warning("broadcast torque off failed: %s", exc)
         for sid in args.servos:
             try:
-                bus.write(Reg.TORQUE_ENABLE, sid, 0, num_retry=3, allow_alert=True)
+                bus.write(Reg.TORQUE_ENABLE, sid, 0, num_retry=STOP_RETRIES, allow_alert=True)
                 print(f"servo {sid}: torque off")
             except RigError as exc:
                 print(f"servo {sid}: NOT REACHED ({exc})")
                 missing.append(sid)
-    finally:
-        bus.disconnect()
     if missing:
-        return _fault("stop", f"servos {missing} did not confirm torque off: cut their power")
+        raise RigError(f"servos {missing} did not confirm torque off: cut their power")
     return EXIT_OK
 
 
@@ -292,97 +298,110 @@ def _summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
     return "\n".join(lines)
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from stringfold.planner.errors import PatternError
-    from stringfold.planner.formats.plan_files import read_plan
+def _configure(args: argparse.Namespace, sched, names):
+    """The config with the command line's overrides, the winches and the checked reel.
 
-    from .fold_runner import FoldRunner
-    from .motors_bus import MotorsBus
+    Raises
+    ------
+    RigInputError
+        A bad config, no port, servos that do not fit the schedule, or a schedule that
+        leaves the envelope.
+    """
     from .rig_config import RigConfig, load_config
 
+    cfg = load_config(args.config) if args.config is not None else RigConfig()
+    cfg = cfg.with_overrides(port=args.port, baud=args.baud, servos=args.servos,
+                             spool_radius_mm=args.spool_radius)
+    if not cfg.port:
+        raise RigInputError("no serial port: give --port DEV or \"port\" in --config")
+    winches = cfg.winches(int(np.max(sched.winch)) + 1)
     try:
-        record = read_plan(args.plan_dir)
-        sched = record.schedule
-    except PatternError as exc:
-        return _error("run", exc)
-    names = list(record.doc["schedule"].get("loops") or
-                 [f"L{q + 1}" for q in range(len(sched.winch))])
-    try:
-        cfg = load_config(args.config) if args.config is not None else RigConfig()
-        cfg = cfg.with_overrides(port=args.port, baud=args.baud, servos=args.servos,
-                                 spool_radius_mm=args.spool_radius)
-        if not cfg.port:
-            return _error("run", "no serial port: give --port DEV or \"port\" in --config")
-        n = int(np.max(sched.winch)) + 1
-        winches = cfg.winches(n)
         reel = cfg.envelope.check(sched, winches, loop_names=names, speed_scale=args.speed_scale)
     except EnvelopeError as exc:
-        return _error("run", f"the schedule leaves the safety envelope, nothing moved: {exc}")
-    except RigInputError as exc:
-        return _error("run", exc)
-    print(_summary(record, sched, winches, reel, names, cfg, args.speed_scale), flush=True)
-    if not args.yes:
-        if not sys.stdin.isatty():
-            return _error("run", "not asking for confirmation on a non-terminal: pass --yes")
-        answer = input("Threads rigged at the flat sheet and the area clear? Start [y/N] ")
-        if answer.strip().lower() not in ("y", "yes"):
-            print("not started")
-            return EXIT_OK
-    bus = MotorsBus(cfg.port, [w.servo_id for w in winches], baud=cfg.baud)
-    try:
-        bus.connect()
-    except PortError as exc:
-        return _error("run", exc)
-    runner = FoldRunner(bus, winches, cfg.envelope, control_hz=cfg.control_hz,
-                        num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
-                        tracking_tolerance_mm=cfg.tracking_tolerance_mm,
-                        tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
-    code = EXIT_OK
-    bar = None
-    try:
-        runner.prepare()
-        runner.home()
-        from tqdm import tqdm
+        raise RigInputError(f"the schedule leaves the safety envelope, nothing moved: {exc}"
+                            ) from exc
+    return cfg, winches, reel
 
-        duration = float(sched.time_s[-1] - sched.time_s[0]) / args.speed_scale
-        bar = tqdm(total=round(duration, 1), unit="s", desc="fold", file=sys.stderr,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s")
 
+def _confirmed() -> bool:
+    if not sys.stdin.isatty():
+        raise RigInputError("not asking for confirmation on a non-terminal: pass --yes")
+    answer = input("Threads rigged at the flat sheet and the area clear? Start [y/N] ")
+    return answer.strip().lower() in ("y", "yes")
+
+
+def _fold(runner, sched, speed_scale: float, names):
+    """Prepare, home and run with a progress bar; the run's :class:`RunLog`."""
+    runner.prepare()
+    runner.home()
+    from tqdm import tqdm
+
+    duration = float(sched.time_s[-1] - sched.time_s[0]) / speed_scale
+    with tqdm(total=round(duration, 1), unit="s", desc="fold", file=sys.stderr,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s") as bar:
         def progress(elapsed, total):
             bar.n = round(elapsed, 1)
             bar.refresh()
 
-        result = runner.run(sched, progress=progress, speed_scale=args.speed_scale,
-                            loop_names=names)
-        bar.close()
-        bar = None
-        err = result.max_tracking_error_mm
-        print(f"done: {len(result.time_s)} cycles, largest tracking error "
-              f"{np.max(err):.2f} mm (per winch: {', '.join(f'{e:.2f}' for e in err)}); "
-              "torque off")
-    except KeyboardInterrupt:
-        code = EXIT_INTERRUPTED
-        print("rig run: interrupted: winches held and torque off", file=sys.stderr)
-    except RunStopped as exc:
-        code = _fault("run", exc.reason)
-    except RigInputError as exc:
-        code = _error("run", exc)
-    except RigError as exc:
-        code = _fault("run", exc)
+        return runner.run(sched, progress=progress, speed_scale=speed_scale, loop_names=names)
+
+
+def _after_run(run_log, log_path: Path | None) -> None:
+    """Write the run's log (``--log``) and shout about servos left with torque on."""
+    if run_log is None:
+        return
+    if log_path is not None:
+        from stringfold.planner import write_text_atomic
+
+        try:
+            write_text_atomic(log_path, run_log.to_csv())
+            print(f"log: {log_path}", file=sys.stderr)
+        except OSError as exc:
+            print(f"rig run: could not write the log {log_path}: {exc}", file=sys.stderr)
+    if run_log.unreachable:
+        print(f"rig run: WARNING: servos {run_log.unreachable} could not be reached "
+              "to turn torque off: cut their power", file=sys.stderr)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Check, confirm, then fold the plan on the winches; always ends torque-off.
+
+    Raises
+    ------
+    StringfoldError
+        A bad plan, config or port (exit 2), or a fault that stopped the run (exit 4).
+    KeyboardInterrupt
+        After the winches were held and their torque turned off (exit 130).
+    """
+    from stringfold.planner import read_plan
+
+    from .fold_runner import FoldRunner
+    from .motors_bus import MotorsBus
+
+    record = read_plan(args.plan_dir)
+    sched = record.schedule
+    names = list(record.doc["schedule"].get("loops") or
+                 [f"L{q + 1}" for q in range(len(sched.winch))])
+    cfg, winches, reel = _configure(args, sched, names)
+    print(_summary(record, sched, winches, reel, names, cfg, args.speed_scale), flush=True)
+    if not args.yes and not _confirmed():
+        print("not started")
+        return EXIT_OK
+    bus = MotorsBus(cfg.port, [w.servo_id for w in winches], baud=cfg.baud)
+    runner = FoldRunner(bus, winches, cfg.envelope, control_hz=cfg.control_hz,
+                        num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
+                        tracking_tolerance_mm=cfg.tracking_tolerance_mm,
+                        tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
+    bus.connect()
+    try:
+        result = _fold(runner, sched, args.speed_scale, names)
     finally:
-        if bar is not None:
-            bar.close()
         if runner.homed:  # stopped between homing and the run: the run's own stop did not happen
             runner.safe_stop()
         bus.disconnect()
-    if args.log is not None and runner.last_log is not None:
-        try:
-            args.log.write_text(runner.last_log.to_csv())
-            print(f"log: {args.log}", file=sys.stderr)
-        except OSError as exc:
-            print(f"rig run: could not write the log {args.log}: {exc}", file=sys.stderr)
-    if runner.last_log is not None and runner.last_log.unreachable:
-        print(f"rig run: WARNING: servos {runner.last_log.unreachable} could not be reached "
-              "to turn torque off: cut their power", file=sys.stderr)
-        code = code or EXIT_FAULT
-    return code
+        _after_run(runner.last_log, args.log)
+    err = result.max_tracking_error_mm
+    print(f"done: {len(result.time_s)} cycles, largest tracking error "
+          f"{np.max(err):.2f} mm (per winch: {', '.join(f'{e:.2f}' for e in err)}); "
+          "torque off")
+    return EXIT_OK

@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 
 from .errors import CommError, HardwareAlert, PortError, RigInputError, ServoStatusError
-from .registers import ALERT_BIT, Reg, decode, encode, status_error_names
+from .registers import ALERT_BIT, FACTORY_BAUD, Reg, decode, encode, status_error_names
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +86,7 @@ class MotorsBus:
     {1: 2048, 2: 6144}
     """
 
-    def __init__(self, port: str, ids: Iterable[int], *, baud: int = 57600) -> None:
+    def __init__(self, port: str, ids: Iterable[int], *, baud: int = FACTORY_BAUD) -> None:
         self.port = str(port)
         self.ids = [int(i) for i in ids]
         if len(set(self.ids)) != len(self.ids):

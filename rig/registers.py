@@ -18,6 +18,7 @@ __all__ = [
     "BAUD_VALUES",
     "CURRENT_UNIT_MA",
     "EEPROM_END",
+    "FACTORY_BAUD",
     "MODEL_NAMES",
     "SIGNED",
     "TICKS_PER_REV",
@@ -154,6 +155,8 @@ TICKS_PER_RAD = TICKS_PER_REV / (2 * math.pi)
 #: Baud Rate (8) register value -> bit/s.
 BAUD_VALUES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000,
                6: 4_000_000, 7: 4_500_000}
+#: The servos' factory Baud Rate (bit/s): register value 1.
+FACTORY_BAUD = BAUD_VALUES[1]
 
 
 def decode(reg: Reg, raw: int) -> int:

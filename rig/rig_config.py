@@ -34,6 +34,7 @@ from typing import Any
 
 from .envelope import SafetyEnvelope
 from .errors import RigInputError
+from .registers import BAUD_VALUES, FACTORY_BAUD
 from .winch import Winch
 
 __all__ = ["RIG_CONFIG_SCHEMA", "RigConfig", "RigConfigError", "config_from_dict", "load_config"]
@@ -47,7 +48,7 @@ RIG_CONFIG_SCHEMA: dict[str, Any] = {
     "additionalProperties": False,
     "properties": {
         "port": {"type": "string", "minLength": 1},
-        "baud": {"enum": [9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000]},
+        "baud": {"enum": sorted(BAUD_VALUES.values())},
         "servos": {"type": "array", "minItems": 1, "uniqueItems": True,
                    "items": {"type": "integer", "minimum": 0, "maximum": 252}},
         "spool_radius_mm": {"oneOf": [_POS, {"type": "array", "minItems": 1, "items": _POS}]},
@@ -100,7 +101,7 @@ class RigConfig:
     """
 
     port: str | None = None
-    baud: int = 57600
+    baud: int = FACTORY_BAUD
     servos: list[int] | None = None
     spool_radius_mm: float | list[float] = 10.0
     reel_in_positive: bool | list[bool] = True
