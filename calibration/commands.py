@@ -5,12 +5,13 @@ interrupted calibration leaves nothing half-written; the winch procedures leave 
 torque-off however they end.
 
 Errors: those of the project's family (:class:`~stringfold.planner.StringfoldError`: a bad
-file, measurement or image, :class:`~calibration.errors.CalibrationError`) go to the CLI,
-which prints them and exits with their code (2 for bad input). The few other exceptions a
-user causes (a rig fault, a serial port that does not open, a spool that does not turn, a
-file that cannot be written) become a :class:`~calibration.errors.CalibrationError` with
-the same message, in :func:`user_errors_as_calibration_errors`. ``track`` exits 3 when the
-sheet deviates from the plan.
+file, measurement or image, :class:`~calibration.errors.CalibrationError`, exit code 2; the
+rig's :class:`~stringfold.rig.RigError`, exit 2 for a port that does not open, 4 for a bus
+or servo fault) go to the CLI, which prints them and exits with their code. The two other
+exceptions a user causes (a spool that does not turn, a file that cannot be written) become
+a :class:`~calibration.errors.CalibrationError` with the same message, in
+:func:`user_errors_as_calibration_errors`. ``track`` exits 3 when the sheet deviates from
+the plan.
 """
 from __future__ import annotations
 
@@ -58,13 +59,12 @@ def _bus(args):
 def user_errors_as_calibration_errors(run):
     """``run(args)`` with the non-stringfold exceptions a user causes as CalibrationError.
 
-    A :class:`~stringfold.rig.RigError` (a port that does not open, a servo that does not
-    answer), a :class:`TimeoutError` (a spool that does not turn) and an :class:`OSError`
-    (a file that cannot be written) are re-raised as :class:`CalibrationError` with the
-    same message (exit code 2, as ``calibrate`` has always ended for them); a
+    A :class:`TimeoutError` (a spool that does not turn:
+    :func:`~calibration.winch_calibration.calibrate_spool`) and an :class:`OSError` (a file
+    that cannot be written) are re-raised as :class:`CalibrationError` with the same
+    message (exit code 2, as ``calibrate`` has always ended for them); a
     :class:`StringfoldError` passes as it is, and anything else is a bug.
     """
-    from stringfold.rig import RigError
 
     @functools.wraps(run)
     def wrapped(args) -> int:
@@ -72,7 +72,7 @@ def user_errors_as_calibration_errors(run):
             return run(args)
         except StringfoldError:
             raise
-        except (RigError, TimeoutError, OSError) as exc:  # RigError: while it is not yet one
+        except OSError as exc:  # TimeoutError is one
             raise CalibrationError(str(exc)) from exc
 
     return wrapped
