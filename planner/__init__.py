@@ -43,7 +43,7 @@ _API: dict[str, str] = {
     # plan
     "Loop": ".plan.loops", "Schedule": ".plan.schedules",
     "SimSettings": ".plan.simulation", "StringDrivenSheet": ".plan.simulation",
-    "Plan": ".plan.pipeline", "PlanOptions": ".plan.pipeline", "make_plan": ".plan.pipeline",
+    "Plan": ".plan.pipeline", "PlanOptions": ".plan.options", "make_plan": ".plan.pipeline",
     "align_rigidly": ".sim.alignment", "hausdorff_rel": ".sim.alignment",
     "rigid_fit": ".sim.alignment",
     # files
@@ -52,7 +52,8 @@ _API: dict[str, str] = {
     "EXPORT_FORMATS": ".formats.plan_folder",
     "save_motion": ".formats.motion_files", "load_motion": ".formats.motion_files",
     "export_mesh": ".formats.mesh_files", "pattern_to_fold": ".formats.fold",
-    "strings_json": ".formats.strings_files", "strings_svg": ".formats.strings_files",
+    "strings_document": ".formats.strings_files", "strings_json": ".formats.strings_files",
+    "strings_svg": ".formats.strings_files",
     "report_html": ".formats.report", "draw_sheet": ".formats.report",
     "png_data_uri": ".formats.report",
     "write_bytes_atomic": ".formats.atomic", "write_files": ".formats.atomic",
@@ -92,13 +93,14 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazi
     from .formats.plan_files import PlanRecord, read_plan
     from .formats.plan_folder import EXPORT_FORMATS, export_plan, save_plan
     from .formats.report import draw_sheet, png_data_uri, report_html
-    from .formats.strings_files import strings_json, strings_svg
+    from .formats.strings_files import strings_document, strings_json, strings_svg
     from .mesh.meshing import CreaseMesh, mesh_pattern
     from .motion.folding import FoldingMotion, FoldSettings, fold_motion
     from .patterns.loading import load_pattern, save_pattern_fold
     from .patterns.model import Assignment, Crease, CreasePattern, SourceRef
     from .plan.loops import Loop
-    from .plan.pipeline import Plan, PlanOptions, make_plan
+    from .plan.options import PlanOptions
+    from .plan.pipeline import Plan, make_plan
     from .plan.schedules import Schedule
     from .plan.simulation import SimSettings, StringDrivenSheet
     from .sim.alignment import align_rigidly, hausdorff_rel, rigid_fit

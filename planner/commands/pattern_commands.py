@@ -14,8 +14,6 @@ from pathlib import Path
 
 from ..patterns.model import ASSIGNMENT_ORDER
 from ..errors import PatternError
-from ..formats.atomic import write_json_atomic
-from ..formats.fold import pattern_to_fold
 from ..formats.mesh_files import MESH_EXPORTERS, export_mesh
 from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, mesh_pattern
 from ..patterns.loading import load_pattern

@@ -59,7 +59,7 @@ def _anchor(text: str | None, where: str):
 
 
 def plan_options_from_args(args):
-    from ..plan.pipeline import PlanOptions
+    from ..plan.options import PlanOptions
     from ..plan.simulation import SimSettings
 
     return PlanOptions(

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import svgelements as se
 
-from .model import Assignment, CreasePattern, SourceRef
+from .model import Assignment, SourceRef
 from ..errors import PatternError
 from .builder import PhysicalScale, Stroke
 

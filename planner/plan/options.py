@@ -1,0 +1,105 @@
+"""The options of a plan (the ``stringfold plan`` flags), checked before any work."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..errors import PatternError
+from ..strings.planning import StringOptions
+from .simulation import SimSettings
+
+__all__ = ["PlanOptions", "THREADS"]
+
+THREADS = ("per-string", "loops")
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of :func:`make_plan` (the ``stringfold plan`` flags).
+
+    Attributes
+    ----------
+    strings : StringOptions
+        Selection options; ``strings.omega`` is the first round's omega.
+    max_angle_deg, poses : float, int
+        Drive cap and pose count of the target motion.
+    threads : {"per-string", "loops"}
+    threshold : float
+        Largest accepted Hausdorff distance over the sheet diagonal.
+    rounds, omega_factor : int, float
+        The Fig. 6 loop: at most ``rounds`` selections, omega times ``omega_factor`` each.
+    max_speed, duration : float or None
+        Schedule timing, exactly one: the fastest thread's speed (mm/s) or the total (s).
+    winches : int or None
+        Also build and validate a shared-winch schedule on this many winches.
+    anchor : (3,) float or None
+        Anchor position (mm, the flat sheet's frame); default below the folded model.
+    uniform_step : float
+        The paper's pull: shortening per step as a fraction of each thread's initial length.
+    prop_tolerance : float or None
+        Shortfall (mm) at t = 1 that needs a prop; default 0.5% of the sheet diagonal.
+    seed : int
+        Seeds the loop tracing.
+    jobs : int
+        Processes that validate a round's solutions side by side (0: one per core; the
+        results do not depend on it).
+    sim : SimSettings
+        The precreased sheet the strings pull (weak creases, rest angle).
+    """
+
+    strings: StringOptions = field(default_factory=lambda: StringOptions(omega=0.01))
+    max_angle_deg: float = 100.0
+    poses: int = 21
+    threads: str = "per-string"
+    threshold: float = 0.05
+    rounds: int = 3
+    omega_factor: float = 0.25
+    max_speed: float | None = 5.0
+    duration: float | None = None
+    winches: int | None = None
+    anchor: tuple | None = None
+    uniform_step: float = 0.01
+    prop_tolerance: float | None = None
+    seed: int = 0
+    sim: SimSettings = field(default_factory=SimSettings)
+    jobs: int = 0
+
+    def check(self, where: str) -> None:
+        """Raise PatternError for options no plan can use, before any work is done."""
+        self.strings.check(where)
+        problems = []
+        if self.threads not in THREADS:
+            problems.append(f"threads must be one of {', '.join(THREADS)}")
+        if not 0 < self.threshold:
+            problems.append("--threshold must be positive")
+        if self.rounds < 1:
+            problems.append("--rounds must be at least 1")
+        if not 0 < self.omega_factor < 1:
+            problems.append("--omega-factor must be in (0, 1)")
+        if (self.max_speed is None) == (self.duration is None):
+            problems.append("give exactly one of --max-speed and --duration")
+        elif not (self.max_speed or self.duration) > 0:
+            problems.append("--max-speed / --duration must be positive")
+        if self.jobs < 0:
+            problems.append("--jobs must be 0 (one per core) or more")
+        if self.winches is not None and self.winches < 1:
+            problems.append("--winches must be at least 1")
+        if not 0 < self.max_angle_deg <= 180:
+            problems.append(f"--max-angle must be in (0, 180] degrees, got {self.max_angle_deg}")
+        if self.poses < 3:
+            problems.append("--poses must be at least 3")
+        if not 0 < self.uniform_step < 1:
+            problems.append("--uniform-step must be in (0, 1)")
+        if self.anchor is not None and (len(self.anchor) != 3
+                                        or not all(math.isfinite(x) for x in self.anchor)):
+            problems.append("--anchor must be three finite numbers X,Y,Z (mm)")
+        if problems:
+            raise PatternError("; ".join(problems), where)
+
+    def prop_tol(self, diagonal: float) -> float:
+        """Shortfall (mm) that needs a prop on a sheet of this diagonal."""
+        return self.prop_tolerance if self.prop_tolerance is not None else 0.005 * diagonal
+
+    @property
+    def timing(self) -> dict:
+        return {"max_speed": self.max_speed} if self.duration is None else {"duration": self.duration}
