@@ -1,6 +1,12 @@
-"""Shared fixtures: where the third-party patterns are, and small file writers."""
+"""Shared fixtures: where the third-party patterns are, and small file writers.
+
+The third-party patterns (``../shared/patterns``, or ``STRINGFOLD_SHARED_PATTERNS``) are
+required in CI (``CI`` set: a test that needs them fails without them); elsewhere such
+tests skip, and the session's last lines say how many skipped and why.
+"""
 from __future__ import annotations
 
+import collections
 import os
 from pathlib import Path
 
@@ -40,10 +46,7 @@ def write_svg(tmp_path):
 def small_plan(tmp_path_factory):
     """A small validated plan (built-in pleat, 3 pleats, 12 mm edges; about 10 s), written to
     a folder: ``(plan, record, folder)``."""
-    from stringfold.planner import load_pattern
-    from stringfold.planner.formats.plan_folder import save_plan
-    from stringfold.planner.plan.pipeline import PlanOptions, make_plan
-    from stringfold.planner.strings.planning import StringOptions
+    from stringfold.planner import PlanOptions, StringOptions, load_pattern, make_plan, save_plan
 
     pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
     plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1),
@@ -51,3 +54,18 @@ def small_plan(tmp_path_factory):
     out = tmp_path_factory.mktemp("small_plan")
     record, _ = save_plan(plan, out)
     return plan, record, out
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Say how many tests skipped and why (a skip is never silent)."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    if not skipped:
+        return
+    reasons = collections.Counter()
+    for report in skipped:
+        longrepr = report.longrepr
+        reason = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+        reasons[reason.removeprefix("Skipped: ")] += 1
+    terminalreporter.write_sep("-", f"{len(skipped)} tests skipped")
+    for reason, n in reasons.most_common():
+        terminalreporter.write_line(f"{n:4d} skipped: {reason}")
