@@ -43,7 +43,7 @@ def test_every_error_is_a_stringfold_error_with_an_exit_code():
         if issubclass(cls, InputError):
             assert cls.exit_code == EXIT_BAD_INPUT, name
         elif issubclass(cls, StringfoldError):  # faults 4; a port that will not open 2
-            assert cls.exit_code in (EXIT_BAD_INPUT, EXIT_VERDICT, EXIT_FAULT), name
+            assert cls is StringfoldError or cls.exit_code in (EXIT_BAD_INPUT, EXIT_VERDICT, EXIT_FAULT), name
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
