@@ -141,6 +141,13 @@ def detect_charuco(image: np.ndarray, board: cv2.aruco.CharucoBoard
                    ) -> tuple[np.ndarray, np.ndarray]:
     """ChArUco corners seen in one image.
 
+    Parameters
+    ----------
+    image : ndarray, shape (h, w) or (h, w, 3)
+        A view of the board (made grayscale uint8 with :func:`calibration.images.gray_image`).
+    board : cv2.aruco.CharucoBoard
+        The board (mm), see :func:`make_charuco_board`.
+
     Returns
     -------
     corners : ndarray, shape (c, 2)
