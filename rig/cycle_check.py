@@ -27,7 +27,7 @@ the check (its measurements are NaN from that servo on, as nothing after it was 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -70,7 +70,7 @@ class CycleRead:
     comm_error: CommError | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Command:
     """The command just sent: ``reel_mm`` (w,) mm reeled in from home per winch, at
     ``time_s`` (s since the run started)."""
@@ -79,7 +79,7 @@ class Command:
     time_s: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Watch:
     """What the check remembers between cycles.
 
@@ -101,7 +101,7 @@ class Watch:
     comm_failures: int = 0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Verdict:
     """The check's answer for one cycle.
 
@@ -129,7 +129,7 @@ class Verdict:
     present_mm: np.ndarray
     current_ma: np.ndarray
     watch: Watch
-    cause: BaseException | None = field(default=None, compare=False)
+    cause: BaseException | None = None
 
     @property
     def ok(self) -> bool:

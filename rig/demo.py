@@ -12,7 +12,9 @@
    the pattern, mesh, motion and strings, ``rig_log.csv``, ``rehearsal.json`` and
    ``report.json``.
 
-This module is where the rig meets the emulator; the rig itself never imports it.
+This module is where the rig meets the emulator; the rig itself never imports it. The
+planner is used through its public API (``from stringfold.planner import NAME``), but for
+``strings_document``, which that API does not offer yet.
 """
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from stringfold.planner import EXIT_FAULT, EXIT_OK
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +107,7 @@ def _rehearsal_section(record, r: dict) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from stringfold.planner.formats.report import draw_sheet, png_data_uri
-    from stringfold.planner import align_rigidly
+    from stringfold.planner import align_rigidly, draw_sheet, png_data_uri
 
     run_log = r["log"]
     names = record.doc["schedule"]["loops"]
@@ -154,18 +157,28 @@ def _rehearsal_section(record, r: dict) -> str:
 
 
 def cmd_demo(args) -> int:
-    from stringfold.planner.commands.pattern_commands import format_inspect
-    from stringfold.planner.errors import PatternError
-    from stringfold.planner.formats.atomic import write_json_atomic, write_text_atomic
-    from stringfold.planner.patterns.fold import pattern_to_fold
-    from stringfold.planner.mesh.meshing import export_mesh
-    from stringfold.planner.formats.motion_files import save_motion
-    from stringfold.planner.patterns.loading import load_pattern
-    from stringfold.planner.commands.plan_commands import StageProgress, print_plan_summary
-    from stringfold.planner.formats.plan_folder import save_plan
-    from stringfold.planner.plan.pipeline import PlanOptions, make_plan
-    from stringfold.planner.formats.report import report_html
-    from stringfold.planner.formats.strings_files import write_strings_json, write_strings_svg
+    from stringfold.planner import (
+        PatternError,
+        PlanOptions,
+        StageProgress,
+        export_mesh,
+        format_inspect,
+        load_pattern,
+        make_plan,
+        pattern_to_fold,
+        print_plan_summary,
+        report_html,
+        save_motion,
+        save_plan,
+        strings_json,
+        strings_svg,
+        write_files,
+        write_json_atomic,
+        write_text_atomic,
+    )
+    # The one planner name not (yet) in its public API: the strings document that
+    # strings_json and strings_svg write.
+    from stringfold.planner.formats.strings_files import strings_document
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -178,13 +191,13 @@ def cmd_demo(args) -> int:
     finally:
         progress.close()
     sp = plan.string_plans[plan.solution.round]
-    strings = sp.document(pattern.source, plan.options.strings)
+    strings = strings_document(sp, pattern.source, plan.options.strings)
     record, _ = save_plan(plan, out)
     write_json_atomic(out / "pattern.fold", pattern_to_fold(pattern))
     export_mesh(plan.mesh, out / "mesh.ply")
     save_motion(plan.motion, out)
-    write_strings_json(out / "strings.json", strings)
-    write_strings_svg(out / "strings.svg", pattern, sp.points, sp.pairs, strings)
+    write_files(out, {"strings.json": strings_json(strings),
+                      "strings.svg": strings_svg(pattern, sp.points, sp.pairs, strings)})
     print_plan_summary(record, out)
 
     from tqdm import tqdm
@@ -229,7 +242,7 @@ def cmd_demo(args) -> int:
           f"ends {100 * rehearsal['hausdorff_rel_to_final_target']:.2f}% of the diagonal from "
           f"the target, tracking error at most {max(rehearsal['max_tracking_error_mm']):.2f} mm")
     print(f"open           {out / 'report.html'} in a browser")
-    return 0 if rehearsal["completed"] else 4
+    return EXIT_OK if rehearsal["completed"] else EXIT_FAULT
 
 
 def register_demo(sub) -> None:

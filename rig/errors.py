@@ -154,7 +154,7 @@ class RunStopped(RigError):
     reason : str
     servo_ids : list of int
         The servos the fault concerns.
-    run_log : rig.fold_runner.RunLog
+    run_log : rig.run_log.RunLog
         What was commanded and measured until the stop.
     """
 

@@ -339,8 +339,10 @@ class FoldRunner:
     def _loop(self, times: np.ndarray, reel: np.ndarray, record: RunRecorder,
               progress: Callable[[float, float], None] | None,
               pace: Callable[[float, float], float] | None) -> None:
-        """Cycles until the winches settle at the end: read monitor -> check -> command ->
-        record. ``times`` (k,) s from 0, ``reel`` (k, w) mm per winch."""
+        """Cycles until the winches settle at the end. Each: the command (checked against
+        the envelope) -> one exchange (goals out, monitor block in) -> the check of what was
+        read -> one row of the record. ``times`` (k,) s from 0, ``reel`` (k, w) mm per
+        winch."""
         clock = RunClock(float(times[-1]), 1.0 / self.control_hz, self.clock, pace)
         checker = self.cycle_check()
         watch = checker.start()
