@@ -17,20 +17,8 @@ __all__ = ["CalibrationError", "TrackingError"]
 
 
 class CalibrationError(InputError):
-    """Calibration input that cannot be used, with where and why.
-
-    Parameters
-    ----------
-    message : str
-        What is wrong, in words an operator can act on.
-    where : object, optional
-        A file name (and field), put in front of the message.
-    """
-
-    def __init__(self, message: str, where: object = None):
-        self.where = where
-        self.reason = message
-        super().__init__(f"{where}: {message}" if where is not None else message)
+    """Calibration input that cannot be used: ``CalibrationError(message, where=None)``, the
+    file name (and field) in front of the message."""
 
 
 class TrackingError(CalibrationError):

@@ -44,24 +44,25 @@ class StringfoldError(Exception):
 
 
 class InputError(StringfoldError, ValueError):
-    """Bad input: a file, an option or a configuration that cannot be used as it is."""
-
-    exit_code = EXIT_BAD_INPUT
-
-
-class PatternError(InputError):
-    """A crease pattern (or a file made from one) that cannot be used, with where and why.
+    """Bad input: a file, an option or a configuration that cannot be used as it is, with
+    where and why.
 
     Parameters
     ----------
     message : str
         What is wrong, in words an operator can act on.
     where : object, optional
-        A :class:`~stringfold.planner.patterns.model.SourceRef` or a file name, put in front
-        of the message.
+        Where: a file name (with a line or field), or a
+        :class:`~stringfold.planner.patterns.model.SourceRef`; put in front of the message.
     """
+
+    exit_code = EXIT_BAD_INPUT
 
     def __init__(self, message: str, where: object = None):
         self.where = where
         self.reason = message
         super().__init__(f"{where}: {message}" if where is not None else message)
+
+
+class PatternError(InputError):
+    """A crease pattern (or a file made from one) that cannot be used, with where and why."""

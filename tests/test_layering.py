@@ -149,6 +149,8 @@ def test_the_wheel_installs_only_stringfold(tmp_path):
     tops = {n.split("/")[0] for n in names}
     assert {t for t in tops if not t.endswith(".dist-info")} == {"stringfold"}, tops
     assert "stringfold/planner/formats/schemas/plan.json" in names
-    assert "stringfold/__main__.py" in names and "stringfold/rig/demo.py" in names
+    assert "stringfold/__main__.py" in names and "stringfold/__init__.py" in names
+    # every module of the four packages (pyproject.toml lists the subpackages by name)
+    assert {f"stringfold/{p.relative_to(ROOT).as_posix()}" for p in MODULES.values()} <= set(names)
     assert not any(n.startswith("stringfold/tests/") or n.startswith("stringfold/benchmarks/")
                    for n in names)
