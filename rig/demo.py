@@ -13,8 +13,7 @@
    ``report.json``.
 
 This module is where the rig meets the emulator; the rig itself never imports it. The
-planner is used through its public API (``from stringfold.planner import NAME``), but for
-``strings_document``, which that API does not offer yet.
+planner is used through its public API only (``from stringfold.planner import NAME``).
 """
 from __future__ import annotations
 
@@ -170,15 +169,13 @@ def cmd_demo(args) -> int:
         report_html,
         save_motion,
         save_plan,
+        strings_document,
         strings_json,
         strings_svg,
         write_files,
         write_json_atomic,
         write_text_atomic,
     )
-    # The one planner name not (yet) in its public API: the strings document that
-    # strings_json and strings_svg write.
-    from stringfold.planner.formats.strings_files import strings_document
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
