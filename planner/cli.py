@@ -66,7 +66,18 @@ def build_parser() -> argparse.ArgumentParser:
             log.error("command %r (%s) failed to load: %s", ep.name, ep.value, exc)
             continue
         register(sub)
+    _name_commands(parser)
     return parser
+
+
+def _name_commands(parser: argparse.ArgumentParser) -> None:
+    """Give every (sub-)command's namespace its full name (``stringfold rig run``), so an
+    error names the command the user typed."""
+    for action in parser._actions:  # argparse keeps sub-parsers only here
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                child.set_defaults(command_prog=child.prog)
+                _name_commands(child)
 
 
 def run_command(prog: str, func, args) -> int:
@@ -86,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.verbose, args.quiet)
-    return run_command(f"stringfold {args.command}", args.func, args)
+    return run_command(args.command_prog, args.func, args)
 
 
 if __name__ == "__main__":  # python -m stringfold.planner.cli

@@ -102,5 +102,5 @@ def test_calibrate_errors_end_in_one_line_and_exit_code_2(tmp_path, capsys):
     # a file that cannot be written (an OSError) is translated, with its message
     assert main(["calibrate", "board", "-o", str(tmp_path / "no" / "board.png")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("stringfold calibrate: error:") and "board.png" in err
+    assert err.startswith("stringfold calibrate board: error:") and "board.png" in err
     assert len(err.strip().splitlines()) == 1  # no traceback
