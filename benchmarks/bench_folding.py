@@ -18,7 +18,8 @@ import numpy as np
 from stringfold.planner import load_pattern
 from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
+from stringfold.planner.sim.primo import RigidState
+from stringfold.planner.sim.solver import SparseSPDSolver
 
 
 def best(func, repeat=3):

@@ -15,7 +15,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 
 from stringfold.planner import load_pattern
 from stringfold.planner.motion.folding import FoldSettings, fold_motion

@@ -20,7 +20,8 @@ from scipy.sparse.linalg import splu
 from stringfold.planner import load_pattern
 from stringfold.planner.motion.folding import FoldSettings, build_model
 from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.sim.primo import RigidState, SparseSPDSolver, helical_update
+from stringfold.planner.sim.primo import RigidState, helical_update
+from stringfold.planner.sim.solver import SparseSPDSolver
 
 
 def timed(func, repeat=3):

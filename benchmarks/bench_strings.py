@@ -24,8 +24,10 @@ from stringfold.planner.strings.modes import compute_modes
 from stringfold.planner.strings.points import actuation_points
 from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
-from stringfold.planner.strings.selection import SelectionProblem, solve_ours, solve_paper
+from stringfold.planner.sim.primo import RigidState
+from stringfold.planner.sim.solver import SparseSPDSolver
+from stringfold.planner.strings.paper_relaxation import solve_paper
+from stringfold.planner.strings.selection import SelectionProblem, solve_ours
 from stringfold.planner.sim.string_lengths import length_jacobians, vertex_velocity_matrix
 
 

@@ -13,8 +13,10 @@ from stringfold.planner.strings.candidates import candidate_strings
 from stringfold.planner.cli import main
 from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.sim.primo import RigidState, SparseSPDSolver
-from stringfold.planner.strings.selection import SelectionProblem, solve_many, solve_ours, solve_paper
+from stringfold.planner.sim.primo import RigidState
+from stringfold.planner.sim.solver import SparseSPDSolver
+from stringfold.planner.strings.paper_relaxation import solve_paper
+from stringfold.planner.strings.selection import SelectionProblem, solve_many, solve_ours
 from stringfold.planner.plan.simulation import ThreadTerm
 from stringfold.planner.sim.string_lengths import length_jacobians, vertex_velocity_matrix
 

@@ -27,18 +27,17 @@ from dataclasses import asdict, dataclass, field
 from enum import Enum
 
 import numpy as np
-from scipy.sparse import csr_matrix
 
-from ..sim.collision import edge_face_intersections, min_clearance, vertex_face_pairs
-from ..sim.contact import ContactBarrier
-from ..patterns.model import Assignment
 from ..mesh.meshing import CreaseMesh
+from ..patterns.model import Assignment
+from ..sim.collision import min_clearance
+from ..sim.contact import ContactGuard, contact_step
 from ..sim.primo import PrismModel, RigidState
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FoldSettings", "FoldingMotion", "MotionStop", "build_model", "contact_step",
-           "crease_drive", "default_pin_face", "fold_motion", "pose_metrics"]
+__all__ = ["FoldSettings", "FoldingMotion", "MotionStop", "build_model", "crease_drive",
+           "default_pin_face", "fold_motion", "pose_metrics"]
 
 
 class MotionStop(str, Enum):
@@ -262,59 +261,6 @@ def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.n
         "energy": float(model.energy(state)),
     }
     return metrics, per_edge
-
-
-class ContactGuard:
-    """Builds barrier pairs and checks for penetration on the current pose."""
-
-    def __init__(self, mesh: CreaseMesh, model: PrismModel, mean_edge: float, s: FoldSettings):
-        self.mesh, self.model = mesh, model
-        self.dhat = s.contact_distance * mean_edge
-        self.exclude = s.contact_exclude * mean_edge
-        self.kappa = s.contact_stiffness * float(np.mean(model.W[:, 0, 0]) * 3)
-        f = mesh.faces
-        n = len(mesh.vertices)
-        rows = f.ravel()
-        cols = np.repeat(np.arange(len(f)), 3)
-        self.vertex_faces = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, len(f)))
-
-    def barrier(self, state: RigidState, V: np.ndarray) -> ContactBarrier:
-        vi, fk, _ = vertex_face_pairs(V, self.mesh.faces, self.mesh.vertices,
-                                      2 * self.dhat, self.exclude)
-        # Expand each vertex to its copies in its incident faces.
-        vf = self.vertex_faces[vi]
-        counts = np.diff(vf.indptr)
-        cv = np.repeat(vi, counts)
-        ck = np.repeat(fk, counts)
-        cf = vf.indices
-        bar = ContactBarrier(self.model, cf, cv, ck, np.ones(len(cf)), self.dhat, self.kappa)
-        sgn, _, _ = bar.distances(state)
-        keep = sgn != 0
-        side = np.sign(sgn[keep])
-        return ContactBarrier(self.model, cf[keep], cv[keep], ck[keep], side, self.dhat, self.kappa)
-
-    def penetrates(self, state: RigidState) -> bool:
-        V = self.model.vertex_positions(state)
-        return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges)) > 0
-
-
-def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "ContactGuard | None",
-                 terms=()):
-    """One Gauss-Newton step with the contact barrier of the current pose and a line
-    search that refuses penetrating states (plain step when ``contact`` is None).
-
-    Returns the StepResult and the number of barrier pairs in force.
-    """
-    terms = list(terms)
-    accept = None
-    n_pairs = 0
-    if contact is not None:
-        barrier = contact.barrier(state, model.vertex_positions(state))
-        n_pairs = len(barrier)
-        if n_pairs:
-            terms.append(barrier)
-        accept = lambda st: not contact.penetrates(st)  # noqa: E731
-    return model.gauss_newton_step(state, pin, terms, accept), n_pairs
 
 
 def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress=None) -> FoldingMotion:

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..motion.folding import (ContactGuard, FoldSettings, build_model, contact_step, crease_drive,
-                              default_pin_face)
+from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
+from ..sim.contact import ContactGuard, contact_step
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import PrismModel, RigidState
 from ..sim.string_lengths import vertex_velocity_matrix

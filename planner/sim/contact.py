@@ -7,13 +7,21 @@ side of the face's plane where it was: ``side * n_k . (y - b_k) > 0`` with ``n_k
 inequality is enforced by the log barrier of incremental potential contact,
 ``kappa * -(s - dhat)^2 log(s / dhat)`` for ``0 < s < dhat``: zero beyond ``dhat``,
 infinite at contact; the line search never leaves the feasible side.
+
+:class:`ContactGuard` finds the pairs in reach on the current pose and tests penetration;
+:func:`contact_step` is one Gauss-Newton step of the sheet with both (the target motion and
+the string-driven simulation step with it).
 """
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
+from .collision import edge_face_intersections, vertex_face_pairs
 from .primo import PrismModel, RigidState
 from .terms import Linearisation
+
+__all__ = ["ContactBarrier", "ContactGuard", "contact_step"]
 
 __all__ = ["ContactBarrier"]
 
@@ -99,3 +107,67 @@ class ContactBarrier:
         grad = np.bincount(dofs.ravel(), weights=(self.kappa * b1[:, None] * grad_s).ravel(),
                            minlength=n_dof)
         return Linearisation(grad, sparse=(rows, cols, Hk.ravel()))
+
+
+class ContactGuard:
+    """Builds barrier pairs and checks for penetration on the current pose.
+
+    Parameters
+    ----------
+    mesh : CreaseMesh
+    model : PrismModel
+    mean_edge : float
+        The mesh's mean edge length, mm: the barrier's reach and the flat-sheet exclusion
+        are multiples of it.
+    s : FoldSettings
+        ``contact_distance``, ``contact_exclude`` and ``contact_stiffness``.
+    """
+
+    def __init__(self, mesh, model: PrismModel, mean_edge: float, s):
+        self.mesh, self.model = mesh, model
+        self.dhat = s.contact_distance * mean_edge
+        self.exclude = s.contact_exclude * mean_edge
+        self.kappa = s.contact_stiffness * float(np.mean(model.W[:, 0, 0]) * 3)
+        f = mesh.faces
+        n = len(mesh.vertices)
+        rows = f.ravel()
+        cols = np.repeat(np.arange(len(f)), 3)
+        self.vertex_faces = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, len(f)))
+
+    def barrier(self, state: RigidState, V: np.ndarray) -> ContactBarrier:
+        vi, fk, _ = vertex_face_pairs(V, self.mesh.faces, self.mesh.vertices,
+                                      2 * self.dhat, self.exclude)
+        # Expand each vertex to its copies in its incident faces.
+        vf = self.vertex_faces[vi]
+        counts = np.diff(vf.indptr)
+        cv = np.repeat(vi, counts)
+        ck = np.repeat(fk, counts)
+        cf = vf.indices
+        bar = ContactBarrier(self.model, cf, cv, ck, np.ones(len(cf)), self.dhat, self.kappa)
+        sgn, _, _ = bar.distances(state)
+        keep = sgn != 0
+        side = np.sign(sgn[keep])
+        return ContactBarrier(self.model, cf[keep], cv[keep], ck[keep], side, self.dhat, self.kappa)
+
+    def penetrates(self, state: RigidState) -> bool:
+        V = self.model.vertex_positions(state)
+        return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges)) > 0
+
+
+def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "ContactGuard | None",
+                 terms=()):
+    """One Gauss-Newton step with the contact barrier of the current pose and a line
+    search that refuses penetrating states (plain step when ``contact`` is None).
+
+    Returns the StepResult and the number of barrier pairs in force.
+    """
+    terms = list(terms)
+    accept = None
+    n_pairs = 0
+    if contact is not None:
+        barrier = contact.barrier(state, model.vertex_positions(state))
+        n_pairs = len(barrier)
+        if n_pairs:
+            terms.append(barrier)
+        accept = lambda st: not contact.penetrates(st)  # noqa: E731
+    return model.gauss_newton_step(state, pin, terms, accept), n_pairs

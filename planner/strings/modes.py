@@ -22,7 +22,8 @@ import scipy.sparse as sp
 
 from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
 from ..mesh.meshing import CreaseMesh
-from ..sim.primo import RigidState, SparseSPDSolver
+from ..sim.primo import RigidState
+from ..sim.solver import SparseSPDSolver
 from ..sim.string_lengths import length_jacobians, vertex_velocity_matrix
 
 log = logging.getLogger(__name__)

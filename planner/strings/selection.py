@@ -28,7 +28,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SelectionProblem", "Solution", "solve_ours", "solve_paper", "nnls_gram", "solve_many"]
+__all__ = ["SelectionProblem", "Solution", "nnls_gram", "solution_of", "solve_many", "solve_ours"]
 
 
 def nnls_gram(G: np.ndarray, b: np.ndarray, tol: float = 1e-12) -> np.ndarray:
@@ -328,80 +328,17 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
                       k_min=3 if small_exact else 1)
     log.info("selection: %d groups, search %.2f s, bound %.2f s", m, t_search,
              time.perf_counter() - t0 - t_search)
-    return _solution(problem, best, lb, time.perf_counter() - t0, "ours")
+    return solution_of(problem, best, lb, time.perf_counter() - t0, "ours")
 
 
-def _solution(problem, support, lower_bound, seconds, solver) -> Solution:
+def solution_of(problem: SelectionProblem, support, lower_bound: float, seconds: float,
+                solver: str) -> Solution:
+    """The :class:`Solution` of a support (its groups refitted exactly)."""
     groups = sorted(int(g) for g in support)
     idx = problem.members(tuple(groups))
     _, lam = problem.fit(groups)
     return Solution(groups, idx, lam, problem.objective(groups), problem.residuals(groups),
                     min(lower_bound, problem.objective(groups)), seconds, solver)
-
-
-def solve_paper(problem: SelectionProblem, eps_start: float = 0.1, rounds: int = 3,
-                maxiter: int = 300, time_limit: float | None = None) -> Solution:
-    """The relaxation of eq. 6 with decreasing epsilon (SLSQP), then an NNLS polish.
-
-    ``time_limit`` (s) stops the relaxation where it is (for benchmarks at sizes where
-    SLSQP takes hours); the solution then says ``solver == "paper (capped)"``.
-    """
-    from scipy.optimize import minimize
-
-    t0 = time.perf_counter()
-    n, m = problem.b.shape
-    q = problem.n_groups
-    member = np.zeros((q, m))
-    for g, ids in enumerate(problem.groups):
-        member[g, ids] = 1
-    group_of = member.argmax(axis=0)
-    G, b, c, om = problem.G, problem.b, problem.c, problem.omega
-
-    def split(x):
-        return x[:q], x[q:].reshape(n, m)
-
-    def fun(x):
-        xi, lam = split(x)
-        val = om * (1 - xi).sum() + sum(lam[j] @ G[j] @ lam[j] - 2 * b[j] @ lam[j] + c[j] for j in range(n))
-        grad_lam = np.stack([2 * (G[j] @ lam[j] - b[j]) for j in range(n)])
-        return val, np.r_[-om * np.ones(q), grad_lam.ravel()]
-
-    def cons(x, eps):
-        xi, lam = split(x)
-        return (eps - xi[group_of][None, :] * lam).ravel()
-
-    def cons_jac(x, eps):
-        xi, lam = split(x)
-        J = np.zeros((n * m, q + n * m))
-        rows = np.arange(n * m)
-        J[rows, np.tile(group_of, n)] = -lam.ravel()
-        J[rows, q + rows] = -np.tile(xi[group_of], n)
-        return J
-
-    x = np.r_[np.zeros(q), np.zeros(n * m)]
-    bounds = [(0, 1)] * q + [(0, None)] * (n * m)
-    eps = eps_start
-    capped = False
-    last = [x]
-
-    def stop_when_late(xk):
-        last[0] = xk
-        if time_limit is not None and time.perf_counter() - t0 > time_limit:
-            raise StopIteration
-
-    for _ in range(rounds):
-        res = minimize(fun, x, jac=True, method="SLSQP", bounds=bounds, callback=stop_when_late,
-                       constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac, "args": (eps,)}],
-                       options={"maxiter": maxiter, "ftol": 1e-10})
-        x = res.x if res.x is not None else last[0]
-        eps /= 10
-        if time_limit is not None and time.perf_counter() - t0 > time_limit:
-            capped = True
-            break
-    xi, _ = split(x)
-    support = {g for g in range(q) if xi[g] < 0.5}
-    return _solution(problem, support, -math.inf, time.perf_counter() - t0,
-                     "paper (capped)" if capped else "paper")
 
 
 def solve_many(problem: SelectionProblem, k: int, solver: str = "ours", **kw) -> list[Solution]:
@@ -414,7 +351,12 @@ def solve_many(problem: SelectionProblem, k: int, solver: str = "ours", **kw) ->
             break
         sub = SelectionProblem(problem.G, problem.b, problem.c, problem.omega,
                                [problem.groups[g] for g in keep])
-        sol = (solve_ours(sub, **kw) if solver == "ours" else solve_paper(sub, **kw))
+        if solver == "ours":
+            sol = solve_ours(sub, **kw)
+        else:
+            from .paper_relaxation import solve_paper
+
+            sol = solve_paper(sub, **kw)
         sol.groups = [keep[g] for g in sol.groups]
         if not sol.groups:
             out.append(sol)
