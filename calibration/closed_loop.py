@@ -16,19 +16,24 @@ a sheet stiffer than modelled), resuming as the sheet catches up. The rate is ne
 run (:class:`rig.errors.RunStopped`, then the rig's safe stop) when the sheet deviates from
 every pose of the plan in ``deviation_frames`` consecutive frames, when it has held the
 winches for ``max_hold_s``, or when the camera gave no usable frame for ``stale_s``.
+
+Time: the watch and the pace read one :class:`rig.time_source.TimeSource`, which must be
+the one the run's :class:`~rig.fold_runner.FoldRunner` (and its bus) runs on. On the wall
+clock the watch grabs on a thread of its own; on a virtual clock (the lockstep emulated
+bus) it grabs inline, when the pace asks for the latest frame and a period has gone by on
+that clock, so a closed-loop run there is the same however busy the machine is.
 """
 from __future__ import annotations
 
 import bisect
 import logging
 import threading
-import time
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from stringfold.rig import RunStopped
+from stringfold.rig import WALL_CLOCK, RunStopped, TimeSource
 
 from .errors import CalibrationError
 
@@ -39,8 +44,9 @@ __all__ = ["Frame", "CameraWatch", "TrackingPace"]
 
 @dataclass(frozen=True)
 class Frame:
-    """One tracked camera frame: when it was grabbed (the watch's clock, s) and its result
-    (:class:`~calibration.sheet_tracking.TrackResult`, or None with the reason)."""
+    """One tracked camera frame: when it was grabbed (s, on the watch's time source) and
+    its result (:class:`~calibration.sheet_tracking.TrackResult`, or None with the
+    reason)."""
 
     wall_s: float
     result: object | None
@@ -48,7 +54,7 @@ class Frame:
 
 
 class CameraWatch:
-    """Grab and track frames on a thread of its own.
+    """Grab and track frames, on a thread of its own or inline (see the module docstring).
 
     Parameters
     ----------
@@ -57,48 +63,74 @@ class CameraWatch:
         rendering of the simulated sheet).
     tracker : SheetTracker
     period_s : float
-        Least time between grabs.
-    clock : callable
-        The clock shared with the pace (default :func:`time.monotonic`).
+        Least time between grabs (s, on the time source).
+    time_source : TimeSource
+        The clock shared with the pace and the run (default the wall clock).
+    in_thread : bool, optional
+        Grab on a thread of its own (the default on the wall clock) or inline in
+        :meth:`latest` when a period has gone by (the default on any other time source).
     """
 
-    def __init__(self, grab: Callable[[], np.ndarray], tracker, period_s: float = 0.1,
-                 clock: Callable[[], float] = time.monotonic):
-        self.grab, self.tracker, self.period_s, self.clock = grab, tracker, period_s, clock
+    def __init__(self, grab: Callable[[], np.ndarray], tracker, period_s: float = 0.1, *,
+                 time_source: TimeSource = WALL_CLOCK, in_thread: bool | None = None):
+        self.grab, self.tracker, self.period_s = grab, tracker, float(period_s)
+        self.time_source = time_source
+        self.in_thread = time_source is WALL_CLOCK if in_thread is None else bool(in_thread)
         self._latest: Frame | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._running = False
+        self._next_s: float | None = None
         self.frames = 0
 
+    def clock(self) -> float:
+        """The time source's time (s)."""
+        return self.time_source.now()
+
     def latest(self) -> Frame | None:
+        """The last frame tracked (inline: after grabbing one if a period has gone by)."""
+        if self._running and not self.in_thread:
+            now = self.clock()
+            if self._next_s is None or now >= self._next_s:
+                self._next_s = now + self.period_s
+                self._grab_one()
         with self._lock:
             return self._latest
 
+    def _grab_one(self) -> float:
+        """Grab and track one frame, keep it as the latest; when it was grabbed (s)."""
+        start = self.clock()
+        try:
+            image = self.grab()
+            frame = Frame(start, self.tracker.track(image))
+        except CalibrationError as exc:  # too few markers seen, ...
+            frame = Frame(start, None, str(exc))
+        except Exception as exc:  # a camera that fails must not take the run down
+            log.exception("camera frame failed")
+            frame = Frame(start, None, f"camera: {exc}")
+        with self._lock:
+            self._latest = frame
+            self.frames += 1
+        return start
+
     def _run(self) -> None:
         while not self._stop.is_set():
-            start = self.clock()
-            try:
-                image = self.grab()
-                frame = Frame(start, self.tracker.track(image))
-            except CalibrationError as exc:  # too few markers seen, ...
-                frame = Frame(start, None, str(exc))
-            except Exception as exc:  # a camera that fails must not take the run down
-                log.exception("camera frame failed")
-                frame = Frame(start, None, f"camera: {exc}")
-            with self._lock:
-                self._latest = frame
-                self.frames += 1
+            start = self._grab_one()
             self._stop.wait(max(0.0, self.period_s - (self.clock() - start)))
 
     def start(self) -> "CameraWatch":
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="camera-watch", daemon=True)
-        self._thread.start()
+        self._running = True
+        self._next_s = None
+        if self.in_thread:
+            self._thread = threading.Thread(target=self._run, name="camera-watch", daemon=True)
+            self._thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
+        self._running = False
         if self._thread is not None:
             self._thread.join(timeout=10)
             self._thread = None

@@ -14,6 +14,9 @@ Modules (flat, each one job):
 - :mod:`rig.cycle_check`: the pure per-cycle fault check, ``CycleCheck.check(monitor,
   previous, command) -> Verdict``;
 - :mod:`rig.run_log`: the run record, :class:`RunLog` and its CSV;
+- :mod:`rig.time_source`: the one source of time a run reads and waits on
+  (:class:`TimeSource`: ``now()``, ``sleep(seconds)``; :data:`WALL_CLOCK` by default, a
+  virtual clock on the lockstep emulated bus) and a run's clocks (:class:`RunClock`);
 - :mod:`rig.fold_runner`: :class:`FoldRunner` (prepare, home, run, safe stop), the control
   loop;
 - :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m stringfold.rig``);
@@ -32,6 +35,15 @@ Usage::
         runner.prepare()
         runner.home()                 # threads rigged at the flat sheet
         log = runner.run(schedule)    # ends torque-off, or raises RunStopped
+
+On an emulated bus with a virtual clock the same code runs without a pty and without
+waiting, the same however busy the machine is::
+
+    from stringfold.firmware_sim.lockstep import LockstepBus   # tests and the demo only
+
+    with LockstepBus.from_ids(ids, baud=1_000_000) as sim:
+        bus = MotorsBus(sim.port_handler(), ids, baud=1_000_000, time_source=sim.clock)
+        runner = FoldRunner(bus.connect(), winches, envelope)   # runs on the bus's clock
 
 The rig uses the planner only through its public API (``from stringfold.planner import
 NAME``); it never imports ``firmware_sim`` outside the demo (the tests use it as the
@@ -54,6 +66,7 @@ from .motors_bus import MotorsBus
 from .registers import Model, OperatingMode, Reg
 from .rig_config import RigConfig, RigConfigError, load_config
 from .run_log import RunLog
+from .time_source import WALL_CLOCK, TimeSource
 from .winch import Winch
 
 __all__ = [
@@ -76,7 +89,9 @@ __all__ = [
     "RunStopped",
     "SafetyEnvelope",
     "ServoStatusError",
+    "TimeSource",
     "Verdict",
+    "WALL_CLOCK",
     "Winch",
     "load_config",
 ]

@@ -7,7 +7,14 @@
    1 Mbaud, 10 mm spools) whose winches pull the plan's simulated sheet, driven by the
    rig's :class:`~rig.fold_runner.FoldRunner` exactly as a real rig would be (prepare,
    home, one sync write and one sync read per control cycle, the safety envelope, safe
-   stop), then how far the sheet the rig folded is from the plan's target;
+   stop), then how far the sheet the rig folded is from the plan's target. By default the
+   bus is the lockstep one (``firmware_sim.lockstep``: in this process, no pty, a virtual
+   clock that the rig's waits advance), so the rehearsal's figures (``cycles``,
+   ``stop_reason``, ``reeled_mm``, ``hausdorff_rel_to_final_target``, ...) are the same
+   value for value on an idle or a loaded machine; ``--realtime`` rehearses on a pty bus
+   on the wall clock (:class:`firmware_sim.bus.SimBus`) instead, whose figures depend on
+   how busy the machine is. ``seconds`` is wall time either way and not part of that
+   promise;
 3. the files: the plan's (report.html gets a "Rehearsal on the emulated rig" section),
    the pattern, mesh, motion and strings, ``rig_log.csv``, ``rehearsal.json`` and
    ``report.json``.
@@ -21,6 +28,7 @@ import html
 import logging
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -35,20 +43,50 @@ DEMO_PATTERN = "builtin:curved-pleat"
 BAUD = 1_000_000
 
 
-def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20) -> dict:
+def _emulated_bus(stack: ExitStack, ids: list[int], plant, realtime: bool):
+    """The emulated bus entered on ``stack`` and a :class:`MotorsBus` on it (connected)."""
+    from .motors_bus import MotorsBus
+
+    if realtime:
+        from stringfold.firmware_sim.bus import SimBus
+
+        sim = stack.enter_context(SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant))
+        return stack.enter_context(MotorsBus(sim.device_path, ids, baud=BAUD))
+    from stringfold.firmware_sim.lockstep import LockstepBus
+
+    sim = stack.enter_context(LockstepBus.from_ids(ids, plant=plant, baud=BAUD))
+    return stack.enter_context(MotorsBus(sim.port_handler(), ids, baud=BAUD,
+                                         time_source=sim.clock))
+
+
+def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
+             realtime: bool = False) -> dict:
     """Fold the plan on an emulated rig; returns the rehearsal figures (JSON-ready) with
     the rig's :class:`RunLog` under ``"log"`` and the folded sheet under ``"vertices"``.
 
     The envelope allows the plan's reel plus 10% and its fastest step plus 20%; a run the
     rig stops (a fault) is reported, not raised.
+
+    Parameters
+    ----------
+    plan_dir : path
+        The plan's folder (its winch plant is built from it).
+    record : planner PlanRecord
+        The plan read back (its schedule and loop names).
+    progress : callable, optional
+        ``progress(schedule_s, duration_s)`` once per control cycle (s).
+    settle_steps : int
+        Plant steps the sheet is given to settle after the run (the winches stopped).
+    realtime : bool
+        False (default): the lockstep bus on its virtual clock, the figures reproducible
+        value for value; True: the pty bus on the wall clock. ``seconds`` (wall time of
+        the rehearsal) is never reproducible.
     """
-    from stringfold.firmware_sim.bus import SimBus
     from stringfold.firmware_sim.winch_plant import dry_run_summary, plant_from_plan
 
     from .envelope import SafetyEnvelope
     from .errors import RunStopped
     from .fold_runner import FoldRunner
-    from .motors_bus import MotorsBus
     from .winch import Winch, winch_reels
 
     sched = record.schedule
@@ -63,9 +101,10 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20) -
                               max_payout_mm=float(max(0.0, -reel.min()) + 1.0),
                               max_speed_mm_s=float(1.2 * speed.max() + 0.1))
     t0 = time.perf_counter()
-    with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant) as sim, \
-            MotorsBus(sim.device_path, ids, baud=BAUD) as bus:
-        runner = FoldRunner(bus, winches, envelope)
+    with ExitStack() as stack:
+        bus = _emulated_bus(stack, ids, plant, realtime)
+        clock = bus.time_source  # the wall's, or the lockstep bus's virtual one
+        runner = FoldRunner(bus, winches, envelope, time_source=clock)
         runner.prepare()
         runner.home()
         try:
@@ -73,14 +112,15 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20) -
                                  loop_names=record.doc["schedule"]["loops"])
         except RunStopped as exc:  # the servos are safe; the rehearsal reports the fault
             run_log = exc.run_log
-        steps, deadline = plant.snapshot()["steps"], time.monotonic() + 30
-        while plant.snapshot()["steps"] < steps + settle_steps and time.monotonic() < deadline:
-            time.sleep(0.05)  # the sheet settles under the stopped winches
+        steps, deadline = plant.snapshot()["steps"], clock.now() + 30
+        while plant.snapshot()["steps"] < steps + settle_steps and clock.now() < deadline:
+            clock.sleep(0.05)  # the sheet settles under the stopped winches
     dry = dry_run_summary(plant)
     snap = plant.snapshot()
     return {
         "units": {"length": "mm", "time": "s", "tension": "N"},
         "servos": ids, "model": "XM430-W350", "baud": BAUD,
+        "clock": "wall (pty bus)" if realtime else "virtual (lockstep bus)",
         "spool_radius_mm": plant.settings.spool_radius_mm,
         "envelope": {"max_reel_mm": envelope.max_reel_mm, "max_payout_mm": envelope.max_payout_mm,
                      "max_speed_mm_s": envelope.max_speed_mm_s,
@@ -143,10 +183,11 @@ def _rehearsal_section(record, r: dict) -> str:
     verdict = ("completed" if r["completed"] else f"stopped: {html.escape(r['stop_reason'])}")
     return (
         f"<p>The schedule was run by the rig software on an emulated bus of {len(r['servos'])} "
-        f"{r['model']} winches ({r['baud']} baud, {r['spool_radius_mm']:g} mm spools) whose "
-        f"threads pull the simulated sheet: {verdict} in {r['cycles']} control cycles. The "
-        f"folded sheet ends {100 * r['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
-        f"from the target (the plan's simulation: "
+        f"{r['model']} winches ({r['baud']} baud, {r['spool_radius_mm']:g} mm spools; clock: "
+        f"{html.escape(r.get('clock', 'wall'))}) whose threads pull the simulated sheet: "
+        f"{verdict} in {r['cycles']} control cycles. The folded sheet ends "
+        f"{100 * r['hausdorff_rel_to_final_target']:.2f}% of the diagonal from the target "
+        f"(the plan's simulation: "
         f"{100 * r['hausdorff_rel_planned']:.2f}%).</p>"
         f"<img alt='winch positions' src='{plot}'><img alt='folded sheet' src='{sheets}'>"
         "<table><tr><th class='l'>thread</th><th>servo</th><th>planned reel (mm)</th>"
@@ -208,7 +249,8 @@ def cmd_demo(args) -> int:
         bar.refresh()
 
     try:
-        rehearsal = rehearse(out, record, progress=rig_progress)
+        rehearsal = rehearse(out, record, progress=rig_progress,
+                             realtime=getattr(args, "realtime", False))
     finally:
         bar.close()
     run_log = rehearsal.pop("log")
@@ -252,9 +294,15 @@ def register_demo(sub) -> None:
                     "plan.json, schedule.csv, plan.fold, target.glb, simulated.glb, "
                     "rig_log.csv, rehearsal.json, the pattern (FOLD), the mesh (PLY), the "
                     "folding motion (npz, glb, FOLD, JSON), the strings (JSON, SVG) and "
-                    "report.json. Exit status 4 when the rehearsal stopped on a fault.",
+                    "report.json. Exit status 4 when the rehearsal stopped on a fault. The "
+                    "rehearsal runs on a virtual clock (the lockstep emulated bus, in this "
+                    "process): its figures in rehearsal.json are the same on an idle or a "
+                    "busy machine, except 'seconds', the wall time it took.",
     )
     p.add_argument("-o", "--output", default="stringfold-demo", metavar="DIR",
                    help="output folder (default %(default)s)")
     p.add_argument("--edge-length", type=float, metavar="MM", help="target edge length in mm")
+    p.add_argument("--realtime", action="store_true",
+                   help="rehearse on the wall clock over a pseudo-terminal bus instead (as a "
+                   "real rig runs; its figures depend on how busy the machine is)")
     p.set_defaults(func=cmd_demo)

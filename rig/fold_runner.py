@@ -15,16 +15,18 @@
    tracking error, lost servo), and one row of the run record
    (:class:`~rig.run_log.RunRecorder`).
 
-This module owns the run's sequence and its clocks; every way out of :meth:`run` (the end,
-a fault, an exception, KeyboardInterrupt, an envelope refusal) goes through
-:meth:`FoldRunner.safe_stop` (:func:`~rig.servo_setup.safe_stop_servos`: goal := present,
-then torque off for each servo it can reach, logging those it cannot).
+This module owns the run's sequence; its clocks (:class:`~rig.time_source.RunClock`) read
+one time source, the bus's (:mod:`rig.time_source`: the wall clock on a rig, a virtual
+clock on the lockstep emulated bus, where a run is the same however busy the machine is).
+Every way out of :meth:`run` (the end, a fault, an exception, KeyboardInterrupt, an
+envelope refusal) goes through :meth:`FoldRunner.safe_stop`
+(:func:`~rig.servo_setup.safe_stop_servos`: goal := present, then torque off for each
+servo it can reach, logging those it cannot).
 """
 from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -43,63 +45,12 @@ from .servo_setup import (
     safe_stop_servos,
     set_watchdog,
 )
+from .time_source import WALL_CLOCK, RunClock, TimeSource, check_time_source
 from .winch import Winch
 
 log = logging.getLogger(__name__)
 
 __all__ = ["FoldRunner", "RunClock"]
-
-
-class RunClock:
-    """A run's two clocks: the wall's (s since the start) and the schedule's.
-
-    The schedule's clock runs at the wall's rate times the pace's (clipped to [0, 1]); it
-    stops at ``duration_s``.
-
-    Parameters
-    ----------
-    duration_s : float
-        The schedule's duration (s, at the run's speed scale).
-    period_s : float
-        The control period (s).
-    clock : callable
-        Monotonic seconds.
-    pace : callable, optional
-        ``pace(schedule_s, duration_s) -> rate`` (see :meth:`FoldRunner.run`).
-    """
-
-    def __init__(self, duration_s: float, period_s: float, clock: Callable[[], float],
-                 pace: Callable[[float, float], float] | None = None) -> None:
-        self.duration_s = float(duration_s)
-        self.period_s = float(period_s)
-        self._clock = clock
-        self._pace = pace
-        self._t0 = clock()
-        self.cycle = 0
-        self.elapsed_s = 0.0   # wall time of this cycle
-        self.dt_s = 0.0        # since the previous cycle
-        self.schedule_s = 0.0  # the schedule's clock
-        self.ended_s: float | None = None  # wall time the schedule reached its end
-
-    @property
-    def command_s(self) -> float:
-        """Where on the schedule this cycle commands (s)."""
-        return min(self.schedule_s, self.duration_s)
-
-    def tick(self) -> None:
-        """Wait for the next cycle's time, then advance both clocks."""
-        wait = self._t0 + self.cycle * self.period_s - self._clock()
-        if wait > 0:
-            time.sleep(wait)
-        self.cycle += 1
-        now = self._clock() - self._t0
-        rate = 1.0 if self._pace is None else \
-            float(np.clip(self._pace(self.command_s, self.duration_s), 0.0, 1.0))
-        self.dt_s = now - self.elapsed_s
-        self.schedule_s += rate * self.dt_s
-        self.elapsed_s = now
-        if self.schedule_s >= self.duration_s and self.ended_s is None:
-            self.ended_s = now
 
 
 class FoldRunner:
@@ -130,15 +81,23 @@ class FoldRunner:
         off) stops where it is. Cleared by :meth:`safe_stop`.
     settle_s : float
         After the last row, how long (s) the winches may take to reach the final command.
-    clock : callable
-        Monotonic seconds (for tests).
+    time_source : TimeSource, optional
+        Where the run reads the time and waits between cycles (:mod:`rig.time_source`):
+        the bus's (:attr:`MotorsBus.time_source`, by default the wall clock); one given
+        here must be that same object (one clock for the bus and the run).
+
+    Raises
+    ------
+    RigInputError
+        No winches, a bad control rate, repeated servo IDs, or a time source other than
+        the bus's.
     """
 
     def __init__(self, bus: MotorsBus, winches: Sequence[Winch], envelope: SafetyEnvelope, *,
                  control_hz: float = 20.0, num_retry: int = 2, max_comm_failures: int = 5,
                  tracking_tolerance_mm: float = 3.0, tracking_grace_s: float = 0.5,
                  watchdog_s: float = 1.0, settle_s: float = 2.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 time_source: TimeSource | None = None) -> None:
         if not winches:
             raise RigInputError("no winches")
         if not (math.isfinite(control_hz) and 0 < control_hz <= 1000):
@@ -156,7 +115,13 @@ class FoldRunner:
         self.tracking_grace_s = float(tracking_grace_s)
         self.settle_s = float(settle_s)
         self.watchdog_s = check_watchdog_s(watchdog_s)
-        self.clock = clock
+        bus_source = getattr(bus, "time_source", None)
+        if time_source is None:
+            time_source = bus_source if bus_source is not None else WALL_CLOCK
+        elif bus_source is not None and time_source is not bus_source:
+            raise RigInputError(f"the runner's time source {time_source!r} is not its bus's "
+                                f"{bus_source!r}: give MotorsBus(..., time_source=...) the same")
+        self.time_source = check_time_source(time_source)
         self.models: dict[int, int] = {}
         self.prepared = False
         self.homed = False
@@ -343,7 +308,7 @@ class FoldRunner:
         the envelope) -> one exchange (goals out, monitor block in) -> the check of what was
         read -> one row of the record. ``times`` (k,) s from 0, ``reel`` (k, w) mm per
         winch."""
-        clock = RunClock(float(times[-1]), 1.0 / self.control_hz, self.clock, pace)
+        clock = RunClock(float(times[-1]), 1.0 / self.control_hz, self.time_source, pace)
         checker = self.cycle_check()
         watch = checker.start()
         while True:

@@ -16,16 +16,23 @@ bus. Errors are decided in one place (:meth:`MotorsBus._outcome`):
 
 Registers are :class:`rig.registers.Reg` members or raw ``(address, size)`` pairs; values
 of signed registers (present position, velocity, current, goals) are decoded as such.
+
+The port is a device path (the bus makes the SDK's ``PortHandler``) or a ``PortHandler``
+already made (any subclass, e.g. an emulated bus's virtual wire); the SDK's
+``PacketHandler`` and group classes run unmodified on either. The one wait of the bus,
+the drain, is on its :attr:`MotorsBus.time_source` (:mod:`rig.time_source`), the clock a
+:class:`~rig.fold_runner.FoldRunner` on this bus runs on too.
 """
 from __future__ import annotations
 
 import logging
+import os
 import threading
-import time
 from collections.abc import Callable, Iterable, Mapping
 
 from .errors import CommError, HardwareAlert, PortError, RigInputError, ServoStatusError
 from .registers import ALERT_BIT, FACTORY_BAUD, Reg, decode, encode, status_error_names
+from .time_source import WALL_CLOCK, TimeSource, check_time_source
 
 log = logging.getLogger(__name__)
 
@@ -72,22 +79,58 @@ class MotorsBus:
 
     Parameters
     ----------
-    port : str
-        Device path (``/dev/ttyUSB0``, a pty ``/dev/pts/N``).
+    port : str or dynamixel_sdk.PortHandler, optional
+        Device path (``/dev/ttyUSB0``, a pty ``/dev/pts/N``), or a ``PortHandler`` (an
+        instance of it or of a subclass; opened by :meth:`connect` unless it is open
+        already, and then closed by :meth:`disconnect` only if :meth:`connect` opened it).
     ids : iterable of int
         The servos this bus talks to by default (sync reads and writes).
     baud : int
         Line speed in bit/s (the servos' Baud Rate register must match).
+    port_handler : dynamixel_sdk.PortHandler, optional
+        The same as passing the handler as ``port`` (give one of the two).
+    time_source : TimeSource
+        Where the bus waits (the drain after a failed try; :mod:`rig.time_source`).
+
+    Raises
+    ------
+    RigInputError
+        Servo IDs that repeat or lie outside 0..252, no port or two, or a port that is
+        neither a path nor a ``PortHandler``.
 
     Examples
     --------
     >>> with MotorsBus("/dev/ttyUSB0", [1, 2], baud=1_000_000) as bus:  # doctest: +SKIP
     ...     bus.sync_read(Reg.PRESENT_POSITION)
     {1: 2048, 2: 6144}
+    >>> with LockstepBus.from_ids([1, 2], baud=1_000_000) as sim:  # doctest: +SKIP
+    ...     with MotorsBus(sim.port_handler(), [1, 2], baud=1_000_000,
+    ...                    time_source=sim.clock) as bus:
+    ...         bus.ping(1)
+    1020
     """
 
-    def __init__(self, port: str, ids: Iterable[int], *, baud: int = FACTORY_BAUD) -> None:
-        self.port = str(port)
+    def __init__(self, port=None, ids: Iterable[int] | None = None, *,
+                 baud: int = FACTORY_BAUD, port_handler=None,
+                 time_source: TimeSource = WALL_CLOCK) -> None:
+        if (port is None) == (port_handler is None):
+            raise RigInputError("give MotorsBus a port: a device path or a PortHandler "
+                                "(one of the two)")
+        if ids is None:
+            raise RigInputError("give MotorsBus the servo IDs it talks to")
+        handler = port_handler if port_handler is not None else port
+        if isinstance(handler, (str, os.PathLike)):
+            self.port = os.fspath(handler)
+            self._given = None
+        else:
+            import dynamixel_sdk as sdk
+
+            if not isinstance(handler, sdk.PortHandler):
+                raise RigInputError(f"not a device path nor a dynamixel_sdk PortHandler: "
+                                    f"{handler!r}")
+            self.port = str(handler.getPortName())
+            self._given = handler
+        self.time_source = check_time_source(time_source)
         self.ids = [int(i) for i in ids]
         if len(set(self.ids)) != len(self.ids):
             raise RigInputError(f"servo IDs repeat: {self.ids}")
@@ -100,6 +143,7 @@ class MotorsBus:
         self._port = None
         self._ph = None
         self._sdk = None
+        self._opened = False  # whether connect() opened the port (so disconnect closes it)
 
     # ------------------------------------------------------------------ life cycle
 
@@ -120,32 +164,38 @@ class MotorsBus:
         import dynamixel_sdk as sdk
         import serial
 
-        port = sdk.PortHandler(self.port)
-        try:
-            ok = port.openPort()
-        except (serial.SerialException, OSError) as exc:
-            raise PortError(self.port, f"cannot open it ({exc}); is the adapter plugged in "
-                                       "and the path right?") from None
-        if not ok:
-            raise PortError(self.port, "the SDK could not open it")
+        port = self._given if self._given is not None else sdk.PortHandler(self.port)
+        opened = not port.is_open
+        if opened:
+            try:
+                ok = port.openPort()
+            except (serial.SerialException, OSError) as exc:
+                raise PortError(self.port, f"cannot open it ({exc}); is the adapter plugged "
+                                           "in and the path right?") from None
+            if not ok:
+                raise PortError(self.port, "the SDK could not open it")
         if not port.setBaudRate(self.baud):
-            port.closePort()
+            if opened:
+                port.closePort()
             raise PortError(self.port, f"{self.baud} baud is not a rate dynamixel_sdk supports")
         self._sdk = sdk
         self._port = port
+        self._opened = opened
         self._ph = sdk.PacketHandler(2.0)
         log.info("bus %s open at %d baud, servos %s", self.port, self.baud, self.ids)
         return self
 
     def disconnect(self) -> None:
-        """Close the port (servos are left as they are)."""
+        """Close the port if :meth:`connect` opened it (servos are left as they are)."""
         if self._port is None:
             return
         with self.lock:
             try:
-                self._port.closePort()
+                if self._opened:
+                    self._port.closePort()
             finally:
                 self._port = None
+                self._opened = False
 
     def __enter__(self) -> MotorsBus:  # noqa: PYI034 (not meant for subclassing)
         return self.connect()
@@ -185,8 +235,9 @@ class MotorsBus:
                         values if isinstance(values, dict) else None)
 
     def _drain(self, port) -> None:
-        """Let a late reply arrive, then drop it (and any noise) from the input buffer."""
-        time.sleep(DRAIN_S)
+        """Let a late reply arrive (:data:`DRAIN_S` on the time source), then drop it (and
+        any noise) from the input buffer."""
+        self.time_source.sleep(DRAIN_S)
         with self.lock:
             try:
                 port.clearPort()
