@@ -33,6 +33,8 @@ MAX_PACKET_LENGTH = 1024
 INSTRUCTION_OVERHEAD = 10
 #: Bytes of a status packet around its parameters (as above plus ERR).
 STATUS_OVERHEAD = 11
+#: Bits per byte on the wire (start, 8 data, stop).
+BITS_PER_BYTE = 10
 #: Magic parameters of the Clear instruction that resets the multi-turn count.
 CLEAR_MULTI_TURN_KEY = b"\x01\x44\x58\x4c\x22"
 

@@ -25,13 +25,13 @@ from pathlib import Path
 
 from stringfold.planner import InputError
 
+from .protocol import BITS_PER_BYTE
+
 log = logging.getLogger(__name__)
 
 __all__ = ["BITS_PER_BYTE", "DeviceLinkError", "line_speed", "make_link", "open_pty",
            "remove_link", "wait_until", "write_paced"]
 
-#: Bits per byte on the wire (start, 8 data, stop).
-BITS_PER_BYTE = 10
 #: Longest piece of a reply written at once (s of wire time); each piece is released when
 #: its last byte would have arrived.
 _SLICE_S = 0.004
