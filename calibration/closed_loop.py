@@ -92,7 +92,7 @@ class CameraWatch:
         """The last frame tracked (inline: after grabbing one if a period has gone by)."""
         if self._running and not self.in_thread:
             now = self.clock()
-            if self._next_s is None or now >= self._next_s:
+            if self._next_s is None or now >= self._next_s - 1e-9:  # (rounding of sums)
                 self._next_s = now + self.period_s
                 self._grab_one()
         with self._lock:
