@@ -1,0 +1,197 @@
+"""The lockstep bus: the real dynamixel_sdk on a virtual wire and clock, no threads, no
+sleeping, the same bytes at the same virtual times on any machine."""
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+
+import dynamixel_sdk as sdk
+import numpy as np
+import pytest
+
+from stringfold.firmware_sim.control_table import (
+    ACCELERATION_UNIT_CPS2,
+    VELOCITY_UNIT_CPS,
+    Item,
+    Model,
+)
+from stringfold.firmware_sim.faults import FaultSchedule
+from stringfold.firmware_sim.lockstep import LockstepBus
+from stringfold.firmware_sim.plant import ConstantLoadPlant
+from stringfold.firmware_sim.servo import Servo
+from stringfold.firmware_sim.virtual_clock import VirtualClock
+from stringfold.planner import InputError
+
+BAUD = 57600
+BYTE_S = 10 / BAUD
+IDS = (1, 2, 3, 4)
+ADDR_TORQUE, ADDR_LED, ADDR_MODE, ADDR_GOAL, ADDR_PRESENT = 64, 65, 11, 116, 132
+ADDR_MOVING, ADDR_PROFILE_ACC, ADDR_PROFILE_VEL, ADDR_CURRENT = 122, 108, 112, 126
+RETURN_DELAY_S = 250 * 2e-6  # the factory Return Delay Time
+
+
+#: The SDK's reply timeout for a status packet of n bytes (s): its own formula.
+def sdk_timeout_s(n, baud=BAUD):
+    return (10_000.0 / baud * n + 2 * 16 + 2) / 1000
+
+
+def open_port(bus, baud=BAUD):
+    port = bus.port_handler()
+    assert isinstance(port, sdk.PortHandler)
+    assert port.openPort() and port.setBaudRate(baud)
+    return port, sdk.PacketHandler(2.0)
+
+
+def ok(out):
+    """The value of a TxRx call that must succeed without a servo error."""
+    *value, result, error = out
+    assert result == sdk.COMM_SUCCESS, sdk.PacketHandler(2.0).getTxRxResult(result)
+    assert error == 0, sdk.PacketHandler(2.0).getRxPacketError(error)
+    return value[0] if value else None
+
+
+@pytest.fixture
+def bus():
+    servos = [Servo(i, Model.XL430_W250 if i == 4 else Model.XM430_W350, baud_rate=1)
+              for i in IDS]
+    with LockstepBus(servos) as b:
+        yield b
+
+
+def test_virtual_clock_moves_only_forward_and_only_when_told():
+    seen = []
+    clock = VirtualClock(driver=seen.append)
+    clock.sleep(0.25)
+    clock.sleep(0)
+    clock.sleep(-1.0)  # as a time source: 0 or less returns at once
+    clock.advance_to(0.1)  # never back
+    assert clock.now() == 0.25 and seen == [0.25]
+
+
+def test_ping_and_broadcast_ping_take_their_wire_time(bus):
+    port, ph = open_port(bus)
+    t = bus.clock.now()
+    assert ok(ph.ping(port, 1)) == 1020
+    # 10 bytes out, the return delay, 14 bytes back, at 10 bits a byte: nothing else
+    assert bus.clock.now() - t == pytest.approx(24 * BYTE_S + RETURN_DELAY_S, rel=1e-9)
+    assert ok(ph.ping(port, 4)) == 1060
+    t = bus.clock.now()
+    # nobody: the SDK's own timeout, from its write (which returns at once, as on a port)
+    assert ph.ping(port, 9)[1] == sdk.COMM_RX_TIMEOUT
+    assert bus.clock.now() - t == pytest.approx(sdk_timeout_s(11), abs=1e-5)
+    found, result = ph.broadcastPing(port)
+    assert result == sdk.COMM_SUCCESS
+    assert {i: m for i, (m, _) in found.items()} == {1: 1020, 2: 1020, 3: 1020, 4: 1060}
+
+
+def test_read_write_and_an_eeprom_write_with_torque_on(bus):
+    port, ph = open_port(bus)
+    ok(ph.write1ByteTxRx(port, 2, ADDR_LED, 1))
+    assert ok(ph.read1ByteTxRx(port, 2, ADDR_LED)) == 1
+    ok(ph.write2ByteTxRx(port, 2, 84, 1234))
+    assert ok(ph.read2ByteTxRx(port, 2, 84)) == 1234
+    ok(ph.write1ByteTxRx(port, 2, ADDR_TORQUE, 1))
+    assert ph.write1ByteTxRx(port, 2, ADDR_MODE, 4) == (sdk.COMM_SUCCESS, 7)  # access error
+    assert ok(ph.read1ByteTxRx(port, 2, ADDR_MODE)) == 3
+    assert bus.servo(2).get(Item.LED) == 1 and bus.servo(1).get(Item.LED) == 0
+
+
+def test_sync_write_then_sync_and_fast_sync_read_of_four_servos(bus):
+    port, ph = open_port(bus)
+    sw = sdk.GroupSyncWrite(port, ph, ADDR_TORQUE, 1)
+    for i in IDS:
+        sw.addParam(i, [1])
+    assert sw.txPacket() == sdk.COMM_SUCCESS
+    goals = {1: 1000, 2: 1500, 3: 2500, 4: 3000}
+    sw = sdk.GroupSyncWrite(port, ph, ADDR_GOAL, 4)
+    for i, g in goals.items():
+        sw.addParam(i, list(g.to_bytes(4, "little")))
+    assert sw.txPacket() == sdk.COMM_SUCCESS
+    sr = sdk.GroupSyncRead(port, ph, ADDR_PRESENT, 4)
+    for i in IDS:
+        assert sr.addParam(i)
+    assert sr.txRxPacket() == sdk.COMM_SUCCESS
+    moving = {i: sr.getData(i, ADDR_PRESENT, 4) for i in IDS}
+    assert moving != goals  # not there yet, a few ms after the goals
+    bus.clock.sleep(1.0)  # 1048 counts at the velocity limit take < 0.8 s
+    assert sr.txRxPacket() == sdk.COMM_SUCCESS
+    assert {i: sr.getData(i, ADDR_PRESENT, 4) for i in IDS} == goals
+    t = bus.clock.now()
+    assert sr.fastSyncRead() == sdk.COMM_SUCCESS
+    assert {i: sr.getData(i, ADDR_PRESENT, 4) for i in IDS} == goals
+    # one request (14 + 4 IDs), the first servo's delay, one packet of 8 + 4 * 8 bytes
+    assert bus.clock.now() - t == pytest.approx((18 + 40) * BYTE_S + RETURN_DELAY_S, rel=1e-9)
+
+
+def test_a_profile_move_takes_its_trapezoid_in_virtual_time(bus):
+    port, ph = open_port(bus)
+    vp, ap, start, goal = 100, 50, 2048, 2048 + 2200
+    ok(ph.write1ByteTxRx(port, 2, ADDR_MODE, 4))
+    ok(ph.write4ByteTxRx(port, 2, ADDR_PROFILE_VEL, vp))
+    ok(ph.write4ByteTxRx(port, 2, ADDR_PROFILE_ACC, ap))
+    ok(ph.write1ByteTxRx(port, 2, ADDR_TORQUE, 1))
+    v, a = vp * VELOCITY_UNIT_CPS, ap * ACCELERATION_UNIT_CPS2
+    expected = (goal - start) / v + v / a
+    ok(ph.write4ByteTxRx(port, 2, ADDR_GOAL, goal))
+    t0 = bus.clock.now()
+    positions = []
+    while ok(ph.read1ByteTxRx(port, 2, ADDR_MOVING)) and bus.clock.now() - t0 < 3 * expected:
+        positions.append((bus.clock.now() - t0, ok(ph.read4ByteTxRx(port, 2, ADDR_PRESENT))))
+        bus.clock.sleep(0.01)
+    assert bus.clock.now() - t0 == pytest.approx(expected, rel=0.02)
+    assert ok(ph.read4ByteTxRx(port, 2, ADDR_PRESENT)) == goal
+    mid = min(positions, key=lambda tp: abs(tp[0] - expected / 2))
+    assert abs(mid[1] - (start + goal) / 2) < v * 0.02 + 5  # symmetric profile
+
+
+def test_faults_drop_delay_and_unplug_in_virtual_time():
+    faults = FaultSchedule.from_dict({
+        "comms": [{"servos": [3], "drop_rate": 1.0},
+                  {"servos": [4], "corrupt_rate": 1.0},
+                  {"servos": [1], "delay_rate": 1.0, "delay_ms": 8.0}],
+        "events": [{"type": "unplug", "servo": 2, "at_s": 0.0, "duration_s": 0.5}]})
+    with LockstepBus.from_ids(IDS, faults=faults) as bus:
+        port, ph = open_port(bus)
+        t = bus.clock.now()
+        assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT  # dropped: the SDK's timeout
+        assert bus.clock.now() - t == pytest.approx(sdk_timeout_s(11), abs=1e-5)
+        assert ph.ping(port, 4)[1] != sdk.COMM_SUCCESS  # corrupted
+        t = bus.clock.now()
+        assert ok(ph.ping(port, 1)) == 1020
+        assert bus.clock.now() - t == pytest.approx(24 * BYTE_S + RETURN_DELAY_S + 0.008, rel=1e-9)
+        assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT  # unplugged until 0.5 s
+        bus.clock.advance_to(0.49)
+        assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+        bus.clock.advance_to(0.5)
+        assert ok(ph.ping(port, 2)) == 1020
+
+
+def test_a_servo_at_another_baud_is_silent_until_the_line_matches():
+    servos = [Servo(1, baud_rate=3, return_delay=0), Servo(5, baud_rate=1, return_delay=0)]
+    with LockstepBus(servos) as bus:
+        port, ph = open_port(bus, 1_000_000)
+        assert ok(ph.ping(port, 1)) == 1020
+        assert ph.ping(port, 5)[1] == sdk.COMM_RX_TIMEOUT
+        assert ph.write1ByteTxRx(port, 5, ADDR_LED, 1)[0] == sdk.COMM_RX_TIMEOUT
+        assert port.setBaudRate(57600)
+        assert ok(ph.ping(port, 5)) == 1020
+        assert ok(ph.read1ByteTxRx(port, 5, ADDR_LED)) == 0  # the write at 1M never reached it
+        assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
+
+
+def test_the_plant_steps_on_the_virtual_grid_and_loads_the_servo():
+    plant = ConstantLoadPlant({1: -1.78})  # about 1 A on servo 1
+    with LockstepBus.from_ids([1], plant=plant, baud=1_000_000) as bus:
+        port, ph = open_port(bus, 1_000_000)
+        ok(ph.write1ByteTxRx(port, 1, ADDR_TORQUE, 1))
+        bus.clock.advance_to(0.1)
+        assert bus.plant_steps == round(0.1 / plant.period_s)  # steps k * 5 ms, k = 1..20
+        current = ok(ph.read2ByteTxRx(port, 1, ADDR_CURRENT))
+        assert current == pytest.approx(1.0 / 0.00269, rel=0.02)
+
+
+def test_a_bad_baud_rate_is_an_input_error():
+    with pytest.raises(InputError):
+        LockstepBus.from_ids([1], baud=12345)
