@@ -195,3 +195,135 @@ def test_the_plant_steps_on_the_virtual_grid_and_loads_the_servo():
 def test_a_bad_baud_rate_is_an_input_error():
     with pytest.raises(InputError):
         LockstepBus.from_ids([1], baud=12345)
+
+
+# ---------------------------------------------------------------------- determinism
+
+class BusyPlant(ConstantLoadPlant):
+    """A plant whose step burns wall time (a slow host, a heavy simulation)."""
+
+    def __init__(self, torques_nm, busy_s):
+        super().__init__(torques_nm)
+        self.busy_s = busy_s
+
+    def step(self, t):
+        end = time.perf_counter() + self.busy_s
+        while time.perf_counter() < end:
+            pass
+
+
+def _record_replies(port):
+    """Log every readPort call's bytes with the virtual time they were read at."""
+    log, read = [], port.readPort
+
+    def reading(n):
+        data = read(n)
+        if data:
+            log.append((port.getCurrentTime(), bytes(data)))
+        return data
+
+    port.readPort = reading
+    return log
+
+
+def _scripted_session(busy_s=0.0):
+    """Torque on, a ramp of sync-written goals with sync reads between, through lossy
+    comms: (reply log, result codes, final positions, virtual end time)."""
+    faults = FaultSchedule.from_dict({"seed": 3, "comms": [
+        {"drop_rate": 0.1, "corrupt_rate": 0.1, "delay_rate": 0.2, "delay_ms": 3.0}]})
+    plant = BusyPlant({1: -0.5, 2: 0.3}, busy_s)
+    with LockstepBus.from_ids(IDS, faults=faults, plant=plant) as bus:
+        port, ph = open_port(bus)
+        log = _record_replies(port)
+        results = [ph.write1ByteTxRx(port, i, ADDR_TORQUE, 1)[0] for i in IDS]
+        sw = sdk.GroupSyncWrite(port, ph, ADDR_GOAL, 4)
+        sr = sdk.GroupSyncRead(port, ph, ADDR_PRESENT, 4)
+        for i in IDS:
+            sr.addParam(i)
+        for k in range(40):
+            sw.clearParam()
+            for i in IDS:
+                sw.addParam(i, list((2048 + 5 * k * i).to_bytes(4, "little")))
+            results.append(sw.txPacket())
+            results.append(sr.txRxPacket() if k % 2 else sr.fastSyncRead())
+            bus.clock.sleep(0.02)
+        bus.clock.sleep(1.0)
+        final = [round(bus.servo(i).present_position_counts(), 9) for i in IDS]
+        return log, results, final, bus.clock.now()
+
+
+def test_the_same_session_gives_the_same_bytes_at_the_same_times_however_slow_the_host():
+    first = _scripted_session()
+    again = _scripted_session()
+    slow_host = _scripted_session(busy_s=0.002)  # every plant step 2 ms of wall time
+    assert first == again == slow_host
+    log, results, final, _ = first
+    # a session that says something: replies lost and corrupted, and motion to the goals
+    assert sdk.COMM_SUCCESS in results and set(results) - {sdk.COMM_SUCCESS}
+    assert len(log) > 80
+    assert final == pytest.approx([2048 + 5 * 39 * i for i in IDS], abs=1)
+
+
+def test_the_lockstep_path_never_sleeps_reads_the_wall_clock_or_starts_a_thread(monkeypatch):
+    expected = _scripted_session()
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the lockstep path touched the host's time or threads")
+
+    monkeypatch.setattr(time, "sleep", forbidden)
+    monkeypatch.setattr(time, "monotonic", forbidden)
+    monkeypatch.setattr(threading.Thread, "start", forbidden)
+    monkeypatch.setattr(select, "select", forbidden)
+    assert _scripted_session() == expected
+
+
+def _drive_plan(plan_dir, record, ids):
+    """dynamixel_sdk as a rig would, on the lockstep bus: extended position mode, torque
+    on, one sync write of goal positions per schedule row at its (virtual) time."""
+    from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan
+
+    settings = WinchSettings()
+    plant = plant_from_plan(plan_dir, ids, settings)
+    ticks_per_mm = 4096 / (2 * math.pi * settings.spool_radius_mm)
+    sched = record.schedule
+    with LockstepBus.from_ids(ids, baud=1_000_000, plant=plant) as bus:
+        port, ph = open_port(bus, 1_000_000)
+        log = _record_replies(port)
+        start = {}
+        for sid in ids:
+            ok(ph.write1ByteTxRx(port, sid, ADDR_MODE, 4))
+            ok(ph.write1ByteTxRx(port, sid, ADDR_TORQUE, 1))
+            start[sid] = ok(ph.read4ByteTxRx(port, sid, ADDR_PRESENT))
+        goal = sdk.GroupSyncWrite(port, ph, ADDR_GOAL, 4)
+        t0 = bus.clock.now()
+        for row, ts in zip(sched.lengths, sched.time_s):
+            goal.clearParam()
+            for sid in ids:
+                k = plant.thread_of[sid]
+                g = start[sid] + round((sched.lengths[0, k] - row[k]) * ticks_per_mm)
+                goal.addParam(sid, list((g & 0xFFFFFFFF).to_bytes(4, "little")))
+            assert goal.txPacket() == sdk.COMM_SUCCESS
+            bus.clock.sleep(t0 + ts - bus.clock.now())
+        bus.clock.sleep(1.0)  # the sheet settles (50 plant steps)
+        positions = [ok(ph.read4ByteTxRx(port, sid, ADDR_PRESENT)) for sid in ids]
+        currents = [ok(ph.read2ByteTxRx(port, sid, ADDR_CURRENT)) for sid in ids]
+    return log, positions, currents, plant.snapshot(), ticks_per_mm
+
+
+@pytest.mark.slow
+def test_a_plan_folded_twice_on_the_lockstep_bus_gives_the_same_sheet(small_plan):
+    from stringfold.planner import hausdorff_rel
+
+    plan, record, out = small_plan
+    ids = list(range(1, len(plan.solution.loops) + 1))
+    log, positions, currents, snap, ticks_per_mm = _drive_plan(out, record, ids)
+    log2, positions2, currents2, snap2, _ = _drive_plan(out, record, ids)
+    assert log == log2 and positions == positions2 and currents == currents2
+    assert snap["steps"] == snap2["steps"] and snap["t"] == snap2["t"]
+    for key in ("vertices", "reeled_mm", "tension_n"):
+        np.testing.assert_array_equal(snap[key], snap2[key])
+    # and the fold is the plan's: every winch reeled its thread, the sheet is the target
+    sched = record.schedule
+    reel = sched.lengths[0] - sched.lengths[-1]
+    assert snap["reeled_mm"] == pytest.approx(reel, abs=8 / ticks_per_mm)
+    assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], plan.pattern.diagonal) < 0.05
