@@ -30,10 +30,21 @@ plant
     The plant contract (:class:`Plant`), :class:`NoLoadPlant`, :class:`ConstantLoadPlant`.
 winch_plant
     Winches reeling a plan's threads against the planner's simulated sheet.
+bus_core
+    :class:`BusCore`: what a bus does whatever carries its bytes (servos, plant exchange,
+    faults, the wire schedule of the replies); both transports below use it.
 pty_line
     The pseudo-terminal: pty pair, the client's line speed, the device link, paced writes.
 bus
-    :class:`SimBus`: servos on a pty with wire timing, a plant thread beside it.
+    :class:`SimBus`: servos on a pty with wire timing, a plant thread beside it (wall clock).
+virtual_clock
+    :class:`VirtualClock`: simulated time that advances only when told.
+lockstep
+    :class:`LockstepBus`: the same servos in process on a virtual wire and clock, no
+    threads, no sleeping: the same client calls give the same bytes at the same times on
+    any machine.
+virtual_port
+    :class:`VirtualPortHandler`: a ``dynamixel_sdk.PortHandler`` on a LockstepBus.
 faults
     Seeded fault scenarios (:class:`FaultSchedule`).
 commands
@@ -48,8 +59,13 @@ Examples
 >>> from stringfold.firmware_sim import SimBus                                 # doctest: +SKIP
 >>> with SimBus.from_ids([1, 2, 3], baud=1_000_000) as bus:         # doctest: +SKIP
 ...     print(bus.device_path)
+>>> from stringfold.firmware_sim import LockstepBus                             # doctest: +SKIP
+>>> with LockstepBus.from_ids([1, 2, 3]) as bus:                    # doctest: +SKIP
+...     port = bus.port_handler(); port.openPort(); port.setBaudRate(57600)
+...     bus.clock.sleep(1.0)
 """
 from .bus import SimBus
+from .bus_core import BusCore
 from .control_table import (
     CONTROL_TABLES,
     Entry,
@@ -60,15 +76,19 @@ from .control_table import (
 )
 from .faults import FaultFileError, FaultSchedule, PlantFault
 from .instructions import Reply
+from .lockstep import LockstepBus
 from .plant import ConstantLoadPlant, NoLoadPlant, Plant
 from .protocol import ErrorCode, Instruction, PacketParser, ServoError, crc16
 from .pty_line import DeviceLinkError
 from .register_file import RegisterFile
 from .servo import Servo
+from .virtual_clock import VirtualClock
+from .virtual_port import VirtualPortHandler
 
 __all__ = [
-    "CONTROL_TABLES", "ConstantLoadPlant", "DeviceLinkError", "Entry", "ErrorCode",
-    "FaultFileError", "FaultSchedule", "HardwareError", "Instruction", "Item", "Model",
-    "NoLoadPlant", "OperatingMode", "PacketParser", "Plant", "PlantFault", "RegisterFile",
-    "Reply", "Servo", "ServoError", "SimBus", "crc16",
+    "BusCore", "CONTROL_TABLES", "ConstantLoadPlant", "DeviceLinkError", "Entry", "ErrorCode",
+    "FaultFileError", "FaultSchedule", "HardwareError", "Instruction", "Item", "LockstepBus",
+    "Model", "NoLoadPlant", "OperatingMode", "PacketParser", "Plant", "PlantFault",
+    "RegisterFile", "Reply", "Servo", "ServoError", "SimBus", "VirtualClock",
+    "VirtualPortHandler", "crc16",
 ]

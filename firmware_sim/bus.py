@@ -42,8 +42,8 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .bus_core import INTER_BYTE_TIMEOUT_S, BusCore, plant_period
-from .control_table import Model, baud_value_of
+from .bus_core import INTER_BYTE_TIMEOUT_S, BusCore, BusViews, make_servos, plant_period
+from .control_table import Model
 from .faults import FaultSchedule
 from .plant import Plant
 from .protocol import BITS_PER_BYTE, InstructionPacket
@@ -55,7 +55,7 @@ log = logging.getLogger(__name__)
 __all__ = ["INTER_BYTE_TIMEOUT_S", "SimBus"]
 
 
-class SimBus:
+class SimBus(BusViews):
     """Emulated servos on a pseudo-terminal.
 
     Parameters
@@ -102,24 +102,8 @@ class SimBus:
     def from_ids(cls, ids: Iterable[int], model: Model = Model.XM430_W350, *,
                  baud: int = 57600, return_delay: int | None = None, **kwargs) -> SimBus:
         """A bus of one model with the given IDs, all at ``baud`` bits/s."""
-        value = baud_value_of(baud)
-        servos = [Servo(i, model, baud_rate=value, return_delay=return_delay) for i in ids]
+        servos = make_servos(ids, model, baud, return_delay)
         return cls(servos, **kwargs)
-
-    @property
-    def plant(self) -> Plant:
-        """What the shafts act against."""
-        return self.core.plant
-
-    @property
-    def faults(self) -> FaultSchedule | None:
-        """The fault scenario (or None)."""
-        return self.core.faults
-
-    @property
-    def packets_in(self) -> int:
-        """Instruction packets run through the servos."""
-        return self.core.packets_in
 
     # ------------------------------------------------------------------ life cycle
 

@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
-from .control_table import BAUD_RATES
+from .control_table import BAUD_RATES, Model, baud_value_of
 from .faults import FaultSchedule
 from .instructions import Reply
 from .plant import NoLoadPlant, Plant
@@ -50,8 +50,8 @@ from .servo import Servo
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BusCore", "INTER_BYTE_TIMEOUT_S", "ShaftState", "WireSchedule", "fast_lengths",
-           "plant_period"]
+__all__ = ["BusCore", "BusViews", "INTER_BYTE_TIMEOUT_S", "ShaftState", "WireSchedule",
+           "fast_lengths", "make_servos", "plant_period"]
 
 #: A partial packet older than this is dropped (the servos' inter-byte timeout, s).
 INTER_BYTE_TIMEOUT_S = 0.02
@@ -67,6 +67,19 @@ ShaftState = tuple[Servo, int, float, float]
 def plant_period(plant: Plant) -> float:
     """The interval between a plant's steps (s): its ``period_s``, at least 0.5 ms."""
     return max(MIN_PLANT_PERIOD_S, float(getattr(plant, "period_s", 0.005)))
+
+
+def make_servos(ids: Iterable[int], model: Model, baud: int,
+                return_delay: int | None = None) -> list[Servo]:
+    """Servos of one model with the given IDs, at ``baud`` bits/s (a bus's ``from_ids``).
+
+    Raises
+    ------
+    stringfold.planner.InputError
+        ``baud`` is not a Dynamixel baud rate.
+    """
+    value = baud_value_of(baud)
+    return [Servo(i, model, baud_rate=value, return_delay=return_delay) for i in ids]
 
 
 class BusCore:
@@ -280,6 +293,27 @@ class BusCore:
         """One plant step at ``t`` (s): shaft states out, load torques back (no lock)."""
         states = self.shaft_states(t)
         self.apply_torques(states, self.plant_torques(states, t))
+
+
+class BusViews:
+    """What a transport shows of its :class:`BusCore` (its attribute ``core``)."""
+
+    core: BusCore
+
+    @property
+    def plant(self) -> Plant:
+        """What the shafts act against."""
+        return self.core.plant
+
+    @property
+    def faults(self) -> FaultSchedule | None:
+        """The fault scenario (or None)."""
+        return self.core.faults
+
+    @property
+    def packets_in(self) -> int:
+        """Instruction packets run through the servos."""
+        return self.core.packets_in
 
 
 def fast_lengths(packet: InstructionPacket) -> list[tuple[int, int]]:

@@ -44,8 +44,8 @@ from bisect import bisect_right
 from collections import deque
 from collections.abc import Iterable, Sequence
 
-from .bus_core import BusCore, WireSchedule, plant_period
-from .control_table import Model, baud_value_of
+from .bus_core import BusCore, BusViews, WireSchedule, make_servos, plant_period
+from .control_table import Model
 from .faults import FaultSchedule
 from .plant import Plant
 from .protocol import BITS_PER_BYTE, InstructionPacket
@@ -61,7 +61,7 @@ __all__ = ["IDLE_STEP_S", "LockstepBus"]
 IDLE_STEP_S = 0.001
 
 
-class LockstepBus:
+class LockstepBus(BusViews):
     """Emulated servos on a virtual wire and a virtual clock (no pty, no threads).
 
     Parameters
@@ -114,21 +114,10 @@ class LockstepBus:
         stringfold.planner.InputError
             ``baud`` is not a Dynamixel baud rate.
         """
-        value = baud_value_of(baud)
-        servos = [Servo(i, model, baud_rate=value, return_delay=return_delay) for i in ids]
+        servos = make_servos(ids, model, baud, return_delay)
         return cls(servos, plant=plant, faults=faults)
 
     # ------------------------------------------------------------------ life cycle
-
-    @property
-    def plant(self) -> Plant:
-        """What the shafts act against."""
-        return self.core.plant
-
-    @property
-    def faults(self) -> FaultSchedule | None:
-        """The fault scenario (or None)."""
-        return self.core.faults
 
     @property
     def plant_steps(self) -> int:

@@ -1,12 +1,14 @@
 """The plant contract: what the emulated servos' shafts act against.
 
-A plant turns shaft motion into load torque. The bus runs it on its own thread and clock
-(:class:`firmware_sim.bus.SimBus`), beside the serial server, so the bus answers in wire
-time however slow a plant step is.
+A plant turns shaft motion into load torque. :class:`firmware_sim.bus.SimBus` runs it on
+its own thread and the wall clock, beside the serial server, so the bus answers in wire
+time however slow a plant step is; :class:`firmware_sim.lockstep.LockstepBus` runs it
+in line on its virtual clock, at ``k * period_s`` exactly (a slow step takes no virtual
+time). Both do the exchange of :class:`firmware_sim.bus_core.BusCore`.
 
 Contract
 --------
-Every ``period_s`` seconds of wall time the plant thread of the bus
+Every ``period_s`` seconds of bus time (wall time on SimBus, virtual on LockstepBus) the bus
 
 1. takes the bus lock, advances every servo to the current time ``t`` and copies each
    servo's shaft state, then releases the lock;
@@ -24,8 +26,8 @@ positive-angle sense. A winch whose thread pulls the spool towards unreeling ret
 of sign opposite to reeling in.
 
 ``load_torque`` must be quick (return what the last ``step`` solved, at most
-interpolated); ``step`` does the expensive work. Both are called from the plant thread
-only, so a plant needs no locking of its own against the bus. ``faults`` is set by the bus
+interpolated); ``step`` does the expensive work. Both are called from one thread only
+(SimBus's plant thread, or the lockstep client's), so a plant needs no locking of its own against the bus. ``faults`` is set by the bus
 to its :class:`firmware_sim.faults.FaultSchedule` (or None): a plant asks it
 ``faults.plant_faults(servo_id, t)`` for the :class:`firmware_sim.faults.PlantFault`
 conditions active now (a broken thread, a snag) and implements their effect.
@@ -54,7 +56,7 @@ class Plant:
     Attributes
     ----------
     period_s : float
-        Wall-time interval between plant updates (default 5 ms).
+        Bus-time interval between plant updates (s; default 5 ms).
     faults : FaultSchedule or None
         The bus's fault schedule, set by the bus before the plant thread starts.
     """

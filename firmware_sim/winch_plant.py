@@ -60,7 +60,7 @@ class WinchSettings:
     iterations : int
         Gauss-Newton iterations of the sheet per plant step.
     period_s : float
-        Wall time between plant steps (the bus calls :meth:`WinchPlant.step`).
+        Bus time between plant steps (s; the bus calls :meth:`WinchPlant.step`).
     """
 
     spool_radius_mm: float = 10.0
