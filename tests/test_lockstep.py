@@ -123,6 +123,14 @@ def test_sync_write_then_sync_and_fast_sync_read_of_four_servos(bus):
     assert {i: sr.getData(i, ADDR_PRESENT, 4) for i in IDS} == goals
     # one request (14 + 4 IDs), the first servo's delay, one packet of 8 + 4 * 8 bytes
     assert bus.clock.now() - t == pytest.approx((18 + 40) * BYTE_S + RETURN_DELAY_S, rel=1e-9)
+    br = sdk.GroupBulkRead(port, ph)
+    br.addParam(1, ADDR_LED, 1)
+    br.addParam(2, ADDR_GOAL, 4)
+    br.addParam(4, ADDR_PRESENT, 4)
+    for method in (br.txRxPacket, br.fastBulkRead):
+        assert method() == sdk.COMM_SUCCESS
+        assert (br.getData(1, ADDR_LED, 1), br.getData(2, ADDR_GOAL, 4),
+                br.getData(4, ADDR_PRESENT, 4)) == (0, 1500, 3000)
 
 
 def test_a_profile_move_takes_its_trapezoid_in_virtual_time(bus):
