@@ -60,7 +60,7 @@ def _emulated_bus(stack: ExitStack, ids: list[int], plant, realtime: bool):
 
 
 def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
-             realtime: bool = False) -> dict:
+             realtime: bool = False, plant_period_s: float | None = None) -> dict:
     """Fold the plan on an emulated rig; returns the rehearsal figures (JSON-ready) with
     the rig's :class:`RunLog` under ``"log"`` and the folded sheet under ``"vertices"``.
 
@@ -81,8 +81,10 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         False (default): the lockstep bus on its virtual clock, the figures reproducible
         value for value; True: the pty bus on the wall clock. ``seconds`` (wall time of
         the rehearsal) is never reproducible.
+    plant_period_s : float, optional
+        Bus time between two steps of the simulated sheet (s; default the winch plant's).
     """
-    from stringfold.firmware_sim.winch_plant import dry_run_summary, plant_from_plan
+    from stringfold.firmware_sim.winch_plant import WinchSettings, dry_run_summary, plant_from_plan
 
     from .envelope import SafetyEnvelope
     from .errors import RunStopped
@@ -92,7 +94,8 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
     sched = record.schedule
     q = sched.lengths.shape[1]
     ids = list(range(1, q + 1))
-    plant = plant_from_plan(plan_dir, ids)
+    plant = plant_from_plan(plan_dir, ids, None if plant_period_s is None else
+                            WinchSettings(period_s=float(plant_period_s)))
     winches = [Winch(i, k, spool_radius_mm=plant.settings.spool_radius_mm) for k, i in enumerate(ids)]
     # the envelope as SafetyEnvelope.check measures: reel per row and speed per step
     reel = winch_reels(sched, winches)

@@ -1,4 +1,9 @@
-"""MotorsBus over the real dynamixel_sdk against the emulated servos (firmware_sim)."""
+"""MotorsBus over the real dynamixel_sdk against the emulated servos (firmware_sim).
+
+The servos are the lockstep bus (``MotorsBus`` on its ``PortHandler`` and virtual clock:
+a lost reply is a timeout at the same virtual time on any machine); one test keeps the
+pty bus and a device path, the way a real adapter is opened (marked ``realtime``).
+"""
 from __future__ import annotations
 
 import threading
@@ -7,6 +12,7 @@ import dynamixel_sdk  # noqa: F401 (a required dependency: fail loudly without i
 import pytest
 
 from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.lockstep import LockstepBus
 from stringfold.firmware_sim.control_table import Model as SimModel
 from stringfold.rig import CommError, HardwareAlert, MotorsBus, PortError, Reg, ServoStatusError
 
@@ -15,13 +21,13 @@ BAUD = 1_000_000
 
 @pytest.fixture
 def sim():
-    with SimBus.from_ids([1, 2, 3], baud=BAUD, return_delay=0) as bus:
+    with LockstepBus.from_ids([1, 2, 3], baud=BAUD, return_delay=0) as bus:
         yield bus
 
 
 @pytest.fixture
 def bus(sim):
-    with MotorsBus(sim.device_path, [1, 2, 3], baud=BAUD) as b:
+    with MotorsBus(sim.port_handler(), [1, 2, 3], baud=BAUD, time_source=sim.clock) as b:
         yield b
 
 
@@ -47,8 +53,7 @@ def test_comm_error_names_the_servo_the_instruction_and_the_tries(bus):
     assert e.ids == [9] and e.tries == 3 and "ping" in e.instruction
     assert str(e).startswith("servo 9: ping failed after 3 tries: ")
     assert "no status packet" in str(e).lower() or "rx" in str(e).lower()
-    # (servo 1 is named too when the loaded machine also lost its reply)
-    with pytest.raises(CommError, match=r"servos (1, )?9, 3: sync read of PRESENT_POSITION "
+    with pytest.raises(CommError, match=r"servos 9, 3: sync read of PRESENT_POSITION "
                                         r"\(132, 4 B\) failed after 1 try"):
         bus.sync_read(Reg.PRESENT_POSITION, [1, 9, 3])
 
@@ -62,8 +67,7 @@ def test_a_refused_write_names_the_error_bits(bus):
 
 
 def test_alert_bit_raises_hardware_alert_with_the_values(sim, bus):
-    with sim.lock:
-        sim.servo(3).inject_hardware_error(0x20, sim.clock())
+    sim.servo(3).inject_hardware_error(0x20, sim.clock.now())
     with pytest.raises(HardwareAlert) as ei:
         bus.sync_read(Reg.PRESENT_POSITION, num_retry=3)
     assert ei.value.ids == [3] and ei.value.values[1] == 2048 and "servo 3" in str(ei.value)
@@ -100,6 +104,30 @@ def test_one_lock_lets_threads_share_the_bus(bus):
 
 
 def test_xl430_reports_its_model():
-    with SimBus.from_ids([5], SimModel.XL430_W250, baud=BAUD, return_delay=0) as sim, \
-            MotorsBus(sim.device_path, [5], baud=BAUD) as bus:
+    with LockstepBus.from_ids([5], SimModel.XL430_W250, baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(port_handler=sim.port_handler(), ids=[5], baud=BAUD,
+                      time_source=sim.clock) as bus:
         assert bus.ping(5, num_retry=3) == 1060
+
+
+def test_the_tries_of_a_silent_servo_take_bus_time_not_wall_time(sim, bus):
+    """The bus waits on its clock: three tries of a silent servo take the SDK's timeouts
+    and the drains on the virtual clock, the same on any machine."""
+    t0 = sim.clock.now()
+    with pytest.raises(CommError, match="after 3 tries"):
+        bus.ping(7, num_retry=2)
+    waited = sim.clock.now() - t0
+    assert 3 * 0.03 < waited < 3 * (0.03 + 0.05)  # drains of 30 ms, timeouts of a few ms
+
+
+@pytest.mark.realtime
+def test_over_a_pty_device_path():
+    """Real time, kept on purpose: a device path opened by the SDK through pyserial, as a
+    U2D2 adapter is (the pty bus answers on the wall clock; under heavy load a reply can
+    miss the SDK's window, hence the retries)."""
+    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, [1, 2], baud=BAUD) as bus:
+        assert bus.port == sim.device_path
+        assert bus.ping(2, num_retry=3) == 1020
+        bus.write(Reg.LED, 1, 1, num_retry=3)
+        assert bus.sync_read(Reg.LED, num_retry=3) == {1: 1, 2: 0}

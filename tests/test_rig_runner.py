@@ -1,7 +1,10 @@
 """FoldRunner on emulated servos: every stop path leaves the servos torque-off.
 
-The emulator (firmware_sim) is the hardware; faults are injected through its servo
-objects from the run's progress callback, so they happen at a known point of the run.
+The emulator (firmware_sim) is the hardware: the lockstep bus, on its virtual clock, so a
+run and where a fault lands in it are the same on an idle or a loaded machine. Faults are
+injected through its servo objects from the run's progress callback, so they happen at a
+known point of the run. One run on the pty bus and the wall clock (the path of a real rig)
+is kept, marked ``realtime``.
 """
 from __future__ import annotations
 
@@ -10,6 +13,7 @@ import numpy as np
 import pytest
 
 from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.lockstep import LockstepBus
 from stringfold.firmware_sim.control_table import Item
 from stringfold.firmware_sim.control_table import Model as SimModel
 from stringfold.planner.plan.schedules import Schedule
@@ -32,11 +36,17 @@ def _sched(reel_mm, duration=3.0, rows=13, rigged=200.0):
     return Schedule("per-loop", t, t * duration, L, np.arange(len(reel_mm)))
 
 
+def lockstep(ids, model=SimModel.XM430_W350, **kw):
+    """(sim, bus): a lockstep bus of ``ids`` and a MotorsBus on its wire and clock."""
+    sim = LockstepBus.from_ids(ids, model, baud=BAUD, return_delay=0, **kw)
+    return sim, MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock)
+
+
 @pytest.fixture
 def rig():
-    """(sim, bus, runner) with three XM430 winches, prepared and homed."""
-    with SimBus.from_ids(IDS, baud=BAUD, return_delay=0) as sim, \
-            MotorsBus(sim.device_path, IDS, baud=BAUD) as bus:
+    """(sim, bus, runner) with three XM430 winches, prepared and homed (lockstep bus)."""
+    sim, bus = lockstep(IDS)
+    with sim, bus:
         runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(IDS)],
                             SafetyEnvelope(max_reel_mm=100, max_speed_mm_s=40), control_hz=20)
         runner.prepare()
@@ -45,9 +55,8 @@ def rig():
 
 
 def _state(sim):
-    with sim.lock:
-        return {i: (sim.servo(i).torque_on, sim.servo(i).get(Item.GOAL_POSITION),
-                    sim.servo(i).get(Item.PRESENT_POSITION)) for i in IDS}
+    return {i: (sim.servo(i).torque_on, sim.servo(i).get(Item.GOAL_POSITION),
+                sim.servo(i).get(Item.PRESENT_POSITION)) for i in IDS}
 
 
 def _all_safe(sim, ids=IDS, ticks=1):
@@ -124,8 +133,7 @@ def test_an_overload_mid_run_stops_naming_the_servo_and_the_bits(rig):
     sim, _bus, runner = rig
 
     def overload():
-        with sim.lock:
-            sim.servo(2).inject_hardware_error(0x20, sim.clock())
+        sim.servo(2).inject_hardware_error(0x20, sim.clock.now())
 
     with pytest.raises(RunStopped, match="servo 2: hardware error overload") as ei:
         runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(1.0, overload))
@@ -140,8 +148,7 @@ def test_an_unplugged_servo_stops_the_run_after_n_failed_cycles(rig):
     runner.max_comm_failures = 3
 
     def unplug():
-        with sim.lock:
-            sim.servo(3).set_online(False, sim.clock())
+        sim.servo(3).set_online(False, sim.clock.now())
 
     with pytest.raises(RunStopped, match=r"servo\(s\) 3 did not answer in 4 consecutive cycles"):
         runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(0.5, unplug))
@@ -156,7 +163,6 @@ def test_a_reboot_mid_run_is_detected_and_asks_for_re_homing(rig):
     sim, bus, runner = rig
     # 80 mm on a 10 mm spool is 1.3 turns: the reboot loses a whole turn of count
     sched = _sched([80.0, 10.0, 10.0], duration=2.5)
-    runner.tracking_tolerance_mm = 10.0  # fast (32 mm/s) on a possibly loaded machine
     with pytest.raises(RunStopped, match=r"servo 1: present position jumped by -40[0-9][0-9] ticks .*"
                                          r"re-home") as ei:
         runner.run(sched, progress=_at(2.0, lambda: bus.reboot(1, num_retry=3)))
@@ -175,9 +181,8 @@ def test_a_stalled_winch_stops_on_its_tracking_error():
     """A load beyond the current limit stalls the shaft: tracking error, then a stop."""
     from stringfold.firmware_sim.plant import ConstantLoadPlant
 
-    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0,
-                         plant=ConstantLoadPlant({2: -0.5})) as sim, \
-            MotorsBus(sim.device_path, [1, 2], baud=BAUD) as bus:
+    sim, bus = lockstep([1, 2], plant=ConstantLoadPlant({2: -0.5}))
+    with sim, bus:
         runner = FoldRunner(bus, [Winch(1, 0), Winch(2, 1)],
                             SafetyEnvelope(max_speed_mm_s=20, current_limit_ma=100),
                             tracking_tolerance_mm=2.0, tracking_grace_s=0.3)
@@ -190,15 +195,13 @@ def test_a_stalled_winch_stops_on_its_tracking_error():
         cur = np.abs(ei.value.run_log.current_ma)
         assert np.nanmax(cur[:, 1]) == pytest.approx(37 * 2.69, abs=3)
         assert np.nanmax(cur[:, 0]) < 5
-        with sim.lock:
-            assert not sim.servo(1).torque_on and not sim.servo(2).torque_on
+        assert not sim.servo(1).torque_on and not sim.servo(2).torque_on
 
 
 def test_a_servo_with_a_hardware_error_is_refused_by_prepare():
-    with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim, \
-            MotorsBus(sim.device_path, [1, 2], baud=BAUD) as bus:
-        with sim.lock:
-            sim.servo(2).inject_hardware_error(0x04, sim.clock())
+    sim, bus = lockstep([1, 2])
+    with sim, bus:
+        sim.servo(2).inject_hardware_error(0x04, sim.clock.now())
         runner = FoldRunner(bus, [Winch(1, 0), Winch(2, 1)], SafetyEnvelope())
         with pytest.raises(RunStopped, match="servo 2 .* hardware error overheating"):
             runner.prepare()
@@ -207,8 +210,8 @@ def test_a_servo_with_a_hardware_error_is_refused_by_prepare():
 
 
 def test_xl430_runs_in_extended_position_mode(caplog):
-    with SimBus.from_ids([4], SimModel.XL430_W250, baud=BAUD, return_delay=0) as sim, \
-            MotorsBus(sim.device_path, [4], baud=BAUD) as bus:
+    sim, bus = lockstep([4], SimModel.XL430_W250)
+    with sim, bus:
         runner = FoldRunner(bus, [Winch(4, 0)], SafetyEnvelope())
         runner.prepare()
         assert sim.servo(4).get(Item.OPERATING_MODE) == 4
@@ -224,8 +227,8 @@ def test_a_shared_winch_schedule_drives_one_servo_per_winch():
     t = np.linspace(0, 1, 9)
     reel = np.column_stack([8 * t, 8 * t, 3 * t ** 2])
     sched = Schedule("shared-winch", t, 2.0 * t, 150 - reel, np.array([0, 0, 1]))
-    with SimBus.from_ids([7, 9], baud=BAUD, return_delay=0) as sim, \
-            MotorsBus(sim.device_path, [7, 9], baud=BAUD) as bus:
+    sim, bus = lockstep([7, 9])
+    with sim, bus:
         runner = FoldRunner(bus, [Winch(7, 0), Winch(9, 1, spool_radius_mm=5.0)],
                             SafetyEnvelope())
         runner.prepare()
@@ -239,19 +242,36 @@ def test_a_shared_winch_schedule_drives_one_servo_per_winch():
 
 def test_a_stalled_host_trips_the_bus_watchdog_and_the_run_stops(rig):
     """The servos' Bus Watchdog is set during a run: when the host goes quiet for longer
-    (here the progress callback blocks for 1.5 s), the servos' watchdogs expire (they stop
-    and refuse goals), and the run stops on it when the host comes back."""
-    import time
-
+    (here the progress callback blocks for 1.5 s of the bus's time), the servos' watchdogs
+    expire (they stop and refuse goals), and the run stops on it when the host comes
+    back."""
     sim, _bus, runner = rig
     seen = {}
 
     def stall():
         seen["watchdog"] = sim.servo(1).get(Item.BUS_WATCHDOG)
-        time.sleep(1.5)
+        sim.clock.sleep(1.5)
 
     with pytest.raises(RunStopped, match="servo 1: its bus watchdog expired"):
         runner.run(_sched([20.0, 30.0, 10.0]), progress=_at(0.5, stall))
     assert seen["watchdog"] == 50  # 1 s in 20 ms units
     _all_safe(sim)
     assert all(sim.servo(i).get(Item.BUS_WATCHDOG) == 0 for i in IDS)  # cleared
+
+
+@pytest.mark.realtime
+def test_on_the_wall_clock_over_a_pty_a_run_tracks_and_ends_torque_off():
+    """Real time, kept on purpose: the path a real rig takes (a device path opened through
+    pyserial, the run's waits on time.sleep, replies against the SDK's wall-clock
+    timeouts). On a loaded machine a reply can come late; the rig retries it."""
+    with SimBus.from_ids(IDS, baud=BAUD, return_delay=0) as sim, \
+            MotorsBus(sim.device_path, IDS, baud=BAUD) as bus:
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(IDS)],
+                            SafetyEnvelope(max_reel_mm=100, max_speed_mm_s=40), control_hz=20)
+        runner.prepare()
+        runner.home()
+        log = runner.run(_sched([20.0, 30.0, -2.0]))
+        with sim.lock:
+            torque = [sim.servo(i).torque_on for i in IDS]
+    assert log.completed and not any(torque)
+    np.testing.assert_allclose(log.present_mm[-1], [20.0, 30.0, -2.0], atol=0.1)
