@@ -11,7 +11,10 @@ the schedule:
 
 so the schedule runs at its planned speed while the sheet is within ``tol`` of fold
 progress behind, and holds the winches where they are once it is ``2 tol`` behind (a snag,
-a sheet stiffer than modelled), resuming as the sheet catches up. The rate is never above
+a sheet stiffer than modelled), resuming as the sheet catches up. A rate below
+``min_rate`` is a hold (0): with a camera that sees the sheet at once, the schedule would
+otherwise creep towards ``2 tol`` ever more slowly and never be held, so a sheet that
+never follows would never end the run. The rate is never above
 1: the run is never faster than the plan, so the safety envelope holds. The pace stops the
 run (:class:`rig.errors.RunStopped`, then the rig's safe stop) when the sheet deviates from
 every pose of the plan in ``deviation_frames`` consecutive frames, when it has held the
@@ -155,17 +158,24 @@ class TrackingPace:
         ``tol``, in fold progress (0..1).
     deviation_frames, max_hold_s, stale_s : int, float, float
         When to give up (see the module docstring).
+    min_rate : float
+        A rate below this (0..1) holds the winches (0).
 
     Attributes
     ----------
     history : list of tuple
-        Per call ``(wall_s, schedule_s, rate, t_est or None, lag or None)``.
+        Per call ``(time_s, schedule_s, rate, t_est or None, lag or None)`` (s on the
+        watch's time source, s of the schedule, 0..1, fold progress, fold progress).
     """
 
     def __init__(self, watch: CameraWatch, schedule, *, lag_tolerance: float = 0.1,
-                 deviation_frames: int = 3, max_hold_s: float = 15.0, stale_s: float = 3.0):
+                 deviation_frames: int = 3, max_hold_s: float = 15.0, stale_s: float = 3.0,
+                 min_rate: float = 0.05):
         if not 0 < lag_tolerance < 1:
             raise CalibrationError("lag_tolerance must be in (0, 1)")
+        if not 0 <= min_rate < 1:
+            raise CalibrationError("min_rate must be in [0, 1)")
+        self.min_rate = float(min_rate)
         self.watch = watch
         self.times = np.asarray(schedule.time_s, dtype=float) - schedule.time_s[0]
         self.progress = np.asarray(schedule.t, dtype=float)
@@ -213,7 +223,8 @@ class TrackingPace:
                                          self.progress))
                 t_est = float(r.t_est)
                 lag = t_plan - t_est
-                self._rate = float(np.clip(1.0 - (lag - self.tol) / self.tol, 0.0, 1.0))
+                rate = float(np.clip(1.0 - (lag - self.tol) / self.tol, 0.0, 1.0))
+                self._rate = 0.0 if rate < self.min_rate else rate
         if frame is not None and now - frame.wall_s > self.stale_s + self.watch.period_s:
             raise RunStopped(f"the camera's last frame is {now - frame.wall_s:.1f} s old", [])
         if frame is not None and frame.result is None and now - frame.wall_s > self.stale_s:

@@ -1,8 +1,11 @@
 """Closed-loop tracking on the emulated rig: a camera (rendering the simulated sheet) paces
-the run, holding the winches while a snag blocks the sheet and resuming after it."""
-from __future__ import annotations
+the run, holding the winches while a snag blocks the sheet and resuming after it.
 
-import time
+The rig is the lockstep bus: the run, the camera's grabs (inline, once a period) and the
+pace all read its virtual clock, so where the snag lands and how long the winches are
+held are the same on an idle or a loaded machine.
+"""
+from __future__ import annotations
 
 import dynamixel_sdk  # noqa: F401  (required: the rig's bus)
 import numpy as np
@@ -13,8 +16,8 @@ from stringfold.calibration.closed_loop import CameraWatch, TrackingPace
 from stringfold.calibration.marker_placement import layout_for_plan
 from stringfold.calibration.sheet_tracking import SheetTracker
 from stringfold.calibration.synthetic_camera import look_at, render_sheet
-from stringfold.firmware_sim.bus import SimBus
 from stringfold.firmware_sim.faults import FaultSchedule
+from stringfold.firmware_sim.lockstep import LockstepBus
 from stringfold.firmware_sim.winch_plant import plant_from_plan
 from stringfold.planner import hausdorff_rel
 from stringfold.rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
@@ -38,9 +41,11 @@ def _rig_run(small_plan, faults=None, **pace_kw):
         return render_sheet(plant.snapshot()["vertices"], faces, tracker.layout, CAMERA, R, t,
                             supersample=1, noise_sigma=1.0, seed=0)
 
-    with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant, faults=faults) as sim, \
-            MotorsBus(sim.device_path, ids, baud=BAUD) as bus, \
-            CameraWatch(grab, tracker, period_s=0.1) as watch:
+    with LockstepBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant, faults=faults
+                              ) as sim, \
+            MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock) as bus, \
+            CameraWatch(grab, tracker, period_s=0.1, time_source=sim.clock) as watch:
+        assert not watch.in_thread
         runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
                             SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
         runner.prepare()
@@ -50,9 +55,7 @@ def _rig_run(small_plan, faults=None, **pace_kw):
             run_log = runner.run(sched, pace=pace)
         except RunStopped as exc:
             run_log = exc.run_log
-        steps, deadline = plant.snapshot()["steps"], time.monotonic() + 30
-        while plant.snapshot()["steps"] < steps + 20 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        sim.clock.sleep(0.5)  # the sheet settles under the stopped winches
         torque = [sim.servo(i).torque_on for i in ids]
     return plan, run_log, pace, plant.snapshot(), torque
 

@@ -85,3 +85,16 @@ def test_no_frame_an_old_frame_or_a_lost_sheet_stop_the_run():
             watch.now += 0.1
             watch.frame = Frame(watch.now - 1.05, None, "only 2 markers seen")
             pace(0.1, 10.0)
+
+
+def test_a_creep_slower_than_min_rate_is_a_hold_and_times_out():
+    """A sheet 0.197 behind (rate 0.03) is held, not crept along forever: max_hold_s
+    then stops the run."""
+    watch = FakeWatch()
+    pace = TrackingPace(watch, SCHED, lag_tolerance=0.1, max_hold_s=1.0, min_rate=0.05)
+    assert step(pace, watch, 0.1, 5.0, result(0.303)) == 0.0
+    loose = TrackingPace(FakeWatch(), SCHED, lag_tolerance=0.1, min_rate=0.0)
+    assert step(loose, loose.watch, 0.1, 5.0, result(0.303)) == pytest.approx(0.03)
+    with pytest.raises(RunStopped, match="has not followed the schedule for 1 s"):
+        for _ in range(20):
+            step(pace, watch, 0.1, 5.0, result(0.303))

@@ -1,5 +1,11 @@
-"""The rig folds a plan: its schedule run on winch-plant servos folds the simulated sheet;
-the command line checks, runs and stops servos (in process and as subprocesses)."""
+"""The command line checks, runs and stops servos (in process and as subprocesses).
+
+These run on the wall clock over a pty (marked ``realtime``), on purpose: ``rig check``,
+``rig run`` and ``rig stop`` open a device path as an operator gives one, and the Ctrl-C
+test needs a fold that takes real time. On a loaded machine a reply can miss the SDK's
+window (the rig retries). A fold of a plan on the emulated winches, on the virtual clock,
+is in tests/test_rig_lockstep.py.
+"""
 from __future__ import annotations
 
 import json
@@ -14,42 +20,13 @@ import numpy as np
 import pytest
 
 from stringfold.firmware_sim.bus import SimBus
-from stringfold.firmware_sim.winch_plant import plant_from_plan
-from stringfold.planner import hausdorff_rel
-from stringfold.rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
+from stringfold.rig import MotorsBus, Reg
 from stringfold.rig.__main__ import main as rig_main
 
 BAUD = 1_000_000
 
 
-@pytest.mark.slow
-def test_the_runner_folds_the_simulated_sheet_into_the_target(small_plan):
-    plan, record, out = small_plan
-    sched = record.schedule
-    ids = list(range(1, sched.lengths.shape[1] + 1))
-    plant = plant_from_plan(out, ids)
-    with SimBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant) as sim, \
-            MotorsBus(sim.device_path, ids, baud=BAUD) as bus:
-        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
-                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
-        runner.prepare()
-        runner.home()
-        log = runner.run(sched, loop_names=record.doc["schedule"]["loops"])
-        torque = [sim.servo(i).torque_on for i in ids]
-        # the sheet settles (torque off: the geared shafts stay where they are)
-        steps, t_end = plant.snapshot()["steps"], time.monotonic() + 30
-        while plant.snapshot()["steps"] < steps + 20 and time.monotonic() < t_end:
-            time.sleep(0.05)
-    snap = plant.snapshot()
-    reel = sched.lengths[0] - sched.lengths[-1]
-    assert log.completed and not any(torque)
-    assert log.max_tracking_error_mm.max() < 1.0  # mm, whole run
-    np.testing.assert_allclose(snap["reeled_mm"], reel, atol=0.2)
-    np.testing.assert_allclose(log.present_mm[-1], reel, atol=0.2)
-    diag = plan.pattern.diagonal
-    assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], diag) < 0.05
-
-
+@pytest.mark.realtime
 def test_rig_check_prints_a_table_and_flags_a_faulty_servo(capsys):
     with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim:
         assert rig_main(["check", "--port", sim.device_path, "--servos", "1,2", "--baud",
@@ -66,6 +43,7 @@ def test_rig_check_prints_a_table_and_flags_a_faulty_servo(capsys):
         assert "0x20 overload" in out[2] and out[3].split()[:3] == ["3", "no", "reply"]
 
 
+@pytest.mark.realtime
 def test_rig_stop_turns_torque_off(capsys):
     with SimBus.from_ids([1, 2], baud=BAUD, return_delay=0) as sim:
         with sim.lock:
@@ -102,6 +80,7 @@ def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
     """``python -m stringfold.rig run PLAN --yes`` against ``stringfold sim-bus --plan`` in its own
     process: exit 0, the log, and the dry run reports the sheet folded into the target."""
@@ -137,6 +116,7 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsys):
     """SIGINT to ``python -m stringfold.rig run`` mid-fold: exit 130, then ``rig check`` on the same
     bus finds every servo torque-off."""
