@@ -37,10 +37,15 @@ from stringfold.planner import EXIT_FAULT, EXIT_OK
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEMO_PATTERN", "register_demo", "rehearse"]
+__all__ = ["DEMO_PATTERN", "LOCKSTEP_PLANT_PERIOD_S", "register_demo", "rehearse"]
 
 DEMO_PATTERN = "builtin:curved-pleat"
 BAUD = 1_000_000
+#: Bus time between two steps of the simulated sheet in the lockstep rehearsal (s). On
+#: the virtual clock every step is taken (the wall time grows with their number: ~0.3 s
+#: each for the demo's sheet); 0.1 s keeps the demo to about a minute and a half and ends
+#: the sheet 2.4% of the diagonal from the target (0.02 s, the plant's own: 2.0%, ~4 min).
+LOCKSTEP_PLANT_PERIOD_S = 0.1
 
 
 def _emulated_bus(stack: ExitStack, ids: list[int], plant, realtime: bool):
@@ -82,7 +87,9 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         value for value; True: the pty bus on the wall clock. ``seconds`` (wall time of
         the rehearsal) is never reproducible.
     plant_period_s : float, optional
-        Bus time between two steps of the simulated sheet (s; default the winch plant's).
+        Bus time between two steps of the simulated sheet (s; default
+        :data:`LOCKSTEP_PLANT_PERIOD_S` on the lockstep bus, the winch plant's own on the
+        pty bus, where the sheet steps as often as the machine lets it).
     """
     from stringfold.firmware_sim.winch_plant import WinchSettings, dry_run_summary, plant_from_plan
 
@@ -94,6 +101,8 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
     sched = record.schedule
     q = sched.lengths.shape[1]
     ids = list(range(1, q + 1))
+    if plant_period_s is None and not realtime:
+        plant_period_s = LOCKSTEP_PLANT_PERIOD_S
     plant = plant_from_plan(plan_dir, ids, None if plant_period_s is None else
                             WinchSettings(period_s=float(plant_period_s)))
     winches = [Winch(i, k, spool_radius_mm=plant.settings.spool_radius_mm) for k, i in enumerate(ids)]
