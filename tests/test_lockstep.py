@@ -290,7 +290,7 @@ def _drive_plan(plan_dir, record, ids):
     on, one sync write of goal positions per schedule row at its (virtual) time."""
     from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan
 
-    settings = WinchSettings()
+    settings = WinchSettings(period_s=0.1)  # the demo's sheet step: every step costs wall time
     plant = plant_from_plan(plan_dir, ids, settings)
     ticks_per_mm = 4096 / (2 * math.pi * settings.spool_radius_mm)
     sched = record.schedule

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stringfold.firmware_sim.lockstep import LockstepBus
-from stringfold.firmware_sim.winch_plant import plant_from_plan
+from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan
 from stringfold.planner import hausdorff_rel
 from stringfold.rig import FoldRunner, MotorsBus, Reg, SafetyEnvelope, Winch
 from stringfold.rig.demo import rehearse
@@ -31,7 +31,7 @@ def _fold(small_plan):
     _, record, folder = small_plan
     sched = record.schedule
     ids = list(range(1, sched.lengths.shape[1] + 1))
-    plant = plant_from_plan(folder, ids)
+    plant = plant_from_plan(folder, ids, WinchSettings(period_s=0.1))  # the demo's sheet step
     with LockstepBus.from_ids(ids, baud=BAUD, plant=plant) as sim, \
             MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock) as bus:
         runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
