@@ -3,7 +3,7 @@
 :class:`MotorsBus` wraps ``PortHandler``/``PacketHandler(2.0)`` and the group classes.
 Every bus transaction (one instruction and its replies) runs under one
 ``threading.Lock``, so several threads (a control loop, an operator's stop) may share a
-bus. Errors are decided in one place (:meth:`MotorsBus._outcome`):
+bus. Errors are decided in one place (:meth:`MotorsBus.transact`):
 
 - no valid reply after ``num_retry + 1`` tries: :class:`~rig.errors.CommError` naming the
   servo IDs, the instruction, the number of tries and the SDK's message (after every
@@ -31,8 +31,18 @@ import threading
 from collections.abc import Callable, Iterable, Mapping
 
 from .errors import CommError, HardwareAlert, PortError, RigInputError, ServoStatusError
-from .registers import ALERT_BIT, FACTORY_BAUD, Reg, decode, encode, status_error_names
+from .bus_groups import (
+    ReadKind,
+    addr_size,
+    decode_value,
+    encode_value,
+    group_sync_read,
+    group_sync_write,
+    reg_name,
+)
+from .registers import ALERT_BIT, FACTORY_BAUD, status_error_names
 from .time_source import WALL_CLOCK, TimeSource, check_time_source
+from .usb_latency import USB_SERIAL_SYSFS, check_latency_timer
 
 log = logging.getLogger(__name__)
 
@@ -43,35 +53,6 @@ __all__ = ["CommError", "HardwareAlert", "MotorsBus", "PortError", "ServoStatusE
 #: status packets carry no sequence number; same ID, same length: indistinguishable).
 DRAIN_S = 0.03
 BROADCAST_ID = 0xFE
-
-
-def _addr_size(reg) -> tuple[int, int]:
-    if isinstance(reg, Reg):
-        return reg.value
-    address, size = reg
-    return int(address), int(size)
-
-
-def _name(reg) -> str:
-    if isinstance(reg, Reg):
-        return f"{reg.name} ({reg.address}, {reg.size} B)"
-    a, s = _addr_size(reg)
-    return f"address {a} ({s} B)"
-
-
-def _decode(reg, raw: int) -> int:
-    return decode(reg, raw) if isinstance(reg, Reg) else int(raw)
-
-
-def _encode(reg, value: int) -> bytes:
-    size = _addr_size(reg)[1]
-    if isinstance(reg, Reg):
-        raw = encode(reg, value)
-    else:
-        raw = int(value)
-        if not 0 <= raw < 1 << (8 * size):
-            raise ValueError(f"{_name(reg)}: {value} does not fit")
-    return raw.to_bytes(size, "little")
 
 
 class MotorsBus:
@@ -91,6 +72,9 @@ class MotorsBus:
         The same as passing the handler as ``port`` (give one of the two).
     time_source : TimeSource
         Where the bus waits (the drain after a failed try; :mod:`rig.time_source`).
+    usb_serial_sysfs : path
+        Where :meth:`connect` looks for a device path's USB latency timer (Linux;
+        :mod:`rig.usb_latency`; a test gives a fake folder).
 
     Raises
     ------
@@ -112,7 +96,8 @@ class MotorsBus:
 
     def __init__(self, port=None, ids: Iterable[int] | None = None, *,
                  baud: int = FACTORY_BAUD, port_handler=None,
-                 time_source: TimeSource = WALL_CLOCK) -> None:
+                 time_source: TimeSource = WALL_CLOCK,
+                 usb_serial_sysfs=USB_SERIAL_SYSFS) -> None:
         if (port is None) == (port_handler is None):
             raise RigInputError("give MotorsBus a port: a device path or a PortHandler "
                                 "(one of the two)")
@@ -140,6 +125,9 @@ class MotorsBus:
         self.baud = int(baud)
         self.lock = threading.Lock()
         self.alerts: dict[int, int] = {}  # servo ID -> last error byte carrying the Alert bit
+        self.usb_serial_sysfs = usb_serial_sysfs
+        #: The adapter's USB latency timer (ms) read at connect; None: none to read.
+        self.latency_timer_ms: int | None = None
         self._port = None
         self._ph = None
         self._sdk = None
@@ -152,7 +140,8 @@ class MotorsBus:
         return self._port is not None
 
     def connect(self) -> MotorsBus:
-        """Open the port at :attr:`baud`.
+        """Open the port at :attr:`baud`; for a device path on Linux, read its USB latency
+        timer (:attr:`latency_timer_ms`, warned about above 1 ms, with the fix).
 
         Raises
         ------
@@ -182,6 +171,8 @@ class MotorsBus:
         self._port = port
         self._opened = opened
         self._ph = sdk.PacketHandler(2.0)
+        if self._given is None:
+            self.latency_timer_ms = check_latency_timer(self.port, self.usb_serial_sysfs)
         log.info("bus %s open at %d baud, servos %s", self.port, self.baud, self.ids)
         return self
 
@@ -210,10 +201,23 @@ class MotorsBus:
             raise PortError(self.port, "not connected (call connect() first)")
         return self._port, self._ph
 
-    def _transact(self, fn: Callable[[], tuple], instruction: str, ids: list[int],
-                  num_retry: int, *, allow_alert: bool, values_of: Callable | None = None):
+    def handlers(self):
+        """``(dynamixel_sdk, PortHandler, PacketHandler)`` of the open bus, for a
+        transaction run through :meth:`transact` (:mod:`rig.bus_groups`).
+
+        Raises
+        ------
+        PortError
+            Not connected.
+        """
+        port, ph = self._require()
+        return self._sdk, port, ph
+
+    def transact(self, fn: Callable[[], tuple], instruction: str, ids: list[int],
+                 num_retry: int, *, allow_alert: bool):
         """Run ``fn`` (returns ``(values, comm_result, errors, silent_ids)``) under the
-        lock, retrying communication failures; then apply the error policy."""
+        lock, retrying communication failures (``num_retry`` times, a drain after each);
+        then apply the error policy (the module's docstring)."""
         if num_retry < 0:
             raise ValueError("num_retry must be >= 0")
         port, ph = self._require()
@@ -267,48 +271,48 @@ class MotorsBus:
             model, result, error = ph.ping(port, servo_id)
             return model, result, {servo_id: error} if result == 0 else {}, [servo_id]
 
-        return int(self._transact(fn, "ping", [servo_id], num_retry, allow_alert=allow_alert))
+        return int(self.transact(fn, "ping", [servo_id], num_retry, allow_alert=allow_alert))
 
     def read(self, reg, servo_id: int, *, num_retry: int = 0, allow_alert: bool = False) -> int:
         """Value of one register of one servo (signed registers decoded)."""
         port, ph = self._require()
-        address, size = _addr_size(reg)
+        address, size = addr_size(reg)
 
         def fn():
             data, result, error = ph.readTxRx(port, servo_id, address, size)
             if result != 0:
                 return None, result, {}, [servo_id]
-            return _decode(reg, int.from_bytes(bytes(data[:size]), "little")), result, \
+            return decode_value(reg, int.from_bytes(bytes(data[:size]), "little")), result, \
                 {servo_id: error}, []
 
-        return self._transact(fn, f"read of {_name(reg)}", [servo_id], num_retry,
+        return self.transact(fn, f"read of {reg_name(reg)}", [servo_id], num_retry,
                               allow_alert=allow_alert)
 
     def write(self, reg, servo_id: int, value: int, *, num_retry: int = 0,
               allow_alert: bool = False) -> None:
         """Write one register of one servo and check its status."""
         port, ph = self._require()
-        address, size = _addr_size(reg)
-        data = list(_encode(reg, value))
+        address, size = addr_size(reg)
+        data = list(encode_value(reg, value))
 
         def fn():
             result, error = ph.writeTxRx(port, servo_id, address, size, data)
             return None, result, {servo_id: error} if result == 0 else {}, [servo_id]
 
-        self._transact(fn, f"write of {_name(reg)} = {value}", [servo_id], num_retry,
+        self.transact(fn, f"write of {reg_name(reg)} = {value}", [servo_id], num_retry,
                        allow_alert=allow_alert)
 
     def broadcast_write(self, reg, value: int) -> None:
         """Write one register of every servo on the bus at once (no replies, unchecked)."""
         port, ph = self._require()
-        address, size = _addr_size(reg)
-        data = list(_encode(reg, value))
+        address, size = addr_size(reg)
+        data = list(encode_value(reg, value))
 
         def fn():
             result = ph.writeTxOnly(port, BROADCAST_ID, address, size, data)
             return None, result, {}, []
 
-        self._transact(fn, f"broadcast write of {_name(reg)} = {value}", [BROADCAST_ID], 0,
+        self.transact(fn, f"broadcast write of {reg_name(reg)} = {value}", [BROADCAST_ID], 0,
                        allow_alert=True)
 
     def reboot(self, servo_id: int, *, num_retry: int = 0) -> None:
@@ -319,7 +323,7 @@ class MotorsBus:
             result, error = ph.reboot(port, servo_id)
             return None, result, {servo_id: error & 0x7F} if result == 0 else {}, [servo_id]
 
-        self._transact(fn, "reboot", [servo_id], num_retry, allow_alert=True)
+        self.transact(fn, "reboot", [servo_id], num_retry, allow_alert=True)
 
     # ------------------------------------------------------------------ groups
 
@@ -334,10 +338,11 @@ class MotorsBus:
         """
         ids = self.ids if ids is None else [int(i) for i in ids]
         def dec(raw):
-            return {sid: _decode(reg, int.from_bytes(b, "little")) for sid, b in raw.items()}
+            return {sid: decode_value(reg, int.from_bytes(b, "little")) for sid, b in raw.items()}
 
         try:
-            return dec(self._sync_read(reg, ids, num_retry=num_retry, allow_alert=allow_alert))
+            return dec(group_sync_read(self, reg, ids, kind=ReadKind.SYNC, num_retry=num_retry,
+                                       allow_alert=allow_alert))
         except (HardwareAlert, CommError) as exc:
             if isinstance(exc, HardwareAlert):
                 exc.values = dec(exc.values)
@@ -346,56 +351,15 @@ class MotorsBus:
             raise
 
     def sync_read_bytes(self, address: int, size: int, ids: Iterable[int] | None = None, *,
-                        num_retry: int = 0, allow_alert: bool = False) -> dict[int, bytes]:
-        """One Sync Read of ``size`` raw bytes at ``address`` (e.g. an indirect block)."""
+                        num_retry: int = 0, allow_alert: bool = False,
+                        kind: ReadKind = ReadKind.SYNC) -> dict[int, bytes]:
+        """One Sync Read (or, ``kind=ReadKind.FAST_SYNC``, one Fast Sync Read: firmware
+        v45 or later) of ``size`` raw bytes at ``address`` (e.g. an indirect block)."""
         ids = self.ids if ids is None else [int(i) for i in ids]
-        return self._sync_read((address, size), ids, num_retry=num_retry,
-                               allow_alert=allow_alert)
-
-    def _sync_read(self, reg, ids: list[int], *, num_retry: int, allow_alert: bool
-                   ) -> dict[int, bytes]:
-        port, ph = self._require()
-        address, size = _addr_size(reg)
-        if not ids:
-            return {}
-        group = self._sdk.GroupSyncRead(port, ph, address, size)
-        for sid in ids:
-            group.addParam(sid)
-
-        def fn():
-            result = group.txPacket()
-            if result != 0:
-                return None, result, {}, ids
-            data: dict[int, bytes] = {}
-            errors: dict[int, int] = {}
-            for k, sid in enumerate(ids):
-                # the SDK keeps each servo's error byte only here, so read the replies
-                # one by one (GroupSyncRead.rxPacket drops it)
-                d, result, error = ph.readRx(port, sid, size)
-                if result != 0:
-                    return data, result, {}, ids[k:]
-                data[sid] = bytes(d[:size])
-                errors[sid] = error
-            return data, 0, errors, []
-
-        return self._transact(fn, f"sync read of {_name(reg)}", ids, num_retry,
-                              allow_alert=allow_alert)
+        return group_sync_read(self, (address, size), ids, kind=ReadKind(kind),
+                               num_retry=num_retry, allow_alert=allow_alert)
 
     def sync_write(self, reg, values: Mapping[int, int], *, num_retry: int = 0) -> None:
         """One Sync Write of ``reg``: ``values`` maps servo ID -> value (no replies)."""
-        self._sync_write(reg, {int(k): int(v) for k, v in values.items()}, num_retry=num_retry)
-
-    def _sync_write(self, reg, values: dict[int, int], *, num_retry: int) -> None:
-        port, ph = self._require()
-        address, size = _addr_size(reg)
-        if not values:
-            return
-        group = self._sdk.GroupSyncWrite(port, ph, address, size)
-        for sid, v in values.items():
-            group.addParam(sid, list(_encode(reg, v)))
-
-        def fn():
-            return None, group.txPacket(), {}, list(values)
-
-        self._transact(fn, f"sync write of {_name(reg)}", list(values), num_retry,
-                       allow_alert=True)
+        group_sync_write(self, reg, {int(k): int(v) for k, v in values.items()},
+                         num_retry=num_retry)
