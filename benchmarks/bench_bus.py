@@ -16,14 +16,28 @@ replies, plus the Return Delay Time of every answering servo (one for a fast rea
 Prints a table (median and 90th percentile of the successful round trips, the floor, the
 median overhead above the floor, and how many round trips failed: an in-process bus can
 be starved of the interpreter lock by the SDK's busy-polling read loop).
+
+Reply latency against a plant (issue 11)::
+
+    python benchmarks/bench_bus.py --plan PLAN_DIR [--bauds 57600] [--repeat 2000]
+                                   [--busy] [--plant-thread]
+
+runs ``stringfold sim-bus --plan PLAN_DIR`` (one winch per thread, the plant in its own
+process) and times sync reads of Present Position from every servo: median, p99, max and
+how many missed the SDK's reply window (its packet timeout: the reply's bytes + 2 x 16 ms
+latency timer + 2 ms). ``--busy`` keeps every core busy meanwhile (one ``while True:
+pass`` process per core, killed afterwards); ``--plant-thread`` serves the same bus with the
+plant on a thread of the bus process (the design before issue 11), for comparison.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
 
@@ -88,6 +102,98 @@ def measure(path: str, baud: int, ids: list[int], repeat: int) -> dict[str, list
     return times, failures
 
 
+#: A bus with a winch plant on a thread of its own process (the pre-issue-11 design).
+PLANT_THREAD_SERVER = """
+import sys, threading
+from stringfold.firmware_sim.bus import SimBus
+from stringfold.firmware_sim.winch_plant import plant_from_plan
+ids = [int(i) for i in sys.argv[2].split(",")]
+bus = SimBus.from_ids(ids, baud=int(sys.argv[3]), return_delay=0,
+                      plant=plant_from_plan(sys.argv[1], ids)).start()
+print(bus.device_path, flush=True)
+threading.Event().wait()
+"""
+
+
+def plan_servos(plan_dir: str) -> list[int]:
+    """One servo ID per thread of the plan (1..q)."""
+    import json
+
+    doc = json.loads((Path(plan_dir) / "plan.json").read_text())
+    return list(range(1, len(doc["schedule"]["length_mm"][0]) + 1))
+
+
+def sync_read_latency(path: str, baud: int, ids: list[int], repeat: int):
+    """Times (s) of ``repeat`` sync reads that succeeded, and how many missed the window."""
+    port = PortHandler(path)
+    if not port.openPort() or not port.setBaudRate(baud):
+        raise SystemExit(f"cannot open {path} at {baud}")
+    sr = GroupSyncRead(port, PacketHandler(2.0), ADDR_PRESENT, SIZE_PRESENT)
+    for i in ids:
+        sr.addParam(i)
+    for _ in range(20):  # warm up
+        sr.txRxPacket()
+    times, misses = [], 0
+    for _ in range(repeat):
+        t = time.perf_counter()
+        result = sr.txRxPacket()
+        dt = time.perf_counter() - t
+        if result != COMM_SUCCESS:
+            misses += 1
+            time.sleep(0.05)
+            continue
+        times.append(dt)
+    port.closePort()
+    return times, misses
+
+
+def sdk_window_s(baud: int, n: int) -> float:
+    """dynamixel_sdk's packet timeout for a sync read of n Present Positions (s)."""
+    byte_ms = 1000.0 / baud * 10.0
+    return (byte_ms * n * (STATUS_OVERHEAD + SIZE_PRESENT) + 2 * 16.0 + 2.0) / 1000.0
+
+
+def main_plan(args) -> None:
+    """The reply-latency table against ``stringfold sim-bus --plan`` (see the docstring)."""
+    ids = plan_servos(args.plan)
+    spinners = []
+    rows = []
+    try:
+        if args.busy:
+            spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                        for _ in range(os.cpu_count() or 1)]
+        for baud in args.bauds:
+            if args.plant_thread:
+                cmd = [sys.executable, "-c", PLANT_THREAD_SERVER, str(args.plan),
+                       ",".join(map(str, ids)), str(baud)]
+            else:
+                cmd = [sys.executable, "-m", "stringfold.firmware_sim", "--servos",
+                       ",".join(map(str, ids)), "--baud", str(baud), "--return-delay", "0",
+                       "--plan", str(args.plan)]
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+            try:
+                path = proc.stdout.readline().strip()
+                time.sleep(1.0)  # the plant is stepping
+                times, misses = sync_read_latency(path, baud, ids, args.repeat)
+            finally:
+                proc.terminate()
+                proc.wait(timeout=30)
+            ts = sorted(times) or [float("nan")]
+            rows.append((baud, statistics.median(ts) * 1e3, ts[int(0.99 * (len(ts) - 1))] * 1e3,
+                         ts[-1] * 1e3, sdk_window_s(baud, len(ids)) * 1e3, misses))
+    finally:
+        for sp in spinners:  # by pid, each one we started
+            sp.kill()
+            sp.wait()
+    where = "plant on a thread of the bus process" if args.plant_thread else "plant in its own process"
+    print(f"sync read of {len(ids)} servos against sim-bus --plan ({where}), "
+          f"{'every core busy' if args.busy else 'idle'}, {args.repeat} round trips")
+    print(f"{'baud':>8} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'window ms':>10} "
+          f"{'missed':>6}")
+    for baud, med, p99, mx, window, missed in rows:
+        print(f"{baud:>8} {med:>10.3f} {p99:>8.3f} {mx:>8.3f} {window:>10.2f} {missed:>6}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -100,7 +206,14 @@ def main() -> None:
                     help="Return Delay Time register, 2 us units (default 0; factory 250)")
     ap.add_argument("--in-process", action="store_true",
                     help="run the bus in this process instead of a subprocess")
+    ap.add_argument("--plan", help="reply latency against sim-bus --plan PLAN (a plan folder)")
+    ap.add_argument("--busy", action="store_true", help="with --plan: every core busy")
+    ap.add_argument("--plant-thread", action="store_true",
+                    help="with --plan: the plant on a thread of the bus process (before issue 11)")
     args = ap.parse_args()
+    if args.plan is not None:
+        main_plan(args)
+        return
     ids = list(range(1, args.servos + 1))
     delay_s = args.return_delay * RETURN_DELAY_UNIT_S
     rows = []

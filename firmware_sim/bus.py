@@ -24,6 +24,16 @@ clock every ``plant.period_s``. One lock (:attr:`SimBus.lock`) guards every serv
 transaction and each exchange with the plant holds it; plant computations and the pacing
 of reply bytes run without it, so a slow plant never delays an answer.
 
+Plant process: a plant thread in the same interpreter still competes for the interpreter
+lock, and a CPU-heavy plant (the winch plant's numpy/scipy sheet) delayed replies past
+the SDK's window on a busy host (issue 11). With ``plant_process=True`` the plant runs in
+a child process (:class:`~firmware_sim.plant_process.ProcessPlant`, forked on
+:meth:`SimBus.start` before the pty and the threads): the plant thread only sends the shaft
+states and takes back the latest torques without waiting, and :attr:`SimBus.plant` is the
+proxy (ask it for ``snapshot()``; the plant object passed in is the child's template and
+does not advance). ``stringfold sim-bus --plan`` does so; the default stays in process,
+for callers that read their plant object while the bus runs (cheap plants: no gain).
+
 Running the bus in the client's own Python process works (the tests do) but is not
 timing-faithful: dynamixel_sdk busy-polls the port, and a thread that keeps dropping and
 retaking the interpreter lock can starve the bus thread past the SDK's 34 ms window (a
@@ -46,6 +56,7 @@ from .bus_core import INTER_BYTE_TIMEOUT_S, BusCore, BusViews, make_servos, plan
 from .control_table import Model
 from .faults import FaultSchedule
 from .plant import Plant
+from .plant_process import ProcessPlant
 from .protocol import BITS_PER_BYTE, InstructionPacket
 from .pty_line import line_speed, make_link, open_pty, remove_link, write_paced
 from .servo import Servo
@@ -69,6 +80,9 @@ class SimBus(BusViews):
     link : path, optional
         A symlink created on start pointing at the pty and removed on stop. An existing
         symlink there is replaced; any other existing file is an error.
+    plant_process : bool
+        Run ``plant`` in a child process (:class:`~firmware_sim.plant_process.ProcessPlant`)
+        so its computation never holds the interpreter the replies need (default False).
 
     Attributes
     ----------
@@ -84,8 +98,10 @@ class SimBus(BusViews):
     """
 
     def __init__(self, servos: Sequence[Servo], *, plant: Plant | None = None,
-                 faults: FaultSchedule | None = None, link: str | os.PathLike | None = None
-                 ) -> None:
+                 faults: FaultSchedule | None = None, link: str | os.PathLike | None = None,
+                 plant_process: bool = False) -> None:
+        if plant_process and plant is not None and not isinstance(plant, ProcessPlant):
+            plant = ProcessPlant(plant)
         self.core = BusCore(servos, plant, faults)
         self.servos = self.core.servos
         self.link = Path(link) if link is not None else None
@@ -117,16 +133,23 @@ class SimBus(BusViews):
             return self.core.servo(servo_id)
 
     def start(self) -> SimBus:
-        """Open the pty, make the link and start the threads."""
+        """Fork the plant's process (``plant_process``), open the pty, make the link and
+        start the threads."""
         if self._threads:
             return self
-        self._master, self._slave, self.device_path = open_pty()
-        self._wake_r, self._wake_w = os.pipe()
+        plant = self.core.plant
+        if isinstance(plant, ProcessPlant):  # forked first: the child holds no pty
+            plant.faults = self.core.faults
+            plant.start()
         try:
+            self._master, self._slave, self.device_path = open_pty()
+            self._wake_r, self._wake_w = os.pipe()
             if self.link is not None:
                 make_link(self.link, self.device_path)
         except BaseException:
             self._close_fds()
+            if isinstance(plant, ProcessPlant):
+                plant.close()
             raise
         self._stop.clear()
         self._t0 = time.monotonic()

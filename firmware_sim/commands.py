@@ -4,7 +4,10 @@
 the device path on its first line, then serves until SIGINT or SIGTERM.
 
 ``--plan DIR`` calls ``firmware_sim.winch_plant.plant_from_plan(DIR, servo_ids)`` for the
-plant (a :class:`firmware_sim.plant.Plant`). Bad input (an option out of range, a plan
+plant (a :class:`firmware_sim.plant.Plant`), run in its own process
+(:class:`firmware_sim.plant_process.ProcessPlant`: the sheet's computation never delays a
+reply; a ``kill -9`` of this process ends it too) and asked for its last snapshot on exit
+(``--record``). Bad input (an option out of range, a plan
 that cannot be read, a malformed ``--faults`` file, a ``--link`` that is not a symlink)
 raises an :class:`~stringfold.planner.errors.InputError`, which
 :func:`stringfold.planner.run_command` turns into one line on stderr and exit 2.
@@ -25,6 +28,7 @@ from .control_table import BAUD_RATES, Model, baud_value_of, parse_model
 from .faults import FaultSchedule
 from .motor_model import OVERLOAD_TRIP_S
 from .plant import NoLoadPlant, Plant
+from .plant_process import PlantProcessError
 from .servo import Servo
 
 log = logging.getLogger(__name__)
@@ -185,7 +189,10 @@ def run_sim_bus(args: argparse.Namespace) -> int:
     faults = FaultSchedule.from_file(args.faults) if args.faults is not None else None
     servos = [Servo(i, args.model, baud_rate=baud_value_of(args.baud),
                     return_delay=args.return_delay) for i in args.servos]
-    bus = SimBus(servos, plant=plant, faults=faults, link=args.link)
+    # the winch plant's sheet is CPU-heavy: in its own process, it never holds the
+    # interpreter the replies need (issue 11); the no-load plant stays in process
+    bus = SimBus(servos, plant=plant, faults=faults, link=args.link,
+                 plant_process=args.plan is not None)
     try:
         bus.start()
     except StringfoldError:
@@ -214,12 +221,20 @@ def run_sim_bus(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if args.plan is not None:
-        _report_dry_run(plant, args.record)
+        try:
+            _report_dry_run(bus.plant, args.record)
+        except PlantProcessError as exc:
+            log.error("no dry run to report: %s", exc)
+            return 1
     return 0
 
 
 def _report_dry_run(plant, record_path) -> None:
-    """One line per winch on stderr, and the JSON file of ``--record``."""
+    """One line per winch on stderr, and the JSON file of ``--record``.
+
+    ``plant`` is the bus's: the :class:`~firmware_sim.plant_process.ProcessPlant` of the
+    winch plant, ended, holding its last snapshot.
+    """
     from .winch_plant import dry_run_summary
 
     summary = dry_run_summary(plant)

@@ -25,6 +25,13 @@ the returned torque is in N·m that the load applies *to the shaft*, positive in
 positive-angle sense. A winch whose thread pulls the spool towards unreeling returns a torque
 of sign opposite to reeling in.
 
+In its own process (:class:`firmware_sim.plant_process.ProcessPlant`, ``SimBus(...,
+plant_process=True)``, what ``stringfold sim-bus --plan`` does for the CPU-heavy winch
+plant) the same calls run in a forked child, in the same order; the bus hands over the
+states without waiting and uses the torques of the child's latest answer (those of an
+earlier period when the child is late). The no-load and constant-load plants below are
+cheap and stay in process.
+
 ``load_torque`` must be quick (return what the last ``step`` solved, at most
 interpolated); ``step`` does the expensive work. Both are called from one thread only
 (SimBus's plant thread, or the lockstep client's), so a plant needs no locking of its own against the bus. ``faults`` is set by the bus

@@ -37,6 +37,7 @@ from stringfold.planner import InputError
 
 from .faults import PlantFault
 from .plant import Plant
+from .plant_process import ProcessPlant
 
 log = logging.getLogger(__name__)
 
@@ -183,12 +184,24 @@ class WinchPlant(Plant):
             return dict(self._snapshot)
 
 
-def dry_run_summary(plant: WinchPlant) -> dict:
+def dry_run_summary(plant: WinchPlant | ProcessPlant) -> dict:
     """JSON-ready account of a dry run: what each winch reeled, the tensions, and how far
-    the simulated sheet is from the plan's final target (rigid fit, over the diagonal)."""
+    the simulated sheet is from the plan's final target (rigid fit, over the diagonal).
+
+    ``plant`` is the winch plant or the :class:`~firmware_sim.plant_process.ProcessPlant`
+    that ran it in its own process (the sheet is then its snapshot from that process,
+    the last one once it has ended; the plan and the servo map are the local copy's).
+
+    Raises
+    ------
+    PlantProcessError
+        The plant's process ended without a snapshot.
+    """
     from stringfold.planner import hausdorff_rel
 
     snap = plant.snapshot()
+    if isinstance(plant, ProcessPlant):
+        plant = plant.plant
     out = {"units": {"length": "mm", "tension": "N", "time": "s"},
            "t": round(snap["t"], 3), "plant_steps": snap["steps"],
            "winches": [{"servo": sid, "loop": f"L{k + 1}",
