@@ -1,4 +1,4 @@
-"""Dynamixel Protocol 2.0 servo emulator on a pseudo-terminal (issue 6).
+"""Dynamixel Protocol 2.0 servo emulator, on a pseudo-terminal or in process on a virtual clock.
 
 The far side of the wire: a bus of emulated XM430-W350 / XL430-W250 servos that programs
 written for real Dynamixel servos (e.g. ``dynamixel_sdk.PortHandler('/dev/pts/N')``) talk
@@ -37,6 +37,9 @@ pty_line
     The pseudo-terminal: pty pair, the client's line speed, the device link, paced writes.
 bus
     :class:`SimBus`: servos on a pty with wire timing, a plant thread beside it (wall clock).
+plant_process
+    :class:`ProcessPlant`: a plant run in its own process, so the pty's replies never wait
+    on it (``stringfold sim-bus --plan``).
 virtual_clock
     :class:`VirtualClock`: simulated time that advances only when told.
 lockstep
