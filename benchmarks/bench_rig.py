@@ -4,7 +4,7 @@
                                    [--in-process] [--json]
 
 One control cycle of rig.fold_runner.FoldRunner is ONE Sync Write of goal positions and ONE
-Sync Read of its 9-byte monitor block (rig.monitor) (torque enable, hardware error status, bus
+(Fast, when the firmware has it) Sync Read of its 9-byte monitor block (rig.monitor) (torque enable, hardware error status, bus
 watchdog, present current, present position, mapped through indirect addresses):
 FoldRunner.exchange(). The
 servos are ``python -m stringfold.firmware_sim`` in its own process (return delay 0), or in this
@@ -12,6 +12,7 @@ process with ``--in-process``. The floor is the wire time at 10 bits per byte:
 
     sync write   14 + 5 n bytes
     sync read    (14 + n) + n * (11 + 9) bytes
+    fast sync read (14 + n) + 8 + n * (4 + 9) bytes (rig.link_budget, the floor printed)
 
 For 1..N winches it prints the median and 90th percentile cycle time, the floor, and the
 highest control rate the median allows; ``--json`` prints one JSON object per row instead.
@@ -33,7 +34,7 @@ def floor_s(baud: int, n: int) -> float:
     return ((14 + 5 * n) + (14 + n) + n * (11 + MONITOR_SIZE)) * 10.0 / baud
 
 
-def measure(path: str, baud: int, n: int, repeat: int) -> tuple[list[float], int]:
+def measure(path: str, baud: int, n: int, repeat: int) -> tuple[list[float], int, float]:
     ids = list(range(1, n + 1))
     with MotorsBus(path, ids, baud=baud) as bus:
         runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)], SafetyEnvelope(),
@@ -57,7 +58,7 @@ def measure(path: str, baud: int, n: int, repeat: int) -> tuple[list[float], int
         finally:
             runner.num_retry = 2
             runner.safe_stop()
-    return times, failed
+    return times, failed, runner.link.budget.wire_time_s  # the read the runner chose
 
 
 def main() -> None:
@@ -91,13 +92,13 @@ def main() -> None:
                 proc.wait(timeout=10)
         try:
             for n in range(1, args.max_winches + 1):
-                times, failed = measure(path, baud, n, args.repeat)
+                times, failed, floor = measure(path, baud, n, args.repeat)
                 ts = sorted(times)
                 med = statistics.median(ts)
                 rows.append({"bench": "rig_cycle", "baud": baud, "winches": n,
                              "median_ms": round(med * 1e3, 3),
                              "p90_ms": round(ts[int(0.9 * (len(ts) - 1))] * 1e3, 3),
-                             "floor_ms": round(floor_s(baud, n) * 1e3, 3),
+                             "floor_ms": round(floor * 1e3, 3),
                              "max_rate_hz": round(1.0 / med, 1), "failed": failed,
                              "bus": "in-process" if args.in_process else "subprocess"})
         finally:

@@ -71,7 +71,7 @@ rig.json (--config; every field optional, options on the command line win):
   {"port": "/dev/ttyUSB0", "baud": 57600, "servos": [1, 2, 3],
    "spool_radius_mm": 10.0,            (or a list, one per winch)
    "reel_in_positive": true,           (or a list: increasing ticks reel in)
-   "control_hz": 20,
+   "control_hz": 100,
    "envelope": {"max_reel_mm": 200, "max_payout_mm": 5, "max_speed_mm_s": 10,
                 "current_limit_ma": 1000},
    "monitor": {"tracking_tolerance_mm": 3, "tracking_grace_s": 0.5,

@@ -4,13 +4,18 @@
 
 1. :meth:`FoldRunner.prepare` configures every servo (:func:`~rig.servo_setup.prepare_servo`:
    mode, current and speed limits from the envelope, the monitor block) and refuses one
-   that is not fit;
+   that is not fit; then the link (:func:`~rig.link_budget.set_up_link`): Return Delay
+   Time 0, Fast Sync Read if every servo's firmware has it (else plain Sync Read for the
+   whole bus), the cycle's wire time and a warning when ``control_hz`` exceeds it;
 2. :meth:`FoldRunner.home` takes the present positions as home (the rigged state: the
    schedule's time 0), goal := present, torque on;
 3. :meth:`FoldRunner.run` checks the whole schedule against the envelope, sets the servos'
-   Bus Watchdog, then runs the control loop at ``control_hz``. Each cycle: interpolate the
-   command, check it against the envelope, ONE Sync Write of goal positions and ONE Sync
-   Read of the monitor block (:meth:`FoldRunner.exchange`), the pure per-cycle check
+   Bus Watchdog, then runs the control loop at ``control_hz`` (100 Hz by default) on
+   absolute deadlines (:class:`~rig.time_source.RunClock`: cycle k at k / control_hz; an
+   overrun is counted, logged and reported in the run log, and the slots it missed are
+   skipped). Each cycle: interpolate the command, check it against the envelope, ONE Sync
+   Write of goal positions and ONE (Fast) Sync Read of the monitor block
+   (:meth:`FoldRunner.exchange`), the pure per-cycle check
    (:class:`~rig.cycle_check.CycleCheck`: hardware error, watchdog, reboot, torque off,
    tracking error, lost servo), and one row of the run record
    (:class:`~rig.run_log.RunRecorder`).
@@ -33,7 +38,9 @@ import numpy as np
 
 from .cycle_check import Command, CycleCheck, CycleRead
 from .envelope import SafetyEnvelope
+from .bus_groups import ReadKind
 from .errors import CommError, HardwareAlert, RigError, RigInputError, RunStopped
+from .link_budget import LinkSetup, set_up_link
 from .monitor import Monitor, read_monitors
 from .motors_bus import MotorsBus
 from .registers import Model, Reg, has_register
@@ -50,7 +57,10 @@ from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FoldRunner", "RunClock"]
+__all__ = ["DEFAULT_CONTROL_HZ", "FoldRunner", "RunClock"]
+
+#: The control rate of a run unless told (Hz).
+DEFAULT_CONTROL_HZ = 100.0
 
 
 class FoldRunner:
@@ -64,7 +74,9 @@ class FoldRunner:
         One per winch index of the schedules to run.
     envelope : SafetyEnvelope
     control_hz : float
-        Control loop rate (Hz).
+        Control loop rate (Hz, 100 by default): cycle k starts k / control_hz s after the
+        run's start; :meth:`prepare` warns when the wire cannot carry it
+        (:attr:`link`).
     num_retry : int
         Retries of each read in a cycle (and of every transaction while preparing and
         stopping).
@@ -94,7 +106,7 @@ class FoldRunner:
     """
 
     def __init__(self, bus: MotorsBus, winches: Sequence[Winch], envelope: SafetyEnvelope, *,
-                 control_hz: float = 20.0, num_retry: int = 2, max_comm_failures: int = 5,
+                 control_hz: float = DEFAULT_CONTROL_HZ, num_retry: int = 2, max_comm_failures: int = 5,
                  tracking_tolerance_mm: float = 3.0, tracking_grace_s: float = 0.5,
                  watchdog_s: float = 1.0, settle_s: float = 2.0,
                  time_source: TimeSource | None = None) -> None:
@@ -126,6 +138,9 @@ class FoldRunner:
         self.prepared = False
         self.homed = False
         self.last_log: RunLog | None = None
+        #: How the run talks to the servos (set by :meth:`prepare`).
+        self.link: LinkSetup | None = None
+        self.run_clock: RunClock | None = None
 
     @property
     def servo_ids(self) -> list[int]:
@@ -147,6 +162,8 @@ class FoldRunner:
             for w in self.winches:
                 self.models[w.servo_id] = prepare_servo(self.bus, w, self.envelope,
                                                         num_retry=self.num_retry)
+            self.link = set_up_link(self.bus, self.servo_ids, self.models, self.control_hz,
+                                    num_retry=self.num_retry)
         except BaseException:
             self.safe_stop()
             raise
@@ -187,9 +204,14 @@ class FoldRunner:
 
     # ------------------------------------------------------------------ one cycle
 
+    @property
+    def read_kind(self) -> ReadKind:
+        """The monitor read of each cycle (:attr:`link`'s; plain Sync Read before prepare)."""
+        return self.link.kind if self.link is not None else ReadKind.SYNC
+
     def exchange(self, goals: dict[int, int]) -> dict[int, Monitor]:
         """One control cycle's bus traffic: ONE Sync Write of goal positions (ticks) and ONE
-        Sync Read of the monitor block.
+        Sync Read or Fast Sync Read (:attr:`read_kind`) of the monitor block.
 
         Returns
         -------
@@ -204,7 +226,8 @@ class FoldRunner:
             With ``values`` holding every servo's monitor values.
         """
         self.bus.sync_write(Reg.GOAL_POSITION, goals)
-        return read_monitors(self.bus, self.servo_ids, num_retry=self.num_retry)
+        return read_monitors(self.bus, self.servo_ids, num_retry=self.num_retry,
+                             kind=self.read_kind)
 
     def cycle_check(self) -> CycleCheck:
         """The per-cycle fault check with this runner's settings (the winches homed)."""
@@ -264,6 +287,7 @@ class FoldRunner:
         if not self.homed:
             raise RigInputError("home() the winches before a run")
         record = RunRecorder(self.servo_ids)
+        self.run_clock = None
         try:
             reel = self.envelope.check(schedule, self.winches, loop_names=loop_names,
                                        speed_scale=speed_scale)
@@ -297,8 +321,20 @@ class FoldRunner:
 
     def _finish(self, record: RunRecorder, reason: str, completed: bool = False) -> RunLog:
         """Safe stop, then the run's log (also kept as :attr:`last_log`)."""
+        clock = self.run_clock
+        if clock is not None:
+            clock.close()
         unreachable = self.safe_stop()
-        self.last_log = record.finish(reason, completed, unreachable)
+        timing = {"control_hz": self.control_hz,
+                  "notes": list(self.link.notes) if self.link is not None else []}
+        if clock is not None:
+            timing.update(overruns=clock.overruns, skipped_slots=clock.skipped_slots,
+                          max_late_s=clock.max_late_s)
+            if clock.overruns:
+                log.warning("%d of %d control cycles overran their deadline (late by up to "
+                            "%.2f ms; %d slot(s) skipped)", clock.overruns, clock.cycle,
+                            clock.max_late_s * 1e3, clock.skipped_slots)
+        self.last_log = record.finish(reason, completed, unreachable, **timing)
         return self.last_log
 
     def _loop(self, times: np.ndarray, reel: np.ndarray, record: RunRecorder,
@@ -309,6 +345,7 @@ class FoldRunner:
         read -> one row of the record. ``times`` (k,) s from 0, ``reel`` (k, w) mm per
         winch."""
         clock = RunClock(float(times[-1]), 1.0 / self.control_hz, self.time_source, pace)
+        self.run_clock = clock
         checker = self.cycle_check()
         watch = checker.start()
         while True:

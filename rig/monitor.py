@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import NamedTuple
 
+from .bus_groups import ReadKind
 from .errors import CommError, HardwareAlert
 from .motors_bus import MotorsBus
 from .registers import Reg, decode
@@ -65,9 +66,9 @@ def unpack_monitor(raw: bytes) -> Monitor:
                      for reg, offset in MONITOR_BLOCK))
 
 
-def read_monitors(bus: MotorsBus, ids: Iterable[int], *, num_retry: int = 0
-                  ) -> dict[int, Monitor]:
-    """One Sync Read of the monitor block of ``ids``.
+def read_monitors(bus: MotorsBus, ids: Iterable[int], *, num_retry: int = 0,
+                  kind: ReadKind = ReadKind.SYNC) -> dict[int, Monitor]:
+    """One Sync Read (or Fast Sync Read: ``kind``) of the monitor block of ``ids``.
 
     Returns
     -------
@@ -83,7 +84,7 @@ def read_monitors(bus: MotorsBus, ids: Iterable[int], *, num_retry: int = 0
     """
     try:
         raw = bus.sync_read_bytes(Reg.INDIRECT_DATA_1.address, MONITOR_SIZE, ids,
-                                  num_retry=num_retry)
+                                  num_retry=num_retry, kind=kind)
     except CommError as exc:
         exc.partial = {sid: unpack_monitor(b) for sid, b in exc.partial.items()}
         raise

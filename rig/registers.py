@@ -20,6 +20,7 @@ __all__ = [
     "EEPROM_END",
     "FACTORY_BAUD",
     "MODEL_NAMES",
+    "RETURN_DELAY_UNIT_US",
     "SIGNED",
     "TICKS_PER_REV",
     "VELOCITY_UNIT_RPM",
@@ -150,6 +151,8 @@ CURRENT_UNIT_MA = 2.69
 VELOCITY_UNIT_RPM = 0.229
 ACCELERATION_UNIT_RPM2 = 214.577
 VOLTAGE_UNIT_V = 0.1
+#: Return Delay Time (9) unit (us).
+RETURN_DELAY_UNIT_US = 2
 TICKS_PER_RAD = TICKS_PER_REV / (2 * math.pi)
 
 #: Baud Rate (8) register value -> bit/s.

@@ -10,7 +10,8 @@ i.e. thread ``L{k+1}`` of a per-loop plan)::
       "servos": [1, 2, 3],               // servo ID of winch 1, 2, 3 ... (default 1..n)
       "spool_radius_mm": 10.0,           // one number for all winches, or a list per winch
       "reel_in_positive": true,          // increasing ticks reel in: one bool or a list
-      "control_hz": 20,                  // control loop rate (Hz)
+      "control_hz": 100,                 // control loop rate (Hz; warned at prepare above
+                                         //   what the wire allows at this baud)
       "envelope": {                      // see rig.envelope.SafetyEnvelope
         "max_reel_mm": 200.0, "max_payout_mm": 5.0,
         "max_speed_mm_s": 10.0, "current_limit_ma": 1000.0},
@@ -105,7 +106,7 @@ class RigConfig:
     servos: list[int] | None = None
     spool_radius_mm: float | list[float] = 10.0
     reel_in_positive: bool | list[bool] = True
-    control_hz: float = 20.0
+    control_hz: float = 100.0
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
     tracking_tolerance_mm: float = 3.0
     tracking_grace_s: float = 0.5

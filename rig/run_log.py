@@ -40,6 +40,18 @@ class RunLog:
     schedule_s : (c,) float
         Where the schedule's clock was at each cycle (s): ``time_s`` unless a pace slowed
         the run.
+    control_hz : float
+        The control rate (Hz): cycle k's slot is at k / control_hz s.
+    overruns : int
+        Cycles that ended after their deadline (the next slot's start).
+    skipped_slots : int
+        Control slots no cycle ran in because a cycle overran into them.
+    max_late_s : float
+        The latest an overrun ended after its deadline (s).
+    notes : list of str
+        How the run talked to the servos (the monitor read and the wire time of a cycle,
+        the Return Delay Time set, the USB latency timer, a rate warning): ``#`` lines of
+        the CSV.
     """
 
     servo_ids: list[int]
@@ -51,6 +63,18 @@ class RunLog:
     completed: bool = False
     unreachable: list[int] = field(default_factory=list)
     schedule_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    control_hz: float = 0.0
+    overruns: int = 0
+    skipped_slots: int = 0
+    max_late_s: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def timing_line(self) -> str:
+        """The control rate and its overruns, in one line."""
+        cycles = len(self.time_s)
+        return (f"control: {self.control_hz:g} Hz, {cycles} cycles, overruns: {self.overruns}"
+                + (f" (late by up to {self.max_late_s * 1e3:.2f} ms, {self.skipped_slots} "
+                   "slot(s) skipped)" if self.overruns else ""))
 
     @property
     def max_tracking_error_mm(self) -> np.ndarray:
@@ -64,7 +88,8 @@ class RunLog:
 
     def to_csv(self) -> str:
         """CSV with units in the header: ``time_s`` then per servo N ``sN_commanded_mm``,
-        ``sN_present_mm``, ``sN_current_ma``; a last comment line gives the stop reason."""
+        ``sN_present_mm``, ``sN_current_ma``; ``#`` comment lines at the end: the control
+        rate and its overruns, the :attr:`notes`, and last the stop reason."""
         buf = io.StringIO()
         head = ["time_s"]
         for sid in self.servo_ids:
@@ -76,6 +101,8 @@ class RunLog:
                 row += [f"{self.commanded_mm[c, j]:.4f}", f"{self.present_mm[c, j]:.4f}",
                         f"{self.current_ma[c, j]:.1f}"]
             buf.write(",".join(row).replace("nan", "") + "\n")
+        for line in [self.timing_line(), *self.notes]:
+            buf.write(f"# {line}\n")
         buf.write(f"# stop_reason: {self.stop_reason}\n")
         return buf.getvalue()
 
@@ -124,12 +151,13 @@ class RunRecorder:
         self._current.append(unread if current_ma is None else np.asarray(current_ma, float))
 
     def finish(self, stop_reason: str, completed: bool = False,
-               unreachable: Sequence[int] = ()) -> RunLog:
-        """The :class:`RunLog` of the rows so far, ending for ``stop_reason``."""
+               unreachable: Sequence[int] = (), **timing) -> RunLog:
+        """The :class:`RunLog` of the rows so far, ending for ``stop_reason``; ``timing``:
+        its ``control_hz``, ``overruns``, ``skipped_slots``, ``max_late_s``, ``notes``."""
         shape = (len(self._time_s), len(self.servo_ids))
         return RunLog(self.servo_ids, np.array(self._time_s, dtype=float),
                       np.array(self._commanded, dtype=float).reshape(shape),
                       np.array(self._present, dtype=float).reshape(shape),
                       np.array(self._current, dtype=float).reshape(shape),
                       stop_reason, completed, list(unreachable),
-                      np.array(self._schedule_s, dtype=float))
+                      np.array(self._schedule_s, dtype=float), **timing)

@@ -6,6 +6,8 @@
   Current Limit bounds the thread tension; extended position, 4, on XL430, which has no
   mode 5 and no current limit), Current Limit and Goal Current from the envelope, Profile
   Velocity from its maximum speed, and maps the monitor block (:mod:`rig.monitor`);
+- :func:`zero_return_delay` sets Return Delay Time (9, EEPROM) to 0 (torque off first),
+  so a reply follows its request at once instead of 500 us later (the factory 250 units);
 - :func:`set_watchdog` sets the Bus Watchdog (98) for a run;
 - :func:`home_servos` takes the present positions as home, goal := present, torque on;
 - :func:`safe_stop_servos`: goal := present, then torque off, servo by servo, best effort.
@@ -26,6 +28,7 @@ from .motors_bus import MotorsBus
 from .registers import (
     CURRENT_UNIT_MA,
     MODEL_NAMES,
+    RETURN_DELAY_UNIT_US,
     VELOCITY_UNIT_RPM,
     VOLTAGE_UNIT_V,
     OperatingMode,
@@ -37,8 +40,9 @@ from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TEMPERATURE_MARGIN_C", "WATCHDOG_MAX_S", "WATCHDOG_UNIT_S", "check_watchdog_s",
-           "home_servos", "prepare_servo", "safe_stop_servos", "set_watchdog"]
+__all__ = ["TEMPERATURE_MARGIN_C", "WATCHDOG_MAX_S", "WATCHDOG_UNIT_S",
+           "check_watchdog_s", "home_servos", "prepare_servo", "safe_stop_servos",
+           "set_watchdog", "zero_return_delay"]
 
 #: A servo this close to its Temperature Limit (C) is not started.
 TEMPERATURE_MARGIN_C = 10
@@ -141,6 +145,27 @@ def _set_profile_velocity(bus: MotorsBus, w: Winch, speed_mm_s: float, n: int) -
                     "(%d units): the servo will be slower", sid, vlim, pv)
     bus.write(Reg.PROFILE_VELOCITY, sid, pv, num_retry=n)
     return pv
+
+
+def zero_return_delay(bus: MotorsBus, sid: int, *, num_retry: int = 0) -> int:
+    """Set servo ``sid``'s Return Delay Time (9, EEPROM) to 0, torque off first.
+
+    Returns
+    -------
+    int
+        What it was (us).
+
+    Raises
+    ------
+    RigError
+        The servo does not answer or refuses the write.
+    """
+    bus.write(Reg.TORQUE_ENABLE, sid, 0, num_retry=num_retry, allow_alert=True)
+    before = bus.read(Reg.RETURN_DELAY_TIME, sid, num_retry=num_retry, allow_alert=True)
+    if before:
+        bus.write(Reg.RETURN_DELAY_TIME, sid, 0, num_retry=num_retry, allow_alert=True)
+        log.info("servo %d: Return Delay Time %d us -> 0", sid, before * RETURN_DELAY_UNIT_US)
+    return before * RETURN_DELAY_UNIT_US
 
 
 def set_watchdog(bus: MotorsBus, ids: Iterable[int], seconds: float, *,

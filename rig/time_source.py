@@ -14,6 +14,7 @@ advanced once per control cycle.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
@@ -22,7 +23,13 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunClock", "TimeSource", "WALL_CLOCK", "WallClock", "check_time_source"]
+__all__ = ["DEADLINE_SLACK_S", "OVERRUNS_LOGGED", "RunClock", "TimeSource", "WALL_CLOCK",
+           "WallClock", "check_time_source"]
+
+#: A cycle ending this little after its deadline (s) is on time (rounding of the clocks).
+DEADLINE_SLACK_S = 1e-9
+#: Overruns logged one by one (warnings); later ones are counted and logged at debug level.
+OVERRUNS_LOGGED = 10
 
 
 @runtime_checkable
@@ -72,10 +79,18 @@ def check_time_source(source) -> TimeSource:
 
 
 class RunClock:
-    """A run's two clocks: the time source's (s since the start) and the schedule's.
+    """A run's two clocks: the control grid on the time source and the schedule's clock.
 
-    The schedule's clock runs at the time source's rate times the pace's (clipped to
-    [0, 1]); it stops at ``duration_s``.
+    Cycle ``k`` runs in the slot that starts at ``t0 + k * period_s`` on the time source (an
+    ABSOLUTE deadline, so ``N`` cycles take ``N * period_s`` however long each one's
+    traffic takes); a cycle's deadline is the start of the next slot. A cycle that ends
+    after its deadline is an overrun: counted (:attr:`overruns`, :attr:`max_late_s`) and
+    logged, and the slots it ran into are skipped (:attr:`skipped_slots`): the next cycle
+    waits for the first slot that has not begun, so the grid is kept and cycles never
+    bunch up to catch up. :attr:`elapsed_s` is the slot's time on the grid.
+
+    The schedule's clock runs at the grid's rate times the pace's (clipped to [0, 1]); it
+    stops at ``duration_s``.
 
     Parameters
     ----------
@@ -96,25 +111,50 @@ class RunClock:
         self.time_source = check_time_source(time_source)
         self._pace = pace
         self._t0 = time_source.now()
-        self.cycle = 0
-        self.elapsed_s = 0.0   # the time source's time of this cycle (s since the start)
-        self.dt_s = 0.0        # since the previous cycle
+        self.cycle = 0         # cycles started
+        self.slot = -1         # this cycle's slot on the grid
+        self.elapsed_s = 0.0   # this cycle's slot time (s since the start)
+        self.dt_s = 0.0        # since the previous cycle's slot
         self.schedule_s = 0.0  # the schedule's clock
         self.ended_s: float | None = None  # elapsed time the schedule reached its end
+        self.overruns = 0        # cycles that ended after their deadline
+        self.skipped_slots = 0   # slots no cycle ran in, because of overruns
+        self.max_late_s = 0.0    # the latest an overrun ended after its deadline (s)
+        self._checked = -1       # the last slot whose deadline was checked
 
-    @property
-    def command_s(self) -> float:
-        """Where on the schedule this cycle commands (s)."""
-        return min(self.schedule_s, self.duration_s)
+    def _check_deadline(self, now: float) -> int:
+        """The next slot to run in, given the current cycle ended at ``now`` (s since the
+        start); counts and logs an overrun."""
+        nxt = self.slot + 1
+        if self.slot < 0 or self._checked == self.slot:
+            return nxt
+        self._checked = self.slot
+        late = now - nxt * self.period_s
+        if late <= DEADLINE_SLACK_S:
+            return nxt
+        first_free = max(nxt, math.ceil((now - DEADLINE_SLACK_S) / self.period_s))
+        self.overruns += 1
+        self.skipped_slots += first_free - nxt
+        self.max_late_s = max(self.max_late_s, late)
+        level = logging.WARNING if self.overruns <= OVERRUNS_LOGGED else logging.DEBUG
+        log.log(level, "control cycle %d (slot %d) overran its deadline by %.2f ms: %d slot(s) "
+                "skipped, the next at %.4f s%s", self.cycle, self.slot, late * 1e3,
+                first_free - nxt, first_free * self.period_s,
+                " (further overruns are counted, not logged)"
+                if self.overruns == OVERRUNS_LOGGED else "")
+        return first_free
 
     def tick(self) -> None:
-        """Wait for the next cycle's time, then advance both clocks."""
+        """Check the previous cycle's deadline, wait for this cycle's slot, then advance both
+        clocks."""
         source = self.time_source
-        wait = self._t0 + self.cycle * self.period_s - source.now()
+        nxt = self._check_deadline(source.now() - self._t0)
+        wait = self._t0 + nxt * self.period_s - source.now()
         if wait > 0:
             source.sleep(wait)
         self.cycle += 1
-        now = source.now() - self._t0
+        now = nxt * self.period_s
+        self.slot = nxt
         rate = 1.0 if self._pace is None else \
             float(np.clip(self._pace(self.command_s, self.duration_s), 0.0, 1.0))
         self.dt_s = now - self.elapsed_s
@@ -122,3 +162,12 @@ class RunClock:
         self.elapsed_s = now
         if self.schedule_s >= self.duration_s and self.ended_s is None:
             self.ended_s = now
+
+    def close(self) -> None:
+        """Check the last cycle's deadline (once; :meth:`tick` checks the others)."""
+        self._check_deadline(self.time_source.now() - self._t0)
+
+    @property
+    def command_s(self) -> float:
+        """Where on the schedule this cycle commands (s)."""
+        return min(self.schedule_s, self.duration_s)

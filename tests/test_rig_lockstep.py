@@ -60,10 +60,12 @@ def test_a_fold_on_the_lockstep_bus_is_the_same_twice_and_never_reads_the_wall(
     np.testing.assert_allclose(snap["reeled_mm"], reel, atol=0.2)
     np.testing.assert_allclose(log.present_mm[-1], reel, atol=0.2)
     assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], plan.pattern.diagonal) < 0.05
-    # the run takes the schedule's time on the bus's clock, at 20 Hz
+    # the run takes the schedule's time on the bus's clock, at the default 100 Hz (it was
+    # 20 Hz before issue 11), every cycle on the grid and none late
     duration = float(sched.time_s[-1] - sched.time_s[0])
     assert duration <= log.time_s[-1] < duration + 2.0
-    np.testing.assert_allclose(np.diff(log.time_s), 0.05, atol=0.01)
+    np.testing.assert_allclose(np.diff(log.time_s), 0.01, atol=1e-9)
+    assert log.control_hz == 100 and log.overruns == 0
     # the same, value for value
     log2, final2, torque2, snap2, t_end2 = second
     assert log2.to_csv() == log.to_csv()

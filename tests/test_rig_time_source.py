@@ -42,14 +42,22 @@ def test_the_run_clock_waits_for_each_cycle_on_its_time_source():
     assert clock.ended_s == pytest.approx(0.3)
 
 
-def test_a_late_cycle_does_not_wait_and_a_pace_slows_the_schedule():
+def test_a_late_cycle_is_an_overrun_the_grid_is_kept_and_a_pace_slows_the_schedule():
+    # (behaviour change of issue 11: a late cycle used to start at once, off the grid)
     src = FakeTime()
     clock = RunClock(duration_s=10.0, period_s=0.1, time_source=src, pace=lambda s, d: 0.5)
     clock.tick()
-    src.t += 0.35  # a slow cycle: the next one is already late
+    src.t += 0.35  # a slow cycle: it ends 0.25 s after its deadline (0.1 s)
     clock.tick()
-    assert src.sleeps == [] and clock.elapsed_s == pytest.approx(0.35)
-    assert clock.schedule_s == pytest.approx(0.175)  # half the time passed, at pace 0.5
+    # the slots it ran into (0.1, 0.2, 0.3) are skipped; the next cycle is on the grid
+    assert clock.overruns == 1 and clock.skipped_slots == 3
+    assert clock.max_late_s == pytest.approx(0.25)
+    assert src.sleeps == pytest.approx([0.05]) and clock.elapsed_s == pytest.approx(0.4)
+    assert src.t == pytest.approx(100.4)
+    assert clock.schedule_s == pytest.approx(0.2)  # 0.4 s passed, at pace 0.5
+    src.t += 0.01
+    clock.tick()  # on time again: no more overruns
+    assert clock.overruns == 1 and clock.elapsed_s == pytest.approx(0.5)
 
 
 def test_the_bus_drains_on_its_time_source_after_a_failed_try(monkeypatch):

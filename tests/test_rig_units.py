@@ -116,7 +116,7 @@ def test_rig_json_defaults_and_errors_name_file_and_field(tmp_path):
                              "envelope": {"max_reel_mm": 50},
                              "monitor": {"tracking_grace_s": 1.0}}))
     cfg = load_config(p)
-    assert cfg.port == "/dev/ttyUSB0" and cfg.baud == 57600 and cfg.control_hz == 20
+    assert cfg.port == "/dev/ttyUSB0" and cfg.baud == 57600 and cfg.control_hz == 100  # 20 before issue 11
     assert cfg.envelope.max_reel_mm == 50 and cfg.envelope.max_speed_mm_s == 10
     assert cfg.tracking_grace_s == 1.0 and cfg.max_comm_failures == 5 and cfg.watchdog_s == 1.0
     ws = cfg.winches(2)

@@ -1,0 +1,95 @@
+"""Achieved control rate of the rig's run loop against the wire-time limit.
+
+    python benchmarks/bench_control.py [--bauds 57600 1000000] [--winches 1 4 8]
+                                       [--seconds 2] [--hz 1000] [--json]
+
+For each baud and number of winches, ``python -m stringfold.firmware_sim`` runs in its own
+process (a pty, the wall clock, factory Return Delay Time: the runner's prepare sets it to
+0); a FoldRunner prepares (Fast Sync Read when the firmware has it), homes and runs a
+schedule of ``--seconds`` at ``--hz`` (asked for more than the wire allows, so every slot
+the loop can take is taken). The achieved rate is cycles / schedule time; the limit is
+the wire time of the same packets (rig.link_budget: Sync Write of goals, the read's
+request and reply, 10 bits per byte). It prints one JSON line per row, then a table with
+the ratio achieved / limit.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+import numpy as np
+
+from stringfold.rig import FoldRunner, MotorsBus, SafetyEnvelope, Winch
+
+
+def schedule(n: int, seconds: float):
+    t = np.linspace(0.0, seconds, 21)
+    reel = np.outer(t / seconds, np.full(n, 2.0))  # 2 mm in ``seconds``
+    return SimpleNamespace(time_s=t, lengths=200.0 - reel, winch=np.arange(n))
+
+
+def measure(baud: int, n: int, seconds: float, hz: float) -> dict:
+    ids = list(range(1, n + 1))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stringfold.firmware_sim", "--servos", ",".join(map(str, ids)),
+         "--baud", str(baud)], stdout=subprocess.PIPE, text=True)
+    try:
+        path = proc.stdout.readline().strip()
+        with MotorsBus(path, ids, baud=baud) as bus:
+            runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
+                                SafetyEnvelope(max_speed_mm_s=20), control_hz=hz,
+                                settle_s=0.0)
+            runner.prepare()
+            runner.home()
+            t = time.perf_counter()
+            log = runner.run(schedule(n, seconds))
+            wall = time.perf_counter() - t
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    budget = runner.link.budget
+    span = float(log.time_s[-1]) + 1.0 / hz  # the slots the cycles ran in
+    achieved = len(log.time_s) / span
+    return {"bench": "control_rate", "baud": baud, "winches": n, "read": budget.kind.name,
+            "cycles": len(log.time_s), "asked_hz": hz, "achieved_hz": round(achieved, 1),
+            "wire_limit_hz": round(budget.max_rate_hz, 1),
+            "ratio": round(achieved / budget.max_rate_hz, 3), "overruns": log.overruns,
+            "skipped_slots": log.skipped_slots, "wall_s": round(wall, 2),
+            "completed": bool(log.completed)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n", 2)[2])
+    ap.add_argument("--bauds", type=int, nargs="+", default=[57600, 1_000_000])
+    ap.add_argument("--winches", type=int, nargs="+", default=[1, 4, 8])
+    ap.add_argument("--seconds", type=float, default=2.0, help="schedule length (s)")
+    ap.add_argument("--hz", type=float, default=1000.0, help="control rate asked for (Hz)")
+    ap.add_argument("--json", action="store_true", help="JSON lines only")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.ERROR)
+    rows = []
+    for baud in args.bauds:
+        for n in args.winches:
+            row = measure(baud, n, args.seconds, args.hz)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    if args.json:
+        return
+    print(f"\ncontrol loop asked for {args.hz:g} Hz over {args.seconds:g} s of schedule; "
+          "emulator in its own process (pty, wall clock)")
+    print(f"{'baud':>8} {'winches':>7} {'read':>9} {'achieved Hz':>11} {'wire Hz':>8} "
+          f"{'ratio':>6} {'overruns':>8}")
+    for r in rows:
+        print(f"{r['baud']:>8} {r['winches']:>7} {r['read']:>9} {r['achieved_hz']:>11.1f} "
+              f"{r['wire_limit_hz']:>8.1f} {r['ratio']:>6.3f} {r['overruns']:>8}")
+
+
+if __name__ == "__main__":
+    main()
