@@ -46,6 +46,8 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from stringfold.planner import EXIT_FAULT, StringfoldError
+
 from .plant import Plant
 
 log = logging.getLogger(__name__)
@@ -58,8 +60,11 @@ PR_SET_PDEATHSIG = 1
 PARENT_POLL_S = 0.2
 
 
-class PlantProcessError(RuntimeError):
-    """The plant process is gone or did not answer (not a user error: a broken plant)."""
+class PlantProcessError(StringfoldError, RuntimeError):
+    """The plant process is gone or did not answer: a fault of the emulated rig (exit code
+    :data:`~stringfold.planner.EXIT_FAULT`), not of the user's input."""
+
+    exit_code = EXIT_FAULT
 
 
 def _die_with_parent() -> None:
