@@ -374,8 +374,7 @@ class FoldRunner:
                  previous_mm: np.ndarray) -> tuple[np.ndarray, dict[int, int]]:
         """This cycle's command: (w,) mm per winch, checked against the envelope (its step
         from ``previous_mm`` too), and the goal positions (ticks) per servo."""
-        t = clock.command_s
-        cmd = np.array([np.interp(t, times, reel[:, j]) for j in range(len(self.winches))])
+        cmd = interp_rows(clock.command_s, times, reel)
         goals = {}
         for j, x in enumerate(self.winches):
             self.envelope.check_command(x, float(cmd[j]), clock.elapsed_s,
@@ -397,3 +396,26 @@ class FoldRunner:
                         self.settle_s, np.round(err, 3).tolist())
             return True
         return False
+
+
+def interp_rows(t: float, times: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``np.interp(t, times, rows[:, j])`` for every column ``j`` at once (the same
+    arithmetic: held at the ends, linear between).
+
+    Parameters
+    ----------
+    t : float
+    times : (k,) float, increasing
+    rows : (k, w) float
+
+    Returns
+    -------
+    (w,) float
+    """
+    if t <= times[0]:
+        return rows[0].copy()
+    if t >= times[-1]:
+        return rows[-1].copy()
+    i = int(np.searchsorted(times, t, side="right")) - 1
+    slope = (rows[i + 1] - rows[i]) / (times[i + 1] - times[i])
+    return slope * (t - times[i]) + rows[i]

@@ -9,13 +9,14 @@ the layout (:data:`MONITOR_BLOCK`, plain data), the indirect-address mapping tha
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterable
 from typing import NamedTuple
 
 from .bus_groups import ReadKind
 from .errors import CommError, HardwareAlert
 from .motors_bus import MotorsBus
-from .registers import Reg, decode
+from .registers import SIGNED, Reg
 
 __all__ = ["MONITOR_BLOCK", "MONITOR_SIZE", "Monitor", "indirect_mapping", "read_monitors",
            "unpack_monitor"]
@@ -31,6 +32,14 @@ MONITOR_BLOCK: tuple[tuple[Reg, int], ...] = (
 )
 #: Bytes of the block (9).
 MONITOR_SIZE = max(offset + reg.size for reg, offset in MONITOR_BLOCK)
+
+_CODES = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h",
+          (4, False): "I", (4, True): "i"}
+#: The block as one little-endian struct (the registers lie back to back, in order).
+_BLOCK = struct.Struct("<" + "".join(_CODES[reg.size, reg in SIGNED] for reg, _ in MONITOR_BLOCK))
+assert _BLOCK.size == MONITOR_SIZE and all(
+    offset == sum(r.size for r, _ in MONITOR_BLOCK[:k])
+    for k, (_, offset) in enumerate(MONITOR_BLOCK))
 
 
 class Monitor(NamedTuple):
@@ -62,8 +71,7 @@ def indirect_mapping() -> list[tuple[tuple[int, int], int]]:
 
 def unpack_monitor(raw: bytes) -> Monitor:
     """A :class:`Monitor` from the block's ``MONITOR_SIZE`` bytes (little-endian)."""
-    return Monitor(*(decode(reg, int.from_bytes(raw[offset:offset + reg.size], "little"))
-                     for reg, offset in MONITOR_BLOCK))
+    return Monitor._make(_BLOCK.unpack_from(raw))
 
 
 def read_monitors(bus: MotorsBus, ids: Iterable[int], *, num_retry: int = 0,
