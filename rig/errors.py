@@ -8,7 +8,10 @@ and that code. Bus errors (:class:`CommError`, :class:`ServoStatusError`,
 :class:`EnvelopeError` and :class:`RigInputError` are bad input found before anything moves
 (also :class:`~stringfold.planner.errors.InputError`, exit 2), and so is a port that cannot
 be opened; :class:`RunStopped` is a run that a fault stopped (the servos have been made
-safe when it is raised).
+safe when it is raised); :class:`PortLostError` is the serial port gone during a run (an
+adapter unplugged, the emulated bus killed: exit 4); :class:`OpenRunError` and
+:class:`ResumeRefused` refuse to move a rig whose journal says its threads are reeled or
+whose servos are not where the journal left them (exit 2, nothing moved).
 """
 from __future__ import annotations
 
@@ -20,7 +23,10 @@ __all__ = [
     "CommError",
     "EnvelopeError",
     "HardwareAlert",
+    "OpenRunError",
     "PortError",
+    "PortLostError",
+    "ResumeRefused",
     "RigError",
     "RigInputError",
     "RunStopped",
@@ -163,3 +169,44 @@ class RunStopped(RigError):
         self.servo_ids = list(servo_ids)
         self.run_log = run_log
         super().__init__(reason)
+
+
+class PortLostError(RigError):
+    """The serial port failed under a transaction (I/O error, adapter unplugged, the
+    emulated bus gone): exit code 4. Nothing more can be sent; the servos' Bus Watchdog
+    stops them.
+
+    Attributes
+    ----------
+    port : str
+    cause_text : str
+        What the operating system said.
+    """
+
+    def __init__(self, port: str, cause_text: str) -> None:
+        self.port = port
+        self.cause_text = cause_text
+        super().__init__(f"serial port {port} lost ({cause_text}): the adapter was unplugged "
+                         "or the bus went away")
+
+
+class OpenRunError(RigInputError):
+    """``rig run`` refused: the journal holds a run of this rig that left its threads reeled
+    (unfinished, or completed and holding them). Exit code 2, nothing moved.
+
+    Attributes
+    ----------
+    run_id : int
+    state : str
+        ``"unfinished"`` or ``"holding"``.
+    """
+
+    def __init__(self, run_id: int, state: str, message: str) -> None:
+        self.run_id = run_id
+        self.state = state
+        super().__init__(message)
+
+
+class ResumeRefused(RigInputError):
+    """``rig resume`` refused before anything moved: the run cannot be continued (finished,
+    abandoned, another rig, or a servo not where the journal left it). Exit code 2."""

@@ -9,24 +9,19 @@
    whole bus), the cycle's wire time and a warning when ``control_hz`` exceeds it;
 2. :meth:`FoldRunner.home` takes the present positions as home (the rigged state: the
    schedule's time 0), goal := present, torque on;
-3. :meth:`FoldRunner.run` checks the whole schedule against the envelope, sets the servos'
-   Bus Watchdog, then runs the control loop at ``control_hz`` (100 Hz by default) on
-   absolute deadlines (:class:`~rig.time_source.RunClock`: cycle k at k / control_hz; an
-   overrun is counted, logged and reported in the run log, and the slots it missed are
-   skipped). Each cycle: interpolate the command, check it against the envelope, ONE Sync
-   Write of goal positions and ONE (Fast) Sync Read of the monitor block
-   (:meth:`FoldRunner.exchange`), the pure per-cycle check
-   (:class:`~rig.cycle_check.CycleCheck`: hardware error, watchdog, reboot, torque off,
-   tracking error, lost servo), and one row of the run record
-   (:class:`~rig.run_log.RunRecorder`).
+3. :meth:`FoldRunner.run` checks the whole schedule against the envelope, sets the Bus
+   Watchdog, then runs the control loop at ``control_hz`` (100 Hz) on absolute deadlines
+   (:class:`~rig.time_source.RunClock`; overruns counted, missed slots skipped). Each
+   cycle: the command (checked against the envelope), ONE Sync Write of goals and ONE
+   (Fast) Sync Read of the monitor block (:meth:`FoldRunner.exchange`), the per-cycle
+   check (:class:`~rig.cycle_check.CycleCheck`), one row of the run record.
 
-This module owns the run's sequence; its clocks (:class:`~rig.time_source.RunClock`) read
-one time source, the bus's (:mod:`rig.time_source`: the wall clock on a rig, a virtual
-clock on the lockstep emulated bus, where a run is the same however busy the machine is).
-Every way out of :meth:`run` (the end, a fault, an exception, KeyboardInterrupt, an
-envelope refusal) goes through :meth:`FoldRunner.safe_stop`
-(:func:`~rig.servo_setup.safe_stop_servos`: goal := present, then torque off for each
-servo it can reach, logging those it cannot).
+Its clocks (:class:`~rig.time_source.RunClock`) read the bus's time source (the wall
+clock on a rig, a virtual clock on the lockstep emulated bus). Every cycle also goes to the
+run's sinks (the journal, the live CSV: :class:`~rig.run_log.RunSink`). Every way out of
+:meth:`run` but a completed run told to hold (the end, a fault, a lost port, an exception,
+KeyboardInterrupt, an envelope refusal) goes through :meth:`FoldRunner.safe_stop`
+(:func:`~rig.servo_setup.safe_stop_servos`: goal := present, then torque off).
 """
 from __future__ import annotations
 
@@ -36,15 +31,17 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .cycle_check import Command, CycleCheck, CycleRead
+from .cycle_check import Command, CycleCheck, CycleRead, Watch
+from .end_hold import hold_servos
 from .envelope import SafetyEnvelope
 from .bus_groups import ReadKind
-from .errors import CommError, HardwareAlert, RigError, RigInputError, RunStopped
+from .errors import CommError, HardwareAlert, PortLostError, RigError, RigInputError, RunStopped
 from .link_budget import LinkSetup, set_up_link
 from .monitor import Monitor, read_monitors
 from .motors_bus import MotorsBus
 from .registers import Model, Reg, has_register
-from .run_log import RunLog, RunRecorder
+from .resume import StartPoint, interp_rows, resume_rows
+from .run_log import CycleRow, RunLog, RunRecorder, RunSink
 from .servo_setup import (
     check_watchdog_s,
     home_servos,
@@ -57,7 +54,7 @@ from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_CONTROL_HZ", "FoldRunner", "RunClock"]
+__all__ = ["DEFAULT_CONTROL_HZ", "FoldRunner", "RunClock", "interp_rows"]
 
 #: The control rate of a run unless told (Hz).
 DEFAULT_CONTROL_HZ = 100.0
@@ -88,9 +85,8 @@ class FoldRunner:
     tracking_grace_s : float
         ... for longer than this (s) the run stops (a snag or a stall).
     watchdog_s : float
-        Bus Watchdog (98) set on every servo for the run (s, 0.02 .. 2.54; 0: off): a
-        servo that hears no instruction for that long (the host crashed, the cable came
-        off) stops where it is. Cleared by :meth:`safe_stop`.
+        Bus Watchdog (98) of every servo during the run (s, 0.02 .. 2.54; 0: off): a
+        servo that hears nothing for that long stops where it is.
     settle_s : float
         After the last row, how long (s) the winches may take to reach the final command.
     time_source : TimeSource, optional
@@ -141,6 +137,8 @@ class FoldRunner:
         #: How the run talks to the servos (set by :meth:`prepare`).
         self.link: LinkSetup | None = None
         self.run_clock: RunClock | None = None
+        self._sinks: list[RunSink] = []
+        self._last_goals: dict[int, int] = {}
 
     @property
     def servo_ids(self) -> list[int]:
@@ -170,8 +168,9 @@ class FoldRunner:
         self.prepared = True
         self.homed = False
 
-    def home(self) -> dict[int, int]:
-        """Take the present positions as home (the rigged state), goal := present, torque on.
+    def home(self, homes: dict[int, int] | None = None) -> dict[int, int]:
+        """Take the present positions as home (the rigged state), or ``homes`` (servo ID ->
+        ticks: a resumed run's, from the journal, reconciled), goal := present, torque on.
 
         Returns
         -------
@@ -181,7 +180,7 @@ class FoldRunner:
         if not self.prepared:
             raise RigInputError("prepare() the servos before homing")
         try:
-            homes = home_servos(self.bus, self.winches, num_retry=self.num_retry)
+            homes = home_servos(self.bus, self.winches, num_retry=self.num_retry, homes=homes)
         except BaseException:
             self.safe_stop()
             raise
@@ -190,13 +189,8 @@ class FoldRunner:
         return homes
 
     def safe_stop(self) -> list[int]:
-        """Goal := present, then torque off, for every servo (best effort, one by one).
-
-        Returns
-        -------
-        list of int
-            Servos that could not be reached (logged as errors): their torque may be on.
-        """
+        """Goal := present, then torque off, for every servo (best effort, one by one);
+        the servos that could not be reached (their torque may be on)."""
         try:
             return safe_stop_servos(self.bus, self.servo_ids, num_retry=self.num_retry)
         finally:
@@ -249,8 +243,10 @@ class FoldRunner:
 
     def run(self, schedule, *, progress: Callable[[float, float], None] | None = None,
             speed_scale: float = 1.0, loop_names: Sequence[str] | None = None,
-            pace: Callable[[float, float], float] | None = None) -> RunLog:
-        """Run ``schedule`` from the homed state; always ends with :meth:`safe_stop`.
+            pace: Callable[[float, float], float] | None = None,
+            sinks: Sequence[RunSink] = (), start: StartPoint | None = None,
+            hold_at_end: bool = False) -> RunLog:
+        """Run ``schedule`` from the homed state; ends with :meth:`safe_stop`, or holding.
 
         Parameters
         ----------
@@ -269,11 +265,23 @@ class FoldRunner:
             so the envelope holds). It may raise :class:`RunStopped` to end the run (the
             safe stop follows). Closed-loop tracking (:mod:`calibration.closed_loop`) paces
             a run by where a camera sees the sheet.
+        sinks : sequence of RunSink
+            Each gets every cycle as a :class:`~rig.run_log.CycleRow` while the run goes,
+            and its events (the journal, the live CSV).
+        start : StartPoint, optional
+            Continue a run (:mod:`rig.resume`): from the servos' present positions a ramp
+            at :data:`~rig.resume.RAMP_FRACTION` of the envelope's speed onto the schedule
+            at ``start.schedule_s`` (the plan's time), then the rest of the schedule.
+        hold_at_end : bool
+            After a completed run, hold the final lengths (torque on, current limited by
+            the envelope, goal at the final reel, Bus Watchdog cleared so the hold outlasts
+            this program) instead of the safe stop. A run that does not complete always
+            ends with the safe stop.
 
         Returns
         -------
         RunLog
-            ``completed`` True, servos torque-off.
+            ``completed`` True, servos torque-off (or ``holding``).
 
         Raises
         ------
@@ -288,17 +296,26 @@ class FoldRunner:
             raise RigInputError("home() the winches before a run")
         record = RunRecorder(self.servo_ids)
         self.run_clock = None
+        self._sinks = list(sinks)
         try:
             reel = self.envelope.check(schedule, self.winches, loop_names=loop_names,
                                        speed_scale=speed_scale)
         except BaseException as exc:
             self._finish(record, f"refused: {exc}")
             raise
-        times = (np.asarray(schedule.time_s, dtype=float) - schedule.time_s[0]) / speed_scale
+        t0 = float(schedule.time_s[0])
+        times = (np.asarray(schedule.time_s, dtype=float) - t0) / speed_scale
+        watch = None
         try:
+            if start is not None:
+                times, reel, watch, to_plan = resume_rows(self.winches, self.envelope, times,
+                                                          reel, t0, speed_scale, start)
+            else:
+                def to_plan(command_s: float) -> float:
+                    return t0 + speed_scale * command_s
             if self.watchdog_s > 0:
                 set_watchdog(self.bus, self.servo_ids, self.watchdog_s, num_retry=self.num_retry)
-            self._loop(times, reel, record, progress, pace)
+            self._loop(times, reel, record, progress, pace, watch, to_plan)
         except KeyboardInterrupt:
             log.warning("interrupted: stopping the winches")
             self._finish(record, "interrupted by the operator")
@@ -308,23 +325,38 @@ class FoldRunner:
             exc.run_log = self._finish(record, exc.reason)
             raise
         except BaseException as exc:
-            log.error("run failed: %s", exc)
-            run_log = self._finish(record, f"error: {exc}")
+            lost = isinstance(exc, PortLostError)
+            log.log(logging.INFO if lost else logging.ERROR, "run failed: %s", exc)
+            run_log = self._finish(record, str(exc) if lost else f"error: {exc}")
             if isinstance(exc, RigError):  # also an EnvelopeError of a live command
                 raise RunStopped(str(exc), getattr(exc, "ids", []), run_log) from exc
             raise
-        run_log = self._finish(record, "completed", completed=True)
+        run_log = self._finish(record, "completed", completed=True, hold=hold_at_end)
         if run_log.unreachable:
             raise RunStopped(f"completed, but servos {run_log.unreachable} could not be "
                              "stopped", run_log.unreachable, run_log)
         return run_log
 
-    def _finish(self, record: RunRecorder, reason: str, completed: bool = False) -> RunLog:
-        """Safe stop, then the run's log (also kept as :attr:`last_log`)."""
+    def _emit(self, method: str, *args) -> None:
+        for sink in self._sinks:
+            getattr(sink, method)(*args)
+
+    def _finish(self, record: RunRecorder, reason: str, completed: bool = False,
+                hold: bool = False) -> RunLog:
+        """Safe stop (or the hold of a completed run), then the run's log (also kept as
+        :attr:`last_log`)."""
         clock = self.run_clock
         if clock is not None:
             clock.close()
-        unreachable = self.safe_stop()
+        holding = False
+        if completed and hold:
+            not_holding = hold_servos(self.bus, self.servo_ids, self._last_goals,
+                                      num_retry=self.num_retry)
+            holding = not not_holding
+            if not holding:
+                log.error("servos %s could not hold the final lengths: stopping all", not_holding)
+        unreachable = [] if holding else self.safe_stop()
+        self.homed = False
         timing = {"control_hz": self.control_hz,
                   "notes": list(self.link.notes) if self.link is not None else []}
         if clock is not None:
@@ -334,31 +366,46 @@ class FoldRunner:
                 log.warning("%d of %d control cycles overran their deadline (late by up to "
                             "%.2f ms; %d slot(s) skipped)", clock.overruns, clock.cycle,
                             clock.max_late_s * 1e3, clock.skipped_slots)
-        self.last_log = record.finish(reason, completed, unreachable, **timing)
+        self.last_log = record.finish(reason, completed, unreachable, holding=holding, **timing)
+        self._emit("event", "hold" if holding else "stop", reason, None)
         return self.last_log
 
     def _loop(self, times: np.ndarray, reel: np.ndarray, record: RunRecorder,
               progress: Callable[[float, float], None] | None,
-              pace: Callable[[float, float], float] | None) -> None:
+              pace: Callable[[float, float], float] | None, watch: Watch | None,
+              to_plan: Callable[[float], float]) -> None:
         """Cycles until the winches settle at the end. Each: the command (checked against
         the envelope) -> one exchange (goals out, monitor block in) -> the check of what was
-        read -> one row of the record. ``times`` (k,) s from 0, ``reel`` (k, w) mm per
-        winch."""
+        read -> one row of the record and of every sink. ``times`` (k,) s from 0, ``reel``
+        (k, w) mm per winch; ``watch``: the first cycle's (None: at home)."""
         clock = RunClock(float(times[-1]), 1.0 / self.control_hz, self.time_source, pace)
         self.run_clock = clock
         checker = self.cycle_check()
-        watch = checker.start()
+        watch = checker.start() if watch is None else watch
+        ids = self.servo_ids
+        last_s = -1.0
         while True:
             clock.tick()
             cmd, goals = self._command(times, reel, clock, watch.command_mm)
+            self._last_goals = goals
             try:
                 read = self._read_cycle(goals)
             except BaseException:
                 record.add(clock.elapsed_s, clock.command_s, cmd)  # sent, nothing read
+                self._emit("cycle", CycleRow.of(len(record) - 1, clock.elapsed_s,
+                                                to_plan(clock.command_s), ids, cmd, goals, {},
+                                                event="stop"))
                 raise
             verdict = checker.check(read, watch, Command(cmd, clock.elapsed_s))
             record.add(clock.elapsed_s, clock.command_s, cmd, verdict.present_mm,
                        verdict.current_ma)
+            event = (f"fault: {verdict.fault.value}" if not verdict.ok else
+                     "pause" if clock.command_s == last_s and clock.ended_s is None else None)
+            last_s = clock.command_s
+            self._emit("cycle", CycleRow.of(len(record) - 1, clock.elapsed_s,
+                                            to_plan(clock.command_s), ids, cmd, goals,
+                                            read.monitors, verdict.present_mm,
+                                            verdict.current_ma, event))
             if read.comm_error is not None:
                 log.warning("cycle %d: %s (%d consecutive)", clock.cycle, read.comm_error,
                             verdict.watch.comm_failures)
@@ -397,25 +444,3 @@ class FoldRunner:
             return True
         return False
 
-
-def interp_rows(t: float, times: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """``np.interp(t, times, rows[:, j])`` for every column ``j`` at once (the same
-    arithmetic: held at the ends, linear between).
-
-    Parameters
-    ----------
-    t : float
-    times : (k,) float, increasing
-    rows : (k, w) float
-
-    Returns
-    -------
-    (w,) float
-    """
-    if t <= times[0]:
-        return rows[0].copy()
-    if t >= times[-1]:
-        return rows[-1].copy()
-    i = int(np.searchsorted(times, t, side="right")) - 1
-    slope = (rows[i + 1] - rows[i]) / (times[i + 1] - times[i])
-    return slope * (t - times[i]) + rows[i]

@@ -12,7 +12,11 @@ bus. Errors are decided in one place (:meth:`MotorsBus.transact`):
   error bits (not retried: the servo heard and refused);
 - the Alert bit (0x80) in a status: :class:`~rig.errors.HardwareAlert` with the servo IDs
   and the values read, unless ``allow_alert=True`` (then the IDs are only recorded in
-  :attr:`MotorsBus.alerts`); callers then read Hardware Error Status (70).
+  :attr:`MotorsBus.alerts`); callers then read Hardware Error Status (70);
+- the port itself failing (``OSError`` such as EIO, ``termios.error``, pyserial's
+  ``SerialException``: an adapter unplugged, the emulated bus killed):
+  :class:`~rig.errors.PortLostError` at once (exit 4), and :attr:`MotorsBus.lost` is set, so
+  every later transaction fails the same way at once instead of waiting for timeouts.
 
 Registers are :class:`rig.registers.Reg` members or raw ``(address, size)`` pairs; values
 of signed registers (present position, velocity, current, goals) are decoded as such.
@@ -30,7 +34,14 @@ import os
 import threading
 from collections.abc import Callable, Iterable, Mapping
 
-from .errors import CommError, HardwareAlert, PortError, RigInputError, ServoStatusError
+from .errors import (
+    CommError,
+    HardwareAlert,
+    PortError,
+    PortLostError,
+    RigInputError,
+    ServoStatusError,
+)
 from .bus_groups import (
     ReadKind,
     addr_size,
@@ -46,7 +57,30 @@ from .usb_latency import USB_SERIAL_SYSFS, check_latency_timer
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CommError", "HardwareAlert", "MotorsBus", "PortError", "ServoStatusError"]
+__all__ = ["CommError", "HardwareAlert", "MotorsBus", "PORT_FAILURES", "PortError",
+           "PortLostError", "ServoStatusError"]
+
+
+def _port_failures() -> tuple[type[BaseException], ...]:
+    """What a serial port raises when it goes away (termios.error is no OSError)."""
+    kinds: list[type[BaseException]] = [OSError]
+    try:
+        import termios
+
+        kinds.append(termios.error)
+    except ImportError:  # not on a POSIX system
+        pass
+    try:
+        import serial
+
+        kinds.append(serial.SerialException)
+    except ImportError:
+        pass
+    return tuple(kinds)
+
+
+#: The exceptions that mean the port itself failed (:class:`PortLostError`).
+PORT_FAILURES = _port_failures()
 
 #: After a failed try, wait this long (s) and then discard what arrived: a late reply to
 #: the failed request would otherwise be taken for the reply to the next one (Protocol 2.0
@@ -132,6 +166,8 @@ class MotorsBus:
         self._ph = None
         self._sdk = None
         self._opened = False  # whether connect() opened the port (so disconnect closes it)
+        #: Why the port was lost (a :class:`PortLostError`), None while it works.
+        self.lost: PortLostError | None = None
 
     # ------------------------------------------------------------------ life cycle
 
@@ -184,6 +220,8 @@ class MotorsBus:
             try:
                 if self._opened:
                     self._port.closePort()
+            except PORT_FAILURES as exc:  # a port gone away: nothing left to close
+                log.debug("closing %s: %s", self.port, exc)
             finally:
                 self._port = None
                 self._opened = False
@@ -221,6 +259,8 @@ class MotorsBus:
         if num_retry < 0:
             raise ValueError("num_retry must be >= 0")
         port, ph = self._require()
+        if self.lost is not None:
+            raise PortLostError(self.lost.port, self.lost.cause_text)
         tries = 0
         message = ""
         silent: list[int] = ids
@@ -229,7 +269,13 @@ class MotorsBus:
             tries = attempt + 1
             with self.lock:
                 port.is_using = False  # an interrupted transaction may have left it set
-                values, result, errors, silent = fn()
+                try:
+                    values, result, errors, silent = fn()
+                except PORT_FAILURES as exc:
+                    self.lost = PortLostError(self.port, f"{instruction}: "
+                                              f"{type(exc).__name__}: {exc}")
+                    log.debug("port lost: %s", self.lost)
+                    raise PortLostError(self.lost.port, self.lost.cause_text) from None
             if result == self._sdk.COMM_SUCCESS:
                 return self._outcome(instruction, values, errors, allow_alert)
             message = ph.getTxRxResult(result)
@@ -245,7 +291,7 @@ class MotorsBus:
         with self.lock:
             try:
                 port.clearPort()
-            except (OSError, AttributeError) as exc:  # a port gone away: the next try says so
+            except (*PORT_FAILURES, AttributeError) as exc:  # a port gone: the next try says so
                 log.debug("could not clear %s: %s", self.port, exc)
 
     def _outcome(self, instruction: str, values, errors: Mapping[int, int], allow_alert: bool):

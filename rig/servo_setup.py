@@ -1,6 +1,7 @@
 """Servo setup for a run, and the safe stop: every transaction of a run but its cycles.
 
-- :func:`prepare_servo` (torque off) refuses a servo that is not fit (a hardware error, an
+- :func:`prepare_servo` (torque off, Bus Watchdog cleared: an expired one, left by a run
+  that was killed, refuses every goal write) refuses a servo that is not fit (a hardware error, an
   input voltage outside its limits, a temperature within :data:`TEMPERATURE_MARGIN_C` of
   its limit), then sets the operating mode (current-based position, 5, on XM430, so
   Current Limit bounds the thread tension; extended position, 4, on XL430, which has no
@@ -41,7 +42,7 @@ from .winch import Winch
 log = logging.getLogger(__name__)
 
 __all__ = ["TEMPERATURE_MARGIN_C", "WATCHDOG_MAX_S", "WATCHDOG_UNIT_S",
-           "check_watchdog_s", "home_servos", "prepare_servo", "safe_stop_servos",
+           "check_watchdog_s", "clear_watchdog", "home_servos", "prepare_servo", "safe_stop_servos",
            "set_watchdog", "zero_return_delay"]
 
 #: A servo this close to its Temperature Limit (C) is not started.
@@ -85,6 +86,7 @@ def prepare_servo(bus: MotorsBus, winch: Winch, envelope: SafetyEnvelope, *,
     model = bus.ping(sid, num_retry=num_retry)
     name = MODEL_NAMES.get(model, f"model {model}")
     bus.write(Reg.TORQUE_ENABLE, sid, 0, num_retry=num_retry, allow_alert=True)
+    clear_watchdog(bus, sid, num_retry=num_retry)
     _refuse_unfit(bus, sid, name, num_retry)
     has_current = has_register(model, Reg.CURRENT_LIMIT)
     mode = OperatingMode.CURRENT_BASED_POSITION if has_current else OperatingMode.EXTENDED_POSITION
@@ -168,6 +170,17 @@ def zero_return_delay(bus: MotorsBus, sid: int, *, num_retry: int = 0) -> int:
     return before * RETURN_DELAY_UNIT_US
 
 
+def clear_watchdog(bus: MotorsBus, sid: int, *, num_retry: int = 0) -> bool:
+    """Bus Watchdog (98) := 0 on ``sid``; True when it had expired (read -1: the host that
+    ran the servo stopped talking, e.g. a killed ``rig run``), logged."""
+    expired = bus.read(Reg.BUS_WATCHDOG, sid, num_retry=num_retry, allow_alert=True) < 0
+    bus.write(Reg.BUS_WATCHDOG, sid, 0, num_retry=num_retry, allow_alert=True)
+    if expired:
+        log.warning("servo %d: its Bus Watchdog had expired (the last host stopped talking "
+                    "to it mid-run): cleared", sid)
+    return expired
+
+
 def set_watchdog(bus: MotorsBus, ids: Iterable[int], seconds: float, *,
                  num_retry: int = 0) -> None:
     """Set the Bus Watchdog of ``ids`` to ``seconds`` (s, a multiple of 20 ms; 0: off).
@@ -180,11 +193,12 @@ def set_watchdog(bus: MotorsBus, ids: Iterable[int], seconds: float, *,
         bus.write(Reg.BUS_WATCHDOG, sid, units, num_retry=num_retry)
 
 
-def home_servos(bus: MotorsBus, winches: Sequence[Winch], *, num_retry: int = 0
-                ) -> dict[int, int]:
+def home_servos(bus: MotorsBus, winches: Sequence[Winch], *, num_retry: int = 0,
+                homes: dict[int, int] | None = None) -> dict[int, int]:
     """Take the present positions as home (the rigged state), goal := present, torque on.
 
-    Sets each winch's ``home_ticks``.
+    Sets each winch's ``home_ticks``: the present position, or ``homes[servo_id]`` when
+    given (a resumed run: the journal's home, reconciled; the threads are NOT at home).
 
     Returns
     -------
@@ -198,13 +212,13 @@ def home_servos(bus: MotorsBus, winches: Sequence[Winch], *, num_retry: int = 0
     RigError
         A servo that does not answer.
     """
-    homes = {}
+    given, homes = homes, {}
     for w in winches:
         pos = bus.read(Reg.PRESENT_POSITION, w.servo_id, num_retry=num_retry)
         bus.write(Reg.GOAL_POSITION, w.servo_id, pos, num_retry=num_retry)
         bus.write(Reg.TORQUE_ENABLE, w.servo_id, 1, num_retry=num_retry)
-        w.home_ticks = pos
-        homes[w.servo_id] = pos
+        w.home_ticks = pos if given is None else int(given[w.servo_id])
+        homes[w.servo_id] = w.home_ticks
     mon = read_monitors(bus, [w.servo_id for w in winches], num_retry=num_retry)
     off = [sid for sid, m in mon.items() if not m.torque]
     if off:
@@ -218,7 +232,9 @@ def safe_stop_servos(bus: MotorsBus, ids: Sequence[int], *, num_retry: int = 0) 
     The Bus Watchdog is cleared first (an expired one refuses goals). After torque off the
     goal is set to the present position once more, so it matches where the shaft came to
     rest (the next torque on does not jump). A Ctrl-C while stopping one servo does not
-    keep the others from being stopped: it is raised again at the end.
+    keep the others from being stopped: it is raised again at the end. Nothing else
+    escapes: on a lost port (:attr:`MotorsBus.lost`) nothing is tried and every servo is
+    returned as unreachable (their Bus Watchdog stops them); any other error is logged.
 
     Returns
     -------
@@ -228,11 +244,18 @@ def safe_stop_servos(bus: MotorsBus, ids: Sequence[int], *, num_retry: int = 0) 
     unreachable = []
     interrupted = None
     for sid in ids:
+        if getattr(bus, "lost", None) is not None:
+            log.info("safe stop: servo %d not reached: %s", sid, bus.lost)
+            unreachable.append(sid)
+            continue
         try:
             if not _stop_one(bus, sid, num_retry):
                 unreachable.append(sid)
         except KeyboardInterrupt as exc:  # finish stopping the others first
             interrupted = exc
+            unreachable.append(sid)
+        except Exception as exc:  # noqa: BLE001 (a stop must reach every servo it can)
+            log.error("safe stop: servo %d: %s", sid, exc)
             unreachable.append(sid)
     if interrupted is not None:
         raise interrupted
@@ -241,7 +264,11 @@ def safe_stop_servos(bus: MotorsBus, ids: Sequence[int], *, num_retry: int = 0) 
 
 
 def _stop_one(bus: MotorsBus, sid: int, n: int) -> bool:
-    """Stop one servo; False if its torque could not be turned off."""
+    """Stop one servo; False if its torque could not be turned off (quiet on a lost port:
+    the caller says it once)."""
+    def lost() -> bool:
+        return getattr(bus, "lost", None) is not None
+
     try:  # an expired watchdog would refuse the goal below
         bus.write(Reg.BUS_WATCHDOG, sid, 0, num_retry=n, allow_alert=True)
     except RigError as exc:
@@ -249,16 +276,21 @@ def _stop_one(bus: MotorsBus, sid: int, n: int) -> bool:
     try:
         _hold(bus, sid, n)
     except RigError as exc:
+        if lost():
+            return False
         log.warning("safe stop: servo %d: could not hold its position: %s", sid, exc)
     try:
         bus.write(Reg.TORQUE_ENABLE, sid, 0, num_retry=n, allow_alert=True)
     except RigError as exc:
-        log.error("safe stop: servo %d NOT reached, its torque may still be on: %s", sid, exc)
+        if not lost():
+            log.error("safe stop: servo %d NOT reached, its torque may still be on: %s",
+                      sid, exc)
         return False
     try:  # the shaft may have turned a little before torque went off
         _hold(bus, sid, n)
     except RigError as exc:
-        log.warning("safe stop: servo %d: torque off, goal not updated: %s", sid, exc)
+        if not lost():
+            log.warning("safe stop: servo %d: torque off, goal not updated: %s", sid, exc)
     return True
 
 
