@@ -1,27 +1,60 @@
 """The safety envelope: how far, how fast and how hard a winch may pull.
 
 A :class:`SafetyEnvelope` bounds each winch's travel from home (``max_reel_mm`` reeled in,
-``max_payout_mm`` paid out), its thread speed and its motor current. :meth:`check` refuses a
-whole schedule before anything moves; :meth:`check_command` refuses one live command. The
-rig never clamps a command into the envelope: a command outside it is an error that stops
-the run. The current limit is written to the servos (Current Limit and Goal Current of
-current-based position mode) so the servo itself bounds the thread tension.
+``max_payout_mm`` paid out), its thread speed, its motor current and the thread tension
+that current can make. :meth:`~SafetyEnvelope.check_geometry` refuses winches whose spools
+make no sense (a radius outside ``min_spool_radius_mm .. max_spool_radius_mm``, more turns
+than ``max_spool_turns`` for the travel, a current limit that can pull harder than
+``max_tension_n`` at the smallest radius of the travel) and returns the envelope to run
+with, its current limit derived from the tension limit when none was given;
+:meth:`~SafetyEnvelope.check` refuses a whole schedule before anything moves;
+:meth:`~SafetyEnvelope.check_command` refuses one live command. The rig never clamps a
+command into the envelope: a command outside it is an error that stops the run. The
+current limit is written to the servos (Current Limit and Goal Current of current-based
+position mode) so the servo itself bounds the thread tension.
+
+Tension: ``T = kt (I - i0) / r`` (:meth:`~rig.winch.Winch.tension_n_for`: the XM430's
+1.78 N m/A and ``i0 = 0`` unless calibrated). The default tension limit,
+:data:`DEFAULT_MAX_TENSION_N`, is safe for a paper sheet; the default current limit is the
+one that makes that tension on the default 10 mm spool (28 mA), and
+:meth:`~SafetyEnvelope.check_geometry` derives it for the winches actually given, so a run
+with the defaults is never refused for tension.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .errors import EnvelopeError, RigInputError
+from .registers import CURRENT_UNIT_MA
 from .winch import Winch, winch_reels
 
-__all__ = ["EnvelopeError", "SafetyEnvelope"]
+__all__ = ["DEFAULT_MAX_TENSION_N", "EnvelopeError", "GeometryError", "SafetyEnvelope"]
 
 #: Slack for floating-point round-off in comparisons (mm, mm/s).
 _EPS = 1e-9
+#: Thread tension (N) a paper sheet takes at a thread's eyelet without tearing (160 gsm).
+DEFAULT_MAX_TENSION_N = 5.0
+
+
+class GeometryError(RigInputError):
+    """A winch whose spool, turns or current limit the envelope refuses (exit code 2).
+
+    Attributes
+    ----------
+    servo_id : int
+    limit : str
+        Which limit and its value.
+    """
+
+    def __init__(self, servo_id: int, limit: str, detail: str, hint: str = "") -> None:
+        self.servo_id = servo_id
+        self.limit = limit
+        super().__init__(f"servo {servo_id}: {detail} is beyond {limit}"
+                         f"{'; ' + hint if hint else ''}; nothing moved")
 
 
 @dataclass(frozen=True)
@@ -36,21 +69,124 @@ class SafetyEnvelope:
         Thread a winch may pay out beyond home (mm, >= 0).
     max_speed_mm_s : float
         Thread speed (mm/s); also the servos' Profile Velocity.
-    current_limit_ma : float
-        Motor current bound (mA), written as Current Limit / Goal Current (XM430).
+    current_limit_ma : float or None
+        Motor current bound (mA), written as Current Limit / Goal Current (XM430). None:
+        derived from ``max_tension_n`` (for the default 10 mm spool here; for the winches
+        given by :meth:`check_geometry`).
+    max_tension_n : float
+        Thread tension (N) the current limit may make at the smallest radius of the travel.
+    min_spool_radius_mm, max_spool_radius_mm : float
+        The sane range of spool radii (mm), over the whole travel.
+    max_spool_turns : float
+        Turns of thread a spool holds: the travel (``max_reel_mm``) must fit.
+
+    Attributes
+    ----------
+    current_derived : bool
+        Whether ``current_limit_ma`` was derived from ``max_tension_n`` (none was given).
     """
 
     max_reel_mm: float = 200.0
     max_payout_mm: float = 5.0
     max_speed_mm_s: float = 10.0
-    current_limit_ma: float = 1000.0
+    current_limit_ma: float | None = None
+    max_tension_n: float = DEFAULT_MAX_TENSION_N
+    min_spool_radius_mm: float = 3.0
+    max_spool_radius_mm: float = 60.0
+    max_spool_turns: float = 20.0
+    current_derived: bool = field(default=False, init=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("max_reel_mm", "max_payout_mm", "max_speed_mm_s", "current_limit_ma"):
+        for name in ("max_reel_mm", "max_payout_mm", "max_speed_mm_s", "current_limit_ma",
+                     "max_tension_n", "min_spool_radius_mm", "max_spool_radius_mm",
+                     "max_spool_turns"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
-                    v == 0 and name != "max_payout_mm"):
+            if v is None and name == "current_limit_ma":
+                continue
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) \
+                    or v < 0 or (v == 0 and name != "max_payout_mm"):
                 raise RigInputError(f"envelope: {name} must be a positive number, got {v!r}")
+        if self.min_spool_radius_mm > self.max_spool_radius_mm:
+            raise RigInputError(f"envelope: min_spool_radius_mm {self.min_spool_radius_mm:g} "
+                                f"is above max_spool_radius_mm {self.max_spool_radius_mm:g}")
+        if self.current_limit_ma is None:
+            object.__setattr__(self, "current_derived", True)
+            object.__setattr__(self, "current_limit_ma", self.derived_current_ma(Winch(0, 0)))
+
+    # ------------------------------------------------------------------ geometry
+
+    def smallest_radius_mm(self, winch: Winch) -> float:
+        """The winch's smallest spool radius over the travel (mm): at full payout."""
+        return winch.radius_mm_at(-self.max_payout_mm)
+
+    def tension_n_at(self, winch: Winch, current_ma: float | None = None) -> float:
+        """The most tension (N) ``current_ma`` (default: the current limit) makes on the
+        winch's thread: at the smallest radius of the travel."""
+        current = self.current_limit_ma if current_ma is None else current_ma
+        return winch.kt_nm_per_a * (current - winch.holding_current_ma) / \
+            self.smallest_radius_mm(winch)
+
+    def derived_current_ma(self, winch: Winch) -> float:
+        """The current limit (mA) that makes ``max_tension_n`` at the winch's smallest
+        radius, rounded down to the servo's current unit (2.69 mA), at least one unit."""
+        ma = winch.current_ma_for(self.max_tension_n, -self.max_payout_mm)
+        return max(1, math.floor(ma / CURRENT_UNIT_MA + 1e-9)) * CURRENT_UNIT_MA
+
+    def check_geometry(self, winches: Sequence[Winch]) -> SafetyEnvelope:
+        """Refuse winches the rig cannot run safely, before anything moves.
+
+        Each winch: its spool radius over the travel (home, full payout, full reel) within
+        ``min_spool_radius_mm .. max_spool_radius_mm``; the turns of ``max_reel_mm`` at most
+        ``max_spool_turns``; the tension its current limit makes at the smallest radius at
+        most ``max_tension_n``.
+
+        Parameters
+        ----------
+        winches : sequence of Winch
+            (w,) with their spools (and calibration).
+
+        Returns
+        -------
+        SafetyEnvelope
+            The envelope to run with: this one, or with the current limit derived for these
+            winches (the lowest over them) when none was given.
+
+        Raises
+        ------
+        GeometryError
+            Naming the servo and the limit (an InputError: exit code 2).
+        """
+        env = self
+        if self.current_derived and winches:
+            ma = min(self.derived_current_ma(w) for w in winches)
+            env = replace(self, current_limit_ma=ma)
+            object.__setattr__(env, "current_derived", True)
+        for w in winches:
+            lo, hi = env.min_spool_radius_mm, env.max_spool_radius_mm
+            for what, reel in (("at home", 0.0), ("paid out", -env.max_payout_mm),
+                               ("reeled in", env.max_reel_mm)):
+                try:
+                    r = w.radius_mm_at(reel)
+                except RigInputError as exc:
+                    raise GeometryError(w.servo_id, f"the spool (max_payout_mm = "
+                                        f"{env.max_payout_mm:g} mm)", str(exc)) from None
+                if not lo - _EPS <= r <= hi + _EPS:
+                    raise GeometryError(w.servo_id, f"the sane spool radii {lo:g}..{hi:g} mm "
+                                        "(min_spool_radius_mm, max_spool_radius_mm)",
+                                        f"a spool radius of {r:g} mm ({what})")
+            turns = w.turns_for(env.max_reel_mm)
+            if turns > env.max_spool_turns + _EPS:
+                raise GeometryError(w.servo_id, f"max_spool_turns = {env.max_spool_turns:g}",
+                                    f"reeling max_reel_mm = {env.max_reel_mm:g} mm takes "
+                                    f"{turns:.1f} turns of a {w.spool_radius_mm:g} mm spool")
+            tension = env.tension_n_at(w)
+            if tension > env.max_tension_n * (1 + 1e-9) + _EPS:
+                raise GeometryError(w.servo_id, f"max_tension_n = {env.max_tension_n:g} N",
+                                    f"current limit {env.current_limit_ma:g} mA pulls "
+                                    f"{tension:.2f} N on a {env.smallest_radius_mm(w):g} mm "
+                                    f"radius (kt {w.kt_nm_per_a:.3g} N m/A)",
+                                    "lower current_limit_ma, or leave it out to derive it")
+        return env
 
     def check(self, schedule, winches: Sequence[Winch], *, loop_names: Sequence[str] | None = None,
               speed_scale: float = 1.0) -> np.ndarray:
