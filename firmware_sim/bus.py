@@ -34,6 +34,12 @@ proxy (ask it for ``snapshot()``; the plant object passed in is the child's temp
 does not advance). ``stringfold sim-bus --plan`` does so; the default stays in process,
 for callers that read their plant object while the bus runs (cheap plants: no gain).
 
+Reply priority: a busy host can still keep the serving process off a core for tens of
+milliseconds. With ``reply_priority=True`` (``stringfold sim-bus`` does) :meth:`SimBus.start`
+asks the OS to run the bus's threads ahead of ordinary work (:func:`raise_reply_priority`:
+round-robin real-time priority where allowed, else a lower nice value, else nothing but a
+log line saying so); the plant's process, forked first, keeps ordinary priority.
+
 Running the bus in the client's own Python process works (the tests do) but is not
 timing-faithful: dynamixel_sdk busy-polls the port, and a thread that keeps dropping and
 retaking the interpreter lock can starve the bus thread past the SDK's 34 ms window (a
@@ -63,7 +69,37 @@ from .servo import Servo
 
 log = logging.getLogger(__name__)
 
-__all__ = ["INTER_BYTE_TIMEOUT_S", "SimBus"]
+__all__ = ["INTER_BYTE_TIMEOUT_S", "REPLY_NICE", "SimBus", "raise_reply_priority"]
+
+#: Nice value asked for when real-time priority is not allowed (lower runs first).
+REPLY_NICE = -10
+
+
+def raise_reply_priority() -> str:
+    """Run the calling thread, and the threads it starts after, ahead of ordinary work.
+
+    Tries ``SCHED_RR`` at the lowest real-time priority, then nice :data:`REPLY_NICE`
+    (both need root or ``CAP_SYS_NICE``, or an ``rtprio`` / ``nice`` limit in
+    ``/etc/security/limits.conf``); the lowest real-time priority still yields to the
+    kernel's own real-time work, and the bus's threads block between packets.
+
+    Returns
+    -------
+    str
+        What was granted, for the log.
+    """
+    try:
+        lowest = os.sched_get_priority_min(os.SCHED_RR)
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(lowest))
+        return "real-time round-robin priority"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, REPLY_NICE)
+        return f"nice {REPLY_NICE}"
+    except (AttributeError, OSError):
+        return ("ordinary priority (not allowed to raise it: a loaded host may delay "
+                "replies; see CAP_SYS_NICE)")
 
 
 class SimBus(BusViews):
@@ -83,6 +119,10 @@ class SimBus(BusViews):
     plant_process : bool
         Run ``plant`` in a child process (:class:`~firmware_sim.plant_process.ProcessPlant`)
         so its computation never holds the interpreter the replies need (default False).
+    reply_priority : bool
+        On :meth:`start`, raise the priority of the thread that starts the bus and so of
+        the bus's threads (:func:`raise_reply_priority`; default False: a bus inside a
+        test or another program leaves that program's priority alone).
 
     Attributes
     ----------
@@ -99,13 +139,14 @@ class SimBus(BusViews):
 
     def __init__(self, servos: Sequence[Servo], *, plant: Plant | None = None,
                  faults: FaultSchedule | None = None, link: str | os.PathLike | None = None,
-                 plant_process: bool = False) -> None:
+                 plant_process: bool = False, reply_priority: bool = False) -> None:
         if plant_process and plant is not None and not isinstance(plant, ProcessPlant):
             plant = ProcessPlant(plant)
         self.core = BusCore(servos, plant, faults)
         self.servos = self.core.servos
         self.link = Path(link) if link is not None else None
         self.lock = threading.RLock()
+        self.reply_priority = reply_priority
         self.device_path: str | None = None
         self.replies_out = 0
         self._master = self._slave = -1
@@ -151,6 +192,8 @@ class SimBus(BusViews):
             if isinstance(plant, ProcessPlant):
                 plant.close()
             raise
+        if self.reply_priority:  # after the plant's fork: its process keeps ordinary priority
+            log.info("bus threads: %s", raise_reply_priority())
         self._stop.clear()
         self._t0 = time.monotonic()
         with self.lock:

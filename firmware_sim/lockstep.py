@@ -18,7 +18,11 @@ times a plant step comes before a transaction):
 - a request written by the client ends on the line ``n * 10 / baud`` s after the line is
   free, and is run through the servos then; their replies are queued byte by byte with
   the time each byte has arrived (Return Delay Time, 10 bits per byte, fault delays);
-- whatever the clock reaches, the servos are integrated up to it.
+- the servos are integrated up to a transaction's time when it runs, to a plant step's,
+  to just after a bus watchdog's deadline (so it trips when a real one would) and to the
+  begin and end of every fault event; :meth:`LockstepBus.servo` brings them to the
+  clock's now first. Between these moments nothing could see them (a client's poll of an
+  empty line reads no register), so they are not integrated at every poll.
 
 A client's read returns the bytes arrived by the virtual now; when none has yet, the
 port moves the clock forward to the next arrival (never past the SDK's packet timeout), or
@@ -56,6 +60,9 @@ from .virtual_port import VirtualPortHandler
 log = logging.getLogger(__name__)
 
 __all__ = ["IDLE_STEP_S", "LockstepBus"]
+
+#: A bus watchdog is brought this long after its deadline (s), when it has tripped.
+_TRIP_AFTER_S = 1e-9
 
 #: How far the clock moves when a client polls an empty line with no timeout set (s).
 IDLE_STEP_S = 0.001
@@ -101,6 +108,11 @@ class LockstepBus(BusViews):
         self._plant_k = 1
         self._pending: deque[tuple[float, InstructionPacket, int]] = deque()
         self._rx: list[tuple[float, int]] = []  # (arrival s, byte), in arrival order
+        self._servos_t = 0.0  # the servos are integrated up to here (s)
+        events = faults.events if faults is not None else ()
+        self._fault_times = sorted({x for e in events for x in (e.at_s, e.at_s + e.duration_s)
+                                    if math.isfinite(x)})
+        self._fault_k = 0
         self.core.start(0.0)
 
     @classmethod
@@ -125,7 +137,9 @@ class LockstepBus(BusViews):
         return self._plant_k - 1
 
     def servo(self, servo_id: int) -> Servo:
-        """The servo that currently has ``servo_id`` (KeyError if none)."""
+        """The servo that currently has ``servo_id`` (KeyError if none), integrated up to
+        the clock's now."""
+        self._bring_servos(self.clock.now())
         return self.core.servo(servo_id)
 
     def port_handler(self, name: str = "lockstep") -> VirtualPortHandler:
@@ -152,25 +166,51 @@ class LockstepBus(BusViews):
     # ------------------------------------------------------------------ time
 
     def _run_until(self, t: float) -> None:
-        """The clock's driver: plant steps and requests up to ``t`` (s), in time order."""
+        """The clock's driver: plant steps, requests and servo events up to ``t`` (s), in
+        time order."""
         core = self.core
         while True:
             t_plant = self._plant_k * self._period
             t_request = self._pending[0][0] if self._pending else math.inf
-            if min(t_plant, t_request) > t:
+            t_servo = self._next_servo_event()
+            if min(t_plant, t_request, t_servo) > t:
                 break
+            if t_servo < min(t_plant, t_request):
+                self._bring_servos(t_servo)
+                continue
             if t_plant <= t_request:
                 core.step_plant(t_plant)
+                self._servos_t = max(self._servos_t, t_plant)
                 self._plant_k += 1
                 continue
             end, packet, speed = self._pending.popleft()
+            self._servos_t = max(self._servos_t, end)
             try:
                 schedule = core.transaction(packet, end, speed)
             except Exception:  # one bad transaction must not stop the bus (as SimBus)
                 log.exception("error handling packet %r", packet)
                 continue
             self._queue(schedule, BITS_PER_BYTE / speed)
-        core.bring_to(t)
+
+    def _bring_servos(self, t: float) -> None:
+        """Faults applied and every servo integrated up to ``t`` (s)."""
+        if t > self._servos_t:
+            self._servos_t = t
+        self.core.bring_to(t)
+
+    def _next_servo_event(self) -> float:
+        """The next moment after the servos' time that they must be brought to (s): a bus
+        watchdog's trip or a fault event's begin or end; inf if none."""
+        after = self._servos_t
+        times = self._fault_times
+        while self._fault_k < len(times) and times[self._fault_k] <= after:
+            self._fault_k += 1
+        nxt = times[self._fault_k] if self._fault_k < len(times) else math.inf
+        for s in self.core.servos:
+            trip = s.watchdog_deadline() + _TRIP_AFTER_S
+            if after < trip < nxt:
+                nxt = trip
+        return nxt
 
     def _queue(self, schedule: WireSchedule, byte_s: float) -> None:
         """Reply bytes onto the wire, each with the time it has arrived (s)."""

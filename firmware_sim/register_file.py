@@ -103,6 +103,11 @@ class RegisterFile:
         for item, entry in self.table.items():
             for a in range(entry.address, entry.address + entry.size):
                 self._owner[a] = (item, entry)
+        #: item -> (first address, end address, signed, size): what get/set need, looked
+        #: up once (they run tens of times per servo per transaction)
+        self._spans: dict[Item, tuple[int, int, bool, int]] = {
+            item: (e.address, e.address + e.size, e.signed, e.size)
+            for item, e in self.table.items()}
         self.mem = bytearray(TABLE_SIZE)
         self.load_factory_defaults()
 
@@ -114,19 +119,19 @@ class RegisterFile:
 
     def get(self, item: Item) -> int:
         """Value of a register (signed where the register is)."""
-        e = self.table[item]
-        return int.from_bytes(self.mem[e.address:e.address + e.size], "little", signed=e.signed)
+        a, b, signed, _ = self._spans[item]
+        return int.from_bytes(self.mem[a:b], "little", signed=signed)
 
     def set(self, item: Item, value: int) -> None:
         """Store a register value with no checks (the servo's own state; tests).
 
         An item the model lacks is ignored.
         """
-        e = self.table.get(item)
-        if e is None:
+        span = self._spans.get(item)
+        if span is None:
             return
-        self.mem[e.address:e.address + e.size] = (int(value) & ((1 << (8 * e.size)) - 1)).to_bytes(
-            e.size, "little")
+        a, b, _, size = span
+        self.mem[a:b] = (int(value) & ((1 << (8 * size)) - 1)).to_bytes(size, "little")
 
     def store(self, write: PendingWrite) -> None:
         """Store one checked piece of a write (see :meth:`check_write`)."""

@@ -46,6 +46,7 @@ client can rely on them):
 from __future__ import annotations
 
 import logging
+import math
 
 from .control_table import (
     MOTORS,
@@ -96,6 +97,7 @@ class Servo:
     def __init__(self, servo_id: int, model: Model = Model.XM430_W350, *,
                  baud_rate: int | None = None, return_delay: int | None = None,
                  t: float = 0.0, initial_position: int = 2048) -> None:
+        self._stale_t: float | None = None  # live registers not yet written for this time
         self.model = model
         self.motor = MOTORS[model]
         self.plant_id = servo_id
@@ -122,10 +124,14 @@ class Servo:
 
     def get(self, item: Item) -> int:
         """Value of a register (signed where the register is)."""
+        if self._stale_t is not None:
+            self._write_live()
         return self.registers.get(item)
 
     def set(self, item: Item, value: int) -> None:
         """Store a register value with no checks (internal state and tests)."""
+        if self._stale_t is not None:
+            self._write_live()
         self.registers.set(item, value)
 
     @property
@@ -156,6 +162,8 @@ class Servo:
         ServoError
             Access error past the end of the table, Data Length error for length 0.
         """
+        if self._stale_t is not None:
+            self._write_live()
         return self.registers.read(address, length)
 
     # ------------------------------------------------------------------ the shaft
@@ -170,7 +178,7 @@ class Servo:
 
     def set_load_torque(self, torque_nm: float) -> None:
         """Load torque on the shaft (N·m, positive in the positive physical sense)."""
-        self.motor_model.set_load_torque(torque_nm)
+        self.motor_model.set_load_torque(torque_nm)  # the live values show it after a step
 
     # ------------------------------------------------------------------ clock
 
@@ -199,26 +207,53 @@ class Servo:
         self._t = t
         self._refresh(t)
 
+    def watchdog_deadline(self) -> float:
+        """When the bus watchdog expires if no packet comes (s; inf when it is not armed).
+
+        It has expired once the time since the last packet exceeds Bus Watchdog x 20 ms,
+        so bringing the servo to a moment after this deadline trips it.
+        """
+        wd = self.registers.get(Item.BUS_WATCHDOG)
+        if not self.online or wd <= 0 or not self.torque_on:
+            return math.inf
+        return self._last_packet_t + wd * WATCHDOG_UNIT_S
+
     def _check_watchdog(self, t: float) -> None:
-        wd = self.get(Item.BUS_WATCHDOG)
+        wd = self.registers.get(Item.BUS_WATCHDOG)
         if wd > 0 and self.torque_on and t - self._last_packet_t > wd * WATCHDOG_UNIT_S:
             log.info("servo %d: bus watchdog expired", self.servo_id)
-            self.set(Item.BUS_WATCHDOG, -1)
-            if self.get(Item.OPERATING_MODE) == OperatingMode.VELOCITY:
-                self.set(Item.GOAL_VELOCITY, 0)
+            self.registers.set(Item.BUS_WATCHDOG, -1)
+            if self.registers.get(Item.OPERATING_MODE) == OperatingMode.VELOCITY:
+                self.registers.set(Item.GOAL_VELOCITY, 0)
                 self.motor_model.plan_goal_velocity(t)
             else:
                 self.motor_model.hold(t)
                 self._goal_to_present()
 
     def _refresh(self, t: float) -> None:
-        """Write the live values into the control table."""
+        """The live values at ``t`` are due in the control table.
+
+        They are written when something next reads the table (:meth:`get`, :meth:`set`,
+        :meth:`read_bytes`), not now: a servo is brought forward several times per
+        transaction and read at most once. Every change of the state they show is followed
+        by a ``_refresh`` or preceded by :meth:`_write_live`, so what a read sees is what
+        writing them at once would have left.
+        """
+        self._stale_t = t
+
+    def _write_live(self) -> None:
+        """Write the live values due since the last :meth:`_refresh` into the table."""
+        t, self._stale_t = self._stale_t, None
+        regs = self.registers
         self.motor_model.refresh(t)
-        self.set(Item.REGISTERED_INSTRUCTION, int(self._registered is not None))
-        self.set(Item.REALTIME_TICK, int(t * 1000) % 32768)
+        regs.set(Item.REGISTERED_INSTRUCTION, int(self._registered is not None))
+        regs.set(Item.REALTIME_TICK, int(t * 1000) % 32768)
+
+    # The servo's own reads and writes below go to ``self.registers`` directly: they touch
+    # configuration and goals, never the live values, and a ``_refresh`` follows them.
 
     def _goal_to_present(self) -> None:
-        self.set(Item.GOAL_POSITION, round(self.present_position_counts()))
+        self.registers.set(Item.GOAL_POSITION, round(self.present_position_counts()))
 
     def _power_up(self, t: float) -> None:
         """RAM defaults, errors cleared, torque off, multi-turn count lost."""
@@ -274,16 +309,16 @@ class Servo:
             if w.item is None:
                 self.registers.store(w)
                 continue
-            before = self.get(w.item)
+            before = self.registers.get(w.item)
             self.registers.store(w)
             self._side_effect(w.item, before, w.value, t)
 
     def _side_effect(self, item: Item, before: int, value: int, t: float) -> None:
         motor = self.motor_model
-        mode = self.get(Item.OPERATING_MODE)
+        mode = self.registers.get(Item.OPERATING_MODE)
         if item is Item.TORQUE_ENABLE:
             if value and motor.shutdown_latched:
-                self.set(Item.TORQUE_ENABLE, 0)  # shut down: only a reboot brings torque back
+                self.registers.set(Item.TORQUE_ENABLE, 0)  # shut down: only a reboot brings torque back
             elif value and not before:
                 self._last_packet_t = t
                 motor.hold(t)
@@ -300,8 +335,8 @@ class Servo:
             if self.torque_on and mode == OperatingMode.VELOCITY:
                 motor.plan_goal_velocity(t)
         elif item is Item.OPERATING_MODE and value != before:
-            self.set(Item.PROFILE_VELOCITY, 0)
-            self.set(Item.PROFILE_ACCELERATION, 0)
+            self.registers.set(Item.PROFILE_VELOCITY, 0)
+            self.registers.set(Item.PROFILE_ACCELERATION, 0)
             self.registers.reset_goal_limits()
         elif item is Item.BUS_WATCHDOG:
             self._last_packet_t = t
@@ -360,15 +395,23 @@ class Servo:
             self._power_up(t)
         else:
             log.info("servo %d unplugged", self.servo_id)
+            self._write_live_now()
             self.motor_model.stop()
 
     def force_temperature(self, celsius: float | None) -> None:
         """Override the thermal model (deg C; None: back to the model)."""
+        self._write_live_now()
         self.motor_model.force_temperature(celsius)
 
     def force_input_voltage(self, volts: float | None) -> None:
         """Override the supply voltage the servo sees (V; None: the nominal supply)."""
+        self._write_live_now()
         self.motor_model.force_input_voltage(volts)
+
+    def _write_live_now(self) -> None:
+        """Write live values still due before a change that no ``_refresh`` follows."""
+        if self._stale_t is not None:
+            self._write_live()
 
     def input_voltage(self) -> float:
         """The supply voltage the servo sees (V)."""
