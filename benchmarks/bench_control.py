@@ -1,16 +1,20 @@
 """Achieved control rate of the rig's run loop against the wire-time limit.
 
     python benchmarks/bench_control.py [--bauds 57600 1000000] [--winches 1 4 8]
-                                       [--seconds 2] [--hz 1000] [--json]
+                                       [--seconds 2] [--json]
 
 For each baud and number of winches, ``python -m stringfold.firmware_sim`` runs in its own
 process (a pty, the wall clock, factory Return Delay Time: the runner's prepare sets it to
 0); a FoldRunner prepares (Fast Sync Read when the firmware has it), homes and runs a
-schedule of ``--seconds`` at ``--hz`` (asked for more than the wire allows, so every slot
-the loop can take is taken). The achieved rate is cycles / schedule time; the limit is
-the wire time of the same packets (rig.link_budget: Sync Write of goals, the read's
-request and reply, 10 bits per byte). It prints one JSON line per row, then a table with
-the ratio achieved / limit.
+schedule of ``--seconds``. The limit is the wire time of the same packets
+(rig.link_budget: Sync Write of goals, the read's request and reply, 10 bits per byte).
+
+The loop is paced on absolute deadlines (cycle k at k / control_hz), so asking for more
+than a cycle can do wastes the rest of every slot a cycle overran into. The benchmark
+therefore asks for the wire limit, then for 90 %, 80 %, ... of it, and reports the
+highest rate asked for that the loop kept with at most 1 % of its cycles overrunning
+(``achieved_hz``: cycles / schedule time at that rate), beside the wire limit and the
+ratio. It prints one JSON line per run, then the table.
 """
 from __future__ import annotations
 
@@ -63,6 +67,19 @@ def measure(baud: int, n: int, seconds: float, hz: float) -> dict:
             "completed": bool(log.completed)}
 
 
+def sustained(baud: int, n: int, seconds: float) -> dict:
+    """The highest rate (a step of 10 % of the wire limit) kept with <= 1 % overruns."""
+    first = measure(baud, n, seconds, 1000.0)  # the most a FoldRunner takes
+    limit = first["wire_limit_hz"]
+    print(json.dumps(first), flush=True)
+    for frac in np.arange(1.0, 0.05, -0.1):
+        row = measure(baud, n, seconds, round(limit * frac, 1))
+        print(json.dumps(row), flush=True)
+        if row["overruns"] <= 0.01 * row["cycles"]:
+            return row
+    return row
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -70,20 +87,14 @@ def main() -> None:
     ap.add_argument("--bauds", type=int, nargs="+", default=[57600, 1_000_000])
     ap.add_argument("--winches", type=int, nargs="+", default=[1, 4, 8])
     ap.add_argument("--seconds", type=float, default=2.0, help="schedule length (s)")
-    ap.add_argument("--hz", type=float, default=1000.0, help="control rate asked for (Hz)")
     ap.add_argument("--json", action="store_true", help="JSON lines only")
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    rows = []
-    for baud in args.bauds:
-        for n in args.winches:
-            row = measure(baud, n, args.seconds, args.hz)
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    rows = [sustained(baud, n, args.seconds) for baud in args.bauds for n in args.winches]
     if args.json:
         return
-    print(f"\ncontrol loop asked for {args.hz:g} Hz over {args.seconds:g} s of schedule; "
-          "emulator in its own process (pty, wall clock)")
+    print(f"\nhighest control rate kept with <= 1 % overruns over {args.seconds:g} s of "
+          "schedule; emulator in its own process (pty, wall clock)")
     print(f"{'baud':>8} {'winches':>7} {'read':>9} {'achieved Hz':>11} {'wire Hz':>8} "
           f"{'ratio':>6} {'overruns':>8}")
     for r in rows:

@@ -1,4 +1,12 @@
-"""The emulated bus on a pty with the real dynamixel_sdk as the client."""
+"""The emulated bus on a pty with the real dynamixel_sdk as the client.
+
+Every test here is about the pty transport (a device path the unmodified SDK opens, the
+line speed it sets, a bus thread answering on the wall clock), so the module is marked
+``realtime``. What the servos do in time (profile durations, fault delays) is asserted
+on the virtual clock in tests/test_lockstep.py, where no host load can move it; here
+only outcomes that do not depend on how fast the host is are asserted, and round trips
+that must succeed are retried (see :data:`RETRIES`).
+"""
 from __future__ import annotations
 
 import os
@@ -13,16 +21,13 @@ import dynamixel_sdk as sdk
 import pytest
 
 from stringfold.firmware_sim.bus import SimBus
-from stringfold.firmware_sim.control_table import (
-    ACCELERATION_UNIT_CPS2,
-    VELOCITY_UNIT_CPS,
-    HardwareError,
-    Model,
-)
+from stringfold.firmware_sim.control_table import HardwareError, Model
 from stringfold.firmware_sim.faults import FaultSchedule
 from stringfold.firmware_sim.plant import ConstantLoadPlant
 from stringfold.firmware_sim.protocol import Instruction, build_instruction
 from stringfold.firmware_sim.servo import Servo
+
+pytestmark = pytest.mark.realtime
 
 BAUD = 1_000_000
 IDS = (1, 2, 3, 4)
@@ -216,34 +221,6 @@ def test_corrupted_packet_gets_crc_error_status(client):
     assert ph.rxPacket(port, False)[1] == sdk.COMM_RX_TIMEOUT
 
 
-def test_position_move_takes_its_profile_time(client):
-    port, ph = client
-    vp, ap, start, goal = 100, 50, 2048, 2048 + 2200
-    ok(ph.write1ByteTxRx, port, 2, ADDR_MODE, 4)  # (a mode change resets the profile)
-    ok(ph.write4ByteTxRx, port, 2, ADDR_PROFILE_VEL, vp)
-    ok(ph.write4ByteTxRx, port, 2, ADDR_PROFILE_ACC, ap)
-    ok(ph.write1ByteTxRx, port, 2, ADDR_TORQUE, 1)
-    assert ok(ph.read4ByteTxRx, port, 2, ADDR_PRESENT) == start
-    v, a = vp * VELOCITY_UNIT_CPS, ap * ACCELERATION_UNIT_CPS2
-    d = goal - start
-    expected = d / v + v / a  # trapezoid: cruise d/v, plus one accel/decel ramp
-    t0 = time.monotonic()
-    ok(ph.write4ByteTxRx, port, 2, ADDR_GOAL, goal)
-    positions = []
-    while True:
-        moving = ok(ph.read1ByteTxRx, port, 2, ADDR_MOVING)
-        now = time.monotonic() - t0
-        positions.append((now, ok(ph.read4ByteTxRx, port, 2, ADDR_PRESENT)))
-        if not moving or now > 3 * expected:
-            break
-        time.sleep(0.005)
-    assert now == pytest.approx(expected, rel=0.05, abs=0.06)
-    assert positions[-1][1] == goal
-    # halfway in time, halfway in distance (the profile is symmetric)
-    mid = min(positions, key=lambda tp: abs(tp[0] - expected / 2))
-    assert abs(mid[1] - (start + d / 2)) < v * 0.06 + 20
-
-
 def test_servo_at_another_baud_does_not_answer():
     servos = [Servo(1, baud_rate=3, return_delay=0), Servo(5, baud_rate=1, return_delay=0)]
     with make_bus(servos) as b:
@@ -285,9 +262,7 @@ def test_faults_drop_and_unplug_and_plant_load():
         ph = sdk.PacketHandler(2.0)
         assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT  # dropped
         assert ph.ping(port, 4)[1] != sdk.COMM_SUCCESS  # corrupted
-        t = time.perf_counter()
-        assert ok(ph.ping, port, 1) == 1020
-        assert time.perf_counter() - t >= 0.008  # delayed
+        assert ok(ph.ping, port, 1) == 1020  # delayed 8 ms (timed in test_lockstep.py)
         assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT  # unplugged
         deadline = time.monotonic() + 5
         while ph.ping(port, 2)[1] != sdk.COMM_SUCCESS and time.monotonic() < deadline:
@@ -310,6 +285,9 @@ class SlowPlant(ConstantLoadPlant):
 
 
 def test_slow_plant_does_not_delay_the_bus():
+    """Real time on purpose: the pty bus's design point is that a plant step (300 ms
+    here) never holds the replies back. The bound (median ping 0.1 s, a third of a step)
+    leaves a loaded host room; a bus that waited on the plant would sit near 0.15 s."""
     with make_bus(plant=SlowPlant({})) as b:
         port = open_port(b.device_path)
         ph = sdk.PacketHandler(2.0)
@@ -319,7 +297,7 @@ def test_slow_plant_does_not_delay_the_bus():
             assert ok(ph.ping, port, 1) == 1020
             times.append(time.perf_counter() - t)
         times.sort()
-        assert times[len(times) // 2] < 0.01  # wire time 0.24 ms at 1M baud
+        assert times[len(times) // 2] < 0.1  # wire time 0.24 ms at 1M baud
         port.closePort()
 
 

@@ -102,22 +102,27 @@ class SlowPlant(Plant):
         return {"steps": self.steps}
 
 
+@pytest.mark.realtime
 def test_a_process_plant_never_waits_on_a_slow_plant():
     """States go out and torques come back without blocking: a plant ten times slower
-    than its period makes the bus skip periods (late), not wait."""
+    than its period makes the bus skip periods (late), not wait.
+
+    Real time on purpose (the proxy's point is wall-clock non-blocking). The bound is on
+    the median exchange, a fifth of one 50 ms plant step, so a loaded host's stalls do
+    not fail it; a proxy that waited would take a whole step nearly every time."""
     proxy = ProcessPlant(SlowPlant(step_s=0.05)).start()
     try:
         child = proxy.pid
         assert child != os.getpid() and _running(child)
-        t0, worst, torques = time.monotonic(), 0.0, []
+        t0, took, torques = time.monotonic(), [], []
         while time.monotonic() - t0 < 1.0:
             t = time.monotonic() - t0
             tick = time.perf_counter()
             torques = [proxy.load_torque(sid, 0.0, 0.0, t) for sid in (1, 2)]
             proxy.step(t)
-            worst = max(worst, time.perf_counter() - tick)
+            took.append(time.perf_counter() - tick)
             time.sleep(proxy.period_s)
-        assert worst < 0.01  # never one of the plant's 50 ms steps
+        assert sorted(took)[len(took) // 2] < 0.01  # not one of the plant's 50 ms steps
         assert proxy.late_steps > proxy.steps_sent > 5
         assert torques[1] == pytest.approx(2 * torques[0]) and torques[0] > 0
         steps = proxy.snapshot()["steps"]
