@@ -190,9 +190,10 @@ def run_sim_bus(args: argparse.Namespace) -> int:
     servos = [Servo(i, args.model, baud_rate=baud_value_of(args.baud),
                     return_delay=args.return_delay) for i in args.servos]
     # the winch plant's sheet is CPU-heavy: in its own process, it never holds the
-    # interpreter the replies need (issue 11); the no-load plant stays in process
+    # interpreter the replies need (issue 11); the no-load plant stays in process. The
+    # serving threads ask for priority over ordinary work, as a servo's firmware has it.
     bus = SimBus(servos, plant=plant, faults=faults, link=args.link,
-                 plant_process=args.plan is not None)
+                 plant_process=args.plan is not None, reply_priority=True)
     try:
         bus.start()
     except StringfoldError:
