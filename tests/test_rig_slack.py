@@ -1,0 +1,142 @@
+"""Slack take-up on the lockstep bus (virtual clock): threads rigged slack are reeled in at
+a low current until taut, that is the schedule's home, a thread that never tightens stops
+the take-up naming it, and every stop leaves the servos safe.
+
+The plant is this file's: each thread hangs ``slack_mm`` slack, then acts as a stiff spring
+(no sheet), so where it tightens is known exactly."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from stringfold.firmware_sim.control_table import Item
+from stringfold.firmware_sim.lockstep import LockstepBus
+from stringfold.firmware_sim.plant import Plant
+from stringfold.planner.plan.schedules import Schedule
+from stringfold.rig import FoldRunner, MotorsBus, RigInputError, SafetyEnvelope, Winch
+from stringfold.rig.slack import SlackError, SlackSettings, take_up_slack
+
+BAUD = 1_000_000
+RADIUS_MM = 10.0
+
+
+class SlackThreads(Plant):
+    """Servo ``sid``'s thread: slack for its first ``slack_mm[sid]`` mm reeled in (no load),
+    then a spring of ``k_n_mm`` N/mm pulling against reeling in (None: never tightens)."""
+
+    period_s = 0.005
+
+    def __init__(self, slack_mm: dict, k_n_mm: float = 1.0, radius_mm: float = RADIUS_MM):
+        super().__init__()
+        self.slack_mm, self.k, self.r = dict(slack_mm), k_n_mm, radius_mm
+        self.angle0: dict[int, float] = {}
+
+    def reeled_mm(self, sid: int, angle: float) -> float:
+        return (angle - self.angle0.setdefault(sid, angle)) * self.r
+
+    def tension_n(self, sid: int, angle: float) -> float:
+        slack = self.slack_mm.get(sid)
+        x = self.reeled_mm(sid, angle) - (math.inf if slack is None else slack)
+        return self.k * x if x > 0 else 0.0
+
+    def load_torque(self, sid, angle, velocity, t):
+        return -self.tension_n(sid, angle) * self.r / 1000  # N m, against reeling in
+
+
+def _sched(reel_mm, duration: float = 2.0) -> Schedule:
+    t = np.linspace(0, 1, 5)
+    reel = np.asarray(reel_mm, dtype=float)
+    return Schedule("per-loop", t, t * duration, 100 - t[:, None] * reel[None, :],
+                    np.arange(len(reel)))
+
+
+def _rig(ids, plant):
+    sim = LockstepBus.from_ids(ids, baud=BAUD, return_delay=0, plant=plant)
+    bus = MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock)
+    return sim, bus
+
+
+def test_take_up_reels_each_thread_until_taut_and_the_schedule_counts_from_there():
+    ids = [1, 2]
+    plant = SlackThreads({1: 4.0, 2: 9.0})
+    sim, bus = _rig(ids, plant)
+    with sim, bus:
+        winches = [Winch(i, k, RADIUS_MM) for k, i in enumerate(ids)]
+        runner = FoldRunner(bus, winches, SafetyEnvelope(max_reel_mm=40, max_speed_mm_s=5))
+        runner.prepare()
+        homes = runner.home()
+        t0 = sim.clock.now()
+        result = take_up_slack(bus, runner.winches, runner.envelope, time_source=sim.clock,
+                               settings=SlackSettings(speed_mm_s=3.0))
+        took_s = sim.clock.now() - t0
+        # each thread's slack taken up: it stops just past where the thread tightens (the
+        # spring's 1 N/mm reaches the taut tension, 0.3 N, within half a mm)
+        for i, slack in zip(ids, (4.0, 9.0)):
+            assert slack < result[i].taken_up_mm < slack + 0.5
+        assert all(r.tension_n > 0 for r in result.values())
+        # the new home is the taut position, so the schedule reels from there
+        for w in runner.winches:
+            assert w.home_ticks == result[w.servo_id].taut_ticks != homes[w.servo_id]
+        assert took_s < 9.0 / 3.0 + 1.0  # the slower one at 3 mm/s, in bus time
+        # tension when taut stays low: below the take-up's current (about 2 x 0.3 N)
+        for i in ids:
+            angle = sim.servo(i).shaft_state()[0]
+            assert plant.tension_n(i, angle) < 2.0
+        # goal current is back at the envelope's limit for the run
+        for i in ids:
+            assert sim.servo(i).get(Item.GOAL_CURRENT) == sim.servo(i).get(Item.CURRENT_LIMIT)
+        log = runner.run(_sched([2.0, 3.0]))
+        assert log.completed
+        # the run's reel counts from the taut point: the log ends at the schedule's reel,
+        # and each thread was reeled the take-up plus the schedule in all
+        np.testing.assert_allclose(log.present_mm[-1], [2.0, 3.0], atol=0.05)
+        for i, reel in zip(ids, (2.0, 3.0)):
+            total = plant.reeled_mm(i, sim.servo(i).shaft_state()[0])
+            assert total == pytest.approx(result[i].taken_up_mm + reel, abs=0.05)
+
+
+def _prepared(ids, plant, envelope):
+    sim, bus = _rig(ids, plant)
+    runner = FoldRunner(bus, [Winch(i, k, RADIUS_MM) for k, i in enumerate(ids)], envelope)
+    return sim, bus, runner
+
+
+def test_a_thread_that_never_tightens_stops_the_take_up_naming_it_and_the_servos_are_safe():
+    ids = [1, 2]
+    plant = SlackThreads({1: 2.0, 2: None})  # servo 2's thread is tied to nothing
+    sim, bus, runner = _prepared(ids, plant, SafetyEnvelope(max_reel_mm=40, max_speed_mm_s=5))
+    with sim, bus:
+        runner.prepare()
+        runner.home()
+        with pytest.raises(SlackError, match=r"servo 2 \(winch 2, thread L2\): no tension after "
+                                             r"reeling 12 mm") as exc:
+            take_up_slack(bus, runner.winches, runner.envelope, max_mm=12.0, speed_mm_s=4.0)
+        assert exc.value.servo_ids == [2] and exc.value.exit_code == 4
+        for i in ids:
+            s = sim.servo(i)
+            assert not s.torque_on
+            assert abs(s.get(Item.GOAL_POSITION) - s.get(Item.PRESENT_POSITION)) <= 1
+        # bounded: it reeled no more than max_mm
+        assert plant.reeled_mm(2, sim.servo(2).shaft_state()[0]) <= 12.0 + 0.05
+
+
+def test_take_up_outside_the_envelope_is_refused_before_anything_moves():
+    ids = [1]
+    plant = SlackThreads({1: 2.0})
+    sim, bus, runner = _prepared(ids, plant, SafetyEnvelope(max_reel_mm=10, max_speed_mm_s=5))
+    with sim, bus:
+        runner.prepare()
+        runner.home()
+        before = sim.servo(1).get(Item.PRESENT_POSITION)
+        with pytest.raises(RigInputError, match="speed_mm_s = 8 mm/s is beyond the envelope's "
+                                                "max_speed_mm_s = 5 mm/s"):
+            take_up_slack(bus, runner.winches, runner.envelope, speed_mm_s=8.0)
+        with pytest.raises(RigInputError, match="max_mm = 30 mm is beyond the envelope's "
+                                                "max_reel_mm = 10 mm"):
+            take_up_slack(bus, runner.winches, runner.envelope)  # the default reach, 30 mm
+        with pytest.raises(RigInputError, match="current_ma = 500 mA is beyond"):
+            take_up_slack(bus, runner.winches, runner.envelope, max_mm=5, current_ma=500)
+        assert sim.servo(1).get(Item.PRESENT_POSITION) == before
+        assert sim.servo(1).get(Item.GOAL_POSITION) == before
