@@ -23,7 +23,7 @@ import numpy as np
 
 from stringfold.planner import EXIT_FAULT, EXIT_OK
 
-from .errors import EnvelopeError, RigError, RigInputError
+from .errors import RigError
 from .registers import (
     BAUD_VALUES,
     FACTORY_BAUD,
@@ -34,9 +34,12 @@ from .registers import (
     hardware_error_names,
 )
 
+from .run_command import cmd_run
+
 log = logging.getLogger(__name__)
 
-__all__ = ["DESCRIPTION", "add_rig_actions", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
+__all__ = ["DESCRIPTION", "add_rig_actions", "cmd_check", "cmd_run", "cmd_stop", "progress_bar",
+           "register_rig"]
 
 BAUDS = tuple(sorted(BAUD_VALUES.values()))
 #: Retries of every transaction of ``rig check`` and ``rig stop``.
@@ -46,7 +49,8 @@ STOP_RETRIES = 3
 DESCRIPTION = """\
 Drive the winch rig: one Dynamixel servo (XM430-W350 or XL430-W250, Protocol 2.0) per
 thread of a plan, over a serial adapter (U2D2). 'check' lists the servos, 'run' folds a
-plan within the safety envelope, 'stop' turns every servo's torque off.
+plan within the safety envelope (journaled), 'resume' continues a run that did not finish,
+'release' pays out the threads a completed run holds, 'stop' turns every servo's torque off.
 
 exit codes: 0 done, 2 bad input, 4 stopped by a fault, 130 interrupted (winches stopped).
 """
@@ -62,8 +66,16 @@ from home, thread speed) and refused if it leaves it; the servos are set to curr
 position mode (XM430; extended position on XL430) with the envelope's current limit and
 speed. Then it shows what it will do and asks for confirmation (--yes skips that). During
 the run it stops on a hardware error, a winch off its command for too long (snag or stall),
-repeated communication failures or a servo that rebooted; every stop, also Ctrl-C, holds
-each servo where it is and turns its torque off (tension released).
+repeated communication failures, a servo that rebooted or a lost serial port; every
+stop, also Ctrl-C, holds each servo where it is and turns its torque off (tension
+released). A completed run ends HOLDING the final lengths (torque on, current limited by
+the envelope) until 'stringfold rig release' pays the threads out slowly (or
+--release-at-end: torque off at once).
+
+Every run is journaled as it goes (--journal FILE, default ./stringfold-runs.sqlite: every
+control cycle, committed at least every 0.25 s; see 'stringfold runs'). A run of the same
+rig (port and servos) that did not finish, or that is holding its threads, stops a new run:
+continue it with 'stringfold rig resume RUN', or unrig the sheet and pass --abandon RUN.
 """
 
 RUN_EPILOG = """\
@@ -82,6 +94,9 @@ examples:
   stringfold rig run plan-dir --port /dev/ttyUSB0 --servos 1,2,3,4,5 --log run.csv
   stringfold rig run plan-dir --config rig.json --speed-scale 0.5 --yes
   stringfold rig stop --port /dev/ttyUSB0 --servos 1-5
+  stringfold rig resume 7 --yes                 (after a crash: continue run 7)
+  stringfold rig release --port /dev/ttyUSB0 --rate 1
+  stringfold runs list
 """
 
 
@@ -140,8 +155,14 @@ def _port_args(p: argparse.ArgumentParser, *, required: bool = True, servos_requ
                    "factory setting)")
 
 
+def _journal_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--journal", type=Path, metavar="FILE",
+                   help="the run journal, SQLite (default: rig.json's \"journal\", else "
+                   "./stringfold-runs.sqlite)")
+
+
 def add_rig_actions(p: argparse.ArgumentParser) -> None:
-    """Add the ``check``, ``run`` and ``stop`` actions to ``p``."""
+    """Add the ``check``, ``run``, ``stop``, ``resume`` and ``release`` actions to ``p``."""
     sub = p.add_subparsers(dest="rig_action", metavar="ACTION", required=True)
     fmt = argparse.RawDescriptionHelpFormatter
 
@@ -152,6 +173,7 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
                            "Exit 0 when every servo answers without a hardware error, 4 "
                            "otherwise, 2 when the port cannot be opened."))
     _port_args(c)
+    _journal_arg(c)
     c.set_defaults(func=cmd_check)
 
     r = sub.add_parser("run", help="fold a plan on the winches (asks first)", formatter_class=fmt,
@@ -171,7 +193,20 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
                    "CSV")
     r.add_argument("--yes", action="store_true",
                    help="do not ask for confirmation before moving the winches")
-    r.set_defaults(func=cmd_run)
+    _journal_arg(r)
+    r.add_argument("--abandon", type=int, action="append", metavar="RUN",
+                   help="the sheet of unfinished run RUN was unrigged: mark it abandoned and "
+                   "start (repeatable)")
+    r.add_argument("--release-at-end", action="store_true",
+                   help="turn torque off at the end of a completed run (default: hold the "
+                   "final lengths until 'rig release')")
+    r.set_defaults(func=cmd_run)  # rig/run_command.py
+
+    from .end_hold import add_release_action
+    from .resume import add_resume_action
+
+    add_resume_action(sub, _port_args, _journal_arg, fmt)
+    add_release_action(sub, _port_args, _journal_arg, _positive, fmt)
 
     s = sub.add_parser("stop", help="turn every servo's torque off now", formatter_class=fmt,
                        description=(
@@ -185,10 +220,13 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
 
 def register_rig(subparsers) -> argparse.ArgumentParser:
     """Add ``rig`` to the ``stringfold`` CLI (entry point of ``stringfold.commands``)."""
-    p = subparsers.add_parser("rig", help="drive the winch rig (check, run, stop)",
-                              description=DESCRIPTION,
+    p = subparsers.add_parser("rig", help="drive the winch rig (check, run, resume, release, "
+                              "stop)", description=DESCRIPTION,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     add_rig_actions(p)
+    from .runs_commands import register_runs
+
+    register_runs(subparsers)  # the rig's journal; a no-op once its own entry point did it
     return p
 
 
@@ -218,7 +256,27 @@ def cmd_check(args: argparse.Namespace) -> int:
     widths = [max(len(r[i]) for r in rows + [CHECK_HEAD]) for i in range(len(CHECK_HEAD))]
     for r in [CHECK_HEAD] + rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    for line in _journal_notes(args):
+        print(line)
     return EXIT_FAULT if bad else EXIT_OK
+
+
+def _journal_notes(args: argparse.Namespace) -> list[str]:
+    """What the journal (if there is one) says about this rig's last runs."""
+    from .journal import Journal, JournalError
+    from .run_session import describe_open_run, ended_without_stop, journal_path
+
+    path = journal_path(args)
+    if not path.is_file():
+        return []
+    try:
+        with Journal(path, create=False) as journal:
+            dead = ended_without_stop(journal, args.port, args.servos)
+            return [f"journal {path}: the last run ended without a stop: "
+                    f"{describe_open_run(journal, r)}; 'stringfold rig resume {r['id']}' "
+                    "continues it" for r in dead[-1:]]
+    except JournalError as exc:
+        return [f"journal: {exc}"]
 
 
 def _check_row(bus, sid: int) -> tuple[list[str], bool]:
@@ -271,137 +329,4 @@ def cmd_stop(args: argparse.Namespace) -> int:
                 missing.append(sid)
     if missing:
         raise RigError(f"servos {missing} did not confirm torque off: cut their power")
-    return EXIT_OK
-
-
-# ---------------------------------------------------------------------------- run
-
-def _summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
-    idx = np.asarray(sched.winch)
-    duration = (sched.time_s[-1] - sched.time_s[0]) / speed_scale
-    t = (np.asarray(sched.time_s) - sched.time_s[0]) / speed_scale
-    lines = [(f"plan {record.doc.get('source', '?')}: {sched.kind} schedule, {len(idx)} "
-              f"loop(s), {len(winches)} winch(es), {len(t)} rows"),
-             (f"port {cfg.port} at {cfg.baud} baud, control {cfg.control_hz:g} Hz, speed scale "
-              f"{speed_scale:g}: duration {duration:.1f} s")]
-    for j, w in enumerate(winches):
-        loops = ", ".join(names[q] for q in np.flatnonzero(idx == w.loop_index))
-        final = reel[-1, j]
-        peak = np.abs(np.diff(reel[:, j]) / np.maximum(np.diff(t), 1e-12)).max() if len(t) > 1 else 0
-        lines.append(f"  winch {w.loop_index + 1}: servo {w.servo_id} <- {loops}: reel "
-                     f"{'in' if final >= 0 else 'out'} {abs(final):.2f} mm "
-                     f"({w.turns_for(abs(final)):.3f} turns of a {w.spool_radius_mm:g} mm spool, "
-                     f"{'+' if w.reel_in_positive else '-'} ticks reel in), peak {peak:.2f} mm/s")
-    e = cfg.envelope
-    lines.append(f"envelope: reel in <= {e.max_reel_mm:g} mm, pay out <= {e.max_payout_mm:g} mm, "
-                 f"<= {e.max_speed_mm_s:g} mm/s, current <= {e.current_limit_ma:g} mA")
-    return "\n".join(lines)
-
-
-def _configure(args: argparse.Namespace, sched, names):
-    """The config with the command line's overrides, the winches and the checked reel.
-
-    Raises
-    ------
-    RigInputError
-        A bad config, no port, servos that do not fit the schedule, or a schedule that
-        leaves the envelope.
-    """
-    from .rig_config import RigConfig, load_config
-
-    cfg = load_config(args.config) if args.config is not None else RigConfig()
-    cfg = cfg.with_overrides(port=args.port, baud=args.baud, servos=args.servos,
-                             spool_radius_mm=args.spool_radius)
-    if not cfg.port:
-        raise RigInputError("no serial port: give --port DEV or \"port\" in --config")
-    winches = cfg.winches(int(np.max(sched.winch)) + 1)
-    try:
-        reel = cfg.envelope.check(sched, winches, loop_names=names, speed_scale=args.speed_scale)
-    except EnvelopeError as exc:
-        raise RigInputError(f"the schedule leaves the safety envelope, nothing moved: {exc}"
-                            ) from exc
-    return cfg, winches, reel
-
-
-def _confirmed() -> bool:
-    if not sys.stdin.isatty():
-        raise RigInputError("not asking for confirmation on a non-terminal: pass --yes")
-    answer = input("Threads rigged at the flat sheet and the area clear? Start [y/N] ")
-    return answer.strip().lower() in ("y", "yes")
-
-
-def _fold(runner, sched, speed_scale: float, names):
-    """Prepare, home and run with a progress bar; the run's :class:`RunLog`."""
-    runner.prepare()
-    runner.home()
-    from tqdm import tqdm
-
-    duration = float(sched.time_s[-1] - sched.time_s[0]) / speed_scale
-    with tqdm(total=round(duration, 1), unit="s", desc="fold", file=sys.stderr,
-              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s") as bar:
-        def progress(elapsed, total):
-            bar.n = round(elapsed, 1)
-            bar.refresh()
-
-        return runner.run(sched, progress=progress, speed_scale=speed_scale, loop_names=names)
-
-
-def _after_run(run_log, log_path: Path | None) -> None:
-    """Write the run's log (``--log``) and shout about servos left with torque on."""
-    if run_log is None:
-        return
-    if log_path is not None:
-        from stringfold.planner import write_text_atomic
-
-        try:
-            write_text_atomic(log_path, run_log.to_csv())
-            print(f"log: {log_path}", file=sys.stderr)
-        except OSError as exc:
-            print(f"rig run: could not write the log {log_path}: {exc}", file=sys.stderr)
-    if run_log.unreachable:
-        print(f"rig run: WARNING: servos {run_log.unreachable} could not be reached "
-              "to turn torque off: cut their power", file=sys.stderr)
-
-
-def cmd_run(args: argparse.Namespace) -> int:
-    """Check, confirm, then fold the plan on the winches; always ends torque-off.
-
-    Raises
-    ------
-    StringfoldError
-        A bad plan, config or port (exit 2), or a fault that stopped the run (exit 4).
-    KeyboardInterrupt
-        After the winches were held and their torque turned off (exit 130).
-    """
-    from stringfold.planner import read_plan
-
-    from .fold_runner import FoldRunner
-    from .motors_bus import MotorsBus
-
-    record = read_plan(args.plan_dir)
-    sched = record.schedule
-    names = list(record.doc["schedule"].get("loops") or
-                 [f"L{q + 1}" for q in range(len(sched.winch))])
-    cfg, winches, reel = _configure(args, sched, names)
-    print(_summary(record, sched, winches, reel, names, cfg, args.speed_scale), flush=True)
-    if not args.yes and not _confirmed():
-        print("not started")
-        return EXIT_OK
-    bus = MotorsBus(cfg.port, [w.servo_id for w in winches], baud=cfg.baud)
-    runner = FoldRunner(bus, winches, cfg.envelope, control_hz=cfg.control_hz,
-                        num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
-                        tracking_tolerance_mm=cfg.tracking_tolerance_mm,
-                        tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
-    bus.connect()
-    try:
-        result = _fold(runner, sched, args.speed_scale, names)
-    finally:
-        if runner.homed:  # stopped between homing and the run: the run's own stop did not happen
-            runner.safe_stop()
-        bus.disconnect()
-        _after_run(runner.last_log, args.log)
-    err = result.max_tracking_error_mm
-    print(f"done: {len(result.time_s)} cycles, largest tracking error "
-          f"{np.max(err):.2f} mm (per winch: {', '.join(f'{e:.2f}' for e in err)}); "
-          "torque off")
     return EXIT_OK

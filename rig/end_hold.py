@@ -120,3 +120,89 @@ def release_threads(bus, winches: Sequence[Winch], *, rate_mm_s: float = DEFAULT
         unreachable = safe_stop_servos(bus, ids, num_retry=num_retry)
     return {"from_mm": start.round(3).tolist(), "to_mm": now.round(3).tolist(),
             "cycles": cycle, "unreachable": unreachable}
+
+
+# ---------------------------------------------------------------------------- the command
+
+def add_release_action(sub, port_args, journal_arg, positive, fmt) -> None:
+    """The ``rig release`` action on ``sub`` (the rig's sub-parsers)."""
+    r = sub.add_parser(
+        "release", help="pay out the threads a completed run holds, then torque off",
+        formatter_class=fmt, description=(
+            "A completed 'rig run' ends holding the final lengths. Once the threads are "
+            "tied off, this pays every thread out to its rigged length (home) at --rate, "
+            "journaled, then turns torque off. The run is the journal's last one of this "
+            "port holding its threads (or --run RUN)."))
+    port_args(r, required=True, servos_required=False)
+    r.add_argument("--rate", type=positive, default=DEFAULT_RELEASE_MM_S, metavar="MM_S",
+                   help="pay-out speed in mm/s (default %(default)s)")
+    r.add_argument("--run", type=int, default=None, metavar="RUN",
+                   help="the holding run to release (default: the last one on --port)")
+    journal_arg(r)
+    r.set_defaults(func=cmd_release)
+
+
+def _holding_run(journal, port: str, servos, run_id):
+    from .errors import ResumeRefused
+
+    holding = [r for r in journal.runs() if r["port"] == str(port) and r["holding"]
+               and r["released_utc"] is None and r["abandoned_utc"] is None
+               and (servos is None or sorted(r["servo_ids"]) == sorted(servos))]
+    if run_id is not None:
+        holding = [r for r in holding if r["id"] == run_id]
+    if not holding:
+        raise ResumeRefused(f"the journal {journal.path} has no run holding its threads on "
+                            f"{port}{'' if run_id is None else f' numbered {run_id}'}: "
+                            "nothing to release ('stringfold rig stop' turns torque off at "
+                            "once)")
+    return holding[-1]
+
+
+def cmd_release(args) -> int:
+    """``stringfold rig release``: pay out the held threads slowly, then torque off.
+
+    Raises
+    ------
+    ResumeRefused
+        No run holding its threads on that port (exit 2).
+    RigError
+        A servo that does not answer (exit 4).
+    """
+    from stringfold.planner import EXIT_OK
+
+    from .journal import Journal, utc_now
+    from .motors_bus import MotorsBus
+    from .run_session import journal_path
+
+    with Journal(journal_path(args), create=False) as journal:
+        run = _holding_run(journal, args.port, args.servos, args.run)
+        ids = list(run["servo_ids"])
+        winches = [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
+                         spool_radius_mm=d["spool_radius_mm"],
+                         reel_in_positive=d["reel_in_positive"], home_ticks=d["home_ticks"])
+                   for d in run["winches"]]
+        baud = args.baud or run["baud"]
+        writer = journal.start_run(kind="release", parent_id=run["id"], port=args.port,
+                                   servo_ids=ids, plan_dir=run["plan_dir"], baud=baud,
+                                   winches=winches, control_hz=RELEASE_HZ)
+        outcome, reason = "stopped", "not started"
+        try:
+            with MotorsBus(args.port, ids, baud=baud) as bus:
+                try:
+                    done = release_threads(bus, winches, rate_mm_s=args.rate, sinks=[writer])
+                except KeyboardInterrupt:
+                    outcome, reason = "interrupted", "interrupted by the operator"
+                    raise
+                except RigError as exc:
+                    reason = str(exc)
+                    raise
+            outcome, reason = "completed", "released"
+            journal.update_run(run["id"], holding=0, released_utc=utc_now())
+        finally:
+            writer.finish(outcome, reason)
+    print(f"released run {run['id']}: threads paid out from "
+          f"{', '.join(f'{x:.2f}' for x in done['from_mm'])} mm to "
+          f"{', '.join(f'{x:.2f}' for x in done['to_mm'])} mm at {args.rate:g} mm/s; "
+          "torque off" + (f"; servos {done['unreachable']} NOT reached: cut their power"
+                          if done["unreachable"] else ""))
+    return EXIT_OK

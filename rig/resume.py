@@ -205,3 +205,188 @@ def resume_rows(winches: Sequence[Winch], envelope, times: np.ndarray, reel: np.
              ramp_s, np.round(present, 3).tolist())
     watch = Watch(dict(start.positions), present, (None,) * len(winches))
     return times, reel, watch, to_plan
+
+
+# ---------------------------------------------------------------------------- the command
+
+RESUME_DESCRIPTION = """\
+Continue a run the journal says did not finish (stopped by a fault, interrupted, or
+killed: 'stringfold runs list'). Before anything moves it reads each servo's present
+position and reconciles it with the journal's last confirmed one: a servo that rebooted
+lost its multi-turn count, and the turn is recovered from the journal (and said so); a
+difference no whole number of turns explains within --tolerance is refused. Then, with
+the run's homes, it ramps each thread from where it stands onto the schedule at the last
+confirmed time (at half the envelope's speed) and runs the rest of the schedule, journaled
+as a new run that continues RUN, and ends as 'rig run' does (holding, unless
+--release-at-end). The connection options default to the run's.
+"""
+
+
+def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
+    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers)."""
+    from pathlib import Path
+
+    r = sub.add_parser("resume", help="continue a run that did not finish (see 'runs list')",
+                       formatter_class=fmt, description=RESUME_DESCRIPTION)
+    r.add_argument("run", type=int, metavar="RUN", help="the run's number in the journal")
+    port_args(r, required=False, servos_required=False)
+    r.add_argument("--config", type=Path, metavar="FILE",
+                   help="rig.json (default: the configuration the run was started with)")
+    r.add_argument("--tolerance", type=float, default=None, metavar="MM",
+                   help="largest difference (mm) between a thread's present reel and the "
+                   "journal's last confirmed one (default: the tracking tolerance plus "
+                   "0.35 s at the envelope's speed)")
+    r.add_argument("--log", type=Path, metavar="FILE", help="write the resumed run's CSV")
+    r.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+    r.add_argument("--release-at-end", action="store_true",
+                   help="turn torque off at the end (default: hold the final lengths)")
+    journal_arg(r)
+    r.set_defaults(func=cmd_resume)
+
+
+def _resumable(journal, run: dict) -> dict:
+    """The open run to continue, or the refusal."""
+    open_runs = journal.open_runs(run["port"], run["servo_ids"])
+    for r in open_runs:
+        if r["id"] == run["id"]:
+            if r["state"] == "holding":
+                raise ResumeRefused(f"run {run['id']} completed and is holding its threads: "
+                                    "nothing to resume ('stringfold rig release')")
+            return r
+    for r in open_runs:
+        if run["id"] in [c["id"] for c in journal.chain(r["id"])]:
+            raise ResumeRefused(f"run {run['id']} was continued by run {r['id']}: "
+                                f"'stringfold rig resume {r['id']}'")
+    why = ("was abandoned" if run["abandoned_utc"] else "never moved" if not run["cycles"]
+           else f"ended {run['outcome']}" if run["outcome"] else "was continued")
+    raise ResumeRefused(f"run {run['id']} {why}: nothing to resume")
+
+
+def _journal_config(run: dict, cfg_file, given_config: bool):
+    from .envelope import SafetyEnvelope
+    from .rig_config import RigConfig
+
+    if given_config:
+        return cfg_file
+    doc = run["rig_config"] or {}
+    return RigConfig(baud=run["baud"] or doc.get("baud", 57600),
+                     control_hz=doc.get("control_hz", 100.0),
+                     envelope=SafetyEnvelope(**doc.get("envelope", {})),
+                     **doc.get("monitor", {}), source=f"journal run {run['id']}")
+
+
+def _last_confirmed(journal, run: dict, winches):
+    """(plan time s, servo ID -> ticks) of the last cycle every servo was read in; the
+    homes at the plan's start when none was committed."""
+    c = journal.cycles(run["id"])
+    ok = np.flatnonzero(np.isfinite(c["present_ticks"]).all(axis=1))
+    if ok.size == 0:
+        return None, {w.servo_id: float(w.home_ticks) for w in winches}
+    i = int(ok[-1])
+    return float(c["schedule_s"][i]), {w.servo_id: float(c["present_ticks"][i, j])
+                                       for j, w in enumerate(winches)}
+
+
+def cmd_resume(args) -> int:
+    """``stringfold rig resume RUN``: reconcile, confirm, continue the run (journaled).
+
+    Raises
+    ------
+    ResumeRefused
+        Nothing to resume, another plan or rig, or a servo not where the journal left it
+        (exit 2, nothing moved).
+    StringfoldError
+        As ``rig run``.
+    """
+    from stringfold.planner import EXIT_OK, read_plan
+
+    from .errors import RigError
+    from .fold_runner import FoldRunner
+    from .journal import COMMIT_PERIOD_S, Journal, plan_sha256
+    from .motors_bus import MotorsBus
+    from .registers import Reg
+    from .run_command import confirmed, load_rig_config, lost_port_error, progress_bar
+    from .run_session import fold_journaled, journal_path, rig_doc
+
+    cfg_file, config_journal = load_rig_config(args)
+    path = journal_path(args, config_journal)
+    with Journal(path, create=False) as journal:
+        run = _resumable(journal, journal.run(args.run))
+        ids = list(run["servo_ids"])
+        if args.servos is not None and sorted(args.servos) != sorted(ids):
+            raise ResumeRefused(f"run {run['id']} ran servos {ids}, not {args.servos}")
+        if plan_sha256(run["plan_dir"]) != run["plan_sha256"]:
+            raise ResumeRefused(f"run {run['id']}: {run['plan_dir']}/plan.json is missing or "
+                                "changed since the run started: not resuming")
+        record = read_plan(run["plan_dir"])
+        sched = record.schedule
+        cfg = _journal_config(run, cfg_file, args.config is not None)
+        cfg = cfg.with_overrides(port=args.port or run["port"], baud=args.baud, servos=ids)
+        winches = [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
+                         spool_radius_mm=d["spool_radius_mm"],
+                         reel_in_positive=d["reel_in_positive"], home_ticks=d["home_ticks"])
+                   for d in run["winches"]]
+        if any(w.home_ticks is None for w in winches):
+            raise ResumeRefused(f"run {run['id']} was never homed: nothing moved, nothing "
+                                "to resume")
+        t_c, last = _last_confirmed(journal, run, winches)
+        t_c = float(sched.time_s[0]) if t_c is None else t_c
+        env = cfg.envelope
+        tol = args.tolerance if args.tolerance is not None else \
+            cfg.tracking_tolerance_mm + env.max_speed_mm_s * (COMMIT_PERIOD_S + 0.1)
+        bus = MotorsBus(cfg.port, ids, baud=cfg.baud)
+        bus.connect()
+        try:
+            present = bus.sync_read(Reg.PRESENT_POSITION, ids, num_retry=cfg.num_retry,
+                                    allow_alert=True)
+            found = reconcile(winches, last, present, tol)
+        except BaseException:
+            bus.disconnect()
+            raise
+        print(f"resume run {run['id']} (plan {run['plan_dir']}) at the plan's {t_c:.2f} s of "
+              f"{float(sched.time_s[-1]):.2f} s; port {cfg.port}; journal {path}")
+        for w, f in zip(winches, found):
+            print(f"  winch {w.loop_index + 1}: servo {w.servo_id} stands at "
+                  f"{f.present_mm:.2f} mm, {f.off_mm:+.2f} mm from the journal's last "
+                  "confirmed reel" + (f"; {f.message()}" if f.turns_lost else ""))
+        if not args.yes and not confirmed():
+            bus.disconnect()
+            print("not started")
+            return EXIT_OK
+        runner = FoldRunner(bus, winches, env, control_hz=cfg.control_hz,
+                            num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
+                            tracking_tolerance_mm=cfg.tracking_tolerance_mm,
+                            tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
+        names = run["loop_names"] or [f"L{q + 1}" for q in range(len(sched.winch))]
+        scale = float(run["speed_scale"] or 1.0)
+        writer = journal.start_run(kind="resume", parent_id=run["id"], port=cfg.port,
+                                   servo_ids=ids, plan_dir=run["plan_dir"], baud=cfg.baud,
+                                   winches=winches, loop_names=names,
+                                   rig_config={**rig_doc(cfg), **{k: v for k, v in (
+                                       run["rig_config"] or {}).items() if k == "final_reel_mm"}},
+                                   speed_scale=scale, control_hz=cfg.control_hz)
+        for f in found:
+            if f.turns_lost:
+                writer.event("turn recovered", f.message())
+
+        def start_fn() -> StartPoint:
+            return StartPoint(t_c, bus.sync_read(Reg.PRESENT_POSITION, ids,
+                                                 num_retry=cfg.num_retry))
+
+        bar, progress = progress_bar(float(sched.time_s[-1] - t_c) / scale + 1.0)
+        try:
+            with bar:
+                result = fold_journaled(runner, bus, writer, sched, speed_scale=scale,
+                                        names=names, log_path=args.log,
+                                        hold=not args.release_at_end,
+                                        homes={f.servo_id: f.home_ticks for f in found},
+                                        start_fn=start_fn, progress=progress)
+        except RigError:
+            if bus.lost is not None:
+                raise lost_port_error(bus, path, writer.run_id) from None
+            raise
+    final = result.present_mm[-1]
+    print(f"done: run {writer.run_id} continued run {run['id']}: {len(result.time_s)} cycles; "
+          f"threads at {', '.join(f'{x:.2f}' for x in final)} mm; "
+          + ("holding the final lengths" if result.holding else "torque off"))
+    return EXIT_OK

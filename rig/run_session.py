@@ -1,0 +1,202 @@
+"""A journaled run on the winches: what ``rig run``, ``rig resume`` and ``rig release`` share.
+
+- :func:`journal_path`: ``--journal FILE``, else rig.json ``"journal"``, else
+  :data:`~rig.journal.DEFAULT_JOURNAL` in the working directory;
+- :func:`refuse_open_runs`: the journal's runs of this rig (port and servos) that left
+  threads reeled (unfinished, or completed and holding them) stop a new run, naming the run
+  and the ways on; ``--abandon RUN`` marks one abandoned (the operator unrigged the sheet);
+- :func:`ended_without_stop`: the runs of a rig whose program died mid-run (``kill -9``, a
+  power cut): the journal has no end for them;
+- :func:`fold_journaled`: prepare, home (or take the journal's homes), run with the
+  journal and the live CSV as sinks, and whatever happens close the run's row in the
+  journal with its outcome and stop reason, the servos stopped or holding.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+
+from .errors import EnvelopeError, OpenRunError, RunStopped
+from .journal import DEFAULT_JOURNAL, Journal
+from .run_log import CsvLogWriter
+
+log = logging.getLogger(__name__)
+
+__all__ = ["describe_open_run", "ended_without_stop", "fold_journaled", "journal_path",
+           "refuse_open_runs", "rig_doc"]
+
+
+def journal_path(args: argparse.Namespace, config_journal: str | None = None) -> Path:
+    """The journal a command uses (``--journal``, rig.json's, or the default in the cwd)."""
+    given = getattr(args, "journal", None)
+    if given is not None:
+        return Path(given)
+    if config_journal:
+        return Path(config_journal)
+    return Path(DEFAULT_JOURNAL)
+
+
+def _pid_alive(run: dict) -> bool:
+    import socket
+
+    if run.get("host") != socket.gethostname() or not run.get("pid"):
+        return False
+    try:
+        os.kill(int(run["pid"]), 0)
+    except (OSError, ValueError):
+        return False
+    return int(run["pid"]) != os.getpid()
+
+
+def ended_without_stop(journal: Journal, port: str, servo_ids) -> list[dict]:
+    """Runs of this rig with no end in the journal whose program is gone."""
+    return [r for r in journal.same_rig(port, servo_ids)
+            if r["ended_utc"] is None and r["kind"] != "release" and not _pid_alive(r)]
+
+
+def describe_open_run(journal: Journal, run: dict) -> str:
+    """One line about a run that left threads reeled."""
+    where = ""
+    if run["cycles"]:
+        last = journal.db.execute("SELECT MAX(schedule_s) FROM cycles WHERE run_id = ?",
+                                  (run["id"],)).fetchone()[0]
+        where = f" at the plan's {last:.2f} s after {run['cycles']} cycles"
+    how = ("ended without a stop (killed or a power cut: the servos' Bus Watchdog stopped "
+           "them)" if run["ended_utc"] is None else
+           f"ended {run['outcome']}: {run['stop_reason']}")
+    return f"run {run['id']} (plan {run['plan_dir']}, started {run['started_utc']}) {how}{where}"
+
+
+def refuse_open_runs(journal: Journal, port: str, servo_ids, abandon=()) -> None:
+    """Mark ``abandon`` (run IDs) abandoned, then refuse if a run of this rig still leaves
+    threads reeled.
+
+    Raises
+    ------
+    OpenRunError
+        Naming the run and the ways on (exit 2, nothing moved).
+    """
+    from .journal import utc_now
+
+    open_runs = journal.open_runs(port, servo_ids)
+    ids = {r["id"] for r in open_runs}
+    for rid in abandon or ():
+        journal.run(rid)  # a run that is not there is an error
+        if rid not in ids:
+            log.warning("run %d is not an open run of this rig: nothing to abandon", rid)
+            continue
+        for r in journal.chain(rid):
+            if r["abandoned_utc"] is None:
+                journal.update_run(r["id"], abandoned_utc=utc_now())
+        journal.add_event(rid, "abandoned", "the operator unrigged the sheet (--abandon)")
+        log.warning("run %d abandoned: its threads are taken as unrigged", rid)
+    for r in journal.open_runs(port, servo_ids):
+        text = describe_open_run(journal, r)
+        if r["state"] == "holding":
+            raise OpenRunError(r["id"], "holding", (
+                f"{text}, and is holding its threads at the final lengths: release them first "
+                f"('stringfold rig release --port {port}'), or, if the sheet was unrigged, "
+                f"'stringfold rig run ... --abandon {r['id']}'"))
+        raise OpenRunError(r["id"], "unfinished", (
+            f"the journal {journal.path} holds an unfinished run of this rig: {text}; its "
+            f"threads are partly reeled and are not taken as home. Continue it with "
+            f"'stringfold rig resume {r['id']}', or unrig the sheet and start over with "
+            f"'stringfold rig run ... --abandon {r['id']}'"))
+
+
+def rig_doc(cfg, reel=None) -> dict:
+    """The rig's configuration as the journal keeps it (and the schedule's final reel)."""
+    e = cfg.envelope
+    doc = {"baud": cfg.baud, "control_hz": cfg.control_hz,
+           "envelope": {k: getattr(e, k) for k in ("max_reel_mm", "max_payout_mm",
+                                                   "max_speed_mm_s", "current_limit_ma")},
+           "monitor": {k: getattr(cfg, k) for k in ("tracking_tolerance_mm",
+                                                    "tracking_grace_s", "max_comm_failures",
+                                                    "num_retry", "watchdog_s")},
+           "source": cfg.source}
+    if reel is not None:
+        doc["final_reel_mm"] = [round(float(x), 4) for x in reel[-1]]
+    return doc
+
+
+def _outcome(exc: BaseException | None, bus) -> str:
+    if exc is None:
+        return "completed"
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    if getattr(bus, "lost", None) is not None:
+        return "lost port"
+    if isinstance(exc, EnvelopeError) or (isinstance(exc, RunStopped) and
+                                          str(exc).startswith("refused")):
+        return "refused"
+    return "stopped"
+
+
+def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log_path=None,
+                   hold: bool, homes=None, start_fn=None, progress=None):
+    """Prepare, home, run; the journal's row closed whatever happens.
+
+    Parameters
+    ----------
+    runner : FoldRunner
+    bus : MotorsBus
+        Connected.
+    writer : RunWriter
+        The run's journal row.
+    homes : dict, optional
+        A resumed run's homes (servo ID -> ticks); None: the present positions.
+    start_fn : callable, optional
+        ``start_fn() -> StartPoint`` once homed (a resumed run).
+
+    Returns
+    -------
+    RunLog
+    """
+    sinks = [writer]
+    csv = None
+    if log_path is not None:
+        try:
+            csv = CsvLogWriter(log_path, runner.servo_ids)
+            sinks.append(csv)
+        except OSError as exc:
+            print(f"rig run: cannot write the log {log_path}: {exc}", file=sys.stderr)
+    failure: BaseException | None = None
+    try:
+        runner.prepare()
+        writer.update(models={str(k): v for k, v in runner.models.items()},
+                      firmware={str(k): v for k, v in runner.link.firmware.items()},
+                      notes=list(runner.link.notes))
+        got = runner.home(homes)
+        writer.update(winches=[{"servo_id": w.servo_id, "loop_index": w.loop_index,
+                                "spool_radius_mm": w.spool_radius_mm,
+                                "reel_in_positive": w.reel_in_positive,
+                                "home_ticks": w.home_ticks} for w in runner.winches])
+        writer.event("homing", json.dumps({str(k): v for k, v in got.items()}) +
+                     (" (the journal's homes: threads not at home)" if homes else ""))
+        start = start_fn() if start_fn is not None else None
+        return runner.run(sched, progress=progress, speed_scale=speed_scale, loop_names=names,
+                          sinks=sinks, start=start, hold_at_end=hold)
+    except BaseException as exc:
+        failure = exc
+        raise
+    finally:
+        if runner.homed:  # stopped between homing and the run: the run's own stop did not happen
+            runner.safe_stop()
+        bus.disconnect()
+        run_log = runner.last_log
+        reason = (run_log.stop_reason if run_log is not None else
+                  "interrupted by the operator" if isinstance(failure, KeyboardInterrupt)
+                  else str(failure) if failure is not None else "completed")
+        timing = {}
+        if run_log is not None:
+            timing = {"control_hz": run_log.control_hz, "overruns": run_log.overruns,
+                      "skipped_slots": run_log.skipped_slots, "max_late_s": run_log.max_late_s}
+        writer.finish(_outcome(failure, bus), reason,
+                      holding=bool(run_log is not None and run_log.holding and failure is None),
+                      timing=timing, notes=run_log.notes if run_log is not None else ())
+        if csv is not None and run_log is not None:
+            csv.finish(run_log)
