@@ -65,7 +65,8 @@ def _emulated_bus(stack: ExitStack, ids: list[int], plant, realtime: bool):
 
 
 def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
-             realtime: bool = False, plant_period_s: float | None = None) -> dict:
+             realtime: bool = False, plant_period_s: float | None = None,
+             journal=None) -> dict:
     """Fold the plan on an emulated rig; returns the rehearsal figures (JSON-ready) with
     the rig's :class:`RunLog` under ``"log"`` and the folded sheet under ``"vertices"``.
 
@@ -90,6 +91,9 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         Bus time between two steps of the simulated sheet (s; default
         :data:`LOCKSTEP_PLANT_PERIOD_S` on the lockstep bus, the winch plant's own on the
         pty bus, where the sheet steps as often as the machine lets it).
+    journal : path, optional
+        Journal the rehearsal there (:mod:`rig.journal`; a run on the port
+        ``"emulated"``); ``"journal_run"`` in the figures is its number.
     """
     from stringfold.firmware_sim.winch_plant import WinchSettings, dry_run_summary, plant_from_plan
 
@@ -117,13 +121,39 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         bus = _emulated_bus(stack, ids, plant, realtime)
         clock = bus.time_source  # the wall's, or the lockstep bus's virtual one
         runner = FoldRunner(bus, winches, envelope, time_source=clock)
-        runner.prepare()
-        runner.home()
+        writer = None
+        if journal is not None:
+            from .journal import Journal
+
+            j = stack.enter_context(Journal(journal))
+            writer = j.start_run(kind="run", port="emulated", servo_ids=ids, plan_dir=plan_dir,
+                                 baud=BAUD, winches=winches,
+                                 loop_names=record.doc["schedule"]["loops"],
+                                 rig_config={"final_reel_mm": reel[-1].round(4).tolist()},
+                                 control_hz=runner.control_hz, speed_scale=1.0)
         try:
+            runner.prepare()
+            runner.home()
+            if writer is not None:
+                writer.update(winches=[{"servo_id": w.servo_id, "loop_index": w.loop_index,
+                                        "spool_radius_mm": w.spool_radius_mm,
+                                        "reel_in_positive": w.reel_in_positive,
+                                        "home_ticks": w.home_ticks} for w in winches],
+                              models={str(k): v for k, v in runner.models.items()})
             run_log = runner.run(sched, progress=progress,
-                                 loop_names=record.doc["schedule"]["loops"])
+                                 loop_names=record.doc["schedule"]["loops"],
+                                 sinks=[writer] if writer is not None else ())
         except RunStopped as exc:  # the servos are safe; the rehearsal reports the fault
             run_log = exc.run_log
+        finally:
+            if writer is not None:
+                rl = runner.last_log
+                writer.finish("completed" if rl is not None and rl.completed else "stopped",
+                              rl.stop_reason if rl is not None else "failed",
+                              timing={"control_hz": runner.control_hz} if rl is None else
+                              {"control_hz": rl.control_hz, "overruns": rl.overruns,
+                               "skipped_slots": rl.skipped_slots, "max_late_s": rl.max_late_s},
+                              notes=rl.notes if rl is not None else ())
         steps, deadline = plant.snapshot()["steps"], clock.now() + 30
         while plant.snapshot()["steps"] < steps + settle_steps and clock.now() < deadline:
             clock.sleep(0.05)  # the sheet settles under the stopped winches
@@ -147,6 +177,7 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         "hausdorff_rel_to_final_target": dry["hausdorff_rel_to_final_target"],
         "hausdorff_rel_planned": record.solution["validation"]["hausdorff_rel"][-1],
         "seconds": round(time.perf_counter() - t0, 2),
+        **({"journal_run": writer.run_id} if writer is not None else {}),
         "log": run_log, "vertices": snap["vertices"],
     }
 
@@ -261,8 +292,11 @@ def cmd_demo(args) -> int:
         bar.refresh()
 
     try:
+        from .journal import DEFAULT_JOURNAL
+
+        journal = getattr(args, "journal", None) or out / DEFAULT_JOURNAL
         rehearsal = rehearse(out, record, progress=rig_progress,
-                             realtime=getattr(args, "realtime", False))
+                             realtime=getattr(args, "realtime", False), journal=journal)
     finally:
         bar.close()
     run_log = rehearsal.pop("log")
@@ -286,6 +320,8 @@ def cmd_demo(args) -> int:
                         "rig_log.csv": "the rehearsal's control cycles: commanded and measured "
                                        "reel (mm) and current (mA) per servo",
                         "rehearsal.json": "the rehearsal's figures",
+                        "stringfold-runs.sqlite": "the run journal of the rehearsal (every "
+                                                  "control cycle; stringfold runs --journal)",
                         **record.doc["files"]}}
     write_json_atomic(out / "report.json", report)
     state = "completed" if rehearsal["completed"] else f"STOPPED: {rehearsal['stop_reason']}"
@@ -317,4 +353,7 @@ def register_demo(sub) -> None:
     p.add_argument("--realtime", action="store_true",
                    help="rehearse on the wall clock over a pseudo-terminal bus instead (as a "
                    "real rig runs; its figures depend on how busy the machine is)")
+    p.add_argument("--journal", type=Path, metavar="FILE",
+                   help="journal the rehearsal there (default: stringfold-runs.sqlite in the "
+                   "output folder)")
     p.set_defaults(func=cmd_demo)

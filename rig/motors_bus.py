@@ -272,8 +272,10 @@ class MotorsBus:
                 try:
                     values, result, errors, silent = fn()
                 except PORT_FAILURES as exc:
-                    self.lost = PortLostError(self.port, f"{instruction}: "
-                                              f"{type(exc).__name__}: {exc}")
+                    kind = type(exc)
+                    name = kind.__name__ if kind.__module__ == "builtins" else \
+                        f"{kind.__module__}.{kind.__name__}"
+                    self.lost = PortLostError(self.port, f"{instruction}: {name}: {exc}")
                     log.debug("port lost: %s", self.lost)
                     raise PortLostError(self.lost.port, self.lost.cause_text) from None
             if result == self._sdk.COMM_SUCCESS:
