@@ -1,8 +1,10 @@
-"""The ``stringfold rig`` command: check, run and stop the winch rig.
+"""The ``stringfold rig`` command: check, run, resume, release and stop the winch rig.
 
-``register_rig(subparsers)`` adds ``rig`` with three actions (entry point of the
-``stringfold.commands`` group); ``python -m stringfold.rig ACTION ...`` is the same without the
-``stringfold`` front end.
+``register_rig(subparsers)`` adds ``rig`` with five actions (entry point of the
+``stringfold.commands`` group), and ``runs`` (:mod:`rig.runs_commands`, the journal) when its
+own entry point has not; ``python -m stringfold.rig ACTION ...`` is the same without the
+``stringfold`` front end. ``run`` is in :mod:`rig.run_command`, ``resume`` in
+:mod:`rig.run_session`, ``release`` in :mod:`rig.end_hold`.
 
 The actions return an exit code or raise: errors of the rig and of the planner (the
 :class:`~stringfold.planner.errors.StringfoldError` family) become one line on stderr and
@@ -16,10 +18,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import sys
 from pathlib import Path
-
-import numpy as np
 
 from stringfold.planner import EXIT_FAULT, EXIT_OK
 
@@ -38,8 +37,7 @@ from .run_command import cmd_run
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DESCRIPTION", "add_rig_actions", "cmd_check", "cmd_run", "cmd_stop", "progress_bar",
-           "register_rig"]
+__all__ = ["DESCRIPTION", "add_rig_actions", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
 
 BAUDS = tuple(sorted(BAUD_VALUES.values()))
 #: Retries of every transaction of ``rig check`` and ``rig stop``.
@@ -203,7 +201,7 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
     r.set_defaults(func=cmd_run)  # rig/run_command.py
 
     from .end_hold import add_release_action
-    from .resume import add_resume_action
+    from .run_session import add_resume_action
 
     add_resume_action(sub, _port_args, _journal_arg, fmt)
     add_release_action(sub, _port_args, _journal_arg, _positive, fmt)

@@ -14,7 +14,9 @@ that take the winches from there back onto the schedule without a jump.
   schedule clock back onto the plan's time axis.
 - :func:`interp_rows`, the command of a cycle: every winch's reel interpolated at once.
 
-The command ``stringfold rig resume RUN`` is in :mod:`rig.run_session`.
+:func:`plan_resume` checks a journaled run can be continued and gathers what it takes;
+:func:`resume_on` continues it on a bus. The command ``stringfold rig resume RUN`` is in
+:mod:`rig.run_session`.
 """
 from __future__ import annotations
 
@@ -31,8 +33,8 @@ from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RAMP_FRACTION", "Reconciled", "StartPoint", "continue_rows", "interp_rows",
-           "reconcile", "resume_rows"]
+__all__ = ["RAMP_FRACTION", "Reconciled", "ResumePlan", "StartPoint", "continue_rows",
+           "interp_rows", "plan_resume", "reconcile", "resume_on", "resume_rows"]
 
 #: A resume ramps to the schedule at this fraction of the envelope's speed.
 RAMP_FRACTION = 0.5
@@ -209,41 +211,6 @@ def resume_rows(winches: Sequence[Winch], envelope, times: np.ndarray, reel: np.
 
 # ---------------------------------------------------------------------------- the command
 
-RESUME_DESCRIPTION = """\
-Continue a run the journal says did not finish (stopped by a fault, interrupted, or
-killed: 'stringfold runs list'). Before anything moves it reads each servo's present
-position and reconciles it with the journal's last confirmed one: a servo that rebooted
-lost its multi-turn count, and the turn is recovered from the journal (and said so); a
-difference no whole number of turns explains within --tolerance is refused. Then, with
-the run's homes, it ramps each thread from where it stands onto the schedule at the last
-confirmed time (at half the envelope's speed) and runs the rest of the schedule, journaled
-as a new run that continues RUN, and ends as 'rig run' does (holding, unless
---release-at-end). The connection options default to the run's.
-"""
-
-
-def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
-    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers)."""
-    from pathlib import Path
-
-    r = sub.add_parser("resume", help="continue a run that did not finish (see 'runs list')",
-                       formatter_class=fmt, description=RESUME_DESCRIPTION)
-    r.add_argument("run", type=int, metavar="RUN", help="the run's number in the journal")
-    port_args(r, required=False, servos_required=False)
-    r.add_argument("--config", type=Path, metavar="FILE",
-                   help="rig.json (default: the configuration the run was started with)")
-    r.add_argument("--tolerance", type=float, default=None, metavar="MM",
-                   help="largest difference (mm) between a thread's present reel and the "
-                   "journal's last confirmed one (default: the tracking tolerance plus "
-                   "0.35 s at the envelope's speed)")
-    r.add_argument("--log", type=Path, metavar="FILE", help="write the resumed run's CSV")
-    r.add_argument("--yes", action="store_true", help="do not ask for confirmation")
-    r.add_argument("--release-at-end", action="store_true",
-                   help="turn torque off at the end (default: hold the final lengths)")
-    journal_arg(r)
-    r.set_defaults(func=cmd_resume)
-
-
 def _resumable(journal, run: dict) -> dict:
     """The open run to continue, or the refusal."""
     open_runs = journal.open_runs(run["port"], run["servo_ids"])
@@ -287,106 +254,105 @@ def _last_confirmed(journal, run: dict, winches):
                                        for j, w in enumerate(winches)}
 
 
-def cmd_resume(args) -> int:
-    """``stringfold rig resume RUN``: reconcile, confirm, continue the run (journaled).
+@dataclass
+class ResumePlan:
+    """What the journal says about a run to continue (:func:`plan_resume`).
+
+    Attributes
+    ----------
+    run : dict
+        Its journal row.
+    record : planner PlanRecord
+    cfg : RigConfig
+        The run's configuration (the journal's, or the one given).
+    winches : list of Winch
+        With the run's homes (the journal's count).
+    schedule_s : float
+        The last confirmed plan time (s).
+    last_ticks : dict
+        Servo ID -> last confirmed position (ticks, the journal's count).
+    tolerance_mm : float
+    """
+
+    run: dict
+    record: object
+    cfg: object
+    winches: list
+    schedule_s: float
+    last_ticks: dict
+    tolerance_mm: float
+
+
+def plan_resume(journal, run_id: int, *, cfg_file=None, servos=None, port=None, baud=None,
+                tolerance_mm: float | None = None) -> ResumePlan:
+    """Check that run ``run_id`` can be continued and gather what it takes.
 
     Raises
     ------
     ResumeRefused
-        Nothing to resume, another plan or rig, or a servo not where the journal left it
-        (exit 2, nothing moved).
-    StringfoldError
-        As ``rig run``.
+        Nothing to resume (finished, abandoned, continued, never homed), other servos, or a
+        plan.json missing or changed.
     """
-    from stringfold.planner import EXIT_OK, read_plan
+    from stringfold.planner import read_plan
 
-    from .errors import RigError
+    from .journal import COMMIT_PERIOD_S, plan_sha256
+
+    run = _resumable(journal, journal.run(run_id))
+    ids = list(run["servo_ids"])
+    if servos is not None and sorted(servos) != sorted(ids):
+        raise ResumeRefused(f"run {run['id']} ran servos {ids}, not {list(servos)}")
+    if plan_sha256(run["plan_dir"]) != run["plan_sha256"]:
+        raise ResumeRefused(f"run {run['id']}: {run['plan_dir']}/plan.json is missing or "
+                            "changed since the run started: not resuming")
+    record = read_plan(run["plan_dir"])
+    cfg = _journal_config(run, cfg_file, cfg_file is not None)
+    cfg = cfg.with_overrides(port=port or run["port"], baud=baud, servos=ids)
+    winches = [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
+                     spool_radius_mm=d["spool_radius_mm"],
+                     reel_in_positive=d["reel_in_positive"], home_ticks=d["home_ticks"])
+               for d in run["winches"]]
+    if any(w.home_ticks is None for w in winches):
+        raise ResumeRefused(f"run {run['id']} was never homed: nothing moved, nothing to "
+                            "resume")
+    t_c, last = _last_confirmed(journal, run, winches)
+    t_c = float(record.schedule.time_s[0]) if t_c is None else t_c
+    tol = tolerance_mm if tolerance_mm is not None else \
+        cfg.tracking_tolerance_mm + cfg.envelope.max_speed_mm_s * (COMMIT_PERIOD_S + 0.1)
+    return ResumePlan(run, record, cfg, winches, t_c, last, float(tol))
+
+
+def resume_on(journal, plan: ResumePlan, bus, found: Sequence[Reconciled], *,
+              log_path=None, hold: bool = True, progress=None):
+    """Continue ``plan`` on ``bus`` (connected) from the reconciled positions ``found``:
+    a new journal run (``kind`` resume) that continues it; ``(writer, RunLog)``."""
     from .fold_runner import FoldRunner
-    from .journal import COMMIT_PERIOD_S, Journal, plan_sha256
-    from .motors_bus import MotorsBus
     from .registers import Reg
-    from .run_command import confirmed, load_rig_config, lost_port_error, progress_bar
-    from .run_session import fold_journaled, journal_path, rig_doc
+    from .run_session import fold_journaled, rig_doc
 
-    cfg_file, config_journal = load_rig_config(args)
-    path = journal_path(args, config_journal)
-    with Journal(path, create=False) as journal:
-        run = _resumable(journal, journal.run(args.run))
-        ids = list(run["servo_ids"])
-        if args.servos is not None and sorted(args.servos) != sorted(ids):
-            raise ResumeRefused(f"run {run['id']} ran servos {ids}, not {args.servos}")
-        if plan_sha256(run["plan_dir"]) != run["plan_sha256"]:
-            raise ResumeRefused(f"run {run['id']}: {run['plan_dir']}/plan.json is missing or "
-                                "changed since the run started: not resuming")
-        record = read_plan(run["plan_dir"])
-        sched = record.schedule
-        cfg = _journal_config(run, cfg_file, args.config is not None)
-        cfg = cfg.with_overrides(port=args.port or run["port"], baud=args.baud, servos=ids)
-        winches = [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
-                         spool_radius_mm=d["spool_radius_mm"],
-                         reel_in_positive=d["reel_in_positive"], home_ticks=d["home_ticks"])
-                   for d in run["winches"]]
-        if any(w.home_ticks is None for w in winches):
-            raise ResumeRefused(f"run {run['id']} was never homed: nothing moved, nothing "
-                                "to resume")
-        t_c, last = _last_confirmed(journal, run, winches)
-        t_c = float(sched.time_s[0]) if t_c is None else t_c
-        env = cfg.envelope
-        tol = args.tolerance if args.tolerance is not None else \
-            cfg.tracking_tolerance_mm + env.max_speed_mm_s * (COMMIT_PERIOD_S + 0.1)
-        bus = MotorsBus(cfg.port, ids, baud=cfg.baud)
-        bus.connect()
-        try:
-            present = bus.sync_read(Reg.PRESENT_POSITION, ids, num_retry=cfg.num_retry,
-                                    allow_alert=True)
-            found = reconcile(winches, last, present, tol)
-        except BaseException:
-            bus.disconnect()
-            raise
-        print(f"resume run {run['id']} (plan {run['plan_dir']}) at the plan's {t_c:.2f} s of "
-              f"{float(sched.time_s[-1]):.2f} s; port {cfg.port}; journal {path}")
-        for w, f in zip(winches, found):
-            print(f"  winch {w.loop_index + 1}: servo {w.servo_id} stands at "
-                  f"{f.present_mm:.2f} mm, {f.off_mm:+.2f} mm from the journal's last "
-                  "confirmed reel" + (f"; {f.message()}" if f.turns_lost else ""))
-        if not args.yes and not confirmed():
-            bus.disconnect()
-            print("not started")
-            return EXIT_OK
-        runner = FoldRunner(bus, winches, env, control_hz=cfg.control_hz,
-                            num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
-                            tracking_tolerance_mm=cfg.tracking_tolerance_mm,
-                            tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
-        names = run["loop_names"] or [f"L{q + 1}" for q in range(len(sched.winch))]
-        scale = float(run["speed_scale"] or 1.0)
-        writer = journal.start_run(kind="resume", parent_id=run["id"], port=cfg.port,
-                                   servo_ids=ids, plan_dir=run["plan_dir"], baud=cfg.baud,
-                                   winches=winches, loop_names=names,
-                                   rig_config={**rig_doc(cfg), **{k: v for k, v in (
-                                       run["rig_config"] or {}).items() if k == "final_reel_mm"}},
-                                   speed_scale=scale, control_hz=cfg.control_hz)
-        for f in found:
-            if f.turns_lost:
-                writer.event("turn recovered", f.message())
+    cfg, run, sched = plan.cfg, plan.run, plan.record.schedule
+    ids = [w.servo_id for w in plan.winches]
+    runner = FoldRunner(bus, plan.winches, cfg.envelope, control_hz=cfg.control_hz,
+                        num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,
+                        tracking_tolerance_mm=cfg.tracking_tolerance_mm,
+                        tracking_grace_s=cfg.tracking_grace_s, watchdog_s=cfg.watchdog_s)
+    names = run["loop_names"] or [f"L{q + 1}" for q in range(len(sched.winch))]
+    final = {k: v for k, v in (run["rig_config"] or {}).items() if k == "final_reel_mm"}
+    writer = journal.start_run(kind="resume", parent_id=run["id"], port=cfg.port,
+                               servo_ids=ids, plan_dir=run["plan_dir"], baud=cfg.baud,
+                               winches=plan.winches, loop_names=names,
+                               rig_config={**rig_doc(cfg), **final},
+                               speed_scale=float(run["speed_scale"] or 1.0),
+                               control_hz=cfg.control_hz)
+    for f in found:
+        if f.turns_lost:
+            writer.event("turn recovered", f.message())
 
-        def start_fn() -> StartPoint:
-            return StartPoint(t_c, bus.sync_read(Reg.PRESENT_POSITION, ids,
-                                                 num_retry=cfg.num_retry))
+    def start_fn() -> StartPoint:
+        return StartPoint(plan.schedule_s, bus.sync_read(Reg.PRESENT_POSITION, ids,
+                                                         num_retry=cfg.num_retry))
 
-        bar, progress = progress_bar(float(sched.time_s[-1] - t_c) / scale + 1.0)
-        try:
-            with bar:
-                result = fold_journaled(runner, bus, writer, sched, speed_scale=scale,
-                                        names=names, log_path=args.log,
-                                        hold=not args.release_at_end,
-                                        homes={f.servo_id: f.home_ticks for f in found},
-                                        start_fn=start_fn, progress=progress)
-        except RigError:
-            if bus.lost is not None:
-                raise lost_port_error(bus, path, writer.run_id) from None
-            raise
-    final = result.present_mm[-1]
-    print(f"done: run {writer.run_id} continued run {run['id']}: {len(result.time_s)} cycles; "
-          f"threads at {', '.join(f'{x:.2f}' for x in final)} mm; "
-          + ("holding the final lengths" if result.holding else "torque off"))
-    return EXIT_OK
+    result = fold_journaled(runner, bus, writer, sched, speed_scale=float(run["speed_scale"] or 1.0),
+                            names=names, log_path=log_path, hold=hold,
+                            homes={f.servo_id: f.home_ticks for f in found},
+                            start_fn=start_fn, progress=progress)
+    return writer, result

@@ -9,7 +9,8 @@
   power cut): the journal has no end for them;
 - :func:`fold_journaled`: prepare, home (or take the journal's homes), run with the
   journal and the live CSV as sinks, and whatever happens close the run's row in the
-  journal with its outcome and stop reason, the servos stopped or holding.
+  journal with its outcome and stop reason, the servos stopped or holding;
+- ``stringfold rig resume RUN`` (:func:`cmd_resume`, on :mod:`rig.resume`).
 """
 from __future__ import annotations
 
@@ -26,8 +27,8 @@ from .run_log import CsvLogWriter
 
 log = logging.getLogger(__name__)
 
-__all__ = ["describe_open_run", "ended_without_stop", "fold_journaled", "journal_path",
-           "refuse_open_runs", "rig_doc"]
+__all__ = ["add_resume_action", "cmd_resume", "describe_open_run", "ended_without_stop",
+           "fold_journaled", "journal_path", "refuse_open_runs", "rig_doc"]
 
 
 def journal_path(args: argparse.Namespace, config_journal: str | None = None) -> Path:
@@ -200,3 +201,107 @@ def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log
                       timing=timing, notes=run_log.notes if run_log is not None else ())
         if csv is not None and run_log is not None:
             csv.finish(run_log)
+
+
+# ---------------------------------------------------------------------------- rig resume
+
+RESUME_DESCRIPTION = """\
+Continue a run the journal says did not finish (stopped by a fault, interrupted, or
+killed: 'stringfold runs list'). Before anything moves it reads each servo's present
+position and reconciles it with the journal's last confirmed one: a servo that rebooted
+lost its multi-turn count, and the turn is recovered from the journal (and said so); a
+difference no whole number of turns explains within --tolerance is refused. Then, with
+the run's homes, it ramps each thread from where it stands onto the schedule at the last
+confirmed time (at half the envelope's speed) and runs the rest of the schedule, journaled
+as a new run that continues RUN, and ends as 'rig run' does (holding, unless
+--release-at-end). The connection options default to the run's.
+"""
+
+
+def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
+    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers)."""
+    from pathlib import Path
+
+    r = sub.add_parser("resume", help="continue a run that did not finish (see 'runs list')",
+                       formatter_class=fmt, description=RESUME_DESCRIPTION)
+    r.add_argument("run", type=int, metavar="RUN", help="the run's number in the journal")
+    port_args(r, required=False, servos_required=False)
+    r.add_argument("--config", type=Path, metavar="FILE",
+                   help="rig.json (default: the configuration the run was started with)")
+    r.add_argument("--tolerance", type=float, default=None, metavar="MM",
+                   help="largest difference (mm) between a thread's present reel and the "
+                   "journal's last confirmed one (default: the tracking tolerance plus "
+                   "0.35 s at the envelope's speed)")
+    r.add_argument("--log", type=Path, metavar="FILE", help="write the resumed run's CSV")
+    r.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+    r.add_argument("--release-at-end", action="store_true",
+                   help="turn torque off at the end (default: hold the final lengths)")
+    journal_arg(r)
+    r.set_defaults(func=cmd_resume)
+
+
+def cmd_resume(args) -> int:
+    """``stringfold rig resume RUN``: reconcile, confirm, continue the run (journaled).
+
+    Raises
+    ------
+    ResumeRefused
+        Nothing to resume, another plan or rig, or a servo not where the journal left it
+        (exit 2, nothing moved).
+    StringfoldError
+        As ``rig run``.
+    """
+    from stringfold.planner import EXIT_OK
+
+    from .errors import RigError
+    from .journal import Journal
+    from .motors_bus import MotorsBus
+    from .registers import Reg
+    from .resume import plan_resume, reconcile, resume_on
+    from .run_command import confirmed, load_rig_config, lost_port_error, progress_bar
+
+    cfg_file, config_journal = load_rig_config(args)
+    path = journal_path(args, config_journal)
+    with Journal(path, create=False) as journal:
+        plan = plan_resume(journal, args.run, cfg_file=cfg_file if args.config else None,
+                           servos=args.servos, port=args.port, baud=args.baud,
+                           tolerance_mm=args.tolerance)
+        cfg, run, sched = plan.cfg, plan.run, plan.record.schedule
+        ids = [w.servo_id for w in plan.winches]
+        bus = MotorsBus(cfg.port, ids, baud=cfg.baud)
+        bus.connect()
+        try:
+            present = bus.sync_read(Reg.PRESENT_POSITION, ids, num_retry=cfg.num_retry,
+                                    allow_alert=True)
+            found = reconcile(plan.winches, plan.last_ticks, present, plan.tolerance_mm)
+        except BaseException:
+            bus.disconnect()
+            raise
+        print(f"resume run {run['id']} (plan {run['plan_dir']}) at the plan's "
+              f"{plan.schedule_s:.2f} s of {float(sched.time_s[-1]):.2f} s; port {cfg.port}; "
+              f"journal {path}")
+        for w, f in zip(plan.winches, found):
+            print(f"  winch {w.loop_index + 1}: servo {w.servo_id} stands at "
+                  f"{f.present_mm:.2f} mm, {f.off_mm:+.2f} mm from the journal's last "
+                  "confirmed reel" + (f"; {f.message()}" if f.turns_lost else ""))
+        if not args.yes and not confirmed():
+            bus.disconnect()
+            print("not started")
+            return EXIT_OK
+        scale = float(run["speed_scale"] or 1.0)
+        bar, progress = progress_bar(float(sched.time_s[-1] - plan.schedule_s) / scale + 1.0)
+        writer = None
+        try:
+            with bar:
+                writer, result = resume_on(journal, plan, bus, found, log_path=args.log,
+                                           hold=not args.release_at_end, progress=progress)
+        except RigError:
+            if bus.lost is not None:
+                last = journal.runs()[-1]["id"]
+                raise lost_port_error(bus, path, last) from None
+            raise
+    final = result.present_mm[-1]
+    print(f"done: run {writer.run_id} continued run {run['id']}: {len(result.time_s)} cycles; "
+          f"threads at {', '.join(f'{x:.2f}' for x in final)} mm; "
+          + ("holding the final lengths" if result.holding else "torque off"))
+    return EXIT_OK
