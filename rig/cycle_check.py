@@ -17,15 +17,29 @@ looked for:
 :attr:`Fault.TRACKING_ERROR`  more than ``tracking_tolerance_mm`` off the previous
                               cycle's command for longer than ``tracking_grace_s`` (a
                               snag, a stall at the current limit, a jammed spool)
+:attr:`Fault.BROKEN_THREAD`   a thread seen under tension whose tension fell at once to
+                              the no-load level and stayed there ``thread_grace_s``,
+                              while the winch reels in (the schedule says it pulls)
+:attr:`Fault.SLACK_THREAD`    a thread seen under tension that reeled ``slack_after_mm``
+                              in at the no-load level (it went slack)
 :attr:`Fault.LOST_SERVO`      no reply in more than ``max_comm_failures`` consecutive
                               cycles (the servos that did answer are still checked)
 ==========================  ==========================================================
 
 The first four are looked for servo by servo in winch order; the first fault found ends
 the check (its measurements are NaN from that servo on, as nothing after it was taken).
+
+Thread tension is read from Present Current (:meth:`~rig.winch.Winch.tension_n_for`:
+``kt (I - i0) / r``, calibrated or the XM430's figures); "the no-load level" is at most
+``no_load_tension_n`` and "under tension" at least ``loaded_tension_n``. A thread is
+judged only once it was seen under tension in the run (or from the start with
+``taut_at_start``, after :func:`~rig.slack.take_up_slack`), so a sheet that pulls less than
+the current resolution never stops a run; a servo without current sensing (XL430) is not
+judged.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -37,7 +51,7 @@ from .monitor import Monitor
 from .registers import CURRENT_UNIT_MA, TICKS_PER_REV, hardware_error_names
 from .winch import Winch
 
-__all__ = ["Command", "CycleCheck", "CycleRead", "Fault", "Verdict", "Watch"]
+__all__ = ["Command", "CycleCheck", "CycleRead", "Fault", "ThreadWatch", "Verdict", "Watch"]
 
 
 class Fault(Enum):
@@ -48,6 +62,8 @@ class Fault(Enum):
     REBOOT = "rebooted"
     TORQUE_OFF = "torque off"
     TRACKING_ERROR = "tracking error"
+    BROKEN_THREAD = "broken thread"
+    SLACK_THREAD = "slack thread"
     LOST_SERVO = "lost servo"
 
 
@@ -80,6 +96,36 @@ class Command:
 
 
 @dataclass(frozen=True, eq=False)
+class ThreadWatch:
+    """What the thread checks remember between cycles, (w,) per winch.
+
+    Attributes
+    ----------
+    loaded_at : tuple of (float or None)
+        When (s) the thread was last seen under tension (None: not yet in this run).
+    low_since : tuple of (float or None)
+        Since when (s) it has been at the no-load level (None: it is not).
+    abrupt : tuple of bool
+        Whether that spell began right after the thread was under tension (a break).
+    slack_mm : tuple of float
+        Thread reeled in (commanded, mm) during that spell.
+    loaded_n : tuple of float
+        The tension (N) when last seen under tension (NaN: not yet).
+    """
+
+    loaded_at: tuple[float | None, ...]
+    low_since: tuple[float | None, ...]
+    abrupt: tuple[bool, ...]
+    slack_mm: tuple[float, ...]
+    loaded_n: tuple[float, ...]
+
+    @classmethod
+    def fresh(cls, w: int, loaded_at: float | None = None) -> ThreadWatch:
+        """Nothing seen yet (``loaded_at``: as if under tension then, s)."""
+        return cls((loaded_at,) * w, (None,) * w, (False,) * w, (0.0,) * w, (np.nan,) * w)
+
+
+@dataclass(frozen=True, eq=False)
 class Watch:
     """What the check remembers between cycles.
 
@@ -93,12 +139,15 @@ class Watch:
         (w,) since when (s) each winch has been off its command beyond the tolerance.
     comm_failures : int
         Consecutive cycles with a failed read.
+    threads : ThreadWatch or None
+        The thread checks' memory (None: nothing seen yet).
     """
 
     positions: Mapping[int, int]
     command_mm: np.ndarray
     over_since: tuple[float | None, ...]
     comm_failures: int = 0
+    threads: ThreadWatch | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,6 +170,9 @@ class Verdict:
         What to pass as ``previous`` to the next cycle's check.
     cause : BaseException or None
         The error behind the fault (the last failed read of a lost servo).
+    tension_n : (w,) float or None
+        Thread tension read from current (N; NaN where not read or without current
+        sensing).
     """
 
     fault: Fault | None
@@ -130,6 +182,7 @@ class Verdict:
     current_ma: np.ndarray
     watch: Watch
     cause: BaseException | None = None
+    tension_n: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -160,6 +213,22 @@ class CycleCheck:
         Consecutive failed reads tolerated; one more stops the run.
     watchdog_s : float
         The servos' Bus Watchdog (s), for the message.
+    no_load_tension_n : float
+        A thread at or below this tension (N) pulls nothing.
+    loaded_tension_n : float
+        A thread at or above this tension (N) is under tension.
+    thread_grace_s : float
+        How long (s) a thread that lost its tension at once may stay at the no-load level
+        while its winch reels in before the run stops (a broken thread).
+    slack_after_mm : float
+        Thread (mm) a winch may reel in at the no-load level before the run stops (a slack
+        thread).
+    break_window_s : float
+        A no-load reading within this time (s) of one under tension is a break.
+    taut_at_start : bool
+        The threads were taken up taut before time 0: judged from the first cycle.
+    thread_names : sequence of str, optional
+        (w,) names of the winches' threads for messages (default ``L{loop_index + 1}``).
     """
 
     winches: Sequence[Winch]
@@ -168,11 +237,19 @@ class CycleCheck:
     tracking_grace_s: float = 0.5
     max_comm_failures: int = 5
     watchdog_s: float = 1.0
+    no_load_tension_n: float = 0.2
+    loaded_tension_n: float = 0.5
+    thread_grace_s: float = 0.2
+    slack_after_mm: float = 3.0
+    break_window_s: float = 0.1
+    taut_at_start: bool = False
+    thread_names: Sequence[str] | None = None
 
     def start(self) -> Watch:
         """The :class:`Watch` of a run's first cycle: at home, nothing commanded yet."""
-        return Watch({w.servo_id: w.home_ticks for w in self.winches},
-                     np.zeros(len(self.winches)), (None,) * len(self.winches))
+        w = len(self.winches)
+        return Watch({x.servo_id: x.home_ticks for x in self.winches}, np.zeros(w),
+                     (None,) * w, threads=ThreadWatch.fresh(w, -math.inf if self.taut_at_start else None))
 
     def check(self, monitor: CycleRead, previous: Watch, command: Command) -> Verdict:
         """Judge one cycle.
@@ -197,8 +274,10 @@ class CycleCheck:
         watch = Watch(dict(previous.positions), np.asarray(command.reel_mm, dtype=float),
                       previous.over_since, failures)
 
+        tension = np.full(w, np.nan)
+
         def stop(fault: Fault, ids, message: str, cause=None) -> Verdict:
-            return Verdict(fault, tuple(ids), message, present, current, watch, cause)
+            return Verdict(fault, tuple(ids), message, present, current, watch, cause, tension)
 
         if monitor.alerted:
             return stop(Fault.HARDWARE_ERROR, sorted(monitor.alerted),
@@ -213,8 +292,11 @@ class CycleCheck:
             watch.positions[x.servo_id] = m.position
             present[j] = x.reel_for(m.position)
             current[j] = m.current * CURRENT_UNIT_MA if self.reports_current[j] else np.nan
+            if self.reports_current[j]:
+                tension[j] = x.tension_n_for(current[j], present[j])
         over_since, late = self._track(previous, present, command.time_s)
-        watch = Watch(watch.positions, watch.command_mm, over_since, failures)
+        threads, thread_fault = self._threads(previous, tension, watch.command_mm, command.time_s)
+        watch = Watch(watch.positions, watch.command_mm, over_since, failures, threads)
         if late is not None:
             x = self.winches[late]
             err = abs(previous.command_mm[late] - present[late])
@@ -223,12 +305,64 @@ class CycleCheck:
                         f"command for {command.time_s - previous.over_since[late]:.2f} s "
                         f"(tolerance {self.tracking_tolerance_mm:g} mm): a snag, a stall at the "
                         "current limit or a jammed spool")
+        if thread_fault is not None:
+            fault, j, message = thread_fault
+            return stop(fault, [self.winches[j].servo_id], message)
         if failures > self.max_comm_failures:
             exc = monitor.comm_error
             return stop(Fault.LOST_SERVO, exc.ids,
                         f"servo(s) {', '.join(map(str, exc.ids))} did not answer in {failures} "
                         f"consecutive cycles ({exc}): check the cable and power", exc)
-        return Verdict(None, (), "", present, current, watch)
+        return Verdict(None, (), "", present, current, watch, None, tension)
+
+    def _threads(self, previous: Watch, tension_n: np.ndarray, command_mm: np.ndarray,
+                 time_s: float) -> tuple[ThreadWatch, tuple[Fault, int, str] | None]:
+        """The thread checks: what to remember, and the first (fault, winch, message)."""
+        w = len(self.winches)
+        tw = previous.threads if previous.threads is not None else ThreadWatch.fresh(w)
+        loaded_at, low_since, abrupt = list(tw.loaded_at), list(tw.low_since), list(tw.abrupt)
+        slack, loaded_n = list(tw.slack_mm), list(tw.loaded_n)
+        step = command_mm - previous.command_mm  # (w,) mm commanded in this cycle
+        found = None
+        for j in range(w):
+            t = tension_n[j]
+            if np.isnan(t):
+                continue  # not read, or no current sensing: nothing learnt
+            if t > self.no_load_tension_n:
+                low_since[j], abrupt[j], slack[j] = None, False, 0.0
+                if t >= self.loaded_tension_n:
+                    loaded_at[j], loaded_n[j] = time_s, float(t)
+                continue
+            if loaded_at[j] is None:
+                continue  # never under tension in this run: not judged
+            if low_since[j] is None:
+                low_since[j] = time_s
+                abrupt[j] = bool(step[j] >= -1e-9 and time_s - loaded_at[j] <= self.break_window_s)
+            reeling = step[j] > 1e-9
+            if reeling:
+                slack[j] += float(step[j])
+            if found is not None or not reeling:
+                continue
+            if abrupt[j] and time_s - low_since[j] >= self.thread_grace_s:
+                found = (Fault.BROKEN_THREAD, j, self._thread_message(j, t, loaded_n[j], (
+                    f"fell at once to the no-load level {time_s - low_since[j]:.2f} s ago and "
+                    "stays there while the winch reels in: a broken thread (or one come off "
+                    "the sheet); re-rig it")))
+            elif slack[j] >= self.slack_after_mm:
+                found = (Fault.SLACK_THREAD, j, self._thread_message(j, t, loaded_n[j], (
+                    f"stayed at the no-load level while the winch reeled {slack[j]:.1f} mm in "
+                    f"(slack_after_mm {self.slack_after_mm:g}): a slack thread (slipped, or the "
+                    "sheet moved towards the winch); check the rigging")))
+        return ThreadWatch(tuple(loaded_at), tuple(low_since), tuple(abrupt), tuple(slack),
+                           tuple(loaded_n)), found
+
+    def _thread_message(self, j: int, tension_n: float, loaded_n: float, what: str) -> str:
+        x = self.winches[j]
+        name = self.thread_names[j] if self.thread_names is not None else f"L{x.loop_index + 1}"
+        was = f"{loaded_n:.2f} N" if np.isfinite(loaded_n) else "taut (taken up)"
+        return (f"thread {name} (servo {x.servo_id}, winch {x.loop_index + 1}): its tension "
+                f"({was} before, {max(tension_n, 0.0):.2f} N now, no-load level "
+                f"{self.no_load_tension_n:g} N) {what}")
 
     def _servo_fault(self, sid: int, m: Monitor, last_position: int) -> tuple[Fault, str] | None:
         """The fault one servo's monitor block shows, with its message, or None."""

@@ -15,8 +15,8 @@ position mode) so the servo itself bounds the thread tension.
 
 Tension: ``T = kt (I - i0) / r`` (:meth:`~rig.winch.Winch.tension_n_for`: the XM430's
 1.78 N m/A and ``i0 = 0`` unless calibrated). The default tension limit,
-:data:`DEFAULT_MAX_TENSION_N`, is safe for a paper sheet; the default current limit is the
-one that makes that tension on the default 10 mm spool (28 mA), and
+:data:`DEFAULT_MAX_TENSION_N` (15 N), is for a paper sheet; the default current limit is the
+one that makes that tension on the default 10 mm spool (83.4 mA), and
 :meth:`~SafetyEnvelope.check_geometry` derives it for the winches actually given, so a run
 with the defaults is never refused for tension.
 """
@@ -36,8 +36,11 @@ __all__ = ["DEFAULT_MAX_TENSION_N", "EnvelopeError", "GeometryError", "SafetyEnv
 
 #: Slack for floating-point round-off in comparisons (mm, mm/s).
 _EPS = 1e-9
-#: Thread tension (N) a paper sheet takes at a thread's eyelet without tearing (160 gsm).
-DEFAULT_MAX_TENSION_N = 5.0
+#: Thread tension (N) the current limit may make unless told: above the up to 9.3 N per
+#: thread the small plan's 160 gsm paper sheet needs in simulation (``plan.json``
+#: ``peak_tension_n``), well below the 178 N of the XM430's 1 A on a 10 mm spool. A
+#: configured figure, not a measured tear strength: set ``max_tension_n`` from your sheet.
+DEFAULT_MAX_TENSION_N = 15.0
 
 
 class GeometryError(RigInputError):

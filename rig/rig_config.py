@@ -12,15 +12,24 @@ i.e. thread ``L{k+1}`` of a per-loop plan)::
       "reel_in_positive": true,          // increasing ticks reel in: one bool or a list
       "control_hz": 100,                 // control loop rate (Hz; warned at prepare above
                                          //   what the wire allows at this baud)
+      "calibration": "calibration/",     // spool and tension fits (rig.calibration_files;
+                                         //   relative to this file's folder)
       "envelope": {                      // see rig.envelope.SafetyEnvelope
         "max_reel_mm": 200.0, "max_payout_mm": 5.0,
-        "max_speed_mm_s": 10.0, "current_limit_ma": 1000.0},
+        "max_speed_mm_s": 10.0,
+        "max_tension_n": 15.0,           //   thread tension the current limit may make (N)
+        "current_limit_ma": 83.4,        //   leave out: derived from max_tension_n
+        "min_spool_radius_mm": 3.0, "max_spool_radius_mm": 60.0,
+        "max_spool_turns": 20.0},        //   turns of max_reel_mm a spool must hold
       "monitor": {                       // fault detection of the run
         "tracking_tolerance_mm": 3.0,    //   present vs commanded thread ...
         "tracking_grace_s": 0.5,         //   ... for longer than this: a snag or stall
         "max_comm_failures": 5,          //   consecutive failed cycles before stopping
         "num_retry": 2,                  //   retries of each read in a cycle
-        "watchdog_s": 1.0}               //   servos' Bus Watchdog during a run (0: off)
+        "watchdog_s": 1.0},              //   servos' Bus Watchdog during a run (0: off)
+      "slack": {                         // slack take-up before time 0 (rig.slack)
+        "max_mm": 30.0, "speed_mm_s": 2.0, "taut_tension_n": 0.3,
+        "current_ma": 8.1, "lag_mm": 1.0}
     }
 
 :data:`RIG_CONFIG_SCHEMA` is the JSON Schema of it; :func:`load_config` validates a file
@@ -33,9 +42,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .calibration_files import WinchCalibration, load_calibration
 from .envelope import SafetyEnvelope
 from .errors import RigInputError
 from .registers import BAUD_VALUES, FACTORY_BAUD
+from .slack import SlackSettings
 from .winch import Winch
 
 __all__ = ["RIG_CONFIG_SCHEMA", "RigConfig", "RigConfigError", "config_from_dict", "load_config"]
@@ -61,7 +72,19 @@ RIG_CONFIG_SCHEMA: dict[str, Any] = {
             "max_reel_mm": _POS,
             "max_payout_mm": {"type": "number", "minimum": 0},
             "max_speed_mm_s": _POS,
-            "current_limit_ma": _POS}},
+            "current_limit_ma": _POS,
+            "max_tension_n": _POS,
+            "min_spool_radius_mm": _POS,
+            "max_spool_radius_mm": _POS,
+            "max_spool_turns": _POS}},
+        "calibration": {"type": "string", "minLength": 1},
+        "slack": {"type": "object", "additionalProperties": False, "properties": {
+            "max_mm": _POS,
+            "speed_mm_s": _POS,
+            "taut_tension_n": _POS,
+            "current_ma": _POS,
+            "lag_mm": _POS,
+            "confirm_cycles": {"type": "integer", "minimum": 1}}},
         "monitor": {"type": "object", "additionalProperties": False, "properties": {
             "tracking_tolerance_mm": _POS,
             "tracking_grace_s": {"type": "number", "minimum": 0},
@@ -99,6 +122,10 @@ class RigConfig:
     tracking_tolerance_mm, tracking_grace_s : float
     max_comm_failures, num_retry : int
     watchdog_s : float
+    calibration : str or None
+        Folder (or file) of spool and tension fits applied by :meth:`winches`.
+    slack : SlackSettings
+        The slack take-up's settings (:func:`~rig.slack.take_up_slack`).
     """
 
     port: str | None = None
@@ -114,18 +141,23 @@ class RigConfig:
     num_retry: int = 2
     watchdog_s: float = 1.0
     source: str = "<defaults>"
+    calibration: str | None = None
+    slack: SlackSettings = field(default_factory=SlackSettings)
 
     def with_overrides(self, **kw) -> RigConfig:
         """A copy with the non-None keyword values replaced (command-line options)."""
         return replace(self, **{k: v for k, v in kw.items() if v is not None})
 
     def winches(self, n: int) -> list[Winch]:
-        """The ``n`` winches of a schedule with ``n`` winch indices.
+        """The ``n`` winches of a schedule with ``n`` winch indices, with the spool and
+        tension fits of :attr:`calibration` when one is given.
 
         Raises
         ------
         RigConfigError
             A per-winch list of the wrong length.
+        CalibrationFileError
+            A calibration file that cannot be read or is off its schema.
         """
         servos = self.servos if self.servos is not None else list(range(1, n + 1))
 
@@ -141,8 +173,25 @@ class RigConfig:
                                  f"with {n} winch(es): give one servo ID per winch")
         radii = per_winch("spool_radius_mm", self.spool_radius_mm)
         senses = per_winch("reel_in_positive", self.reel_in_positive)
-        return [Winch(int(s), k, float(r), bool(d)) for k, (s, r, d) in
-                enumerate(zip(servos, radii, senses))]
+        winches = [Winch(int(s), k, float(r), bool(d)) for k, (s, r, d) in
+                   enumerate(zip(servos, radii, senses))]
+        cal = self.winch_calibration()
+        return cal.apply(winches) if cal is not None else winches
+
+    def winch_calibration(self) -> WinchCalibration | None:
+        """The fits in :attr:`calibration` (None when there is none)."""
+        return load_calibration(self.calibration) if self.calibration else None
+
+    def envelope_for(self, winches) -> SafetyEnvelope:
+        """:meth:`SafetyEnvelope.check_geometry` of the envelope for ``winches``: the
+        envelope to run with (current limit derived when none was given).
+
+        Raises
+        ------
+        GeometryError
+            A spool, turn count or current limit the envelope refuses (exit code 2).
+        """
+        return self.envelope.check_geometry(winches)
 
 
 def _field_path(err) -> str:
@@ -170,8 +219,9 @@ def config_from_dict(data: Any, source: str = "<rig config>") -> RigConfig:
     env = SafetyEnvelope(**data.get("envelope", {}))
     mon = data.get("monitor", {})
     kw = {k: data[k] for k in ("port", "baud", "servos", "spool_radius_mm", "reel_in_positive",
-                               "control_hz") if k in data}
-    return RigConfig(envelope=env, source=source, **kw, **mon)
+                               "control_hz", "calibration") if k in data}
+    return RigConfig(envelope=env, source=source, slack=SlackSettings(**data.get("slack", {})),
+                     **kw, **mon)
 
 
 def load_config(path: str | Path) -> RigConfig:
@@ -191,4 +241,7 @@ def load_config(path: str | Path) -> RigConfig:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise RigConfigError(f"{path}:{exc.lineno}", "", f"malformed JSON: {exc.msg}") from None
-    return config_from_dict(data, str(path))
+    cfg = config_from_dict(data, str(path))
+    if cfg.calibration is not None:  # relative to the file's folder
+        cfg = replace(cfg, calibration=str(path.parent / cfg.calibration))
+    return cfg

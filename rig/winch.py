@@ -59,7 +59,8 @@ class Winch:
     home_ticks : int or None
         Present position at homing (ticks); None until homed.
     growth_mm_per_turn : float
-        Radius the wound thread adds per turn reeled in (mm/turn, >= 0; 0: a bare spool).
+        Radius the wound thread adds per turn reeled in (mm/turn; 0: a bare spool; a fit
+        may give a small negative value).
     kt_nm_per_a : float
         Torque constant seen at the output shaft (N m/A).
     holding_current_ma : float
@@ -83,9 +84,9 @@ class Winch:
         if self.loop_index < 0:
             raise RigInputError(f"servo {self.servo_id}: loop index {self.loop_index} < 0")
         g = self.growth_mm_per_turn
-        if not (isinstance(g, (int, float)) and math.isfinite(g) and g >= 0):
-            raise RigInputError(f"servo {self.servo_id}: thread build-up must be >= 0 mm/turn, "
-                                f"got {g!r}")
+        if not (isinstance(g, (int, float)) and math.isfinite(g)):
+            raise RigInputError(f"servo {self.servo_id}: thread build-up must be a number of "
+                                f"mm/turn, got {g!r}")
         _positive(self.kt_nm_per_a, "torque constant kt (N m/A)", self.servo_id)
         if not (isinstance(self.holding_current_ma, (int, float))
                 and math.isfinite(self.holding_current_ma)):
@@ -114,15 +115,16 @@ class Winch:
         Raises
         ------
         RigInputError
-            Paying out more thread than the spool holds below home (with build-up).
+            Thread beyond where the build-up takes the radius to 0.
         """
         r, g = self.spool_radius_mm, self.growth_mm_per_turn
         if g == 0:
             return reel_mm / r
         disc = r * r + g * reel_mm / math.pi  # r^2 + 4 a L, a = g / (4 pi)
         if disc < 0:
-            raise RigInputError(f"servo {self.servo_id}: paying out {-reel_mm:.1f} mm unwinds "
-                                "more than the spool holds below home")
+            raise RigInputError(f"servo {self.servo_id}: {abs(reel_mm):.1f} mm of thread "
+                                f"{'paid out' if reel_mm < 0 else 'reeled in'} takes the "
+                                "spool's radius (with build-up) to 0")
         return 2 * reel_mm / (r + math.sqrt(disc))  # the stable root of a theta^2 + r theta = L
 
     def reel_for_angle(self, angle_rad: float) -> float:

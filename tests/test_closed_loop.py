@@ -46,8 +46,11 @@ def _rig_run(small_plan, faults=None, **pace_kw):
             MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock) as bus, \
             CameraWatch(grab, tracker, period_s=0.1, time_source=sim.clock) as watch:
         assert not watch.in_thread
+        # the snag's stall spring pulls beyond the default 15 N tension limit, where the
+        # emulated servo stalls at its current limit and trips Overload after 1 s: these
+        # tests are about the pace, so the limit is the XM430's 1 A of before (178 N)
         runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
-                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
+                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6, max_tension_n=180))
         runner.prepare()
         runner.home()
         pace = TrackingPace(watch, sched, **pace_kw)

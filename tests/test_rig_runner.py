@@ -84,9 +84,9 @@ def test_prepare_sets_mode_limits_and_the_monitor_block(rig):
     sim, bus, runner = rig
     s = sim.servo(2)
     assert s.get(Item.OPERATING_MODE) == 5 and s.torque_on
-    # the default current limit is derived from the 5 N tension limit on a 10 mm spool:
-    # 5 N x 10 mm / 1.78 N m/A = 28 mA, 10 units of 2.69 mA (it was 1000 mA: 178 N)
-    assert s.get(Item.CURRENT_LIMIT) == s.get(Item.GOAL_CURRENT) == 10
+    # the default current limit is derived from the 15 N tension limit on a 10 mm spool:
+    # 15 N x 10 mm / 1.78 N m/A = 84 mA, 31 units of 2.69 mA (it was 1000 mA: 178 N)
+    assert s.get(Item.CURRENT_LIMIT) == s.get(Item.GOAL_CURRENT) == 31
     assert s.get(Item.PROFILE_VELOCITY) == int(40 / (2 * np.pi * 10) * 60 / 0.229)
     assert [w.home_ticks for w in runner.winches] == [2048] * 3
     raw = bus.sync_read_bytes(224, 9, [2], num_retry=3)[2]

@@ -1,0 +1,133 @@
+"""Thread faults while running, on the lockstep bus (virtual clock): a thread that breaks
+stops the run within 0.5 s naming it, a thread that goes slack stops it naming it, a
+thread that never pulls (a sheet lighter than the current resolution) never does, and the
+servos end safe.
+
+The plant is this file's: each thread pulls ``base_n + k * reeled`` (a sheet resisting the
+fold) until the test breaks it (tension 0 at once) or lets it slip (tension falling
+linearly to 0), so the moment of the fault is known in bus time."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stringfold.firmware_sim.control_table import Item
+from stringfold.firmware_sim.lockstep import LockstepBus
+from stringfold.firmware_sim.plant import Plant
+from stringfold.planner.plan.schedules import Schedule
+from stringfold.rig import FoldRunner, MotorsBus, RunStopped, SafetyEnvelope, Winch
+from stringfold.rig.cycle_check import Command, CycleCheck, CycleRead, Fault
+from stringfold.rig.monitor import Monitor
+
+BAUD = 1_000_000
+IDS = [1, 2]
+R_MM = 10.0
+
+
+class PullingThreads(Plant):
+    """Threads pulling ``base_n + k_n_mm * reeled`` N; :meth:`break_at` / :meth:`slip_at`
+    (bus time, s) make one break or slip."""
+
+    period_s = 0.005
+
+    def __init__(self, base_n: float = 1.5, k_n_mm: float = 0.15):
+        super().__init__()
+        self.base_n, self.k = base_n, k_n_mm
+        self.angle0: dict[int, float] = {}
+        self.breaks: dict[int, float] = {}
+        self.slips: dict[int, tuple[float, float]] = {}
+
+    def break_at(self, sid: int, t: float) -> None:
+        self.breaks[sid] = t
+
+    def slip_at(self, sid: int, t: float, over_s: float) -> None:
+        self.slips[sid] = (t, over_s)
+
+    def tension_n(self, sid: int, angle: float, t: float) -> float:
+        reeled = (angle - self.angle0.setdefault(sid, angle)) * R_MM
+        tension = max(0.0, self.base_n + self.k * reeled)
+        if sid in self.breaks and t >= self.breaks[sid]:
+            return 0.0
+        if sid in self.slips:
+            t0, over = self.slips[sid]
+            tension *= float(np.clip(1 - (t - t0) / over, 0, 1))
+        return tension
+
+    def load_torque(self, sid, angle, velocity, t):
+        return -self.tension_n(sid, angle, t) * R_MM / 1000
+
+
+def _sched(reel_mm=(10.0, 10.0), duration=4.0) -> Schedule:
+    t = np.linspace(0, 1, 9)
+    reel = np.asarray(reel_mm, dtype=float)
+    return Schedule("per-loop", t, t * duration, 100 - t[:, None] * reel[None, :], np.arange(2))
+
+
+def _run(plant, fault=None, **kw):
+    """Prepare, home, run; ``fault(plant, run_start_bus_s)`` before the run. Returns (log or
+    the RunStopped, run start in bus time, torque per servo after)."""
+    sim = LockstepBus.from_ids(IDS, baud=BAUD, return_delay=0, plant=plant)
+    bus = MotorsBus(sim.port_handler(), IDS, baud=BAUD, time_source=sim.clock)
+    with sim, bus:
+        runner = FoldRunner(bus, [Winch(i, k, R_MM) for k, i in enumerate(IDS)],
+                            SafetyEnvelope(max_reel_mm=40, max_speed_mm_s=5), **kw)
+        runner.prepare()
+        runner.home()
+        start = sim.clock.now()
+        if fault is not None:
+            fault(plant, start)
+        try:
+            out = runner.run(_sched())
+        except RunStopped as exc:
+            out = exc
+        safe = [not sim.servo(i).torque_on and abs(sim.servo(i).get(Item.GOAL_POSITION) -
+                                                    sim.servo(i).get(Item.PRESENT_POSITION)) <= 1
+                for i in IDS]
+        return out, start, safe
+
+
+def test_a_broken_thread_stops_the_run_within_half_a_second_naming_it():
+    out, start, safe = _run(PullingThreads(), lambda p, t0: p.break_at(2, t0 + 1.5))
+    assert isinstance(out, RunStopped), "the run went on with a broken thread"
+    assert out.servo_ids == [2] and all(safe)
+    assert "thread L2 (servo 2, winch 2)" in out.reason and "broken thread" in out.reason
+    stopped_s = out.run_log.time_s[-1]  # s since the run's start, bus time
+    assert 1.5 < stopped_s < 1.5 + 0.5
+    # until the break both threads read their tension from current (about 1.5-2 N)
+    assert np.nanmax(out.run_log.current_ma[:, 1]) > 5
+
+
+def test_a_thread_that_goes_slack_stops_the_run_naming_it():
+    out, start, safe = _run(PullingThreads(), lambda p, t0: p.slip_at(1, t0 + 1.0, over_s=0.5))
+    assert isinstance(out, RunStopped) and out.servo_ids == [1] and all(safe)
+    assert "thread L1 (servo 1, winch 1)" in out.reason and "slack thread" in out.reason
+    # it stopped once the winch reeled slack_after_mm (3 mm at 2.5 mm/s) without tension
+    assert 1.0 + 1.2 < out.run_log.time_s[-1] < 1.0 + 0.5 + 1.2 + 0.3
+
+
+def test_threads_that_pull_throughout_or_never_pull_complete_the_run():
+    for plant in (PullingThreads(), PullingThreads(base_n=0.0, k_n_mm=0.0)):
+        out, _, safe = _run(plant)
+        assert not isinstance(out, RunStopped), out
+        assert out.completed and all(safe)
+
+
+def test_a_servo_without_current_sensing_or_a_thread_never_taut_is_not_judged():
+    w = [Winch(1, 0, R_MM, home_ticks=0), Winch(2, 1, R_MM, home_ticks=0)]
+    m = lambda ticks, units: Monitor(1, 0, 10, units, ticks)  # noqa: E731
+    for reports, taut, fault in (((True, True), True, Fault.SLACK_THREAD),
+                                 ((True, False), True, None), ((True, True), False, None)):
+        check = CycleCheck(w, list(reports), taut_at_start=taut, thread_names=["A", "B"])
+        watch = check.start()
+        verdict = None
+        for k in range(1, 200):  # 2.5 mm/s at 100 Hz, the threads read no tension at all
+            reel = np.array([0.0, 0.025 * k])
+            ticks = round(reel[1] * w[1].ticks_per_mm)
+            verdict = check.check(CycleRead({1: m(0, 0), 2: m(ticks, 0)}), watch,
+                                  Command(reel, 0.01 * k))
+            if not verdict.ok:
+                break
+            watch = verdict.watch
+        assert verdict.fault is fault
+        if fault is not None:
+            assert verdict.message.startswith("thread B (servo 2, winch 2)")
