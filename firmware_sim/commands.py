@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
@@ -66,6 +67,7 @@ examples:
   stringfold sim-bus --servos 1 --model xl430-w250 --link /tmp/ttyDXL
   python -m stringfold.firmware_sim --servos 1,2 --faults faults.json
   stringfold sim-bus --servos 1-7 --baud 1000000 --plan plan-dir --record dry-run.json
+  stringfold sim-bus --servos 1-5 --baud 1000000 --plan plan-dir --slack-mm 3 --material aluminium-0.3mm
 """
 
 
@@ -137,6 +139,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spool-radius", type=float, default=10.0, metavar="MM",
                    help="with --plan: spool radius of every winch (default %(default)s mm; "
                    "positive shaft angles reel in)")
+    p.add_argument("--slack-mm", type=float, default=0.0, metavar="MM",
+                   help="with --plan: every thread hangs this much slack at the start and "
+                   "pulls nothing until its winch has reeled it in (default 0: rigged taut)")
+    p.add_argument("--material", metavar="NAME",
+                   help="with --plan: the sheet's material (sets the thread tensions in N and "
+                   "so the servos' current), e.g. paper-80gsm, paper-160gsm, paper-300gsm, "
+                   "aluminium-0.1mm, aluminium-0.3mm (default: the plan's)")
     p.add_argument("--record", type=Path, metavar="FILE",
                    help="with --plan: on exit write the dry run (reeled thread, tensions, "
                    "distance of the simulated sheet from the plan's final target) as JSON")
@@ -163,14 +172,19 @@ def _plant(args: argparse.Namespace) -> Plant:
     if args.plan is None:
         if args.record is not None:
             raise InputError("--record needs --plan (it records the simulated sheet)")
+        if args.slack_mm or args.material is not None:
+            raise InputError("--slack-mm and --material need --plan (they are the sheet's)")
         return NoLoadPlant()
     from .winch_plant import WinchSettings, plant_from_plan
 
     if not args.spool_radius > 0:
         raise InputError(f"--spool-radius must be positive, got {args.spool_radius}")
+    if not (args.slack_mm >= 0 and math.isfinite(args.slack_mm)):
+        raise InputError(f"--slack-mm must be 0 or more, got {args.slack_mm}")
     try:
         return plant_from_plan(args.plan, args.servos,
-                               WinchSettings(spool_radius_mm=args.spool_radius))
+                               WinchSettings(spool_radius_mm=args.spool_radius,
+                                             slack_mm=args.slack_mm, material=args.material))
     except (OSError, ValueError) as exc:
         raise InputError(f"--plan {args.plan}: {exc}") from exc
 
@@ -240,8 +254,11 @@ def _report_dry_run(plant, record_path) -> None:
 
     summary = dry_run_summary(plant)
     for w in summary["winches"]:
-        print(f"servo {w['servo']} ({w['loop']}): reeled {w['reeled_mm']:.2f} mm, tension "
-              f"{w['tension_n']:.2f} N" + (" (slack)" if w["slack"] else ""), file=sys.stderr)
+        took = (f" after taking up {w['slack_taken_up_mm']:.2f} of {w['slack_mm']:.2f} mm "
+                "slack" if w["slack_mm"] else "")
+        print(f"servo {w['servo']} ({w['loop']}): reeled {w['reeled_mm']:.2f} mm{took}, tension "
+              f"{w['tension_n']:.2f} N (peak {w['peak_tension_n']:.2f} N)"
+              + (" (slack)" if w["slack"] else ""), file=sys.stderr)
     if "hausdorff_rel_to_final_target" in summary:
         print(f"sheet: {100 * summary['hausdorff_rel_to_final_target']:.2f}% of the diagonal "
               "from the plan's final target", file=sys.stderr)

@@ -3,23 +3,35 @@
 Each winch servo carries a spool of radius ``spool_radius_mm``; turning its shaft by
 ``theta`` from where it was when the bus started reels in ``r * theta`` of its thread
 (positive angles reel in unless ``reel_in_positive`` is False). A thread's pulled length
-is its length when rigged (the plan's schedule at time 0: the flat sheet) minus what was
-reeled in, and it drives the planner's string-driven simulation of the precreased sheet
-(:class:`stringfold.planner.StringDrivenSheet`), quasi-statically: every plant step
-sets the lengths and runs a few Gauss-Newton iterations.
+is its length when rigged (the plan's schedule at time 0: the flat sheet) plus its slack
+(``slack_mm``, default 0) minus what was reeled in, and it drives the planner's
+string-driven simulation of the precreased sheet
+(:class:`stringfold.planner.StringDrivenSheet`), quasi-statically: every plant step sets the
+lengths and runs a few Gauss-Newton iterations.
 
-Tension: a thread longer on the sheet than its set length is stretched by the excess x;
-the simulation's pull grows with x up to the cap ``c`` (the plan's ``tension_cap``) and then
-stays constant. The plant maps that to ``tension_n * x / c`` newtons up to the cap, and
-beyond it the thread and the blocked sheet act as a stiff spring, ``tension_n +
-stall_stiffness_n_mm * (x - c)``, so a winch that reels in faster than the sheet can
-follow, or against a snag, sees its load rise until the servo stalls or trips its overload
-shutdown. The load torque on the shaft is ``tension * r`` against reeling in. A slack
-thread (x = 0) pulls nothing.
+Tension, in newtons of the sheet's material (the plan's, ``plan.json`` ``material``, or
+``WinchSettings.material``; :mod:`stringfold.planner` ``sim.material``): a taut thread
+(its length on the sheet above its set length) carries the pull that balances the sheet
+(:meth:`StringDrivenSheet.tension_n`: the sheet's elastic forces resolved onto the
+threads). A thread stretched by more than the simulation's cap ``c`` (the sheet no longer
+follows: the winch reels in faster than it folds, or against a snag) also acts as a stiff
+spring, ``+ stall_stiffness_n_mm * (x - c)``; while a snag holds the sheet, from ``x = 0``.
+A slack thread (x = 0) pulls nothing. The load torque on the shaft is ``tension * r``
+against reeling in, which the servo's motor model turns into Present Current
+(``torque / Kt``, about 1.78 N m/A for the XM430-W350): a real winch's current.
+
+Why Present Current read 0 mA before (issue 12): the tension was ``2 N * x / c`` with x the
+excess the last iterations left, about 0.01 mm while the sheet follows, so about 0.01 N:
+0.1 mN m on a 10 mm spool, 0.06 mA, far below Present Current's 2.69 mA step (48 N of
+tension on a 0.1 mm spool). Only a sheet that no longer followed gave tension, through the
+stall spring and at once in kN, and then the servo stalled at its current limit, tripped
+Overload within a second and turned its torque off: 0 mA again, while the stretched thread
+kept its tension in the plant (the gearbox holds).
 
 Faults (:class:`firmware_sim.faults.PlantFault`): a broken thread exerts no tension and
-no pull on the sheet from then on; a snag blocks the sheet (it does not move while the
-snag lasts, so reeling in stretches the thread).
+no pull on the sheet from then on (its servo draws its no-load current, 0 mA in the
+motor model); a snag blocks the sheet (it does not move while the snag lasts, so reeling in
+stretches the thread).
 
 Threads beyond the winches given stay slack (not pulled), with a warning.
 """
@@ -28,7 +40,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,8 +64,6 @@ class WinchSettings:
     ----------
     spool_radius_mm : float
         Radius of every spool (mm); thread reeled in = radius x shaft angle.
-    tension_n : float
-        Thread tension (N) at which the simulated pull reaches its cap.
     stall_stiffness_n_mm : float
         Stiffness (N/mm) of a thread stretched beyond the cap (the sheet no longer gives).
     reel_in_positive : bool
@@ -62,14 +72,21 @@ class WinchSettings:
         Gauss-Newton iterations of the sheet per plant step.
     period_s : float
         Bus time between plant steps (s; the bus calls :meth:`WinchPlant.step`).
+    material : str or None
+        The sheet's material (a preset of ``stringfold.planner``'s ``sim.material``); None:
+        the plan's.
+    slack_mm : float or sequence of float
+        How much longer than rigged each thread hangs at the start (mm, >= 0; one for all or
+        one per thread): it carries no tension until its winch has reeled that much in.
     """
 
     spool_radius_mm: float = 10.0
-    tension_n: float = 2.0
     stall_stiffness_n_mm: float = 50.0
     reel_in_positive: bool = True
     iterations: int = 2
     period_s: float = 0.02
+    material: str | None = None
+    slack_mm: float | tuple = 0.0
 
 
 class WinchPlant(Plant):
@@ -78,6 +95,7 @@ class WinchPlant(Plant):
     Parameters
     ----------
     sheet : StringDrivenSheet
+        Its material gives the tensions in N.
     servo_ids : sequence of int
         ``servo_ids[k]`` reels thread k.
     rigged_lengths : (q,) float
@@ -88,11 +106,15 @@ class WinchPlant(Plant):
     ----------
     record : PlanRecord or None
         The plan the plant was built from (set by :func:`plant_from_plan`).
+    slack_mm : (q,) float
+        Each thread's slack at the start (mm).
+    tension : (q,) float
+        Each thread's tension after the last step (N).
 
     Raises
     ------
     InputError
-        ``rigged_lengths`` not one per thread, or a servo ID given twice.
+        ``rigged_lengths`` not one per thread, a servo ID given twice, or a negative slack.
     """
 
     def __init__(self, sheet, servo_ids: Sequence[int], rigged_lengths, settings: WinchSettings | None = None):
@@ -105,6 +127,12 @@ class WinchPlant(Plant):
         self.rigged = np.asarray(rigged_lengths, dtype=float)
         if self.rigged.shape != (q,):
             raise InputError(f"rigged_lengths: expected {q} threads, got {self.rigged.shape}")
+        try:
+            self.slack_mm = np.broadcast_to(np.asarray(s.slack_mm, dtype=float), (q,)).copy()
+        except ValueError:
+            raise InputError(f"slack_mm: one value or one per thread ({q}), got {s.slack_mm!r}") from None
+        if not (np.isfinite(self.slack_mm).all() and (self.slack_mm >= 0).all()):
+            raise InputError(f"slack_mm must be finite and >= 0, got {s.slack_mm!r}")
         ids = [int(i) for i in servo_ids]
         if len(set(ids)) != len(ids):
             raise InputError(f"servo IDs repeat: {ids}")
@@ -116,6 +144,7 @@ class WinchPlant(Plant):
         self.angle0: dict[int, float] = {}
         self.angle: dict[int, float] = {}
         self.tension = np.zeros(q)
+        self.peak_tension = np.zeros(q)
         self.t = 0.0
         self.steps = 0
         self._lock = threading.Lock()
@@ -143,14 +172,13 @@ class WinchPlant(Plant):
                 log.info("plant: thread L%d of servo %d broke at %.2f s", k + 1, sid, t)
                 self.sheet.slack[k] = True
         snagged = any(PlantFault.SNAG in f for f in faults.values())
-        lengths = self.rigged - reeled
-        self.sheet.pull(lengths, 0 if snagged else s.iterations)
+        self.sheet.pull(self.rigged + self.slack_mm - reeled, 0 if snagged else s.iterations)
         x = self.sheet.excess()
-        cap = self.sheet.settings.cap
-        tension = np.where(x <= cap, s.tension_n * x / cap,
-                           s.tension_n + s.stall_stiffness_n_mm * (x - cap))
+        cap = 0.0 if snagged else self.sheet.settings.cap
+        tension = self.sheet.tension_n() + s.stall_stiffness_n_mm * np.maximum(x - cap, 0.0)
         tension[self.sheet.slack] = 0.0
         self.tension = tension
+        self.peak_tension = np.maximum(self.peak_tension, tension)
         self.t = t
         self.steps += 1
         snap = self._make_snapshot(reeled)
@@ -159,7 +187,8 @@ class WinchPlant(Plant):
 
     # ---------------------------------------------------------------- observers
     def reeled_mm(self) -> np.ndarray:
-        """(q,) float: thread reeled in by each winch since the bus started (mm)."""
+        """(q,) float: thread reeled in by each winch since the bus started (mm), slack
+        taken up included."""
         out = np.zeros(self.sheet.threads.n)
         sense = 1.0 if self.settings.reel_in_positive else -1.0
         for sid, k in self.thread_of.items():
@@ -168,17 +197,25 @@ class WinchPlant(Plant):
         return out
 
     def _make_snapshot(self, reeled) -> dict:
+        total = np.asarray(reeled, dtype=float).copy()
+        taken = np.clip(total, 0.0, self.slack_mm)
         return {"t": self.t, "steps": self.steps, "vertices": self.sheet.vertices.copy(),
-                "reeled_mm": np.asarray(reeled, dtype=float).copy(),
+                "reeled_mm": total - taken, "reeled_total_mm": total,
+                "slack_mm": self.slack_mm.copy(), "slack_taken_up_mm": taken,
                 "thread_lengths_mm": self.sheet.thread_lengths(),
-                "tension_n": self.tension.copy(), "slack": self.sheet.slack.copy(),
-                "max_strain": self.sheet.max_strain()}
+                "tension_n": self.tension.copy(), "peak_tension_n": self.peak_tension.copy(),
+                "slack": self.sheet.slack.copy(), "max_strain": self.sheet.max_strain(),
+                "material": self.sheet.material.name}
 
     def snapshot(self) -> dict:
         """The sheet after the last plant step, safe to call from any thread.
 
-        Keys: ``t`` (s), ``steps``, ``vertices`` (n, 3) mm, ``reeled_mm`` (q,),
-        ``thread_lengths_mm`` (q,), ``tension_n`` (q,), ``slack`` (q,) bool, ``max_strain``.
+        Keys: ``t`` (s), ``steps``, ``vertices`` (n, 3) mm, ``reeled_mm`` (q,): reeled in
+        since the schedule's time 0 (after the slack was taken up), ``reeled_total_mm``
+        (q,): since the bus started, ``slack_mm`` (q,) the slack at the start and
+        ``slack_taken_up_mm`` (q,) how much of it is reeled in, ``thread_lengths_mm`` (q,),
+        ``tension_n`` (q,) now and ``peak_tension_n`` (q,) the highest so far (N), ``slack``
+        (q,) bool (not pulled: no winch, or broken), ``max_strain``, ``material`` (name).
         """
         with self._lock:
             return dict(self._snapshot)
@@ -202,11 +239,18 @@ def dry_run_summary(plant: WinchPlant | ProcessPlant) -> dict:
     snap = plant.snapshot()
     if isinstance(plant, ProcessPlant):
         plant = plant.plant
+    def mm(key, k):
+        return round(float(snap[key][k]), 4)
+
     out = {"units": {"length": "mm", "tension": "N", "time": "s"},
            "t": round(snap["t"], 3), "plant_steps": snap["steps"],
+           "material": snap["material"],
            "winches": [{"servo": sid, "loop": f"L{k + 1}",
-                        "reeled_mm": round(float(snap["reeled_mm"][k]), 4),
-                        "tension_n": round(float(snap["tension_n"][k]), 4),
+                        "reeled_mm": mm("reeled_mm", k),
+                        "slack_mm": mm("slack_mm", k),
+                        "slack_taken_up_mm": mm("slack_taken_up_mm", k),
+                        "tension_n": mm("tension_n", k),
+                        "peak_tension_n": mm("peak_tension_n", k),
                         "slack": bool(snap["slack"][k])}
                        for sid, k in sorted(plant.thread_of.items(), key=lambda x: x[1])],
            "max_strain": round(snap["max_strain"], 6)}
@@ -226,26 +270,34 @@ def plant_from_plan(plan_dir: str | Path, servo_ids: Sequence[int],
     """Winches for the threads of the plan in ``plan_dir`` (``stringfold plan`` output).
 
     The sheet is rebuilt from the plan's inputs and checked against its ``plan.npz``; the
-    simulation uses the plan's precreasing and tension cap.
+    simulation uses the plan's precreasing, tension cap and material (``settings.material``
+    overrides it; a plan from before materials is of the default one).
 
     Raises
     ------
     stringfold.planner.PatternError
         A missing or damaged plan, or a pattern that no longer gives the plan's sheet.
+    stringfold.planner.InputError
+        An unknown ``settings.material``, or bad settings.
     """
     from stringfold.planner import PatternError, SimSettings, StringDrivenSheet, read_plan
 
+    settings = settings or WinchSettings()
     record = read_plan(plan_dir)
     if not record.arrays:
         raise PatternError("plan.npz is missing: the winches need the plan's sheet", str(plan_dir))
     mesh = record.rebuild_mesh()
-    sim = SimSettings(**record.doc["options"]["sim"])
+    sim = SimSettings(**{**record.doc["options"]["sim"], "material": record.material.name})
+    if settings.material is not None:
+        sim = replace(sim, material=settings.material)
     sheet = StringDrivenSheet(mesh, record.thread_segments(), record.doc["anchor_mm"], sim)
     rigged = np.asarray(record.doc["schedule"]["length_mm"][0], dtype=float)
     plant = WinchPlant(sheet, servo_ids, rigged, settings)
     plant.record = record
-    log.info("winch plant: %d threads of %s on servos %s, spool radius %.1f mm", len(rigged),
-             record.doc["source"], list(servo_ids)[: len(rigged)], plant.settings.spool_radius_mm)
+    log.info("winch plant: %d threads of %s (%s) on servos %s, spool radius %.1f mm, slack "
+             "%s mm", len(rigged), record.doc["source"], sheet.material.name,
+             list(servo_ids)[: len(rigged)], settings.spool_radius_mm,
+             np.array2string(plant.slack_mm, precision=2))
     return plant
 
 

@@ -43,6 +43,8 @@ _API: dict[str, str] = {
     # plan
     "Loop": ".plan.loops", "Schedule": ".plan.schedules",
     "SimSettings": ".plan.simulation", "StringDrivenSheet": ".plan.simulation",
+    "Material": ".sim.material", "MATERIALS": ".sim.material",
+    "DEFAULT_MATERIAL": ".sim.material", "get_material": ".sim.material",
     "Plan": ".plan.pipeline", "PlanOptions": ".plan.options", "make_plan": ".plan.pipeline",
     "align_rigidly": ".sim.alignment", "hausdorff_rel": ".sim.alignment",
     "rigid_fit": ".sim.alignment",

@@ -45,7 +45,8 @@ def test_winches_reeling_the_schedule_fold_the_sheet_into_the_target(small_plan)
     assert snap["reeled_mm"] == pytest.approx(L[0] - L[-1], abs=1e-9)
     # the threads pull: tension against reeling in, within what the thread model allows
     assert (torques[-1] <= 0).all() and (torques[-1] < 0).any()
-    assert snap["tension_n"].max() < 3 * plant.settings.tension_n
+    # in newtons of the plan's material (160 gsm paper): a few N, not 0.01 N nor kN
+    assert 0.2 < snap["tension_n"].max() < 30
 
 
 @pytest.mark.slow
@@ -64,7 +65,7 @@ def test_a_snag_stalls_the_sheet_and_a_broken_thread_goes_slack(small_plan):
     # reeling in against the blocked sheet stretches the thread: the load keeps rising
     # past the tension of a freely folding sheet, for every thread that shortens enough
     assert torques[-1, 0] < torques[len(torques) // 2, 0] < 0
-    assert snap["tension_n"][0] > 2 * plant.settings.tension_n
+    assert snap["tension_n"][0] > 3 * max(record.peak_tension_n)  # N, over a free fold's
     assert snap["slack"][1] and snap["tension_n"][1] == 0 and torques[-1, 1] == 0
 
 

@@ -70,7 +70,7 @@ def plan_options_from_args(args):
         duration=args.duration, winches=args.winches, anchor=_anchor(args.anchor, args.pattern),
         uniform_step=args.uniform_step / 100.0, seed=args.seed, jobs=args.jobs,
         sim=SimSettings(crease_height=args.crease_height, rest_angle_deg=args.rest_angle,
-                        cap=args.tension_cap))
+                        cap=args.tension_cap, material=args.material))
 
 
 def print_plan_summary(record, out: Path) -> None:
@@ -95,6 +95,11 @@ def print_plan_summary(record, out: Path) -> None:
                   f"{len(c['props'])} props")
     lengths = d["schedule"]["length_mm"]
     reel = [a - b for a, b in zip(lengths[0], lengths[-1])]
+    peak = d["schedule"].get("peak_tension_n")
+    if peak:
+        material = d.get("material", {}).get("name", "?")
+        print(f"thread tension ({material}): peak " + ", ".join(
+            f"{n} {f:.2f} N" for n, f in zip(d["schedule"]["loops"], peak)))
     diag = float(np.hypot(*d["pattern"]["sheet_size_mm"]))
     print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {len(d['schedule']['loops'])} winches, "
           f"each reels in {min(reel):.1f} to {max(reel):.1f} mm")
@@ -136,6 +141,7 @@ def cmd_plan(args) -> int:
 
 def register_plan(sub) -> None:
     from ..plan.simulation import SimSettings
+    from ..sim.material import MATERIALS
 
     sim = SimSettings()
     p = sub.add_parser(
@@ -185,6 +191,10 @@ def register_plan(sub) -> None:
     t.add_argument("--rest-angle", type=float, default=sim.rest_angle_deg, metavar="DEG",
                    help="precreasing: rest angle the creases remember, in their fold "
                         "direction (default %(default)s)")
+    t.add_argument("--material", default=sim.material, type=str.lower, choices=sorted(MATERIALS),
+                   metavar="NAME",
+                   help="the sheet's material, which sets the thread tensions in newtons (not "
+                        "the shapes): " + ", ".join(sorted(MATERIALS)) + " (default %(default)s)")
     t.add_argument("--tension-cap", type=float, default=sim.cap, metavar="MM",
                    help="thread excess beyond which the pull stops growing (the winch's "
                         "limit; default %(default)s)")

@@ -24,8 +24,14 @@ z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last t
   ``props``;
 - ``chosen``: the id of the chosen solution, ``validated`` whether it passed;
 - ``anchor_mm``, ``side``;
+- ``material``: the sheet's material (``name``, ``youngs_modulus_pa``, ``thickness_mm``,
+  ``poisson_ratio``, ``bending_stiffness_n_mm``, ``source``; :mod:`planner.sim.material`),
+  also named in ``options.sim.material``; a plan.json without it is of the default
+  material (``paper-160gsm``);
 - ``schedule``: the chosen per-loop schedule: ``kind``, ``loops`` (names), ``winch``,
-  ``t``, ``time_s``, ``length_mm`` (rows per time, one column per loop), ``rate_mm_s``;
+  ``t``, ``time_s``, ``length_mm`` (rows per time, one column per loop), ``rate_mm_s``,
+  ``tension_n`` (rows like ``length_mm``: each thread's tension in N in the simulation of
+  the schedule, in the sheet's material) and ``peak_tension_n`` (per loop, N);
 - ``comparisons``: ``uniform`` (the paper's pull), ``uniform_props`` and ``shared_winch``
   (or null): their validation figures and props;
 - ``seconds``: per stage; ``files``: what else the folder holds.
@@ -47,6 +53,7 @@ import numpy as np
 
 from ..errors import PatternError
 from ..plan.loops import Loop
+from ..sim.material import DEFAULT_MATERIAL, Material, get_material
 from .fold import mesh_to_fold
 from ..plan.schedules import Schedule
 from .strings_files import string_name
@@ -94,10 +101,14 @@ def _props(props, loops_names) -> list[dict]:
     return [{"loop": loops_names[k], "length_mm": round(float(length), 4)} for k, length in props]
 
 
-def _schedule(s: Schedule, names: list[str]) -> dict:
-    return {"kind": s.kind, "loops": names, "winch": [int(w) + 1 for w in s.winch],
-            "t": _r(s.t), "time_s": _r(s.time_s, 4), "length_mm": _r(s.lengths, 4),
-            "rate_mm_s": _r(s.rates, 5)}
+def _schedule(s: Schedule, names: list[str], tension_n=None) -> dict:
+    out = {"kind": s.kind, "loops": names, "winch": [int(w) + 1 for w in s.winch],
+           "t": _r(s.t), "time_s": _r(s.time_s, 4), "length_mm": _r(s.lengths, 4),
+           "rate_mm_s": _r(s.rates, 5)}
+    if tension_n is not None:
+        out["tension_n"] = _r(tension_n, 4)
+        out["peak_tension_n"] = _r(np.max(tension_n, axis=0), 4)
+    return out
 
 
 def _solution_doc(plan, k: int) -> dict:
@@ -159,7 +170,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "schema": SCHEMA_ID,
         "source": plan.pattern.source,
         "stringfold_version": _version(),
-        "units": {"length": "mm", "time": "s", "angle": "deg",
+        "units": {"length": "mm", "time": "s", "angle": "deg", "tension": "N",
                   "t": "fold progress, 0 flat .. 1 the last target pose",
                   "hausdorff_rel": "distance over the sheet diagonal"},
         "inputs": plan.inputs,
@@ -186,7 +197,8 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "solutions": [_solution_doc(plan, k) for k in range(len(plan.results))],
         "chosen": int(plan.chosen),
         "validated": bool(plan.validated),
-        "schedule": _schedule(res.schedule, names),
+        "material": get_material(o.sim.material).document(),
+        "schedule": _schedule(res.schedule, names, res.validation.simulated.tension_n),
         "comparisons": {"uniform": comparison(plan.uniform),
                         "uniform_props": comparison(plan.uniform_props),
                         "shared_winch": comparison(plan.shared)},
@@ -238,7 +250,9 @@ def validate_plan_document(doc: dict, where: str) -> None:
                            "solutions", where)
     s = doc["schedule"]
     rows, loops = len(s["time_s"]), len(s["loops"])
-    for key in ("length_mm", "rate_mm_s"):
+    for key in ("length_mm", "rate_mm_s", "tension_n"):
+        if key not in s:
+            continue
         if len(s[key]) != rows or any(len(row) != loops for row in s[key]):
             raise PatternError(f"field schedule/{key}: expected {rows} rows of {loops} loops", where)
     if len(s["t"]) != rows or len(s["winch"]) != loops:
@@ -293,6 +307,18 @@ class PlanRecord:
         from ..plan.validation import thread_segments
 
         return thread_segments(self.loops, self.arrays["point_vertex"])
+
+    @property
+    def material(self) -> Material:
+        """The sheet's material: ``options.sim.material`` (a plan.json from before
+        materials has none: :data:`~planner.sim.material.DEFAULT_MATERIAL`)."""
+        return get_material(self.doc["options"].get("sim", {}).get("material", DEFAULT_MATERIAL))
+
+    @property
+    def peak_tension_n(self) -> list[float] | None:
+        """Per thread the highest tension (N) of the plan's simulation; None in a plan.json
+        from before materials."""
+        return self.doc["schedule"].get("peak_tension_n")
 
     @property
     def holes(self) -> list[dict]:

@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..errors import PatternError
+from ..sim.material import MATERIALS
 from ..strings.planning import StringOptions
 from .simulation import SimSettings
 
@@ -44,7 +45,8 @@ class PlanOptions:
         Processes that validate a round's solutions side by side (0: one per core; the
         results do not depend on it).
     sim : SimSettings
-        The precreased sheet the strings pull (weak creases, rest angle).
+        The precreased sheet the strings pull (weak creases, rest angle) and its material
+        (``sim.material``: the tensions in newtons).
     """
 
     strings: StringOptions = field(default_factory=lambda: StringOptions(omega=0.01))
@@ -93,6 +95,9 @@ class PlanOptions:
         if self.anchor is not None and (len(self.anchor) != 3
                                         or not all(math.isfinite(x) for x in self.anchor)):
             problems.append("--anchor must be three finite numbers X,Y,Z (mm)")
+        if str(self.sim.material).lower() not in MATERIALS:
+            problems.append(f"--material must be one of {', '.join(MATERIALS)}, got "
+                            f"{self.sim.material!r}")
         if problems:
             raise PatternError("; ".join(problems), where)
 

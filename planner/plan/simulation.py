@@ -27,9 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.optimize import nnls
 
 from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
 from ..sim.contact import ContactGuard, contact_step
+from ..sim.material import DEFAULT_MATERIAL, get_material, newtons_per_model_unit
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import PrismModel, RigidState
 from ..sim.string_lengths import vertex_velocity_matrix
@@ -37,7 +39,13 @@ from ..sim.terms import Linearisation
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "SimulatedMotion"]
+#: A thread within this of its set length counts as taut for its tension (mm): the model's
+#: threads are rigid, and a real one stretches more under these loads (0.3 mm nylon, 75 mm:
+#: EA about 140 N, so 0.5 mm per N).
+THREAD_STRETCH_MM = 0.05
+
+__all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "SimulatedMotion",
+           "sheet_gradient"]
 
 
 @dataclass(frozen=True)
@@ -46,7 +54,9 @@ class SimSettings:
 
     ``crease_height`` and ``rest_angle_deg`` model precreasing; ``stiffness`` is the loop
     term's kappa relative to the mean prism edge weight; ``cap`` the thread excess (mm)
-    beyond which the pull no longer grows (the winch's tension limit).
+    beyond which the pull no longer grows (the winch's tension limit). ``material`` names
+    a preset of :mod:`planner.sim.material`: it sets the forces in newtons only (the model
+    is scale invariant: every shape is the same for every material).
     """
 
     crease_height: float = 0.1
@@ -56,6 +66,7 @@ class SimSettings:
     iterations_per_step: int = 2
     relax_iterations: int = 20
     contact: bool = True
+    material: str = DEFAULT_MATERIAL
 
 
 class ThreadTerm:
@@ -110,13 +121,24 @@ class ThreadTerm:
         ``J`` (r, 6f) holds the length gradients of the r threads in excess (taut threads,
         or props pressed), ``d = 2 kappa``; see :meth:`PrismModel.gauss_newton_step`.
         """
+        L, J = self.jacobian(state)
+        x = self._excess(L)
+        sign = 1.0 if self.kind == "tension" else -1.0
+        force = 2 * self.kappa * np.minimum(x, self.cap)  # dE/dx, capped
+        grad = sign * np.asarray(J.T @ force).ravel()
+        # Gauss-Newton curvature of the quadratic even where the pull is capped, so a
+        # capped thread still gives the step a sensible length.
+        active = np.flatnonzero(x > 0)
+        return Linearisation(grad, low_rank=(J[active], np.full(len(active), 2 * self.kappa)))
+
+    def jacobian(self, state: RigidState):
+        """Every thread's length (q,) and its gradient in the face unknowns (q, 6f) sparse."""
         V = self.model.vertex_positions(state)
         pa, pb = self._ends(V)
         d = pa - pb
         seg = np.linalg.norm(d, axis=1)
         e = d / np.maximum(seg, 1e-300)[:, None]
         L = np.bincount(self.seg_thread, weights=seg, minlength=self.n)
-        x = self._excess(L)
         # dL/du through the vertex velocities (eq. 7); the anchor does not move.
         Vm = vertex_velocity_matrix(self.model, state)
         rows = np.repeat(self.seg_thread, 3)
@@ -126,14 +148,7 @@ class ThreadTerm:
         cols_b = (3 * self.seg_b[has_b][:, None] + np.arange(3)).ravel()
         S = sp.csr_matrix((np.r_[e.ravel(), -e[has_b].ravel()], (np.r_[rows, rows_b], np.r_[cols_a, cols_b])),
                           shape=(self.n, Vm.shape[0]))
-        J = (S @ Vm).tocsr()
-        sign = 1.0 if self.kind == "tension" else -1.0
-        force = 2 * self.kappa * np.minimum(x, self.cap)  # dE/dx, capped
-        grad = sign * np.asarray(J.T @ force).ravel()
-        # Gauss-Newton curvature of the quadratic even where the pull is capped, so a
-        # capped thread still gives the step a sensible length.
-        active = np.flatnonzero(x > 0)
-        return Linearisation(grad, low_rank=(J[active], np.full(len(active), 2 * self.kappa)))
+        return L, (S @ Vm).tocsr()
 
 
 @dataclass
@@ -146,6 +161,7 @@ class SimulatedMotion:
     vertices: np.ndarray
     loop_lengths: np.ndarray  # (k, q) achieved thread lengths
     max_rel_edge_change: np.ndarray  # (k,)
+    tension_n: np.ndarray | None = None  # (k, q) thread tension (N) in the sheet's material
 
 
 def sim_model(mesh: CreaseMesh, s: SimSettings) -> tuple[PrismModel, np.ndarray]:
@@ -175,13 +191,28 @@ class StringDrivenSheet:
 
     On construction the flat sheet relaxes under its rest angles alone (threads slack),
     which picks the folding side.
+
+    Attributes
+    ----------
+    material : Material
+        ``settings.material``'s preset.
+    newtons_per_unit : float
+        N of tension per unit of the model's pull (N/mm per unit of model energy; see
+        :func:`planner.sim.material.newtons_per_model_unit`).
+
+    Raises
+    ------
+    InputError
+        ``settings.material`` is no preset.
     """
 
     def __init__(self, mesh: CreaseMesh, thread_segments, anchor=None, settings: SimSettings | None = None,
                  props=None):
         s = self.settings = settings or SimSettings()
         self.mesh = mesh
+        self.material = get_material(s.material)
         self.model, _ = sim_model(mesh, s)
+        self.newtons_per_unit = newtons_per_model_unit(self.model, self.material)
         self.pin = default_pin_face(mesh)
         anchor = np.zeros(3) if anchor is None else np.asarray(anchor, dtype=float)
         weight = float(self.model.W[:, 0, 0].mean() * 3)
@@ -198,6 +229,7 @@ class StringDrivenSheet:
         self.rest_edge = mesh.edge_lengths()
         self.state = RigidState.identity(len(mesh.faces))
         self.slack = np.zeros(self.threads.n, dtype=bool)
+        self.contact_pairs = 0
         self.threads.target = self.threads.lengths(self.state) + 1e9  # slack while relaxing
         self.iterate(s.relax_iterations)
         self._V = self.model.vertex_positions(self.state)
@@ -206,7 +238,8 @@ class StringDrivenSheet:
         """Run up to ``n`` contact-guarded Gauss-Newton iterations; returns how many took."""
         done = 0
         for _ in range(n):
-            res, _ = contact_step(self.model, self.state, self.pin, self.contact, self.terms)
+            res, self.contact_pairs = contact_step(self.model, self.state, self.pin,
+                                                   self.contact, self.terms)
             if not res.accepted:
                 break
             self.state = res.state
@@ -240,6 +273,40 @@ class StringDrivenSheet:
         x[self.slack] = 0.0
         return x
 
+    def thread_pull(self) -> np.ndarray:
+        """(q,) float: the pull of each taut thread that balances the sheet now, in model
+        units (energy per mm of thread; 0 for a slack thread).
+
+        The quasi-static tension: the forces of the sheet's elasticity (its rest angles
+        included), of the contact barrier and of the props on the face unknowns, resolved
+        onto the taut threads' length gradients by non-negative least squares (threads only
+        pull). Unlike the thread terms' own penalty ``2 kappa x`` it does not depend on how
+        far the last Gauss-Newton iterations left the threads stretched. Taut means within
+        :data:`THREAD_STRETCH_MM` of the set length (the threads are rigid in the model; a
+        real one stretches more than that under these loads).
+        """
+        out = np.zeros(self.threads.n)
+        L, J = self.threads.jacobian(self.state)
+        taut = np.flatnonzero((L > self.threads.target - THREAD_STRETCH_MM) & ~self.slack)
+        if not len(taut):
+            return out
+        g = sheet_gradient(self.model, self.state)
+        for term in self.terms[1:]:
+            g = g + term.linearise(self.state).grad
+        if self.contact is not None and self.contact_pairs:  # the last step met contact
+            barrier = self.contact.barrier(self.state, self._V)
+            if len(barrier):
+                g = g + barrier.linearise(self.state).grad
+        keep = np.ones(g.size, dtype=bool)
+        keep[6 * self.pin:6 * self.pin + 6] = False  # the pinned face does not move
+        A = J[taut].toarray()[:, keep].T
+        out[taut], _ = nnls(A, -g[keep])
+        return out
+
+    def tension_n(self) -> np.ndarray:
+        """(q,) float: :meth:`thread_pull` in newtons for the sheet's material."""
+        return self.thread_pull() * self.newtons_per_unit
+
     def max_strain(self) -> float:
         V = self._V
         now = np.linalg.norm(V[self.mesh.edges[:, 1]] - V[self.mesh.edges[:, 0]], axis=1)
@@ -264,7 +331,7 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
         Spacers as segments and their lengths.
     """
     sheet = StringDrivenSheet(mesh, thread_segments, anchor, settings, props)
-    R, T, Vs, L, strain = [], [], [], [], []
+    R, T, Vs, L, strain, F = [], [], [], [], [], []
     for k, t in enumerate(schedule_t):
         sheet.pull(schedule_lengths[k])
         R.append(sheet.state.R.copy())
@@ -272,7 +339,22 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
         Vs.append(sheet.vertices)
         L.append(sheet.thread_lengths())
         strain.append(sheet.max_strain())
+        F.append(sheet.tension_n())
         if progress is not None:
             progress(k + 1, len(schedule_t), {"t": float(t)})
     return SimulatedMotion(np.asarray(schedule_t), np.array(R), np.array(T), np.array(Vs),
-                           np.array(L), np.array(strain))
+                           np.array(L), np.array(strain), np.array(F))
+
+
+def sheet_gradient(model: PrismModel, state: RigidState) -> np.ndarray:
+    """(6f,) float: gradient of the prism energy in the face unknowns (the gradient half of
+    :meth:`PrismModel.system`, without assembling its Hessian)."""
+    yi, yj, d = model.gaps(state)
+    Wd = np.einsum("ekl,ela->eka", model.W, d)
+    blk = np.arange(6)
+    ri = 6 * model.fi[:, None] + blk
+    rj = 6 * model.fj[:, None] + blk
+    gi = 2 * np.concatenate([np.cross(yi, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
+    gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
+    return np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
+                       minlength=6 * model.n_faces)
