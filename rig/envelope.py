@@ -191,6 +191,64 @@ class SafetyEnvelope:
                                     "lower current_limit_ma, or leave it out to derive it")
         return env
 
+    def check_tension(self, peak_tension_n, schedule_winch, winches: Sequence[Winch],
+                      loop_names: Sequence[str] | None = None) -> np.ndarray:
+        """Refuse a plan whose threads must pull harder than the envelope lets them.
+
+        A winch pulls its loops' peak tensions together (an upper bound when they peak
+        apart); that must be at most ``max_tension_n`` and at most what the current limit
+        makes at the largest radius of the travel (else the fold stalls there).
+
+        Parameters
+        ----------
+        peak_tension_n : (q,) float or None
+            Per loop, its highest tension in the plan's simulation (N; ``plan.json``
+            ``schedule.peak_tension_n``). None: nothing to check.
+        schedule_winch : (q,) int
+            The schedule's winch index per loop.
+        winches : sequence of Winch
+        loop_names : sequence of str, optional
+
+        Returns
+        -------
+        (w,) float
+            The tension each winch must pull (N; empty without ``peak_tension_n``).
+
+        Raises
+        ------
+        GeometryError
+            Naming the servo, its loops and the limit (exit code 2).
+        """
+        if peak_tension_n is None:
+            return np.zeros(0)
+        peak = np.asarray(peak_tension_n, dtype=float)
+        idx = np.asarray(schedule_winch, dtype=int)
+        names = list(loop_names) if loop_names is not None else \
+            [f"L{q + 1}" for q in range(len(idx))]
+        if peak.shape != idx.shape or not np.isfinite(peak).all():
+            raise RigInputError(f"the plan's peak tensions {peak.shape} do not match its "
+                                f"{len(idx)} loop(s)")
+        out = np.zeros(len(winches))
+        for j, w in enumerate(winches):
+            members = np.flatnonzero(idx == w.loop_index)
+            need = float(peak[members].sum())
+            out[j] = need
+            loops = "/".join(names[q] for q in members)
+            largest = w.radius_mm_at(self.max_reel_mm)
+            can = w.kt_nm_per_a * (self.current_limit_ma - w.holding_current_ma) / largest
+            if need > self.max_tension_n * (1 + 1e-9):
+                raise GeometryError(w.servo_id, f"max_tension_n = {self.max_tension_n:g} N",
+                                    f"the plan's peak tension on {loops}, {need:.2f} N "
+                                    "(plan.json peak_tension_n),",
+                                    "raise max_tension_n if the sheet takes it")
+            if need > can:
+                raise GeometryError(w.servo_id, f"what current_limit_ma = "
+                                    f"{self.current_limit_ma:g} mA pulls on a {largest:.3g} mm "
+                                    f"radius, {can:.2f} N",
+                                    f"the plan's peak tension on {loops}, {need:.2f} N,",
+                                    "the fold would stall: raise current_limit_ma")
+        return out
+
     def check(self, schedule, winches: Sequence[Winch], *, loop_names: Sequence[str] | None = None,
               speed_scale: float = 1.0) -> np.ndarray:
         """Refuse a schedule that leaves the envelope anywhere, before any motion.

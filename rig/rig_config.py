@@ -201,8 +201,12 @@ def _field_path(err) -> str:
     return "".join(parts)
 
 
-def config_from_dict(data: Any, source: str = "<rig config>") -> RigConfig:
+def config_from_dict(data: Any, source: str = "<rig config>",
+                     base_dir: str | Path | None = None) -> RigConfig:
     """Validate ``data`` against :data:`RIG_CONFIG_SCHEMA` and build a :class:`RigConfig`.
+
+    A relative ``"calibration"`` is taken from ``base_dir`` (default: the folder of
+    ``source`` when that names a file).
 
     Raises
     ------
@@ -220,6 +224,11 @@ def config_from_dict(data: Any, source: str = "<rig config>") -> RigConfig:
     mon = data.get("monitor", {})
     kw = {k: data[k] for k in ("port", "baud", "servos", "spool_radius_mm", "reel_in_positive",
                                "control_hz", "calibration") if k in data}
+    if "calibration" in kw:
+        base = Path(base_dir) if base_dir is not None else \
+            (Path(source).parent if Path(source).is_file() else None)
+        if base is not None:
+            kw["calibration"] = str(base / kw["calibration"])
     return RigConfig(envelope=env, source=source, slack=SlackSettings(**data.get("slack", {})),
                      **kw, **mon)
 
@@ -241,7 +250,4 @@ def load_config(path: str | Path) -> RigConfig:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise RigConfigError(f"{path}:{exc.lineno}", "", f"malformed JSON: {exc.msg}") from None
-    cfg = config_from_dict(data, str(path))
-    if cfg.calibration is not None:  # relative to the file's folder
-        cfg = replace(cfg, calibration=str(path.parent / cfg.calibration))
-    return cfg
+    return config_from_dict(data, str(path), path.parent)
