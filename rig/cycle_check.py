@@ -18,8 +18,9 @@ looked for:
                               cycle's command for longer than ``tracking_grace_s`` (a
                               snag, a stall at the current limit, a jammed spool)
 :attr:`Fault.BROKEN_THREAD`   a thread seen under tension whose tension fell at once to
-                              the no-load level and stayed there ``thread_grace_s``,
-                              while the winch reels in (the schedule says it pulls)
+                              the no-load level and stayed there ``thread_grace_s``
+                              while the schedule says it pulls (the plan's tension,
+                              else: its winch reels in)
 :attr:`Fault.SLACK_THREAD`    a thread seen under tension that reeled ``slack_after_mm``
                               in at the no-load level (it went slack)
 :attr:`Fault.LOST_SERVO`      no reply in more than ``max_comm_failures`` consecutive
@@ -89,10 +90,14 @@ class CycleRead:
 @dataclass(frozen=True, eq=False)
 class Command:
     """The command just sent: ``reel_mm`` (w,) mm reeled in from home per winch, at
-    ``time_s`` (s since the run started)."""
+    ``time_s`` (s since the run started); ``planned_tension_n`` (w,) the plan's tension per
+    winch now (N, :func:`~rig.winch.winch_tensions` interpolated), if the plan has one:
+    then a winch "should be pulling" where it is at least ``loaded_tension_n``, else where
+    it reels in."""
 
     reel_mm: np.ndarray
     time_s: float
+    planned_tension_n: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,7 +300,7 @@ class CycleCheck:
             if self.reports_current[j]:
                 tension[j] = x.tension_n_for(current[j], present[j])
         over_since, late = self._track(previous, present, command.time_s)
-        threads, thread_fault = self._threads(previous, tension, watch.command_mm, command.time_s)
+        threads, thread_fault = self._threads(previous, tension, command)
         watch = Watch(watch.positions, watch.command_mm, over_since, failures, threads)
         if late is not None:
             x = self.winches[late]
@@ -315,14 +320,17 @@ class CycleCheck:
                         f"consecutive cycles ({exc}): check the cable and power", exc)
         return Verdict(None, (), "", present, current, watch, None, tension)
 
-    def _threads(self, previous: Watch, tension_n: np.ndarray, command_mm: np.ndarray,
-                 time_s: float) -> tuple[ThreadWatch, tuple[Fault, int, str] | None]:
+    def _threads(self, previous: Watch, tension_n: np.ndarray, command: Command
+                 ) -> tuple[ThreadWatch, tuple[Fault, int, str] | None]:
         """The thread checks: what to remember, and the first (fault, winch, message)."""
+        time_s = command.time_s
         w = len(self.winches)
         tw = previous.threads if previous.threads is not None else ThreadWatch.fresh(w)
         loaded_at, low_since, abrupt = list(tw.loaded_at), list(tw.low_since), list(tw.abrupt)
         slack, loaded_n = list(tw.slack_mm), list(tw.loaded_n)
-        step = command_mm - previous.command_mm  # (w,) mm commanded in this cycle
+        step = np.asarray(command.reel_mm, dtype=float) - previous.command_mm  # (w,) mm
+        pulling = step > 1e-9 if command.planned_tension_n is None else \
+            np.asarray(command.planned_tension_n, dtype=float) >= self.loaded_tension_n
         found = None
         for j in range(w):
             t = tension_n[j]
@@ -338,15 +346,14 @@ class CycleCheck:
             if low_since[j] is None:
                 low_since[j] = time_s
                 abrupt[j] = bool(step[j] >= -1e-9 and time_s - loaded_at[j] <= self.break_window_s)
-            reeling = step[j] > 1e-9
-            if reeling:
+            if step[j] > 0:
                 slack[j] += float(step[j])
-            if found is not None or not reeling:
+            if found is not None or not pulling[j]:
                 continue
             if abrupt[j] and time_s - low_since[j] >= self.thread_grace_s:
                 found = (Fault.BROKEN_THREAD, j, self._thread_message(j, t, loaded_n[j], (
                     f"fell at once to the no-load level {time_s - low_since[j]:.2f} s ago and "
-                    "stays there while the winch reels in: a broken thread (or one come off "
+                    "stays there while the schedule pulls: a broken thread (or one come off "
                     "the sheet); re-rig it")))
             elif slack[j] >= self.slack_after_mm:
                 found = (Fault.SLACK_THREAD, j, self._thread_message(j, t, loaded_n[j], (

@@ -28,7 +28,7 @@ import numpy as np
 from .errors import RigInputError
 from .registers import TICKS_PER_RAD, TICKS_PER_REV
 
-__all__ = ["XM430_KT_NM_PER_A", "Winch", "winch_reels"]
+__all__ = ["XM430_KT_NM_PER_A", "Winch", "winch_reels", "winch_tensions"]
 
 #: The XM430-W350's torque constant at the output shaft (N m/A): stall torque 4.1 N m at
 #: 2.3 A (12 V), from the ROBOTIS e-manual.
@@ -237,3 +237,32 @@ def winch_reels(schedule, winches: Sequence[Winch], loop_names: Sequence[str] | 
                                 f"{spread:.3f} mm: a winch follows one common length")
         out[:, j] = r[:, 0]
     return out
+
+
+def winch_tensions(tension_n, schedule_winch, winches: Sequence[Winch]) -> np.ndarray:
+    """The tension each winch pulls at each row: the sum of its loops' (an upper bound for
+    loops on one spool).
+
+    Parameters
+    ----------
+    tension_n : (k, q) float
+        Each loop's tension per schedule row (N; ``plan.json`` ``schedule.tension_n``).
+    schedule_winch : (q,) int
+        The schedule's winch index per loop.
+    winches : sequence of Winch
+        (w,)
+
+    Returns
+    -------
+    (k, w) float
+
+    Raises
+    ------
+    RigInputError
+        Tensions that do not match the loops, or are not finite.
+    """
+    T = np.asarray(tension_n, dtype=float)
+    idx = np.asarray(schedule_winch, dtype=int)
+    if T.ndim != 2 or T.shape[1] != idx.shape[0] or not np.isfinite(T).all():
+        raise RigInputError(f"the plan's tensions {T.shape} do not match its {len(idx)} loop(s)")
+    return np.stack([T[:, idx == w.loop_index].sum(axis=1) for w in winches], axis=1)

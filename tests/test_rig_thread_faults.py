@@ -131,3 +131,29 @@ def test_a_servo_without_current_sensing_or_a_thread_never_taut_is_not_judged():
         assert verdict.fault is fault
         if fault is not None:
             assert verdict.message.startswith("thread B (servo 2, winch 2)")
+
+
+def test_with_the_plan_s_tension_a_thread_is_judged_where_the_plan_pulls():
+    w = [Winch(1, 0, R_MM, home_ticks=0)]
+    units = round(2.0 * R_MM / w[0].kt_nm_per_a / 2.69)  # about 2 N of tension
+    check = CycleCheck(w, [True])
+
+    def run(planned_n, reel_step_mm):
+        watch, verdict = check.start(), None
+        for k in range(1, 100):
+            reel = np.array([reel_step_mm * k])
+            current = units if k < 20 else 0  # the thread breaks at 0.2 s
+            mon = Monitor(1, 0, 10, current, round(reel[0] * w[0].ticks_per_mm))
+            verdict = check.check(CycleRead({1: mon}), watch,
+                                  Command(reel, 0.01 * k, np.array([planned_n])))
+            if not verdict.ok:
+                return verdict, 0.01 * k
+            watch = verdict.watch
+        return verdict, None
+
+    # the schedule holds (a pause) but the plan says the thread pulls 3 N: a break
+    verdict, at = run(3.0, 0.0)
+    assert verdict.fault is Fault.BROKEN_THREAD and 0.2 < at <= 0.2 + 0.25
+    assert verdict.tension_n[0] == 0.0
+    # the plan lets this thread go slack there: reeling in without tension is no fault
+    assert run(0.0, 0.025)[0].ok
