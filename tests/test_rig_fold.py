@@ -58,8 +58,9 @@ def test_rig_stop_turns_torque_off(capsys):
 
 
 @pytest.mark.slow  # the plan fixture takes ~8 s
-def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys):
+def test_rig_run_refuses_bad_input_with_exit_2(small_plan, tmp_path, capsys, monkeypatch):
     _, _, out = small_plan
+    monkeypatch.chdir(tmp_path)  # where the default journal goes
     assert rig_main(["run", str(tmp_path), "--port", "/dev/null", "--yes"]) == 2
     assert "no plan.json" in capsys.readouterr().err
     cfg = tmp_path / "rig.json"
@@ -98,14 +99,15 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
         assert device.startswith("/dev/"), sim.stderr.read()
         log_path = tmp_path / "run.csv"
         run = subprocess.run([sys.executable, "-m", "stringfold.rig", "run", str(out), "--port", device,
-                              "--baud", str(BAUD), "--log", str(log_path), "--yes"],
+                              "--baud", str(BAUD), "--log", str(log_path), "--yes",
+                              "--journal", str(tmp_path / "runs.sqlite")],
                              capture_output=True, text=True, timeout=120, check=False)
     finally:
         sim.send_signal(signal.SIGTERM)
         _, sim_err = sim.communicate(timeout=60)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "winch 5: servo 5 <- L5: reel in 15.24 mm" in run.stdout
-    assert "done:" in run.stdout and "torque off" in run.stdout
+    assert "done: run 1" in run.stdout and "holding the final lengths" in run.stdout
     lines = log_path.read_text().splitlines()
     assert lines[0].startswith("time_s,s1_commanded_mm,s1_present_mm,s1_current_ma")
     assert lines[-1] == "# stop_reason: completed"
@@ -117,7 +119,7 @@ def test_rig_run_yes_end_to_end_against_a_sim_bus_process(small_plan, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsys):
+def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsys, tmp_path):
     """SIGINT to ``python -m stringfold.rig run`` mid-fold: exit 130, then ``rig check`` on the same
     bus finds every servo torque-off."""
     _, record, out = small_plan
@@ -132,7 +134,8 @@ def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsy
         # A child of a shell's background job inherits SIGINT ignored (and Python then keeps
         # it ignored): give it the default disposition, as in an operator's terminal.
         run = subprocess.Popen([sys.executable, "-m", "stringfold.rig", "run", str(out), "--port", device,
-                                "--baud", str(BAUD), "--yes"],
+                                "--baud", str(BAUD), "--yes", "--journal",
+                                str(tmp_path / "runs.sqlite")],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         time.sleep(2.5)  # the fold takes 4.9 s
@@ -141,7 +144,8 @@ def test_ctrl_c_stops_rig_run_and_leaves_the_servos_torque_off(small_plan, capsy
         assert run.returncode == 130, stdout + stderr
         assert "interrupted" in stderr
         capsys.readouterr()
-        rig_main(["check", "--port", device, "--servos", servos, "--baud", str(BAUD)])
+        rig_main(["check", "--port", device, "--servos", servos, "--baud", str(BAUD),
+                  "--journal", str(tmp_path / "runs.sqlite")])
         table = capsys.readouterr().out.splitlines()[1:]
         with MotorsBus(device, ids, baud=BAUD) as bus:
             present = bus.sync_read(Reg.PRESENT_POSITION, num_retry=3)
