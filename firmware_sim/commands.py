@@ -147,8 +147,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "so the servos' current), e.g. paper-80gsm, paper-160gsm, paper-300gsm, "
                    "aluminium-0.1mm, aluminium-0.3mm (default: the plan's)")
     p.add_argument("--record", type=Path, metavar="FILE",
-                   help="with --plan: on exit write the dry run (reeled thread, tensions, "
-                   "distance of the simulated sheet from the plan's final target) as JSON")
+                   help="with --plan: on exit write the dry run as JSON: per winch the "
+                   "thread reeled in from the schedule's time 0 (reeled_mm, after any slack), "
+                   "the slack taken up, the tension and peak tension in N; the plan's reel "
+                   "(schedule_reel_mm) and the distance of the simulated sheet from the plan's "
+                   "final target")
     p.add_argument("--faults", type=Path, metavar="FILE",
                    help="fault scenario, JSON (format below)")
     p.add_argument("--link", type=Path, metavar="PATH",

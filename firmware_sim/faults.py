@@ -39,7 +39,10 @@ Event effects:
 - ``broken_thread`` / ``snag``: no effect on the servo itself; a plant reads them with
   :meth:`FaultSchedule.plant_faults` (:class:`PlantFault`) and implements them (a broken
   thread: tension to zero; a snag: the sheet blocked). They last ``duration_s`` (absent:
-  for good).
+  for good). The winch plant (:mod:`firmware_sim.winch_plant`): a thread once broken stays
+  broken and its servo draws its no-load current (0 mA in the motor model) from then on; a
+  snag holds the sheet, so a winch that reels in stretches its thread and its current rises
+  with the tension until it stalls at its current limit.
 
 :data:`FAULTS_SCHEMA` is the same format as a JSON Schema. Errors name the file and the
 field (``faults.json: events[2].at_s: ...``).

@@ -40,7 +40,9 @@ to its :class:`firmware_sim.faults.FaultSchedule` (or None): a plant asks it
 conditions active now (a broken thread, a snag) and implements their effect.
 
 The servo side (:mod:`firmware_sim.motor_model`): the load torque sets Present Current
-(``torque / Kt``, Kt from :data:`firmware_sim.control_table.MOTORS`), a servo cannot drive
+(``torque / Kt``, Kt from :data:`firmware_sim.control_table.MOTORS`; no load reads 0 mA, the
+model has no friction current; a plant in physical units, as the winch plant's threads in
+newtons of the sheet's material, so gives a real servo's current), a servo cannot drive
 against a load above the torque its current limit allows (it stalls and lags its
 trajectory), and a sustained excess trips Overload (see
 :data:`firmware_sim.motor_model.OVERLOAD_TRIP_S`).
