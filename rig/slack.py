@@ -13,7 +13,11 @@ per cycle on the bus's time source, until the winch shows its thread is taut:
 - its shaft lags the command by ``lag_mm`` (it stalled against the thread at the low
   current),
 
-for ``confirm_cycles`` cycles in a row. That winch then holds there (goal := present) while
+for ``confirm_cycles`` cycles in a row. Found by its tension, the winch pays back out to
+``back_off_mm`` before where it first read taut and comes in again at an eighth of the
+speed, stopping at the first reading of ``taut_tension_n``: the edge of taut, without the
+fast pass's overshoot (a plant's or a sensor's delay, the confirmation). Found by its lag,
+it goes back to where it first lagged. That winch then holds there (goal := present) while
 the others go on. When all are taut, Goal Current goes back to the Current Limit the
 servos were prepared with and each winch's ``home_ticks`` is its taut position: the
 schedule's reel counts from after the take-up.
@@ -72,6 +76,9 @@ class SlackSettings:
         the envelope's current limit.
     lag_mm : float
         A shaft this far (mm) behind the command stalled against a taut thread.
+    back_off_mm : float
+        After the fast pass, how far (mm) before where it first read taut a winch pays back
+        out, to come in again slowly.
     confirm_cycles : int
         Cycles in a row that must show it.
     control_hz : float
@@ -83,12 +90,13 @@ class SlackSettings:
     taut_tension_n: float = 0.3
     current_ma: float | None = None
     lag_mm: float = 1.0
+    back_off_mm: float = 1.0
     confirm_cycles: int = 2
     control_hz: float = 50.0
 
     def __post_init__(self) -> None:
         for name in ("max_mm", "speed_mm_s", "taut_tension_n", "current_ma", "lag_mm",
-                     "control_hz"):
+                     "back_off_mm", "control_hz"):
             v = getattr(self, name)
             if v is None and name in ("speed_mm_s", "current_ma"):
                 continue
@@ -235,7 +243,15 @@ def take_up_slack(bus: MotorsBus, winches: Sequence[Winch], envelope: SafetyEnve
 def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvelope,
                      s: SlackSettings, speed: float, reach: float, source: TimeSource,
                      num_retry: int) -> dict[int, SlackResult]:
-    """The take-up's cycles; returns when every winch is taut (goal := its position)."""
+    """The take-up's cycles; returns when every winch is taut (goal := its position).
+
+    Each winch reels in at ``speed`` until taut (confirmed). Taut by tension: it pays back
+    out to ``back_off_mm`` before where it first read taut (and waits for the thread to let
+    go), then reels in again at an eighth of the
+    speed and stops at the first cycle its tension reads ``taut_tension_n``: the edge of
+    taut, within an eighth of the overshoot of the fast pass (the reading's delay and
+    the confirmation). Taut by lag: back to where it first lagged.
+    """
     for w in winches:
         units = _goal_current_units(w, s, envelope)
         bus.write(Reg.GOAL_CURRENT, w.servo_id, units, num_retry=num_retry)
@@ -245,8 +261,11 @@ def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvel
     t0 = source.now()
     command = {w.servo_id: 0.0 for w in winches}
     seen = {w.servo_id: 0 for w in winches}
+    first: dict[int, float] = {}  # servo -> reel (mm) where it first read taut
+    phase = {w.servo_id: "reel" for w in winches}  # reel -> back -> approach
+    found: dict[int, SlackResult] = {}
     results: dict[int, SlackResult] = {}
-    deadline_s = reach / speed + 2.0 + (s.confirm_cycles + 2) * period
+    deadline_s = reach / speed + 8 * (2 * s.back_off_mm + s.lag_mm + 1.0) / speed + 4.0
     k = 0
     while len(results) < len(winches):
         k += 1
@@ -258,8 +277,13 @@ def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvel
         previous = dict(command)
         goals = {}
         for w in active:
-            sid = w.servo_id
-            command[sid] = min(reach, previous[sid] + speed * period)
+            sid, p = w.servo_id, phase[w.servo_id]
+            if p == "back":
+                command[sid] = max(first[sid] - s.back_off_mm, previous[sid] - speed * period)
+            elif p == "approach":
+                command[sid] = min(reach, previous[sid] + speed / 8 * period)
+            else:
+                command[sid] = min(reach, previous[sid] + speed * period)
             envelope.check_command(w, command[sid], t, previous_mm=previous[sid], dt_s=period)
             goals[sid] = w.ticks_for(command[sid])
         bus.sync_write(Reg.GOAL_POSITION, goals)
@@ -272,14 +296,29 @@ def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvel
                                  " during the slack take-up: find the cause, re-home", [sid])
             present = w.reel_for(m.position)
             tension = w.tension_n_for(m.current * CURRENT_UNIT_MA, present)
+            if phase[sid] == "back":
+                if command[sid] <= first[sid] - s.back_off_mm and tension < s.taut_tension_n:
+                    phase[sid] = "approach"  # back, and the thread let go
+                continue
+            if phase[sid] == "approach":
+                if tension >= s.taut_tension_n or present >= first[sid] + s.back_off_mm:
+                    results[sid] = _taut(bus, w, int(m.position), present, tension, "tension",
+                                         num_retry)
+                continue
             lag = previous[sid] - present
             by = "tension" if tension >= s.taut_tension_n else "lag" if lag >= s.lag_mm else None
             seen[sid] = seen[sid] + 1 if by else 0
+            if by and seen[sid] == 1:
+                first[sid] = present
             if seen[sid] >= s.confirm_cycles:
-                bus.write(Reg.GOAL_POSITION, sid, m.position, num_retry=num_retry)
-                results[sid] = SlackResult(sid, present, int(m.position), tension, by)
                 log.info("%s: taut after %.2f mm (%s: %.2f N, %.2f mm behind)", _who(w),
                          present, by, tension, lag)
+                if by == "tension":
+                    phase[sid] = "back"
+                    command[sid] = present
+                else:  # back to where it stalled first
+                    results[sid] = _taut(bus, w, w.ticks_for(first[sid]), first[sid], tension,
+                                         by, num_retry)
             elif by is None and command[sid] >= reach and \
                     present >= reach - max(0.05, 2 / w.ticks_per_mm_at(present)):
                 raise SlackError(f"{_who(w)}: no tension after reeling {reach:g} mm "
@@ -291,3 +330,11 @@ def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvel
             raise SlackError("slack take-up did not end in time: "
                              f"{', '.join(_who(w) for w in late)}", [w.servo_id for w in late])
     return results
+
+
+def _taut(bus: MotorsBus, w: Winch, ticks: int, reel_mm: float, tension_n: float, by: str,
+          num_retry: int) -> SlackResult:
+    """Hold ``w`` at ``ticks``, its taut position; the result there."""
+    bus.write(Reg.GOAL_POSITION, w.servo_id, int(ticks), num_retry=num_retry)
+    log.debug("%s: taut position %d ticks, %.2f mm taken up", _who(w), ticks, reel_mm)
+    return SlackResult(w.servo_id, reel_mm, int(ticks), float(tension_n), by)

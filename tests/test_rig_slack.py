@@ -71,15 +71,16 @@ def test_take_up_reels_each_thread_until_taut_and_the_schedule_counts_from_there
         result = take_up_slack(bus, runner.winches, runner.envelope, time_source=sim.clock,
                                settings=SlackSettings(speed_mm_s=3.0))
         took_s = sim.clock.now() - t0
-        # each thread's slack taken up: it stops just past where the thread tightens (the
-        # spring's 1 N/mm reaches the taut tension, 0.3 N, within half a mm)
+        # each thread's slack taken up: it stops at the edge of taut (the spring's 1 N/mm
+        # reads the taut tension, 0.3 N, a few tenths of a mm past it)
         for i, slack in zip(ids, (4.0, 9.0)):
-            assert slack < result[i].taken_up_mm < slack + 0.5
+            assert slack < result[i].taken_up_mm < slack + 0.4
         assert all(r.tension_n > 0 for r in result.values())
         # the new home is the taut position, so the schedule reels from there
         for w in runner.winches:
             assert w.home_ticks == result[w.servo_id].taut_ticks != homes[w.servo_id]
-        assert took_s < 9.0 / 3.0 + 1.0  # the slower one at 3 mm/s, in bus time
+        # in bus time: the longer slack at 3 mm/s, then back 1 mm and in again at 3/8 mm/s
+        assert took_s < 9.0 / 3.0 + 5.0
         # tension when taut stays low: below the take-up's current (about 2 x 0.3 N)
         for i in ids:
             angle = sim.servo(i).shaft_state()[0]
@@ -140,3 +141,51 @@ def test_take_up_outside_the_envelope_is_refused_before_anything_moves():
             take_up_slack(bus, runner.winches, runner.envelope, max_mm=5, current_ma=500)
         assert sim.servo(1).get(Item.PRESENT_POSITION) == before
         assert sim.servo(1).get(Item.GOAL_POSITION) == before
+
+
+def test_an_xl430_winch_is_refused_before_anything_moves():
+    from stringfold.firmware_sim.control_table import Model as SimModel
+
+    sim = LockstepBus.from_ids([1], SimModel.XL430_W250, baud=BAUD, return_delay=0)
+    bus = MotorsBus(sim.port_handler(), [1], baud=BAUD, time_source=sim.clock)
+    with sim, bus:
+        runner = FoldRunner(bus, [Winch(1, 0)], SafetyEnvelope(max_reel_mm=40))
+        runner.prepare()
+        runner.home()
+        before = sim.servo(1).get(Item.PRESENT_POSITION)
+        with pytest.raises(RigInputError, match=r"servo 1 \(winch 1, thread L1\) is an "
+                                                r"XL430-W250 without a current limit"):
+            take_up_slack(bus, runner.winches, runner.envelope)
+        assert sim.servo(1).get(Item.PRESENT_POSITION) == before and not sim.servo(1).torque_on
+
+
+@pytest.mark.slow
+def test_take_up_removes_the_emulated_rig_s_slack_and_the_fold_reaches_the_target(small_plan):
+    from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan
+    from stringfold.planner import hausdorff_rel
+
+    plan, record, folder = small_plan
+    sched = record.schedule
+    ids = list(range(1, sched.lengths.shape[1] + 1))
+    slack = tuple(float(x) for x in np.linspace(1.0, 3.0, len(ids)))  # mm, thread by thread
+    plant = plant_from_plan(folder, ids, WinchSettings(period_s=0.1, slack_mm=slack))
+    with LockstepBus.from_ids(ids, baud=BAUD, plant=plant) as sim, \
+            MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock) as bus:
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
+                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
+        runner.prepare()
+        runner.home()
+        result = take_up_slack(bus, runner.winches, runner.envelope)
+        taken = plant.snapshot()["slack_taken_up_mm"]
+        log = runner.run(sched, loop_names=record.doc["schedule"]["loops"])
+        sim.clock.sleep(0.5)  # the sheet settles under the held winches
+        snap = plant.snapshot()
+    # every thread's slack was taken up, and it reeled at most 0.3 mm into the sheet (to read
+    # the taut tension, 0.3 N, the sheet gives a little)
+    np.testing.assert_allclose(taken, slack, atol=0.05)
+    assert [result[i].taken_up_mm for i in ids] == pytest.approx(slack, abs=0.3)
+    # the schedule reeled from there: its reel on top of the take-up, the sheet folded
+    reel = sched.lengths[0] - sched.lengths[-1]
+    assert log.completed
+    np.testing.assert_allclose(snap["reeled_mm"], reel, atol=0.2)
+    assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], plan.pattern.diagonal) < 0.05
