@@ -157,3 +157,35 @@ def test_with_the_plan_s_tension_a_thread_is_judged_where_the_plan_pulls():
     assert verdict.tension_n[0] == 0.0
     # the plan lets this thread go slack there: reeling in without tension is no fault
     assert run(0.0, 0.025)[0].ok
+
+
+@pytest.mark.slow
+def test_a_thread_broken_on_the_emulated_rig_stops_the_fold_within_half_a_second(small_plan):
+    from stringfold.firmware_sim.faults import FaultSchedule
+    from stringfold.firmware_sim.winch_plant import WinchSettings, plant_from_plan
+
+    _, record, folder = small_plan
+    sched = record.schedule
+    ids = list(range(1, sched.lengths.shape[1] + 1))
+    plant = plant_from_plan(folder, ids, WinchSettings(period_s=0.1))
+    broke = []
+    with LockstepBus.from_ids(ids, baud=BAUD, plant=plant) as sim, \
+            MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock) as bus:
+
+        def progress(elapsed_s, duration_s):  # thread L4 breaks 40% into the fold
+            if not broke and elapsed_s >= 0.4 * duration_s:
+                broke.append(elapsed_s)
+                plant.faults = FaultSchedule.from_dict({"events": [
+                    {"type": "broken_thread", "servo": 4, "at_s": sim.clock.now()}]})
+
+        runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)],
+                            SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6))
+        runner.prepare()
+        runner.home()
+        with pytest.raises(RunStopped) as exc:
+            runner.run(sched, progress=progress)
+        assert all(not sim.servo(i).torque_on for i in ids)
+    assert exc.value.servo_ids == [4] and "thread L4 (servo 4, winch 4)" in exc.value.reason
+    assert "broken thread" in exc.value.reason
+    stopped_s = exc.value.run_log.time_s[-1]
+    assert broke[0] < stopped_s < broke[0] + 0.5  # bus time
