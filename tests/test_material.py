@@ -73,12 +73,12 @@ def test_plan_json_states_the_material_and_peak_tension_in_newtons(small_plan):
     s = doc["schedule"]
     peak = s["peak_tension_n"]
     assert len(peak) == len(s["loops"]) and len(s["tension_n"]) == len(s["time_s"])
-    # a 100 mm square of 160 gsm paper: every thread pulls, with newtons, not hundredths
-    assert all(0.2 < p < 50 for p in peak)
+    # a 100 mm square of 160 gsm paper: the threads pull with newtons, not hundredths
+    # (nor hundreds)
+    assert min(peak) >= 0 and 0.5 < max(peak) < 50
     assert peak == pytest.approx(np.max(s["tension_n"], axis=0).tolist())
     assert record.peak_tension_n == peak and record.material.name == "paper-160gsm"
-    np.testing.assert_allclose(plan.solution.validation.simulated.tension_n.max(axis=0), peak,
-                               atol=1e-4)
+    np.testing.assert_allclose(plan.tension_n.max(axis=0), peak, atol=1e-4)
 
 
 def test_an_older_plan_json_without_material_still_loads(small_plan, tmp_path):

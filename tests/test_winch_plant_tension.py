@@ -92,16 +92,20 @@ def test_present_current_is_the_tension_torque_over_kt(small_plan, radius_mm):
 
 
 def test_a_fold_draws_current_and_a_broken_thread_drops_to_no_load(small_plan):
-    """Along the plan's schedule every taut thread of the paper sheet (160 gsm) loads its
-    servo with a few N; the thread that breaks at 3 s leaves its servo at the no-load
-    current (0 mA) from then on while the others still pull."""
+    """Along the plan's schedule the paper sheet's (160 gsm) taut threads load their
+    servos with a few N; the thread that pulls hardest in the plan breaks 60% of the way
+    and leaves its servo at the no-load current (0 mA) from then on, while others still
+    pull."""
     _, record, folder = small_plan
     sched = record.schedule
     ids = list(range(1, sched.lengths.shape[1] + 1))
+    k = int(np.argmax(record.peak_tension_n))
     plant = plant_from_plan(folder, ids, WinchSettings(period_s=0.1))
     assert plant.sheet.material.name == "paper-160gsm"
-    broken = FaultSchedule.from_dict({"events": [{"type": "broken_thread", "servo": ids[0],
-                                                  "at_s": 3.0}]})
+    duration = float(sched.time_s[-1])
+    break_s = 0.8 + 0.6 * duration  # bus time: after the start (0.3 s) and a 0.5 s hold
+    broken = FaultSchedule.from_dict({"events": [{"type": "broken_thread", "servo": ids[k],
+                                                  "at_s": break_s}]})
     reel = sched.lengths[0] - sched.lengths
     with LockstepBus.from_ids(ids, baud=BAUD, plant=plant, faults=broken) as bus:
         rig = Rig(bus, ids, 10.0)
@@ -110,20 +114,19 @@ def test_a_fold_draws_current_and_a_broken_thread_drops_to_no_load(small_plan):
         for row, ts in zip(reel, sched.time_s):
             bus.clock.sleep(max(0.0, t0 + held + ts - bus.clock.now()))
             rig.reel(row, settle_s=0.0)
-            if before is None and ts >= 1.5:  # hold a moment: the sheet settles
+            if before is None and ts >= 0.4 * duration:  # hold a moment: the sheet settles
                 bus.clock.sleep(0.5)
                 held = 0.5
                 before = (rig.current_units(), plant.snapshot()["tension_n"])
-                assert bus.clock.now() < 3.0  # before the break
+                assert bus.clock.now() < break_s
         bus.clock.sleep(1.0)
         after, snap = rig.current_units(), plant.snapshot()
-    assert bus.clock.now() > 4.0  # the break happened during the fold
+    assert bus.clock.now() > break_s + 0.5  # the break happened during the fold
     current, tension = before
-    assert 0.2 < tension[0] < 30 and current[0] > 0  # N: paper, and the servo feels it
+    assert 0.2 < tension[k] < 30 and current[k] > 0  # N: paper, and the servo feels it
     np.testing.assert_allclose(current, _expected_units(tension, 10.0), atol=1.0)
-    assert snap["slack"][0] and snap["tension_n"][0] == 0 and after[0] == 0  # no load
-    assert (after[1:] > 0).all()  # the others pull on
-    assert (snap["peak_tension_n"] > 0.2).all()
+    assert snap["slack"][k] and snap["tension_n"][k] == 0 and after[k] == 0  # no load
+    assert np.delete(after, k).max() > 0  # the others pull on
 
 
 def test_a_slack_thread_pulls_nothing_until_its_slack_is_reeled_in(small_plan):

@@ -31,7 +31,8 @@ z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last t
 - ``schedule``: the chosen per-loop schedule: ``kind``, ``loops`` (names), ``winch``,
   ``t``, ``time_s``, ``length_mm`` (rows per time, one column per loop), ``rate_mm_s``,
   ``tension_n`` (rows like ``length_mm``: each thread's tension in N in the simulation of
-  the schedule, in the sheet's material) and ``peak_tension_n`` (per loop, N);
+  the schedule, in the sheet's material; :func:`planner.plan.simulation.schedule_tensions`)
+  and ``peak_tension_n`` (per loop, N);
 - ``comparisons``: ``uniform`` (the paper's pull), ``uniform_props`` and ``shared_winch``
   (or null): their validation figures and props;
 - ``seconds``: per stage; ``files``: what else the folder holds.
@@ -198,7 +199,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "chosen": int(plan.chosen),
         "validated": bool(plan.validated),
         "material": get_material(o.sim.material).document(),
-        "schedule": _schedule(res.schedule, names, res.validation.simulated.tension_n),
+        "schedule": _schedule(res.schedule, names, plan.tension_n),
         "comparisons": {"uniform": comparison(plan.uniform),
                         "uniform_props": comparison(plan.uniform_props),
                         "shared_winch": comparison(plan.shared)},

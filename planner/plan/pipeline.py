@@ -15,9 +15,12 @@ Stages, each reported through ``progress(stage, done, total, info)``:
 4. when no solution of a round is within the threshold, the next round lowers omega (more
    strings); after ``rounds`` the solution closest to the target is chosen and the plan says
    it was not validated;
-5. for the chosen solution, ``uniform``: the paper's pull (every thread shortened by 1% of
-   its initial length per step), its props and the re-run with them (``props``), and with
-   ``winches`` the ``shared-winch`` schedule, each validated like any schedule.
+5. for the chosen solution, its threads' tension in newtons along its schedule, in the
+   sheet's material (``options.sim.material``; :func:`planner.plan.simulation.schedule_tensions`:
+   the simulated poses settled a little, shapes untouched), and ``uniform``: the paper's
+   pull (every thread shortened by 1% of its initial length per step), its props and the
+   re-run with them (``props``), and with ``winches`` the ``shared-winch`` schedule, each
+   validated like any schedule.
 
 Why one thread per string by default: merging strings into loops was measured to make
 every case worse (wavy pleats, 7 strings: 7.1% of the diagonal as separate threads, 17% as
@@ -38,7 +41,8 @@ from ..strings.planning import StringPlan
 from .options import PlanOptions
 from .rounds import SolutionResult, plan_rounds, stage_progress
 from .schedules import Schedule, shared_winch_schedule, uniform_schedule
-from .validation import Validation, find_props, validate_schedule
+from .simulation import schedule_tensions
+from .validation import Validation, find_props, thread_segments, validate_schedule
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +74,7 @@ class Plan:
     shared: Comparison | None
     seconds: dict
     inputs: dict = field(default_factory=dict)
+    tension_n: np.ndarray | None = None  # (k, q) N along the chosen schedule, its material
 
     @property
     def solution(self) -> SolutionResult:
@@ -162,6 +167,9 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
         seconds[k] = sum(sp.seconds.get(k, 0.0) for sp in sps)
     seconds["validation"] = seconds["strings_and_validation"] - sum(
         seconds[k] for k in ("candidates", "modes", "selection"))
+    t0 = time.perf_counter()
+    tension = _tensions(mesh, sps[results[chosen].round], results[chosen], o)
+    seconds["tension"] = time.perf_counter() - t0
     uniform = propped = shared = None
     if compare:
         t0 = time.perf_counter()
@@ -175,4 +183,14 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
                       "epsilon": summary["epsilon_mm"], "merge_tol": summary["merge_tol_mm"]}
     load = {**load, "edge_length": float(mesh.edge_length), "min_angle_deg": float(mesh.min_angle_deg)}
     return Plan(o, pattern, mesh, motion, sps, results, chosen, anchor, uniform, propped,
-                shared, seconds, load)
+                shared, seconds, load, tension)
+
+
+def _tensions(mesh, sp: StringPlan, res: SolutionResult, o: PlanOptions) -> np.ndarray:
+    """Each thread's tension (N) along the chosen schedule, in the sheet's material."""
+    segments = thread_segments(res.loops, sp.points.vertex)
+    tension = schedule_tensions(mesh, segments, np.zeros(3), res.validation.simulated,
+                                res.schedule.lengths, o.sim)
+    log.info("thread tension (%s): peak %s N", o.sim.material,
+             np.array2string(tension.max(axis=0), precision=2))
+    return tension

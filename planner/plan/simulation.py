@@ -43,9 +43,13 @@ log = logging.getLogger(__name__)
 #: threads are rigid, and a real one stretches more under these loads (0.3 mm nylon, 75 mm:
 #: EA about 140 N, so 0.5 mm per N).
 THREAD_STRETCH_MM = 0.05
+#: Gauss-Newton iterations a simulated pose settles by before its tension is read.
+TENSION_SETTLE_ITERATIONS = 3
+#: Every how many schedule rows the tension is settled and read (the rest interpolated).
+TENSION_ROW_STRIDE = 2
 
 __all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "SimulatedMotion",
-           "sheet_gradient"]
+           "schedule_tensions", "sheet_gradient", "TENSION_SETTLE_ITERATIONS", "THREAD_STRETCH_MM"]
 
 
 @dataclass(frozen=True)
@@ -161,7 +165,6 @@ class SimulatedMotion:
     vertices: np.ndarray
     loop_lengths: np.ndarray  # (k, q) achieved thread lengths
     max_rel_edge_change: np.ndarray  # (k,)
-    tension_n: np.ndarray | None = None  # (k, q) thread tension (N) in the sheet's material
 
 
 def sim_model(mesh: CreaseMesh, s: SimSettings) -> tuple[PrismModel, np.ndarray]:
@@ -188,6 +191,9 @@ class StringDrivenSheet:
     settings : SimSettings, optional
     props : tuple of (list of list of (int, int), (p,) float), optional
         Spacers as segments and their lengths.
+    relax : bool
+        Relax the flat sheet first (below); False leaves it flat (for a sheet that is then
+        put in a pose, as :func:`schedule_tensions` does).
 
     On construction the flat sheet relaxes under its rest angles alone (threads slack),
     which picks the folding side.
@@ -207,7 +213,7 @@ class StringDrivenSheet:
     """
 
     def __init__(self, mesh: CreaseMesh, thread_segments, anchor=None, settings: SimSettings | None = None,
-                 props=None):
+                 props=None, relax: bool = True):
         s = self.settings = settings or SimSettings()
         self.mesh = mesh
         self.material = get_material(s.material)
@@ -231,7 +237,7 @@ class StringDrivenSheet:
         self.slack = np.zeros(self.threads.n, dtype=bool)
         self.contact_pairs = 0
         self.threads.target = self.threads.lengths(self.state) + 1e9  # slack while relaxing
-        self.iterate(s.relax_iterations)
+        self.iterate(s.relax_iterations if relax else 0)
         self._V = self.model.vertex_positions(self.state)
 
     def iterate(self, n: int) -> int:
@@ -331,7 +337,7 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
         Spacers as segments and their lengths.
     """
     sheet = StringDrivenSheet(mesh, thread_segments, anchor, settings, props)
-    R, T, Vs, L, strain, F = [], [], [], [], [], []
+    R, T, Vs, L, strain = [], [], [], [], []
     for k, t in enumerate(schedule_t):
         sheet.pull(schedule_lengths[k])
         R.append(sheet.state.R.copy())
@@ -339,11 +345,10 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
         Vs.append(sheet.vertices)
         L.append(sheet.thread_lengths())
         strain.append(sheet.max_strain())
-        F.append(sheet.tension_n())
         if progress is not None:
             progress(k + 1, len(schedule_t), {"t": float(t)})
     return SimulatedMotion(np.asarray(schedule_t), np.array(R), np.array(T), np.array(Vs),
-                           np.array(L), np.array(strain), np.array(F))
+                           np.array(L), np.array(strain))
 
 
 def sheet_gradient(model: PrismModel, state: RigidState) -> np.ndarray:
@@ -358,3 +363,31 @@ def sheet_gradient(model: PrismModel, state: RigidState) -> np.ndarray:
     gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
     return np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
                        minlength=6 * model.n_faces)
+
+
+def schedule_tensions(mesh: CreaseMesh, thread_segments, anchor, motion: SimulatedMotion,
+                      schedule_lengths: np.ndarray, settings: SimSettings | None = None,
+                      props=None, iterations: int = TENSION_SETTLE_ITERATIONS,
+                      stride: int = TENSION_ROW_STRIDE) -> np.ndarray:
+    """(k, q) float: each thread's tension (N, the settings' material) at each row of a
+    simulated schedule.
+
+    Every ``stride``-th row's pose of ``motion`` (the output of :func:`simulate` for these
+    lengths; the last row too) settles by ``iterations`` more Gauss-Newton iterations on a
+    copy before :meth:`StringDrivenSheet.tension_n` is taken: a schedule's few iterations
+    per row leave the sheet short of equilibrium, and its unbalanced forces would read as
+    tension (up to ten times the settled value on the built-in pleat; settled, it changes
+    little with more). The rows between are interpolated. A row whose pose cannot settle
+    (every step refused: threads at the edge of slack) keeps its higher figure, so the peak
+    is an upper estimate. The simulated poses, and so every geometric figure, are not
+    touched.
+    """
+    sheet = StringDrivenSheet(mesh, thread_segments, anchor, settings, props, relax=False)
+    n = len(motion.t)
+    rows = np.unique(np.r_[np.arange(0, n, max(1, int(stride))), n - 1])
+    at = np.zeros((len(rows), sheet.threads.n))
+    for i, k in enumerate(rows):
+        sheet.state = RigidState(motion.R[k].copy(), motion.trans[k].copy())
+        sheet.pull(schedule_lengths[k], iterations)
+        at[i] = sheet.tension_n()
+    return np.stack([np.interp(np.arange(n), rows, col) for col in at.T], axis=1)
