@@ -23,8 +23,6 @@ from .terms import Linearisation
 
 __all__ = ["ContactBarrier", "ContactGuard", "contact_step"]
 
-__all__ = ["ContactBarrier"]
-
 
 def _barrier(s, dhat):
     """b, b', b'' of the IPC barrier at distances ``s`` (all < dhat)."""
@@ -155,9 +153,12 @@ class ContactGuard:
 
 
 def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "ContactGuard | None",
-                 terms=()):
+                 terms=(), newton=None):
     """One Gauss-Newton step with the contact barrier of the current pose and a line
     search that refuses penetrating states (plain step when ``contact`` is None).
+
+    ``newton`` (a :class:`~stringfold.planner.sim.newton.ModifiedNewton`) carries a
+    numeric factor from step to step; without it every step factors anew.
 
     Returns the StepResult and the number of barrier pairs in force.
     """
@@ -170,4 +171,4 @@ def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "Conta
         if n_pairs:
             terms.append(barrier)
         accept = lambda st: not contact.penetrates(st)  # noqa: E731
-    return model.gauss_newton_step(state, pin, terms, accept), n_pairs
+    return model.gauss_newton_step(state, pin, terms, accept, newton=newton), n_pairs

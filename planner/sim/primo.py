@@ -29,9 +29,9 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
-from .solver import SparseSPDSolver, nested_dissection
+from .solver import nested_dissection
+from .sparse_pattern import BlockPattern
 
 log = logging.getLogger(__name__)
 
@@ -159,6 +159,7 @@ class PrismModel:
         self.W = W
         self.n_faces = len(self.faces)
         self._orders: dict[int, np.ndarray] = {}
+        self._patterns: dict[int, BlockPattern] = {}
         self.alpha = np.zeros(len(e))  # drive angle per interior edge, valley positive (rad)
 
     def dof_order(self, pinned: int) -> np.ndarray:
@@ -209,25 +210,35 @@ class PrismModel:
         _, _, d = self.gaps(state)
         return float(np.einsum("ekl,eka,ela->", self.W, d, d))
 
-    def system(self, state: RigidState):
-        """Gauss-Newton Hessian (sparse, 6f x 6f) and gradient (6f,) at ``state``.
-
-        (The exact Hessian, with the residual
-        times the curvature of the screw motions, was tried: it matched finite
-        differences but is rarely definite along a fold and converged no faster.)
-        """
+    def gradient(self, state: RigidState) -> np.ndarray:
+        """(6f,) float: gradient of the energy in the face unknowns (no Hessian)."""
         yi, yj, d = self.gaps(state)
-        W = self.W
-        n = 6 * self.n_faces
+        return self._gradient(yi, yj, np.einsum("ekl,ela->eka", self.W, d))
+
+    def _gradient(self, yi, yj, Wd):
+        # sum_kl W_kl J(y_k)^T d_l = [sum_k y_k x (W d)_k ; sum_k (W d)_k]
         blk = np.arange(6)
         ri = 6 * self.fi[:, None] + blk
         rj = 6 * self.fj[:, None] + blk
-        # gradient: sum_kl W_kl J(y_k)^T d_l = [sum_k y_k x (W d)_k ; sum_k (W d)_k]
-        Wd = np.einsum("ekl,ela->eka", W, d)
         gi = 2 * np.concatenate([np.cross(yi, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
         gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
-        grad = np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
-                           minlength=n)
+        return np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
+                           minlength=6 * self.n_faces)
+
+    def system_values(self, state: RigidState):
+        """Gauss-Newton Hessian entries and gradient at ``state``.
+
+        Returns
+        -------
+        values : (4 * e * 36,) float
+            The blocks (ii, jj, ij, ji) of every interior edge, in
+            :func:`~stringfold.planner.sim.sparse_pattern.edge_block_dofs` order
+            (:meth:`block_pattern` scatters them).
+        grad : (6f,) float
+        """
+        yi, yj, d = self.gaps(state)
+        W = self.W
+        grad = self._gradient(yi, yj, np.einsum("ekl,ela->eka", W, d))
         # With J(y) = [-[y]x | I] the sums over point pairs have closed forms:
         #   sum W_kl J(a_k)^T J(b_l) = [[tr(S) I - S^T, [ma]x], [-[mb]x, s I]]
         # with S = sum W_kl a_k b_l^T, ma = sum_k r_k a_k, mb = sum_l r_l b_l, r = W 1,
@@ -251,11 +262,28 @@ class PrismModel:
         Hii = 2 * block(np.einsum("eka,ekb->eab", yi, Wyi), mi, mi)
         Hjj = 2 * block(np.einsum("eka,ekb->eab", yj, Wyj), mj, mj)
         Hij = -2 * block(np.einsum("eka,ekb->eab", Wyi, yj), mi, mj)
-        rows = np.concatenate([np.repeat(r, 6, axis=1).ravel() for r in (ri, rj, ri, rj)])
-        cols = np.concatenate([np.tile(c, (1, 6)).ravel() for c in (ri, rj, rj, ri)])
         vals = np.concatenate([Hii.ravel(), Hjj.ravel(), Hij.ravel(), Hij.transpose(0, 2, 1).ravel()])
-        H = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
-        return H, grad
+        return vals, grad
+
+    def block_pattern(self, pinned: int | None = None) -> BlockPattern:
+        """The matrix's fixed pattern without the ``pinned`` face's unknowns, in the
+        elimination order (:meth:`dof_order`); all unknowns in natural order for None
+        (cached per pinned face)."""
+        key = -1 if pinned is None else int(pinned)
+        if key not in self._patterns:
+            order = None if pinned is None else self.dof_order(pinned)
+            self._patterns[key] = BlockPattern(self.n_faces, self.fi, self.fj, pinned, order)
+        return self._patterns[key]
+
+    def system(self, state: RigidState):
+        """Gauss-Newton Hessian (sparse CSR, 6f x 6f) and gradient (6f,) at ``state``.
+
+        (The exact Hessian, with the residual
+        times the curvature of the screw motions, was tried: it matched finite
+        differences but is rarely definite along a fold and converged no faster.)
+        """
+        vals, grad = self.system_values(state)
+        return self.block_pattern(None).assemble(vals).tocsr(), grad
 
     def vertex_positions(self, state: RigidState) -> np.ndarray:
         """(n, 3) float: each vertex at the mean of its transformed corners (eq. 7)."""
@@ -277,7 +305,7 @@ class PrismModel:
         return -np.arctan2(s, np.einsum("ij,ij->i", ni, nj))
 
     def gauss_newton_step(self, state: RigidState, pinned: int, terms=(), accept=None,
-                          max_backtrack: int = 8):
+                          max_backtrack: int = 8, newton=None):
         """One Gauss-Newton step with a backtracking line search.
 
         Parameters
@@ -291,54 +319,20 @@ class PrismModel:
         accept : callable, optional
             ``accept(state) -> bool``; a trial state it rejects (e.g. one that penetrates)
             is treated like one that raises the energy: the step is halved.
+        newton : ModifiedNewton, optional
+            Carries a numeric factor from step to step
+            (:class:`~stringfold.planner.sim.newton.ModifiedNewton`); by default every
+            step factors anew (plain Gauss-Newton). The matrix is assembled on the
+            model's fixed pattern (:meth:`block_pattern`) either way.
 
         Returns
         -------
         StepResult
         """
-        H, g = self.system(state)
-        low_J, low_d = [], []
-        for term in terms:  # each term assembled once, for its Hessian and gradient
-            lin = term.linearise(state)
-            if lin.sparse is not None:
-                r, c, v = lin.sparse
-                H = H + sp.csr_matrix((v, (r, c)), shape=H.shape)
-            if lin.low_rank is not None and len(lin.low_rank[1]):
-                low_J.append(lin.low_rank[0])
-                low_d.append(lin.low_rank[1])
-            g = g + lin.grad
-        keep = self._keep(pinned)
-        Hk = H[keep][:, keep]
-        # A tiny Tikhonov term keeps the factorisation definite where a hinge is free.
-        Hk = Hk + sp.identity(Hk.shape[0]) * (1e-12 * abs(Hk.diagonal()).max())
-        solver = SparseSPDSolver(Hk, self.dof_order(pinned))
-        u = np.zeros(6 * self.n_faces)
-        if low_J:
-            # (Hk + W^T D W)^-1 g by Woodbury: one factorisation, r + 1 right-hand sides.
-            W = sp.vstack(low_J).tocsc()[:, keep]
-            d = np.concatenate(low_d)
-            Y = solver.solve(np.column_stack([g[keep], W.T.toarray()]))
-            y, Z = Y[:, 0], Y[:, 1:]
-            S = np.diag(1.0 / d) + W @ Z
-            u[keep] = -(y - Z @ np.linalg.solve(S, W @ y))
-        else:
-            u[keep] = -solver.solve(g[keep])
-        U = u.reshape(-1, 6)
+        from .newton import ModifiedNewton
 
-        def total(st):
-            return self.energy(st) + sum(term.energy(st) for term in terms)
-
-        e0 = total(state)
-        step = 1.0
-        for halvings in range(max_backtrack + 1):
-            new = helical_update(state, U, step)
-            # the energy first: it is cheaper than ``accept`` (a penetration test)
-            e1 = total(new)
-            if e1 <= e0 * (1 + 1e-12) + 1e-300 and (accept is None or accept(new)):
-                return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
-                                  halvings, True)
-            step *= 0.5
-        return StepResult(state, e0, e0, 0.0, max_backtrack, False)
+        newton = ModifiedNewton(self, pinned, reuse=False) if newton is None else newton
+        return newton.step(state, terms, accept, max_backtrack)
 
     def _keep(self, pinned: int) -> np.ndarray:
         keep = np.ones(6 * self.n_faces, bool)

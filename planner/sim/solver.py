@@ -67,14 +67,20 @@ class SparseSPDSolver:
     A : (n, n) sparse SPD
     order : (n,) int, optional
         Elimination order.
+    prepermuted : bool
+        ``A`` is already in its elimination order (e.g. assembled on a
+        :class:`~stringfold.planner.sim.sparse_pattern.BlockPattern`): factor it as it is;
+        ``solve`` then takes and returns vectors in that order.
     """
 
-    def __init__(self, A: sp.spmatrix, order: np.ndarray | None = None):
+    def __init__(self, A: sp.spmatrix, order: np.ndarray | None = None, prepermuted: bool = False):
         from scipy.sparse.linalg import splu
 
         self.n = A.shape[0]
-        self.order = order
-        if order is not None:
+        self.order = None if prepermuted else order
+        if prepermuted:
+            spec = "NATURAL"
+        elif order is not None:
             A = sp.csr_matrix(A)[order][:, order]
             spec = "NATURAL"
         else:

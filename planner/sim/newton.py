@@ -1,0 +1,165 @@
+"""Gauss-Newton steps of the prism model that reuse a numeric factor (issue 13 item 2).
+
+:class:`ModifiedNewton` keeps the elimination order and the fixed sparsity pattern of the
+model (:class:`~stringfold.planner.sim.sparse_pattern.BlockPattern`) for a whole motion and
+a numeric factor across iterations: while the factor is fresh enough, a step needs only the
+gradient (no Hessian assembly, no factorisation) and the stale factor's direction goes
+through the same backtracking line search. The factor is renewed when the step it gives
+stalls, i.e. when the line search has to halve it or when the energy falls by less than
+``stall`` of what the factor's quadratic model predicts (``-g.u (s - s^2/2)`` for the
+direction ``u = -A^-1 g`` and step ``s``), when it is ``max_age`` iterations old, and
+whenever a term brings sparse Hessian entries (the contact barrier, whose curvature changes
+too fast to be reused). A stale step the line search refuses is retried at once with a
+fresh factor, so refusals mean what they meant for plain Gauss-Newton.
+
+With ``reuse=False`` every step factors anew: plain Gauss-Newton
+(:meth:`PrismModel.gauss_newton_step
+<stringfold.planner.sim.primo.PrismModel.gauss_newton_step>`).
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.sparse as sp
+
+from .primo import PrismModel, RigidState, StepResult, helical_update
+from .solver import SparseSPDSolver
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ModifiedNewton"]
+
+#: Relative Tikhonov term on the diagonal (keeps free hinges definite).
+RIDGE = 1e-12
+
+
+class ModifiedNewton:
+    """Gauss-Newton iterations of one model and pinned face, with factor reuse.
+
+    Parameters
+    ----------
+    model : PrismModel
+    pinned : int
+        The face held fixed.
+    reuse : bool
+        Reuse numeric factors across steps (else plain Gauss-Newton).
+    max_age : int
+        Most steps one factor serves.
+    stall : float
+        A stale step whose energy decrease is below this fraction of the predicted one
+        renews the factor for the next step.
+    extrapolate : float
+        Longest step along a direction (1 = none): a full step that the energy's
+        parabola says falls short is extended up to this (:meth:`_extrapolate`).
+
+    Attributes
+    ----------
+    factorisations, steps : int
+        Counters over the object's life.
+    """
+
+    def __init__(self, model: PrismModel, pinned: int, reuse: bool = True, max_age: int = 40,
+                 stall: float = 0.5, extrapolate: float = 0.0):
+        self.model, self.pinned = model, int(pinned)
+        self.pattern = model.block_pattern(pinned)
+        self.reuse, self.max_age, self.stall = reuse, int(max_age), float(stall)
+        self.extrapolate = float(extrapolate)
+        self.solver: SparseSPDSolver | None = None
+        self.age = 0
+        self.renew = True
+        self.factorisations = 0
+        self.steps = 0
+
+    def invalidate(self) -> None:
+        """Renew the factor at the next step (e.g. after the drive jumped)."""
+        self.renew = True
+
+    def _factor(self, state: RigidState, sparse_terms) -> np.ndarray:
+        vals, g = self.model.system_values(state)
+        A = self.pattern.assemble(vals, RIDGE)
+        for r, c, v in sparse_terms:
+            A = A + self.pattern.extra(r, c, v)
+        self.solver = SparseSPDSolver(A.tocsc(), prepermuted=True)
+        self.factorisations += 1
+        self.age = 0
+        self.renew = False
+        return g
+
+    def step(self, state: RigidState, terms=(), accept=None, max_backtrack: int = 8) -> StepResult:
+        """One step with a backtracking line search (see :meth:`PrismModel.gauss_newton_step`
+        for ``terms`` and ``accept``)."""
+        lins = [term.linearise(state) for term in terms]
+        sparse_terms = [lin.sparse for lin in lins if lin.sparse is not None and len(lin.sparse[2])]
+        fresh = (not self.reuse or self.solver is None or self.renew or bool(sparse_terms)
+                 or self.age >= self.max_age)
+        g = self._factor(state, sparse_terms) if fresh else self.model.gradient(state)
+        res, rho = self._search(state, g, lins, terms, accept, max_backtrack)
+        if not fresh and (not res.accepted or res.halvings > 0 or rho < self.stall):
+            self.renew = True
+            if not res.accepted:  # the stale direction failed: a fresh one decides
+                g = self._factor(state, sparse_terms)
+                res, rho = self._search(state, g, lins, terms, accept, max_backtrack)
+        self.age += 1
+        self.steps += 1
+        return res
+
+    def _direction(self, g: np.ndarray, lins) -> np.ndarray:
+        P = self.pattern
+        low_J = [lin.low_rank[0] for lin in lins if lin.low_rank is not None and len(lin.low_rank[1])]
+        gp = P.gather(g)
+        if low_J:
+            # (A + W^T D W)^-1 g by Woodbury: one factor, r + 1 right-hand sides.
+            d = np.concatenate([lin.low_rank[1] for lin in lins
+                                if lin.low_rank is not None and len(lin.low_rank[1])])
+            W = sp.vstack(low_J).tocsc()[:, P.full_of]
+            Y = self.solver.solve(np.column_stack([gp, W.T.toarray()]))
+            y, Z = Y[:, 0], Y[:, 1:]
+            S = np.diag(1.0 / d) + W @ Z
+            x = y - Z @ np.linalg.solve(S, W @ y)
+        else:
+            x = self.solver.solve(gp)
+        return -P.scatter(x)
+
+    def _extrapolate(self, state, U, slope, e0, e1, new, total, accept):
+        """A longer step along ``U`` where the energy's parabola through ``e(0)``, its
+        slope and ``e(1)`` has its minimum beyond 1 (the Gauss-Newton matrix overrates
+        the curvature along the sheet's soft modes, so full steps converge only linearly
+        there); kept only when it lowers the energy further and is accepted."""
+        curv = e1 - e0 - slope
+        if not curv > 0:
+            return new, e1, 1.0
+        s_opt = min(-slope / (2 * curv), self.extrapolate)
+        if s_opt < 1.5:
+            return new, e1, 1.0
+        far = helical_update(state, U, s_opt)
+        e2 = total(far)
+        if e2 < e1 and (accept is None or accept(far)):
+            return far, e2, s_opt
+        return new, e1, 1.0
+
+    def _search(self, state, g, lins, terms, accept, max_backtrack):
+        for lin in lins:
+            g = g + lin.grad
+        u = self._direction(g, lins)
+        U = u.reshape(-1, 6)
+        slope = float(g @ u)  # < 0 for a descent direction
+
+        def total(st):
+            return self.model.energy(st) + sum(term.energy(st) for term in terms)
+
+        e0 = total(state)
+        step = 1.0
+        for halvings in range(max_backtrack + 1):
+            new = helical_update(state, U, step)
+            # the energy first: it is cheaper than ``accept`` (a penetration test)
+            e1 = total(new)
+            if e1 <= e0 * (1 + 1e-12) + 1e-300 and (accept is None or accept(new)):
+                predicted = -slope * (step - 0.5 * step * step)
+                rho = (e0 - e1) / predicted if predicted > 0 else 1.0
+                if halvings == 0 and self.extrapolate:
+                    new, e1, step = self._extrapolate(state, U, slope, e0, e1, new, total, accept)
+                return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
+                                  halvings, True), rho
+            step *= 0.5
+        return StepResult(state, e0, e0, 0.0, max_backtrack, False), 0.0

@@ -1,0 +1,126 @@
+"""The fixed sparsity pattern of the prism model's Gauss-Newton matrix (issue 13 item 3).
+
+The matrix couples the 6 unknowns of every face with those of the faces across its
+interior edges; its pattern never changes along a motion. :class:`BlockPattern` computes,
+once per mesh and pinned face, the CSC structure of the matrix with the pinned face's rows
+and columns dropped and the unknowns already in the elimination order, and for every entry
+the assembly produces (the four 6x6 blocks of every interior edge, in
+:meth:`PrismModel.system_values <stringfold.planner.sim.primo.PrismModel.system_values>`'s
+order) its slot in the CSC data array. Assembling is then one ``np.bincount`` into the data
+array: no COO to CSR conversion and no fancy indexing per step.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["BlockPattern", "edge_block_dofs"]
+
+
+def edge_block_dofs(fi: np.ndarray, fj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns (full 6f numbering) of the blocks (ii, jj, ij, ji) of every edge.
+
+    Parameters
+    ----------
+    fi, fj : (e,) int
+        The faces beside each interior edge.
+
+    Returns
+    -------
+    rows, cols : (4 * e * 36,) int
+        Entry by entry in the order of ``np.concatenate([Hii.ravel(), Hjj.ravel(),
+        Hij.ravel(), Hij.transpose(0, 2, 1).ravel()])`` for (e, 6, 6) blocks.
+    """
+    blk = np.arange(6)
+    ri = 6 * np.asarray(fi)[:, None] + blk
+    rj = 6 * np.asarray(fj)[:, None] + blk
+    rows = np.concatenate([np.repeat(r, 6, axis=1).ravel() for r in (ri, rj, ri, rj)])
+    cols = np.concatenate([np.tile(c, (1, 6)).ravel() for c in (ri, rj, rj, ri)])
+    return rows, cols
+
+
+class BlockPattern:
+    """CSC structure of the (reduced, permuted) Gauss-Newton matrix and its scatter map.
+
+    Parameters
+    ----------
+    n_faces : int
+    fi, fj : (e,) int
+        Faces beside each interior edge.
+    pinned : int or None
+        The face whose unknowns are dropped (None keeps all).
+    order : (n,) int, optional
+        Elimination order of the kept unknowns (indices into the kept numbering, as
+        :meth:`PrismModel.dof_order` returns); identity when None.
+
+    Attributes
+    ----------
+    n : int
+        Unknowns kept.
+    full_of : (n,) int
+        For every position of the permuted system, its unknown in the full 6f numbering.
+    slot : (4 * e * 36,) int
+        Slot of each assembled entry in the data array (``nnz`` for a dropped entry).
+    diag : (n,) int
+        Slot of every diagonal entry.
+    """
+
+    def __init__(self, n_faces: int, fi, fj, pinned: int | None = None, order=None):
+        n_full = 6 * n_faces
+        keep = np.ones(n_full, bool)
+        if pinned is not None:
+            keep[6 * pinned : 6 * pinned + 6] = False
+        kept = np.flatnonzero(keep)
+        self.n = len(kept)
+        order = np.arange(self.n) if order is None else np.asarray(order)
+        self.full_of = kept[order]
+        self.pos = np.full(n_full, -1)
+        self.pos[self.full_of] = np.arange(self.n)
+        rows, cols = edge_block_dofs(fi, fj)
+        # Every diagonal entry is in the pattern (a face without interior edges included).
+        d = np.arange(n_full)
+        pr = self.pos[np.r_[rows, d]]
+        pc = self.pos[np.r_[cols, d]]
+        ok = (pr >= 0) & (pc >= 0)
+        key = pc.astype(np.int64) * self.n + pr  # column-major: CSC
+        uniq, inv = np.unique(key[ok], return_inverse=True)
+        self.nnz = len(uniq)
+        self.indices = (uniq % self.n).astype(np.int32)
+        col = uniq // self.n
+        self.indptr = np.searchsorted(col, np.arange(self.n + 1)).astype(np.int32)
+        slot = np.full(len(key), self.nnz)
+        slot[ok] = inv
+        self.slot = slot[: len(rows)]
+        self.diag = slot[len(rows):][keep]
+
+    def assemble(self, values: np.ndarray, ridge: float = 0.0) -> sp.csc_matrix:
+        """The permuted, reduced matrix from the assembly's entries (duplicates add up).
+
+        Parameters
+        ----------
+        values : (4 * e * 36,) float
+            Entries in :func:`edge_block_dofs` order.
+        ridge : float
+            Added to every diagonal entry, relative to the largest one (a tiny Tikhonov
+            term keeps the factorisation definite where a hinge is free).
+        """
+        data = np.bincount(self.slot, weights=values, minlength=self.nnz + 1)[: self.nnz]
+        if ridge:
+            data[self.diag] += ridge * np.abs(data[self.diag]).max()
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def extra(self, rows, cols, values) -> sp.csc_matrix:
+        """Entries outside the assembly (full numbering; pinned ones dropped), permuted."""
+        pr, pc = self.pos[np.asarray(rows)], self.pos[np.asarray(cols)]
+        ok = (pr >= 0) & (pc >= 0)
+        return sp.csc_matrix((np.asarray(values)[ok], (pr[ok], pc[ok])), shape=(self.n, self.n))
+
+    def gather(self, v: np.ndarray) -> np.ndarray:
+        """Full-numbered vector(s) (6f, ...) to the permuted system's (n, ...)."""
+        return v[self.full_of]
+
+    def scatter(self, x: np.ndarray) -> np.ndarray:
+        """The permuted system's vector(s) (n, ...) to full numbering, zero at the pin."""
+        out = np.zeros((len(self.pos),) + x.shape[1:])
+        out[self.full_of] = x
+        return out
