@@ -183,6 +183,12 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
                    help="rig.json: port, servos, spools, envelope, control rate (format below)")
     r.add_argument("--spool-radius", type=_positive, default=None, metavar="MM",
                    help="spool radius of every winch in mm (default 10, or the config's)")
+    r.add_argument("--calibration", metavar="DIR", default=None,
+                   help="the spool and tension fits of 'stringfold calibrate' (default the "
+                   "config's \"calibration\")")
+    r.add_argument("--take-up-slack", action="store_true",
+                   help="before time 0, reel each thread in at a low current until it is "
+                   "taut (rig.json \"slack\"); that is home (journaled)")
     r.add_argument("--speed-scale", type=_positive, default=1.0, metavar="F",
                    help="run the schedule F times as fast (default 1; 0.5 = half speed); "
                    "the envelope's speed limit is checked at that speed")

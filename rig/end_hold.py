@@ -26,12 +26,29 @@ from .winch import Winch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_RELEASE_MM_S", "RELEASE_HZ", "hold_servos", "release_threads"]
+__all__ = ["DEFAULT_RELEASE_MM_S", "RELEASE_HZ", "hold_servos", "release_threads", "settled"]
 
 #: ``rig release`` pays out at this speed unless told (mm/s).
 DEFAULT_RELEASE_MM_S = 2.0
 #: Control rate of a release (Hz).
 RELEASE_HZ = 50.0
+
+
+def settled(winches: Sequence[Winch], clock: RunClock, cmd: np.ndarray, present_mm: np.ndarray,
+            settle_s: float) -> bool:
+    """After the schedule's end (``clock.ended_s``): every winch within 2 ticks (at least
+    0.1 mm) of the final command ``cmd`` (mm), or ``settle_s`` gone by (logged)."""
+    if clock.ended_s is None:
+        return False
+    tol = np.array([max(0.1, 2.0 / x.ticks_per_mm) for x in winches])
+    err = np.abs(cmd - present_mm)
+    if (err <= tol).all():  # an unread winch (NaN) is not settled
+        return True
+    if clock.elapsed_s >= clock.ended_s + settle_s:
+        log.warning("winches did not settle within %.1f s of the end: final error %s mm",
+                    settle_s, np.round(err, 3).tolist())
+        return True
+    return False
 
 
 def hold_servos(bus, ids: Sequence[int], goals: Mapping[int, int], *,
@@ -172,15 +189,13 @@ def cmd_release(args) -> int:
 
     from .journal import Journal, utc_now
     from .motors_bus import MotorsBus
-    from .run_session import journal_path
+    from .resume import journal_config
+    from .run_session import journal_path, winches_of
 
     with Journal(journal_path(args), create=False) as journal:
         run = _holding_run(journal, args.port, args.servos, args.run)
         ids = list(run["servo_ids"])
-        winches = [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
-                         spool_radius_mm=d["spool_radius_mm"],
-                         reel_in_positive=d["reel_in_positive"], home_ticks=d["home_ticks"])
-                   for d in run["winches"]]
+        winches = winches_of(run, journal_config(run))
         baud = args.baud or run["baud"]
         writer = journal.start_run(kind="release", parent_id=run["id"], port=args.port,
                                    servo_ids=ids, plan_dir=run["plan_dir"], baud=baud,

@@ -32,7 +32,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .cycle_check import Command, CycleCheck, CycleRead, Watch
-from .end_hold import hold_servos
+from .end_hold import hold_servos, settled
 from .envelope import SafetyEnvelope
 from .bus_groups import ReadKind
 from .errors import CommError, HardwareAlert, PortLostError, RigError, RigInputError, RunStopped
@@ -139,6 +139,9 @@ class FoldRunner:
         self.run_clock: RunClock | None = None
         self._sinks: list[RunSink] = []
         self._last_goals: dict[int, int] = {}
+        self._tension = None
+        #: The threads are known taut at the run's start (after a slack take-up).
+        self.taut_at_start = False
 
     @property
     def servo_ids(self) -> list[int]:
@@ -228,7 +231,8 @@ class FoldRunner:
         reports = [has_register(self.models.get(s, Model.XM430_W350), Reg.CURRENT_LIMIT)
                    for s in self.servo_ids]
         return CycleCheck(self.winches, reports, self.tracking_tolerance_mm,
-                          self.tracking_grace_s, self.max_comm_failures, self.watchdog_s)
+                          self.tracking_grace_s, self.max_comm_failures, self.watchdog_s,
+                          taut_at_start=self.taut_at_start)
 
     def _read_cycle(self, goals: dict[int, int]) -> CycleRead:
         """:meth:`exchange`, with a failed read or an alert as data for the check."""
@@ -245,7 +249,7 @@ class FoldRunner:
             speed_scale: float = 1.0, loop_names: Sequence[str] | None = None,
             pace: Callable[[float, float], float] | None = None,
             sinks: Sequence[RunSink] = (), start: StartPoint | None = None,
-            hold_at_end: bool = False) -> RunLog:
+            hold_at_end: bool = False, tension_n=None) -> RunLog:
         """Run ``schedule`` from the homed state; ends with :meth:`safe_stop`, or holding.
 
         Parameters
@@ -259,24 +263,22 @@ class FoldRunner:
         loop_names : sequence of str, optional
             The schedule's loop names, for messages.
         pace : callable, optional
-            ``pace(schedule_s, duration_s) -> rate`` once per cycle: how fast the schedule's
-            clock runs this cycle, clipped to [0, 1] (0 holds the winches where they are, 1
-            is the planned speed: a pace can slow a run down, never speed it past the plan,
-            so the envelope holds). It may raise :class:`RunStopped` to end the run (the
-            safe stop follows). Closed-loop tracking (:mod:`calibration.closed_loop`) paces
-            a run by where a camera sees the sheet.
+            ``pace(schedule_s, duration_s) -> rate`` once per cycle, clipped to [0, 1]: how
+            fast the schedule's clock runs (0 holds the winches; never past the plan). It
+            may raise :class:`RunStopped` to end the run (camera pacing:
+            :mod:`calibration.closed_loop`).
         sinks : sequence of RunSink
-            Each gets every cycle as a :class:`~rig.run_log.CycleRow` while the run goes,
-            and its events (the journal, the live CSV).
+            Each gets every cycle (:class:`~rig.run_log.CycleRow`) and event as the run
+            goes (the journal, the live CSV).
         start : StartPoint, optional
-            Continue a run (:mod:`rig.resume`): from the servos' present positions a ramp
-            at :data:`~rig.resume.RAMP_FRACTION` of the envelope's speed onto the schedule
-            at ``start.schedule_s`` (the plan's time), then the rest of the schedule.
+            Continue a run (:mod:`rig.resume`): a ramp from the present positions onto the
+            schedule at ``start.schedule_s`` (the plan's time), then the rest of it.
         hold_at_end : bool
-            After a completed run, hold the final lengths (torque on, current limited by
-            the envelope, goal at the final reel, Bus Watchdog cleared so the hold outlasts
-            this program) instead of the safe stop. A run that does not complete always
-            ends with the safe stop.
+            After a COMPLETED run, hold the final lengths (torque on, current limited,
+            Bus Watchdog cleared) instead of the safe stop.
+        tension_n : (k, w) float, optional
+            The plan's tension per winch per row (N; :func:`~rig.winch.winch_tensions`),
+            for the thread checks (where the plan pulls).
 
         Returns
         -------
@@ -305,6 +307,8 @@ class FoldRunner:
             raise
         t0 = float(schedule.time_s[0])
         times = (np.asarray(schedule.time_s, dtype=float) - t0) / speed_scale
+        self._tension = None if tension_n is None else \
+            (t0, speed_scale, times, np.asarray(tension_n, dtype=float))
         watch = None
         try:
             if start is not None:
@@ -396,7 +400,8 @@ class FoldRunner:
                                                 to_plan(clock.command_s), ids, cmd, goals, {},
                                                 event="stop"))
                 raise
-            verdict = checker.check(read, watch, Command(cmd, clock.elapsed_s))
+            verdict = checker.check(read, watch, Command(cmd, clock.elapsed_s,
+                                                         self._planned(to_plan(clock.command_s))))
             record.add(clock.elapsed_s, clock.command_s, cmd, verdict.present_mm,
                        verdict.current_ma)
             event = (f"fault: {verdict.fault.value}" if not verdict.ok else
@@ -414,7 +419,7 @@ class FoldRunner:
             watch = verdict.watch
             if progress is not None:
                 progress(clock.command_s, clock.duration_s)
-            if self._settled(clock, cmd, verdict.present_mm):
+            if settled(self.winches, clock, cmd, verdict.present_mm, self.settle_s):
                 return
 
     def _command(self, times: np.ndarray, reel: np.ndarray, clock: RunClock,
@@ -429,18 +434,10 @@ class FoldRunner:
             goals[x.servo_id] = x.ticks_for(float(cmd[j]))
         return cmd, goals
 
-    def _settled(self, clock: RunClock, cmd: np.ndarray, present_mm: np.ndarray) -> bool:
-        """After the schedule's end: every winch within 2 ticks (at least 0.1 mm) of the final
-        command, or ``settle_s`` gone by (logged)."""
-        if clock.ended_s is None:
-            return False
-        tol = np.array([max(0.1, 2.0 / x.ticks_per_mm) for x in self.winches])
-        err = np.abs(cmd - present_mm)
-        if (err <= tol).all():  # an unread winch (NaN) is not settled
-            return True
-        if clock.elapsed_s >= clock.ended_s + self.settle_s:
-            log.warning("winches did not settle within %.1f s of the end: final error %s mm",
-                        self.settle_s, np.round(err, 3).tolist())
-            return True
-        return False
+    def _planned(self, plan_s: float):
+        """The plan's tension per winch at the plan's time ``plan_s`` (N), or None."""
+        if self._tension is None:
+            return None
+        t0, scale, times, rows = self._tension
+        return interp_rows((plan_s - t0) / scale, times, rows)
 

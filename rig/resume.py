@@ -34,7 +34,7 @@ from .winch import Winch
 log = logging.getLogger(__name__)
 
 __all__ = ["RAMP_FRACTION", "Reconciled", "ResumePlan", "StartPoint", "continue_rows",
-           "interp_rows", "plan_resume", "reconcile", "resume_on", "resume_rows"]
+           "interp_rows", "journal_config", "plan_resume", "reconcile", "resume_on", "resume_rows"]
 
 #: A resume ramps to the schedule at this fraction of the envelope's speed.
 RAMP_FRACTION = 0.5
@@ -229,17 +229,20 @@ def _resumable(journal, run: dict) -> dict:
     raise ResumeRefused(f"run {run['id']} {why}: nothing to resume")
 
 
-def _journal_config(run: dict, cfg_file, given_config: bool):
+def journal_config(run: dict, cfg_file=None, given_config: bool = False):
+    """The run's configuration: ``cfg_file`` when given, else the journal's."""
     from .envelope import SafetyEnvelope
     from .rig_config import RigConfig
 
     if given_config:
         return cfg_file
     doc = run["rig_config"] or {}
+    kw = {k: doc[k] for k in ("spool_radius_mm", "reel_in_positive", "calibration")
+          if doc.get(k) is not None}
     return RigConfig(baud=run["baud"] or doc.get("baud", 57600),
                      control_hz=doc.get("control_hz", 100.0),
                      envelope=SafetyEnvelope(**doc.get("envelope", {})),
-                     **doc.get("monitor", {}), source=f"journal run {run['id']}")
+                     **doc.get("monitor", {}), **kw, source=f"journal run {run['id']}")
 
 
 def _last_confirmed(journal, run: dict, winches):
@@ -305,12 +308,11 @@ def plan_resume(journal, run_id: int, *, cfg_file=None, servos=None, port=None, 
         raise ResumeRefused(f"run {run['id']}: {run['plan_dir']}/plan.json is missing or "
                             "changed since the run started: not resuming")
     record = read_plan(run["plan_dir"])
-    cfg = _journal_config(run, cfg_file, cfg_file is not None)
+    cfg = journal_config(run, cfg_file, cfg_file is not None)
     cfg = cfg.with_overrides(port=port or run["port"], baud=baud, servos=ids)
-    winches = [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
-                     spool_radius_mm=d["spool_radius_mm"],
-                     reel_in_positive=d["reel_in_positive"], home_ticks=d["home_ticks"])
-               for d in run["winches"]]
+    from .run_session import winches_of
+
+    winches = winches_of(run, cfg)
     if any(w.home_ticks is None for w in winches):
         raise ResumeRefused(f"run {run['id']} was never homed: nothing moved, nothing to "
                             "resume")
@@ -351,8 +353,11 @@ def resume_on(journal, plan: ResumePlan, bus, found: Sequence[Reconciled], *,
         return StartPoint(plan.schedule_s, bus.sync_read(Reg.PRESENT_POSITION, ids,
                                                          num_retry=cfg.num_retry))
 
+    from .run_command import plan_tensions
+
     result = fold_journaled(runner, bus, writer, sched, speed_scale=float(run["speed_scale"] or 1.0),
                             names=names, log_path=log_path, hold=hold,
                             homes={f.servo_id: f.home_ticks for f in found},
-                            start_fn=start_fn, progress=progress)
+                            start_fn=start_fn, progress=progress,
+                            tension_n=plan_tensions(plan.record, plan.winches))
     return writer, result

@@ -20,7 +20,7 @@ from .errors import EnvelopeError, RigError, RigInputError
 log = logging.getLogger(__name__)
 
 __all__ = ["cmd_run", "configure", "confirmed", "load_rig_config", "lost_port_error",
-           "progress_bar", "summary"]
+           "plan_tensions", "progress_bar", "summary"]
 
 
 def summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
@@ -45,24 +45,31 @@ def summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
     return "\n".join(lines)
 
 
-def configure(args: argparse.Namespace, sched, names):
-    """The config with the command line's overrides, the winches, the checked reel and
-    rig.json's journal (or None).
+def configure(args: argparse.Namespace, sched, names, peak_tension_n=None):
+    """The config with the command line's overrides (its envelope checked against the
+    winches' geometry: :meth:`~rig.envelope.SafetyEnvelope.check_geometry`), the winches
+    (calibrated when the config names calibration files), the checked reel and rig.json's
+    journal (or None).
 
     Raises
     ------
     RigInputError
-        A bad config, no port, servos that do not fit the schedule, or a schedule that
-        leaves the envelope.
+        A bad config or calibration, no port, servos that do not fit the schedule, spools
+        the envelope refuses, a plan pulling harder than it allows, or a schedule that
+        leaves it (exit 2, nothing moved).
     """
     cfg, config_journal = load_rig_config(args)
     cfg = cfg.with_overrides(port=args.port, baud=args.baud, servos=args.servos,
-                             spool_radius_mm=args.spool_radius)
+                             spool_radius_mm=args.spool_radius,
+                             calibration=getattr(args, "calibration", None))
     if not cfg.port:
         raise RigInputError("no serial port: give --port DEV or \"port\" in --config")
     winches = cfg.winches(int(np.max(sched.winch)) + 1)
+    env = cfg.envelope_for(winches)  # refuses before anything moves (exit 2)
+    env.check_tension(peak_tension_n, sched.winch, winches, names)
+    cfg = cfg.with_overrides(envelope=env)
     try:
-        reel = cfg.envelope.check(sched, winches, loop_names=names, speed_scale=args.speed_scale)
+        reel = env.check(sched, winches, loop_names=names, speed_scale=args.speed_scale)
     except EnvelopeError as exc:
         raise RigInputError(f"the schedule leaves the safety envelope, nothing moved: {exc}"
                             ) from exc
@@ -90,7 +97,15 @@ def progress_bar(duration_s: float):
     return bar, progress
 
 
-def _fold(runner, bus, writer, sched, args, names):
+def plan_tensions(record, winches):
+    """The plan's tension per winch per row (N), None for a plan without them."""
+    from .winch import winch_tensions
+
+    tension = record.doc["schedule"].get("tension_n")
+    return None if tension is None else winch_tensions(tension, record.schedule.winch, winches)
+
+
+def _fold(runner, bus, writer, sched, args, names, slack=None, tension_n=None):
     """Prepare, home and run with a progress bar, journaled; the run's :class:`RunLog`."""
     from .run_session import fold_journaled
 
@@ -99,7 +114,7 @@ def _fold(runner, bus, writer, sched, args, names):
     with bar:
         return fold_journaled(runner, bus, writer, sched, speed_scale=args.speed_scale,
                               names=names, log_path=args.log, hold=not args.release_at_end,
-                              progress=progress)
+                              progress=progress, slack=slack, tension_n=tension_n)
 
 
 def load_rig_config(args: argparse.Namespace):
@@ -162,7 +177,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     sched = record.schedule
     names = list(record.doc["schedule"].get("loops") or
                  [f"L{q + 1}" for q in range(len(sched.winch))])
-    cfg, winches, reel, config_journal = configure(args, sched, names)
+    cfg, winches, reel, config_journal = configure(
+        args, sched, names, record.doc["schedule"].get("peak_tension_n"))
     ids = [w.servo_id for w in winches]
     path = journal_path(args, config_journal)
     with Journal(path) as journal:
@@ -183,7 +199,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                                    loop_names=names, rig_config=rig_doc(cfg, reel),
                                    speed_scale=args.speed_scale, control_hz=cfg.control_hz)
         try:
-            result = _fold(runner, bus, writer, sched, args, names)
+            result = _fold(runner, bus, writer, sched, args, names,
+                           slack=cfg.slack if args.take_up_slack else None,
+                           tension_n=plan_tensions(record, winches))
         except RigError:
             if bus.lost is not None:
                 raise lost_port_error(bus, path, writer.run_id) from None

@@ -28,7 +28,7 @@ from .run_log import CsvLogWriter
 log = logging.getLogger(__name__)
 
 __all__ = ["add_resume_action", "cmd_resume", "describe_open_run", "ended_without_stop",
-           "fold_journaled", "journal_path", "refuse_open_runs", "rig_doc"]
+           "fold_journaled", "journal_path", "refuse_open_runs", "rig_doc", "winches_of"]
 
 
 def journal_path(args: argparse.Namespace, config_journal: str | None = None) -> Path:
@@ -110,11 +110,15 @@ def refuse_open_runs(journal: Journal, port: str, servo_ids, abandon=()) -> None
 
 
 def rig_doc(cfg, reel=None) -> dict:
-    """The rig's configuration as the journal keeps it (and the schedule's final reel)."""
+    """The rig's configuration as the journal keeps it (enough to rebuild the winches and
+    the envelope for a resume or a release), and the schedule's final reel."""
+    from dataclasses import fields
+
     e = cfg.envelope
     doc = {"baud": cfg.baud, "control_hz": cfg.control_hz,
-           "envelope": {k: getattr(e, k) for k in ("max_reel_mm", "max_payout_mm",
-                                                   "max_speed_mm_s", "current_limit_ma")},
+           "spool_radius_mm": cfg.spool_radius_mm, "reel_in_positive": cfg.reel_in_positive,
+           "calibration": None if not cfg.calibration else str(Path(cfg.calibration).resolve()),
+           "envelope": {f.name: getattr(e, f.name) for f in fields(e) if f.init},
            "monitor": {k: getattr(cfg, k) for k in ("tracking_tolerance_mm",
                                                     "tracking_grace_s", "max_comm_failures",
                                                     "num_retry", "watchdog_s")},
@@ -122,6 +126,22 @@ def rig_doc(cfg, reel=None) -> dict:
     if reel is not None:
         doc["final_reel_mm"] = [round(float(x), 4) for x in reel[-1]]
     return doc
+
+
+def winches_of(run: dict, cfg=None) -> list:
+    """A journaled run's winches with its homes: from ``cfg`` (the journal's configuration
+    of the run) when it names calibration files, else from the journal's rows."""
+    from dataclasses import replace
+
+    from .winch import Winch
+
+    docs = run["winches"] or []
+    if cfg is not None and cfg.calibration:
+        built = cfg.with_overrides(servos=[d["servo_id"] for d in docs]).winches(len(docs))
+        return [replace(w, home_ticks=d["home_ticks"]) for w, d in zip(built, docs)]
+    return [Winch(servo_id=d["servo_id"], loop_index=d["loop_index"],
+                  spool_radius_mm=d["spool_radius_mm"], reel_in_positive=d["reel_in_positive"],
+                  home_ticks=d["home_ticks"]) for d in docs]
 
 
 def _outcome(exc: BaseException | None, bus) -> str:
@@ -138,8 +158,9 @@ def _outcome(exc: BaseException | None, bus) -> str:
 
 
 def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log_path=None,
-                   hold: bool, homes=None, start_fn=None, progress=None):
-    """Prepare, home, run; the journal's row closed whatever happens.
+                   hold: bool, homes=None, start_fn=None, progress=None, slack=None,
+                   tension_n=None):
+    """Prepare, home (and take up slack), run; the journal's row closed whatever happens.
 
     Parameters
     ----------
@@ -152,6 +173,11 @@ def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log
         A resumed run's homes (servo ID -> ticks); None: the present positions.
     start_fn : callable, optional
         ``start_fn() -> StartPoint`` once homed (a resumed run).
+    slack : SlackSettings, optional
+        Take up slack after homing (:func:`~rig.slack.take_up_slack`): the taut positions
+        are home (journaled).
+    tension_n : (k, w) float, optional
+        The plan's tension per winch per row, for the thread checks.
 
     Returns
     -------
@@ -172,15 +198,25 @@ def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log
                       firmware={str(k): v for k, v in runner.link.firmware.items()},
                       notes=list(runner.link.notes))
         got = runner.home(homes)
+        writer.event("homing", json.dumps({str(k): v for k, v in got.items()}) +
+                     (" (the journal's homes: threads not at home)" if homes else ""))
+        if slack is not None:
+            from .slack import take_up_slack
+
+            taken = take_up_slack(bus, runner.winches, runner.envelope, settings=slack,
+                                  num_retry=runner.num_retry)
+            runner.taut_at_start = True
+            writer.event("slack taken up", json.dumps(
+                {str(r.servo_id): {"taken_up_mm": round(r.taken_up_mm, 3), "by": r.by,
+                                   "tension_n": round(r.tension_n, 3),
+                                   "home_ticks": r.taut_ticks} for r in taken.values()}))
         writer.update(winches=[{"servo_id": w.servo_id, "loop_index": w.loop_index,
                                 "spool_radius_mm": w.spool_radius_mm,
                                 "reel_in_positive": w.reel_in_positive,
                                 "home_ticks": w.home_ticks} for w in runner.winches])
-        writer.event("homing", json.dumps({str(k): v for k, v in got.items()}) +
-                     (" (the journal's homes: threads not at home)" if homes else ""))
         start = start_fn() if start_fn is not None else None
         return runner.run(sched, progress=progress, speed_scale=speed_scale, loop_names=names,
-                          sinks=sinks, start=start, hold_at_end=hold)
+                          sinks=sinks, start=start, hold_at_end=hold, tension_n=tension_n)
     except BaseException as exc:
         failure = exc
         raise
