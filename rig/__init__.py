@@ -13,13 +13,22 @@ Modules (flat, each one job):
   safe stop;
 - :mod:`rig.cycle_check`: the pure per-cycle fault check, ``CycleCheck.check(monitor,
   previous, command) -> Verdict``;
-- :mod:`rig.run_log`: the run record, :class:`RunLog` and its CSV;
+- :mod:`rig.run_log`: the run record, :class:`RunLog` and its CSV (also written as the run
+  goes), :class:`~rig.run_log.CycleRow` and the run's sinks;
+- :mod:`rig.journal`: the run journal, SQLite (:class:`Journal`: every run and every
+  control cycle, committed as the run goes; its table layout in the module's docstring);
+- :mod:`rig.resume`: continuing a run the journal says did not finish (reconcile the
+  servos with the journal, turn recovery, the ramp back onto the schedule);
+- :mod:`rig.end_hold`: the end of a completed run: hold the final lengths, release them;
 - :mod:`rig.time_source`: the one source of time a run reads and waits on
   (:class:`TimeSource`: ``now()``, ``sleep(seconds)``; :data:`WALL_CLOCK` by default, a
   virtual clock on the lockstep emulated bus) and a run's clocks (:class:`RunClock`);
 - :mod:`rig.fold_runner`: :class:`FoldRunner` (prepare, home, run, safe stop), the control
   loop;
-- :mod:`rig.commands`: ``stringfold rig check|run|stop`` (also ``python -m stringfold.rig``);
+- :mod:`rig.commands`: ``stringfold rig check|run|resume|release|stop`` (also ``python -m
+  stringfold.rig``), with :mod:`rig.run_command` (``run``) and :mod:`rig.run_session`
+  (what ``run`` and ``resume`` share: the journaled fold, the refusal of an open run);
+- :mod:`rig.runs_commands`: ``stringfold runs list|show|export`` (the journal);
 - :mod:`rig.demo`: ``stringfold demo``, the one place besides the tests where the rig
   meets the emulator (a rehearsal of the fold on emulated winches).
 
@@ -35,6 +44,7 @@ Usage::
         runner.prepare()
         runner.home()                 # threads rigged at the flat sheet
         log = runner.run(schedule)    # ends torque-off, or raises RunStopped
+        # runner.run(schedule, hold_at_end=True, sinks=[journal_writer]): what 'rig run' does
 
 On an emulated bus with a virtual clock the same code runs without a pty and without
 waiting, the same however busy the machine is::
@@ -55,13 +65,17 @@ from .errors import (
     CommError,
     EnvelopeError,
     HardwareAlert,
+    OpenRunError,
     PortError,
+    PortLostError,
+    ResumeRefused,
     RigError,
     RigInputError,
     RunStopped,
     ServoStatusError,
 )
 from .fold_runner import FoldRunner
+from .journal import Journal
 from .motors_bus import MotorsBus
 from .registers import Model, OperatingMode, Reg
 from .rig_config import RigConfig, RigConfigError, load_config
@@ -76,11 +90,15 @@ __all__ = [
     "Fault",
     "FoldRunner",
     "HardwareAlert",
+    "Journal",
     "Model",
     "MotorsBus",
+    "OpenRunError",
     "OperatingMode",
     "PortError",
+    "PortLostError",
     "Reg",
+    "ResumeRefused",
     "RigConfig",
     "RigConfigError",
     "RigError",

@@ -4,8 +4,12 @@ One file (default :data:`DEFAULT_JOURNAL` in the working directory, ``--journal 
 rig.json ``"journal"``), standard-library :mod:`sqlite3` in WAL mode, schema version
 :data:`SCHEMA_VERSION` in ``PRAGMA user_version``. A run's cycles are committed as the run
 goes, in batches of at most :data:`COMMIT_PERIOD_S` of run time, so after a ``kill -9``
-of ``rig run`` (or of the bus, or a power cut) the journal holds every cycle up to the
-last commit and opens cleanly (WAL: a commit is one append; a torn one is rolled back).
+of ``rig run`` (or of the bus) the journal holds every cycle up to the last commit and
+opens cleanly (WAL: a commit is one append; a torn one is rolled back). ``synchronous =
+NORMAL``: a commit is a write, not an fsync (about 0.5 ms for 25 cycles of 5 winches; FULL
+took about 7 ms, too long for a 10 ms control cycle), so a power cut may lose the last
+commits but never the database's consistency; no checkpoint runs during a run (one runs
+at its end).
 
 Tables (units in the column names; ``*_utc``: ISO 8601 UTC; JSON in text columns):
 
@@ -338,6 +342,8 @@ class RunWriter:
         self._last_commit_s: float | None = None
         self._failed = False
         self.finished = False
+        # no checkpoint (an fsync of the database) in the middle of a run: at finish
+        self._guard("setup", lambda: journal.db.execute("PRAGMA wal_autocheckpoint=0"))
 
     def _guard(self, what, fn) -> None:
         if self._failed:
@@ -402,3 +408,6 @@ class RunWriter:
         self.update(ended_utc=utc_now(), outcome=outcome, stop_reason=stop_reason,
                     holding=int(holding), timing=dict(timing or {}), notes=list(notes))
         self.finished = True
+        self._guard("checkpoint", lambda: self.journal.db.execute(
+            "PRAGMA wal_checkpoint(PASSIVE)"))
+        self._guard("setup", lambda: self.journal.db.execute("PRAGMA wal_autocheckpoint=1000"))
