@@ -66,8 +66,9 @@ def describe_open_run(journal: Journal, run: dict) -> str:
         last = journal.db.execute("SELECT MAX(schedule_s) FROM cycles WHERE run_id = ?",
                                   (run["id"],)).fetchone()[0]
         where = f" at the plan's {last:.2f} s after {run['cycles']} cycles"
-    how = ("ended without a stop (killed or a power cut: the servos' Bus Watchdog stopped "
-           "them)" if run["ended_utc"] is None else
+    how = (f"is running now (pid {run['pid']})" if run["ended_utc"] is None and _pid_alive(run)
+           else "ended without a stop (killed or a power cut: the servos' Bus Watchdog "
+           "stopped them)" if run["ended_utc"] is None else
            f"ended {run['outcome']}: {run['stop_reason']}")
     return f"run {run['id']} (plan {run['plan_dir']}, started {run['started_utc']}) {how}{where}"
 
