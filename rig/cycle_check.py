@@ -22,7 +22,8 @@ looked for:
                               while the schedule says it pulls (the plan's tension,
                               else: its winch reels in)
 :attr:`Fault.SLACK_THREAD`    a thread seen under tension that reeled ``slack_after_mm``
-                              in at the no-load level (it went slack)
+                              in at the no-load level where the plan's tension says it
+                              pulls (judged only with the plan's tension)
 :attr:`Fault.LOST_SERVO`      no reply in more than ``max_comm_failures`` consecutive
                               cycles (the servos that did answer are still checked)
 ==========================  ==========================================================
@@ -32,15 +33,15 @@ the check (its measurements are NaN from that servo on, as nothing after it was 
 
 Thread tension is read from Present Current (:meth:`~rig.winch.Winch.tension_n_for`:
 ``kt (I - i0) / r``, calibrated or the XM430's figures); "the no-load level" is at most
-``no_load_tension_n`` and "under tension" at least ``loaded_tension_n``. A thread is
-judged only once it was seen under tension in the run (or from the start with
-``taut_at_start``, after :func:`~rig.slack.take_up_slack`), so a sheet that pulls less than
-the current resolution never stops a run; a servo without current sensing (XL430) is not
-judged.
+``no_load_tension_n`` and "under tension" at least ``loaded_tension_n`` (and at least 2.5
+current units' tension: 1.2 N on a 10 mm spool) for ``loaded_s`` in a row. A thread is
+judged only once it was seen under tension in the run (or, with ``taut_at_start``, after
+the slack take-up), so a sheet that pulls about the
+current resolution (one unit, 2.69 mA, is 0.48 N on a 10 mm spool) never stops a run; a
+servo without current sensing (XL430) is not judged.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -106,8 +107,10 @@ class ThreadWatch:
 
     Attributes
     ----------
+    loaded_since : tuple of (float or None)
+        Since when (s) the thread has read under tension (None: it does not now).
     loaded_at : tuple of (float or None)
-        When (s) the thread was last seen under tension (None: not yet in this run).
+        When (s) it was last seen under tension for ``loaded_s`` (None: not yet).
     low_since : tuple of (float or None)
         Since when (s) it has been at the no-load level (None: it is not).
     abrupt : tuple of bool
@@ -118,6 +121,7 @@ class ThreadWatch:
         The tension (N) when last seen under tension (NaN: not yet).
     """
 
+    loaded_since: tuple[float | None, ...]
     loaded_at: tuple[float | None, ...]
     low_since: tuple[float | None, ...]
     abrupt: tuple[bool, ...]
@@ -125,9 +129,10 @@ class ThreadWatch:
     loaded_n: tuple[float, ...]
 
     @classmethod
-    def fresh(cls, w: int, loaded_at: float | None = None) -> ThreadWatch:
-        """Nothing seen yet (``loaded_at``: as if under tension then, s)."""
-        return cls((loaded_at,) * w, (None,) * w, (False,) * w, (0.0,) * w, (np.nan,) * w)
+    def fresh(cls, w: int, taut: bool = False) -> ThreadWatch:
+        """Nothing seen yet (``taut``: as if under tension long before)."""
+        return cls((None,) * w, (-np.inf if taut else None,) * w, (None,) * w, (False,) * w,
+                   (0.0,) * w, (np.nan,) * w)
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,17 +226,21 @@ class CycleCheck:
     no_load_tension_n : float
         A thread at or below this tension (N) pulls nothing.
     loaded_tension_n : float
-        A thread at or above this tension (N) is under tension.
+        A thread at or above this tension (N, and 2.5 current units' worth) ...
+    loaded_s : float
+        ... for this long (s) in a row is under tension: its thread is judged from then on.
     thread_grace_s : float
         How long (s) a thread that lost its tension at once may stay at the no-load level
         while its winch reels in before the run stops (a broken thread).
     slack_after_mm : float
-        Thread (mm) a winch may reel in at the no-load level before the run stops (a slack
-        thread).
+        Thread (mm) a winch may reel in at the no-load level where the plan's tension says
+        it pulls before the run stops (a slack thread).
     break_window_s : float
         A no-load reading within this time (s) of one under tension is a break.
     taut_at_start : bool
-        The threads were taken up taut before time 0: judged from the first cycle.
+        The threads were taken up taut before time 0 (:func:`~rig.slack.take_up_slack`):
+        each counts as seen under tension (not at once before a break), so a thread the
+        plan's tension says pulls is judged for slack from the first cycle.
     thread_names : sequence of str, optional
         (w,) names of the winches' threads for messages (default ``L{loop_index + 1}``).
     """
@@ -243,8 +252,9 @@ class CycleCheck:
     max_comm_failures: int = 5
     watchdog_s: float = 1.0
     no_load_tension_n: float = 0.2
-    loaded_tension_n: float = 0.5
-    thread_grace_s: float = 0.2
+    loaded_tension_n: float = 1.0
+    loaded_s: float = 0.1
+    thread_grace_s: float = 0.25
     slack_after_mm: float = 3.0
     break_window_s: float = 0.1
     taut_at_start: bool = False
@@ -254,7 +264,7 @@ class CycleCheck:
         """The :class:`Watch` of a run's first cycle: at home, nothing commanded yet."""
         w = len(self.winches)
         return Watch({x.servo_id: x.home_ticks for x in self.winches}, np.zeros(w),
-                     (None,) * w, threads=ThreadWatch.fresh(w, -math.inf if self.taut_at_start else None))
+                     (None,) * w, threads=ThreadWatch.fresh(w, self.taut_at_start))
 
     def check(self, monitor: CycleRead, previous: Watch, command: Command) -> Verdict:
         """Judge one cycle.
@@ -326,20 +336,25 @@ class CycleCheck:
         time_s = command.time_s
         w = len(self.winches)
         tw = previous.threads if previous.threads is not None else ThreadWatch.fresh(w)
-        loaded_at, low_since, abrupt = list(tw.loaded_at), list(tw.low_since), list(tw.abrupt)
-        slack, loaded_n = list(tw.slack_mm), list(tw.loaded_n)
+        since, loaded_at, low_since = list(tw.loaded_since), list(tw.loaded_at), list(tw.low_since)
+        abrupt, slack, loaded_n = list(tw.abrupt), list(tw.slack_mm), list(tw.loaded_n)
         step = np.asarray(command.reel_mm, dtype=float) - previous.command_mm  # (w,) mm
-        pulling = step > 1e-9 if command.planned_tension_n is None else \
-            np.asarray(command.planned_tension_n, dtype=float) >= self.loaded_tension_n
+        planned = command.planned_tension_n
         found = None
-        for j in range(w):
+        for j, x in enumerate(self.winches):
             t = tension_n[j]
             if np.isnan(t):
                 continue  # not read, or no current sensing: nothing learnt
+            armed = max(self.loaded_tension_n, 2.5 * x.kt_nm_per_a * CURRENT_UNIT_MA /
+                        x.radius_mm_at(0.0))
+            if t >= armed:
+                since[j] = time_s if since[j] is None else since[j]
+                if time_s - since[j] >= self.loaded_s - 1e-9:
+                    loaded_at[j], loaded_n[j] = time_s, float(t)
+            else:
+                since[j] = None
             if t > self.no_load_tension_n:
                 low_since[j], abrupt[j], slack[j] = None, False, 0.0
-                if t >= self.loaded_tension_n:
-                    loaded_at[j], loaded_n[j] = time_s, float(t)
                 continue
             if loaded_at[j] is None:
                 continue  # never under tension in this run: not judged
@@ -348,20 +363,22 @@ class CycleCheck:
                 abrupt[j] = bool(step[j] >= -1e-9 and time_s - loaded_at[j] <= self.break_window_s)
             if step[j] > 0:
                 slack[j] += float(step[j])
-            if found is not None or not pulling[j]:
+            pulls = step[j] > 1e-9 if planned is None else planned[j] >= armed
+            if found is not None or not pulls:
                 continue
             if abrupt[j] and time_s - low_since[j] >= self.thread_grace_s:
                 found = (Fault.BROKEN_THREAD, j, self._thread_message(j, t, loaded_n[j], (
                     f"fell at once to the no-load level {time_s - low_since[j]:.2f} s ago and "
                     "stays there while the schedule pulls: a broken thread (or one come off "
                     "the sheet); re-rig it")))
-            elif slack[j] >= self.slack_after_mm:
+            elif planned is not None and slack[j] >= self.slack_after_mm:
                 found = (Fault.SLACK_THREAD, j, self._thread_message(j, t, loaded_n[j], (
                     f"stayed at the no-load level while the winch reeled {slack[j]:.1f} mm in "
-                    f"(slack_after_mm {self.slack_after_mm:g}): a slack thread (slipped, or the "
-                    "sheet moved towards the winch); check the rigging")))
-        return ThreadWatch(tuple(loaded_at), tuple(low_since), tuple(abrupt), tuple(slack),
-                           tuple(loaded_n)), found
+                    f"where the plan pulls {planned[j]:.2f} N (slack_after_mm "
+                    f"{self.slack_after_mm:g}): a slack thread (slipped, or the sheet moved "
+                    "towards the winch); check the rigging")))
+        return ThreadWatch(tuple(since), tuple(loaded_at), tuple(low_since), tuple(abrupt),
+                           tuple(slack), tuple(loaded_n)), found
 
     def _thread_message(self, j: int, tension_n: float, loaded_n: float, what: str) -> str:
         x = self.winches[j]

@@ -1,11 +1,12 @@
 """Thread faults while running, on the lockstep bus (virtual clock): a thread that breaks
-stops the run within 0.5 s naming it, a thread that goes slack stops it naming it, a
-thread that never pulls (a sheet lighter than the current resolution) never does, and the
-servos end safe.
+stops the run within 0.5 s naming it (on this file's plant and on the emulated rig's
+winch plant), a thread that goes slack where the plan pulls stops it naming it, a thread
+that never pulls or pulls about the current resolution never does, and the servos end
+safe.
 
 The plant is this file's: each thread pulls ``base_n + k * reeled`` (a sheet resisting the
-fold) until the test breaks it (tension 0 at once) or lets it slip (tension falling
-linearly to 0), so the moment of the fault is known in bus time."""
+fold) until the test breaks it (tension 0 at once), so the moment of the fault is known in
+bus time. The slack cases feed the pure per-cycle check."""
 from __future__ import annotations
 
 import numpy as np
@@ -25,8 +26,8 @@ R_MM = 10.0
 
 
 class PullingThreads(Plant):
-    """Threads pulling ``base_n + k_n_mm * reeled`` N; :meth:`break_at` / :meth:`slip_at`
-    (bus time, s) make one break or slip."""
+    """Threads pulling ``base_n + k_n_mm * reeled`` N; :meth:`break_at` (bus time, s) makes
+    one break."""
 
     period_s = 0.005
 
@@ -35,22 +36,15 @@ class PullingThreads(Plant):
         self.base_n, self.k = base_n, k_n_mm
         self.angle0: dict[int, float] = {}
         self.breaks: dict[int, float] = {}
-        self.slips: dict[int, tuple[float, float]] = {}
 
     def break_at(self, sid: int, t: float) -> None:
         self.breaks[sid] = t
-
-    def slip_at(self, sid: int, t: float, over_s: float) -> None:
-        self.slips[sid] = (t, over_s)
 
     def tension_n(self, sid: int, angle: float, t: float) -> float:
         reeled = (angle - self.angle0.setdefault(sid, angle)) * R_MM
         tension = max(0.0, self.base_n + self.k * reeled)
         if sid in self.breaks and t >= self.breaks[sid]:
             return 0.0
-        if sid in self.slips:
-            t0, over = self.slips[sid]
-            tension *= float(np.clip(1 - (t - t0) / over, 0, 1))
         return tension
 
     def load_torque(self, sid, angle, velocity, t):
@@ -97,12 +91,40 @@ def test_a_broken_thread_stops_the_run_within_half_a_second_naming_it():
     assert np.nanmax(out.run_log.current_ma[:, 1]) > 5
 
 
-def test_a_thread_that_goes_slack_stops_the_run_naming_it():
-    out, start, safe = _run(PullingThreads(), lambda p, t0: p.slip_at(1, t0 + 1.0, over_s=0.5))
-    assert isinstance(out, RunStopped) and out.servo_ids == [1] and all(safe)
-    assert "thread L1 (servo 1, winch 1)" in out.reason and "slack thread" in out.reason
-    # it stopped once the winch reeled slack_after_mm (3 mm at 2.5 mm/s) without tension
-    assert 1.0 + 1.2 < out.run_log.time_s[-1] < 1.0 + 0.5 + 1.2 + 0.3
+def _judge(check, tension_n, reel_mm_s=2.5, planned_n=None, seconds=3.0):
+    """Feed ``check`` cycles at 100 Hz of a winch reeling ``reel_mm_s`` whose thread reads
+    ``tension_n(t)`` (N); the first faulty verdict and its time, or the last and None."""
+    w = check.winches
+    watch, verdict = check.start(), None
+    for k in range(1, int(seconds * 100)):
+        t = 0.01 * k
+        reel = np.full(len(w), reel_mm_s * t)
+        mons = {x.servo_id: Monitor(1, 0, 10, round(x.current_ma_for(tension_n(t)) / 2.69),
+                                    x.ticks_for(reel[j])) for j, x in enumerate(w)}
+        planned = None if planned_n is None else np.full(len(w), planned_n)
+        verdict = check.check(CycleRead(mons), watch, Command(reel, t, planned))
+        if not verdict.ok:
+            return verdict, t
+        watch = verdict.watch
+    return verdict, None
+
+
+def test_a_thread_that_goes_slack_where_the_plan_pulls_stops_the_run_naming_it():
+    check = CycleCheck([Winch(1, 0, R_MM, home_ticks=0)], [True], thread_names=["L7"])
+
+    def slipping(t):  # pulls 2 N, then from 0.5 s lets go over half a second
+        return 2.0 * float(np.clip(1 - (t - 0.5) / 0.5, 0, 1))
+
+    verdict, at = _judge(check, slipping, planned_n=3.0)
+    assert verdict.fault is Fault.SLACK_THREAD and verdict.servo_ids == (1,)
+    assert verdict.message.startswith("thread L7 (servo 1, winch 1)") and "slack thread" in \
+        verdict.message and "where the plan pulls 3.00 N" in verdict.message
+    # stopped once the winch reeled slack_after_mm (3 mm at 2.5 mm/s) at no tension
+    assert 0.95 + 1.2 - 0.05 < at < 1.0 + 1.2 + 0.05
+    # without the plan's tension a light thread reading nothing is not judged slack
+    assert _judge(check, slipping)[0].ok
+    # nor where the plan lets the thread go slack
+    assert _judge(check, slipping, planned_n=0.1)[0].ok
 
 
 def test_threads_that_pull_throughout_or_never_pull_complete_the_run():
@@ -112,25 +134,19 @@ def test_threads_that_pull_throughout_or_never_pull_complete_the_run():
         assert out.completed and all(safe)
 
 
-def test_a_servo_without_current_sensing_or_a_thread_never_taut_is_not_judged():
+def test_a_servo_without_current_sensing_or_a_light_thread_is_not_judged():
     w = [Winch(1, 0, R_MM, home_ticks=0), Winch(2, 1, R_MM, home_ticks=0)]
-    m = lambda ticks, units: Monitor(1, 0, 10, units, ticks)  # noqa: E731
-    for reports, taut, fault in (((True, True), True, Fault.SLACK_THREAD),
-                                 ((True, False), True, None), ((True, True), False, None)):
-        check = CycleCheck(w, list(reports), taut_at_start=taut, thread_names=["A", "B"])
-        watch = check.start()
-        verdict = None
-        for k in range(1, 200):  # 2.5 mm/s at 100 Hz, the threads read no tension at all
-            reel = np.array([0.0, 0.025 * k])
-            ticks = round(reel[1] * w[1].ticks_per_mm)
-            verdict = check.check(CycleRead({1: m(0, 0), 2: m(ticks, 0)}), watch,
-                                  Command(reel, 0.01 * k))
-            if not verdict.ok:
-                break
-            watch = verdict.watch
-        assert verdict.fault is fault
-        if fault is not None:
-            assert verdict.message.startswith("thread B (servo 2, winch 2)")
+    # after the slack take-up (taut at the start) a thread the plan pulls but reads nothing
+    taut = CycleCheck(w, [True, True], taut_at_start=True, thread_names=["A", "B"])
+    verdict, _ = _judge(taut, lambda t: 0.0, planned_n=3.0)
+    assert verdict.fault is Fault.SLACK_THREAD and verdict.message.startswith(
+        "thread A (servo 1, winch 1): its tension (taut (taken up) before")
+    # an XL430 (no current sensing) is not judged
+    assert _judge(CycleCheck(w, [False, False], taut_at_start=True), lambda t: 0.0,
+                  planned_n=3.0)[0].ok
+    # a thread flickering about the current resolution (0-2 units: 0-0.96 N) never arms
+    flicker = CycleCheck(w, [True, True])
+    assert _judge(flicker, lambda t: 0.96 if int(t * 20) % 2 else 0.0)[0].ok
 
 
 def test_with_the_plan_s_tension_a_thread_is_judged_where_the_plan_pulls():
