@@ -55,9 +55,11 @@ def _resume(journal, run_id, bus):
     return plan, found, writer, log
 
 
-def _servos(ids, initial_position=2048):
+def _servos(ids, initial_position=None):
+    """The bus's servos; ``initial_position``: servo ID -> ticks at power-up (else 2048)."""
+    at = initial_position or {}
     return [Servo(i, baud_rate=baud_value_of(BAUD), return_delay=0,
-                  initial_position=initial_position) for i in ids]
+                  initial_position=at.get(i, 2048)) for i in ids]
 
 
 @pytest.mark.slow  # the plan fixture takes ~8 s (shared with the other plan tests)
@@ -65,14 +67,15 @@ def test_a_run_stopped_at_40_percent_resumes_onto_the_schedule_and_ends_on_its_l
         small_plan, tmp_path):
     _, record, folder = small_plan
     ids = list(range(1, record.schedule.lengths.shape[1] + 1))
+    stop_s = 0.4 * float(record.schedule.time_s[-1])
     sim = LockstepBus(_servos(ids))
     bus = MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock)
     with Journal(tmp_path / "j.sqlite") as journal, sim, bus:
-        first, reel = _killed_run(journal, folder, record, bus, ids, 0.4 * 4.9)
+        first, reel = _killed_run(journal, folder, record, bus, ids, stop_s)
         bus.connect()
         plan, found, writer, log = _resume(journal, first, bus)
         assert [f.turns_lost for f in found] == [0] * len(ids)
-        assert plan.schedule_s == pytest.approx(0.4 * 4.9, abs=0.3)
+        assert plan.schedule_s == pytest.approx(stop_s, abs=0.3)
         # every thread ends within 0.5 mm of the schedule's final reel, and holds it
         assert log.completed and log.holding
         np.testing.assert_allclose(log.present_mm[-1], reel[-1], atol=0.5)
@@ -97,19 +100,25 @@ def test_a_run_stopped_at_40_percent_resumes_onto_the_schedule_and_ends_on_its_l
 def test_a_servo_that_rebooted_mid_run_has_its_turn_recovered_from_the_journal(
         small_plan, tmp_path):
     _, record, folder = small_plan
-    ids = list(range(1, record.schedule.lengths.shape[1] + 1))
-    sim = LockstepBus(_servos(ids, initial_position=3900))  # winch 5 reels past the turn
+    sched = record.schedule
+    ids = list(range(1, sched.lengths.shape[1] + 1))
+    stop_s = 0.6 * float(sched.time_s[-1])
+    # the winch that reels most starts half its reel at the stop below the turn's end
+    k = int(np.argmax(sched.lengths[0] - sched.lengths[-1]))
+    at_stop = float(np.interp(stop_s, sched.time_s, sched.lengths[0, k] - sched.lengths[:, k]))
+    start = 4096 - round(0.5 * at_stop * Winch(1, 0).ticks_per_mm)
+    sim = LockstepBus(_servos(ids, {ids[k]: start}))
     bus = MotorsBus(sim.port_handler(), ids, baud=BAUD, time_source=sim.clock)
     with Journal(tmp_path / "j.sqlite") as journal, sim, bus:
-        first, reel = _killed_run(journal, folder, record, bus, ids, 0.6 * 4.9)
+        first, reel = _killed_run(journal, folder, record, bus, ids, stop_s)
         bus.connect()
-        assert bus.read(Reg.PRESENT_POSITION, 5) > 4096
-        sim.servo(5).reboot(sim.clock.now())  # power lost: the multi-turn count with it
-        assert bus.read(Reg.PRESENT_POSITION, 5) < 4096
+        assert bus.read(Reg.PRESENT_POSITION, ids[k]) > 4096
+        sim.servo(ids[k]).reboot(sim.clock.now())  # power lost: the multi-turn count with it
+        assert bus.read(Reg.PRESENT_POSITION, ids[k]) < 4096
         plan, found, writer, log = _resume(journal, first, bus)
-        assert [f.turns_lost for f in found] == [0, 0, 0, 0, -1]
-        assert "multi-turn count was lost" in found[4].message()
-        assert abs(found[4].off_mm) < 0.5  # where the journal left it, once the turn is back
+        assert [f.turns_lost for f in found] == [-1 if j == k else 0 for j in range(len(ids))]
+        assert "multi-turn count was lost" in found[k].message()
+        assert abs(found[k].off_mm) < 0.5  # where the journal left it, once the turn is back
         assert [e["kind"] for e in journal.events(writer.run_id)].count("turn recovered") == 1
         np.testing.assert_allclose(log.present_mm[-1], reel[-1], atol=0.5)
 
