@@ -118,8 +118,8 @@ def _fold(runner, bus, writer, sched, args, names, slack=None, tension_n=None):
 
 
 def load_rig_config(args: argparse.Namespace):
-    """``--config`` (or the defaults) and rig.json's ``"journal"`` (read here, as the
-    config's schema does not know it yet)."""
+    """``--config`` (or the defaults) and rig.json's ``"journal"`` (relative to the file's
+    folder; read here, as the config's schema does not know it yet)."""
     from .rig_config import RigConfig, config_from_dict, load_config
 
     if getattr(args, "config", None) is None:
@@ -133,6 +133,8 @@ def load_rig_config(args: argparse.Namespace):
     journal = data.pop("journal", None) if isinstance(data, dict) else None
     if journal is not None and not (isinstance(journal, str) and journal):
         raise RigInputError(f"{args.config}: journal: expected a file name, got {journal!r}")
+    if journal is not None:  # as "calibration": relative to the file's folder
+        journal = str(Path(args.config).parent / journal)
     return config_from_dict(data, str(args.config)), journal
 
 
