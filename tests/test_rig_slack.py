@@ -189,3 +189,16 @@ def test_take_up_removes_the_emulated_rig_s_slack_and_the_fold_reaches_the_targe
     assert log.completed
     np.testing.assert_allclose(snap["reeled_mm"], reel, atol=0.2)
     assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], plan.pattern.diagonal) < 0.05
+
+
+def test_rig_json_sets_the_take_up_and_names_a_bad_key():
+    from stringfold.rig.rig_config import RigConfigError, config_from_dict
+
+    cfg = config_from_dict({"slack": {"max_mm": 12, "speed_mm_s": 1.5, "taut_tension_n": 0.5,
+                                      "back_off_mm": 0.8}})
+    assert (cfg.slack.max_mm, cfg.slack.speed_mm_s, cfg.slack.taut_tension_n,
+            cfg.slack.back_off_mm) == (12, 1.5, 0.5, 0.8)
+    with pytest.raises(RigConfigError, match=r"rig\.json: slack\.speed_mm_s"):
+        config_from_dict({"slack": {"speed_mm_s": 0}}, "rig.json")
+    with pytest.raises(RigConfigError, match="rig.json: slack: Additional properties"):
+        config_from_dict({"slack": {"max_tension": 3}}, "rig.json")
