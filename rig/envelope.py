@@ -23,16 +23,17 @@ with the defaults is never refused for tension.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .errors import EnvelopeError, RigInputError
-from .registers import CURRENT_UNIT_MA
+from .registers import CURRENT_UNIT_MA, MODEL_NAMES, Model, Reg, has_register
 from .winch import Winch, winch_reels
 
-__all__ = ["DEFAULT_MAX_TENSION_N", "EnvelopeError", "GeometryError", "SafetyEnvelope"]
+__all__ = ["DEFAULT_MAX_TENSION_N", "STALL_TORQUE_NM", "EnvelopeError", "GeometryError",
+           "SafetyEnvelope"]
 
 #: Slack for floating-point round-off in comparisons (mm, mm/s).
 _EPS = 1e-9
@@ -41,6 +42,8 @@ _EPS = 1e-9
 #: ``peak_tension_n``), well below the 178 N of the XM430's 1 A on a 10 mm spool. A
 #: configured figure, not a measured tear strength: set ``max_tension_n`` from your sheet.
 DEFAULT_MAX_TENSION_N = 15.0
+#: Stall torque at 12 V (N m, ROBOTIS e-manual) of the models without a current limit.
+STALL_TORQUE_NM = {Model.XL430_W250: 1.5}
 
 
 class GeometryError(RigInputError):
@@ -190,6 +193,34 @@ class SafetyEnvelope:
                                     f"radius (kt {w.kt_nm_per_a:.3g} N m/A)",
                                     "lower current_limit_ma, or leave it out to derive it")
         return env
+
+    def check_models(self, models: Mapping[int, int], winches: Sequence[Winch]) -> None:
+        """Refuse a winch whose servo has no current limit (XL430) when its stall torque
+        can pull harder than ``max_tension_n`` (after :meth:`FoldRunner.prepare`, which reads
+        the models; before anything moves).
+
+        Parameters
+        ----------
+        models : mapping
+            Servo ID -> model number.
+        winches : sequence of Winch
+
+        Raises
+        ------
+        GeometryError
+        """
+        for w in winches:
+            model = models.get(w.servo_id)
+            if model is None or has_register(model, Reg.CURRENT_LIMIT):
+                continue
+            stall = STALL_TORQUE_NM.get(model, math.inf)
+            pull = 1000.0 * stall / self.smallest_radius_mm(w)
+            if pull > self.max_tension_n:
+                raise GeometryError(w.servo_id, f"max_tension_n = {self.max_tension_n:g} N",
+                                    f"its {MODEL_NAMES.get(model, f'model {model}')} has no "
+                                    f"current limit and stalls at {pull:.0f} N on a "
+                                    f"{self.smallest_radius_mm(w):g} mm radius",
+                                    "use an XM430 (current-limited) winch")
 
     def check_tension(self, peak_tension_n, schedule_winch, winches: Sequence[Winch],
                       loop_names: Sequence[str] | None = None) -> np.ndarray:

@@ -93,3 +93,15 @@ def test_rig_json_sets_the_geometry_limits_and_names_a_bad_one():
         config_from_dict({"envelope": {"max_tension_n": -1}}, "rig.json")
     with pytest.raises(ValueError, match="min_spool_radius_mm 9 is above max_spool_radius_mm 5"):
         config_from_dict({"envelope": {"min_spool_radius_mm": 9, "max_spool_radius_mm": 5}})
+
+
+def test_an_xl430_without_a_current_limit_is_refused_when_its_stall_pulls_too_hard():
+    from stringfold.rig.registers import Model
+
+    env = SafetyEnvelope()
+    winches = [Winch(1, 0), Winch(2, 1)]
+    env.check_models({1: Model.XM430_W350, 2: Model.XM430_W350}, winches)
+    with pytest.raises(GeometryError, match=r"servo 2: its XL430-W250 has no current limit "
+                                            r"and stalls at 150 N on a 10 mm radius is beyond "
+                                            r"max_tension_n = 15 N"):
+        env.check_models({1: Model.XM430_W350, 2: Model.XL430_W250}, winches)
