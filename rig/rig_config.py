@@ -29,7 +29,7 @@ i.e. thread ``L{k+1}`` of a per-loop plan)::
         "watchdog_s": 1.0},              //   servos' Bus Watchdog during a run (0: off)
       "slack": {                         // slack take-up before time 0 (rig.slack)
         "max_mm": 30.0, "speed_mm_s": 2.0, "taut_tension_n": 0.3,
-        "current_ma": 8.1, "lag_mm": 1.0, "back_off_mm": 1.0}
+        "current_ma": 8.1, "lag_mm": 1.0, "back_off_mm": 0.5}
     }
 
 :data:`RIG_CONFIG_SCHEMA` is the JSON Schema of it; :func:`load_config` validates a file

@@ -90,7 +90,7 @@ class SlackSettings:
     taut_tension_n: float = 0.3
     current_ma: float | None = None
     lag_mm: float = 1.0
-    back_off_mm: float = 1.0
+    back_off_mm: float = 0.5
     confirm_cycles: int = 2
     control_hz: float = 50.0
 
