@@ -160,7 +160,7 @@ def _outcome(exc: BaseException | None, bus) -> str:
 
 def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log_path=None,
                    hold: bool, homes=None, start_fn=None, progress=None, slack=None,
-                   tension_n=None):
+                   tension_n=None, pace=None):
     """Prepare, home (and take up slack), run; the journal's row closed whatever happens.
 
     Parameters
@@ -179,6 +179,8 @@ def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log
         are home (journaled).
     tension_n : (k, w) float, optional
         The plan's tension per winch per row, for the thread checks.
+    pace : callable, optional
+        :meth:`FoldRunner.run`'s ``pace`` (closed-loop tracking paces a run by a camera).
 
     Returns
     -------
@@ -217,7 +219,8 @@ def fold_journaled(runner, bus, writer, sched, *, speed_scale: float, names, log
                                 "home_ticks": w.home_ticks} for w in runner.winches])
         start = start_fn() if start_fn is not None else None
         return runner.run(sched, progress=progress, speed_scale=speed_scale, loop_names=names,
-                          sinks=sinks, start=start, hold_at_end=hold, tension_n=tension_n)
+                          sinks=sinks, start=start, hold_at_end=hold, tension_n=tension_n,
+                          pace=pace)
     except BaseException as exc:
         failure = exc
         raise
