@@ -42,6 +42,19 @@ def test_bending_stiffness_and_presets():
         PlanOptions(sim=SimSettings(material="balsa")).check("x.svg")
 
 
+def test_plan_material_option_reaches_the_simulation():
+    from stringfold.planner.cli import build_parser
+    from stringfold.planner.commands.plan_commands import plan_options_from_args
+
+    parser = build_parser()
+    args = parser.parse_args(["plan", "p.svg", "-o", "out", "--material", "Aluminium-0.3mm"])
+    assert plan_options_from_args(args).sim.material == "aluminium-0.3mm"
+    args = parser.parse_args(["plan", "p.svg", "-o", "out"])
+    assert plan_options_from_args(args).sim.material == DEFAULT_MATERIAL
+    with pytest.raises(SystemExit):  # argparse: exit 2, the choices named
+        parser.parse_args(["plan", "p.svg", "-o", "out", "--material", "balsa"])
+
+
 def test_the_material_scales_tension_not_shape(small_plan):
     """Same schedule rows on paper and on aluminium: the same sheet, vertex for vertex,
     and every tension in the ratio of the bending stiffnesses."""
