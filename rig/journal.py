@@ -223,18 +223,20 @@ class Journal:
             raise JournalError(f"journal {self.path}: no run {rid} (see stringfold runs list)")
         return self._doc(row)
 
-    def _doc(self, row) -> dict:
+    def _doc(self, row, cycles: int | None = None) -> dict:
         d = dict(row)
         for k in ("servo_ids", "models", "firmware", "winches", "loop_names", "rig_config",
                   "timing", "notes"):
             d[k] = json.loads(d[k]) if d[k] is not None else None
-        d["cycles"] = self.db.execute("SELECT COUNT(*) FROM cycles WHERE run_id = ?",
-                                      (d["id"],)).fetchone()[0]
+        d["cycles"] = cycles if cycles is not None else self.db.execute(
+            "SELECT COUNT(*) FROM cycles WHERE run_id = ?", (d["id"],)).fetchone()[0]
         return d
 
     def runs(self) -> list[dict]:
         """Every run, oldest first."""
-        return [self._doc(r) for r in self.db.execute("SELECT * FROM runs ORDER BY id")]
+        counts = dict(self.db.execute("SELECT run_id, COUNT(*) FROM cycles GROUP BY run_id"))
+        return [self._doc(r, counts.get(r["id"], 0))
+                for r in self.db.execute("SELECT * FROM runs ORDER BY id")]
 
     def events(self, run_id: int) -> list[dict]:
         return [dict(r) for r in self.db.execute(
@@ -285,18 +287,19 @@ class Journal:
                       max_late_s=float(timing.get("max_late_s", 0.0)),
                       notes=list(run["notes"] or []), holding=bool(run["holding"]))
 
-    def same_rig(self, port: str, servo_ids: Sequence[int]) -> list[dict]:
-        """Runs on ``port`` with the same servos (as a set), oldest first."""
+    def same_rig(self, port: str, servo_ids: Sequence[int], runs=None) -> list[dict]:
+        """Runs on ``port`` with the same servos (as a set), oldest first (of ``runs``,
+        default every run)."""
         want = sorted(int(s) for s in servo_ids)
-        return [r for r in self.runs() if r["port"] == str(port)
+        return [r for r in (self.runs() if runs is None else runs) if r["port"] == str(port)
                 and sorted(r["servo_ids"]) == want]
 
-    def open_runs(self, port: str, servo_ids: Sequence[int]) -> list[dict]:
+    def open_runs(self, port: str, servo_ids: Sequence[int], runs=None) -> list[dict]:
         """The runs of this rig that leave threads reeled: unfinished ones (stopped,
         interrupted, killed: not completed, moved, not abandoned, not continued by a resume
         that moved) and completed ones still holding their threads. Each gets ``state``:
         ``"unfinished"`` or ``"holding"``."""
-        runs = self.same_rig(port, servo_ids)
+        runs = self.same_rig(port, servo_ids, runs)
         continued = {r["parent_id"] for r in runs
                      if r["kind"] in ("resume", "release") and r["cycles"] > 0}
         out = []

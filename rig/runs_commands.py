@@ -86,7 +86,8 @@ def _listing(journal) -> list[dict]:
     runs = journal.runs()
     open_ids = {}
     for rig in {(r["port"], tuple(sorted(r["servo_ids"]))) for r in runs}:
-        open_ids.update({r["id"]: r["state"] for r in journal.open_runs(rig[0], rig[1])})
+        open_ids.update({r["id"]: r["state"]
+                         for r in journal.open_runs(rig[0], rig[1], runs)})
     return [{"id": r["id"], "kind": r["kind"], "parent": r["parent_id"], "plan": r["plan_dir"],
              "port": r["port"], "servos": r["servo_ids"], "started": r["started_utc"],
              "ended": r["ended_utc"], "outcome": r["outcome"], "stop_reason": r["stop_reason"],
