@@ -69,7 +69,8 @@ def _stop(sim):
 def test_kill_9_of_rig_run_then_rig_resume_completes_the_fold(small_plan, tmp_path, capsys):
     """``kill -9`` of ``rig run`` at ~40%: the journal opens and lists every committed cycle,
     ``rig check`` and ``rig run`` say the run ended without a stop, ``rig resume`` ends every
-    thread within 0.5 mm of the schedule's final reel."""
+    thread within 0.5 mm of the schedule's final reel and holds it (torque on after it
+    exits) until ``rig release``."""
     _, record, folder = small_plan
     ids = list(range(1, record.schedule.lengths.shape[1] + 1))
     journal = tmp_path / "runs.sqlite"
@@ -97,6 +98,13 @@ def test_kill_9_of_rig_run_then_rig_resume_completes_the_fold(small_plan, tmp_pa
         assert "done: run 2 continued run 1" in out and "holding the final lengths" in out
         assert cli_main(["runs", "show", "2", "--json", "--journal", str(journal)]) == 0
         resumed = json.loads(capsys.readouterr().out)
+        servos = ["--servos", ",".join(map(str, ids)), "--journal", str(journal)]
+        rig_main(["check", *port, *servos])
+        held = capsys.readouterr().out.splitlines()[1:len(ids) + 1]
+        assert rig_main(["release", *port, "--rate", "10", "--journal", str(journal)]) == 0
+        assert "released run 2" in capsys.readouterr().out
+        rig_main(["check", *port, *servos])
+        released = capsys.readouterr().out.splitlines()[1:len(ids) + 1]
     finally:
         _stop(sim)
     assert resumed["outcome"] == "completed" and resumed["parent"] == 1
@@ -107,6 +115,9 @@ def test_kill_9_of_rig_run_then_rig_resume_completes_the_fold(small_plan, tmp_pa
     np.testing.assert_allclose(now, final, atol=0.5)
     np.testing.assert_allclose(final, record.schedule.lengths[0] - record.schedule.lengths[-1],
                                atol=1e-3)
+    # the end hold keeps torque on after rig resume exits; rig release turns it off
+    assert [row.split()[4] for row in held] == ["on"] * len(ids), held
+    assert [row.split()[4] for row in released] == ["off"] * len(ids), released
 
 
 @pytest.mark.slow
