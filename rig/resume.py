@@ -140,11 +140,12 @@ def reconcile(winches: Sequence[Winch], last_ticks: Mapping[int, float],
         present_mm = moved.reel_for(now)
         off = present_mm - moved.reel_for(last - turns * TICKS_PER_REV)
         if abs(off) > tolerance_mm:
+            turned = f", after {turns} lost turn(s)" if turns else ""
             raise ResumeRefused(
                 f"servo {sid}: {abs(off):.2f} mm off the journal's last confirmed reel "
-                f"(tolerance {tolerance_mm:g} mm{', after ' + str(turns) + ' lost turn(s)' if turns else ''}"
-                "): the thread may have been moved or slipped; not resuming. Unrig the "
-                "sheet, then 'stringfold rig run ... --abandon RUN'")
+                f"(tolerance {tolerance_mm:g} mm{turned}): the thread may have been moved or "
+                "slipped; not resuming. Unrig the sheet, then 'stringfold rig run ... "
+                "--abandon RUN'")
         out.append(Reconciled(sid, home, -turns, float(present_mm), float(off)))
     return out
 

@@ -92,7 +92,7 @@ def test_a_run_stopped_at_40_percent_resumes_onto_the_schedule_and_ends_on_its_l
             (writer.run_id, "holding")]
         with pytest.raises(ResumeRefused, match="holding its threads"):
             plan_resume(journal, writer.run_id)
-        with pytest.raises(ResumeRefused, match=f"continued by run|ended|nothing"):
+        with pytest.raises(ResumeRefused, match=f"run {first} was continued by run {writer.run_id}"):
             plan_resume(journal, first)
 
 
