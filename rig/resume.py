@@ -112,7 +112,8 @@ class Reconciled:
 
 
 def reconcile(winches: Sequence[Winch], last_ticks: Mapping[int, float],
-              present_ticks: Mapping[int, int], tolerance_mm: float) -> list[Reconciled]:
+              present_ticks: Mapping[int, int], tolerance_mm: float,
+              run_id: int | str = "RUN") -> list[Reconciled]:
     """Each winch's home in the servo's present count, from the journal's last confirmed
     position (``last_ticks``, in the count of the journal's ``home_ticks``, set on the
     winches) and the present position.
@@ -130,7 +131,7 @@ def reconcile(winches: Sequence[Winch], last_ticks: Mapping[int, float],
         if last is None or not np.isfinite(last):
             raise ResumeRefused(f"servo {sid}: the journal has no confirmed position of it: "
                                 "cannot tell where its thread stands (unrig, then "
-                                "'rig run ... --abandon RUN')")
+                                f"'rig run ... --abandon {run_id}')")
         now = int(present_ticks[sid])
         turns = int(round((last - now) / TICKS_PER_REV))
         if turns and not 0 <= now < TICKS_PER_REV:  # a reboot leaves it within one turn
@@ -145,7 +146,7 @@ def reconcile(winches: Sequence[Winch], last_ticks: Mapping[int, float],
                 f"servo {sid}: {abs(off):.2f} mm off the journal's last confirmed reel "
                 f"(tolerance {tolerance_mm:g} mm{turned}): the thread may have been moved or "
                 "slipped; not resuming. Unrig the sheet, then 'stringfold rig run ... "
-                "--abandon RUN'")
+                f"--abandon {run_id}'")
         out.append(Reconciled(sid, home, -turns, float(present_mm), float(off)))
     return out
 

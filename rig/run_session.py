@@ -313,7 +313,8 @@ def cmd_resume(args) -> int:
         try:
             present = bus.sync_read(Reg.PRESENT_POSITION, ids, num_retry=cfg.num_retry,
                                     allow_alert=True)
-            found = reconcile(plan.winches, plan.last_ticks, present, plan.tolerance_mm)
+            found = reconcile(plan.winches, plan.last_ticks, present, plan.tolerance_mm,
+                              run["id"])
         except BaseException:
             bus.disconnect()
             raise
