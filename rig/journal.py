@@ -299,9 +299,10 @@ class Journal:
         interrupted, killed: not completed, moved, not abandoned, not continued by a resume
         that moved) and completed ones still holding their threads. Each gets ``state``:
         ``"unfinished"`` or ``"holding"``."""
-        runs = self.same_rig(port, servo_ids, runs)
-        continued = {r["parent_id"] for r in runs
+        every = self.runs() if runs is None else runs
+        continued = {r["parent_id"] for r in every  # a resume may be on another port
                      if r["kind"] in ("resume", "release") and r["cycles"] > 0}
+        runs = self.same_rig(port, servo_ids, every)
         out = []
         for r in runs:
             if r["kind"] == "release" or r["abandoned_utc"] is not None:
