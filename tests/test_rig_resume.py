@@ -18,19 +18,21 @@ from stringfold.rig.rig_config import RigConfig
 from stringfold.rig.run_session import rig_doc
 
 BAUD = 1_000_000
-ENVELOPE = SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=6)
+#: the plan run twice as fast (half the cycles to compute), within the envelope's speed
+SPEED = 2.0
+ENVELOPE = SafetyEnvelope(max_reel_mm=30, max_speed_mm_s=12)
 
 
 def _killed_run(journal, folder, record, bus, ids, stop_at_s):
-    """A run of the plan that dies at ``stop_at_s`` of the schedule with no end in the
-    journal (its cycles committed until then); its run ID."""
+    """A run of the plan (at :data:`SPEED`) that dies at the plan's ``stop_at_s`` with no end
+    in the journal (its cycles committed until then); its run ID and reel per row."""
     sched = record.schedule
     runner = FoldRunner(bus, [Winch(i, k) for k, i in enumerate(ids)], ENVELOPE)
-    reel = ENVELOPE.check(sched, runner.winches)
+    reel = ENVELOPE.check(sched, runner.winches, speed_scale=SPEED)
     writer = journal.start_run(kind="run", port="lockstep", servo_ids=ids, plan_dir=folder,
                                baud=BAUD, winches=runner.winches,
                                rig_config=rig_doc(RigConfig(envelope=ENVELOPE), reel),
-                               speed_scale=1.0, control_hz=runner.control_hz)
+                               speed_scale=SPEED, control_hz=runner.control_hz)
     runner.prepare()
     runner.home()
     writer.update(winches=[{"servo_id": w.servo_id, "loop_index": w.loop_index,
@@ -38,12 +40,12 @@ def _killed_run(journal, folder, record, bus, ids, stop_at_s):
                             "reel_in_positive": w.reel_in_positive,
                             "home_ticks": w.home_ticks} for w in runner.winches])
 
-    def die(schedule_s, duration_s):
-        if schedule_s >= stop_at_s:
+    def die(schedule_s, duration_s):  # the run's clock: the plan's time / SPEED
+        if schedule_s * SPEED >= stop_at_s:
             raise SystemExit(9)
 
     with pytest.raises(SystemExit):
-        runner.run(sched, sinks=[writer], progress=die)
+        runner.run(sched, sinks=[writer], progress=die, speed_scale=SPEED)
     return writer.run_id, reel
 
 
@@ -81,10 +83,9 @@ def test_a_run_stopped_at_40_percent_resumes_onto_the_schedule_and_ends_on_its_l
         np.testing.assert_allclose(log.present_mm[-1], reel[-1], atol=0.5)
         assert all(sim.servo(i).torque_on for i in ids)
         # no jump: the first command is where the threads stood, no step above the speed
-        np.testing.assert_allclose(log.commanded_mm[0], [f.present_mm for f in found],
-                                   atol=ENVELOPE.max_speed_mm_s / 100 * 1.01)
-        steps = np.abs(np.diff(log.commanded_mm, axis=0)).max()
-        assert steps <= ENVELOPE.max_speed_mm_s / 100 * 1.01
+        step = ENVELOPE.max_speed_mm_s / 100 * 1.01  # mm per 10 ms cycle at the envelope's speed
+        np.testing.assert_allclose(log.commanded_mm[0], [f.present_mm for f in found], atol=step)
+        assert np.abs(np.diff(log.commanded_mm, axis=0)).max() <= step
         # the journal: the resume continues the first run, which is no longer open
         run = journal.run(writer.run_id)
         assert (run["kind"], run["parent_id"], run["outcome"]) == ("resume", first, "completed")
