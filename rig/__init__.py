@@ -60,7 +60,7 @@ NAME``); it never imports ``firmware_sim`` outside the demo (the tests use it as
 hardware), nor ``calibration``.
 """
 from .cycle_check import CycleCheck, Fault, Verdict
-from .envelope import SafetyEnvelope
+from .envelope import GeometryError, SafetyEnvelope
 from .errors import (
     CommError,
     EnvelopeError,
@@ -89,6 +89,7 @@ __all__ = [
     "EnvelopeError",
     "Fault",
     "FoldRunner",
+    "GeometryError",
     "HardwareAlert",
     "Journal",
     "Model",

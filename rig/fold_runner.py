@@ -157,7 +157,8 @@ class FoldRunner:
         RunStopped
             A servo with a hardware error, or input voltage / temperature out of bounds.
         RigError
-            A servo that does not answer or refuses a setting (the servos are made safe).
+            A servo that does not answer or refuses a setting, or (GeometryError) one without
+            a current limit whose stall pulls beyond the envelope's tension (made safe).
         """
         try:
             for w in self.winches:
@@ -165,6 +166,7 @@ class FoldRunner:
                                                         num_retry=self.num_retry)
             self.link = set_up_link(self.bus, self.servo_ids, self.models, self.control_hz,
                                     num_retry=self.num_retry)
+            self.envelope.check_models(self.models, self.winches)  # XL430: stall tension
         except BaseException:
             self.safe_stop()
             raise

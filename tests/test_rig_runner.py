@@ -20,6 +20,7 @@ from stringfold.planner.plan.schedules import Schedule
 from stringfold.rig import (
     EnvelopeError,
     FoldRunner,
+    GeometryError,
     MotorsBus,
     RunStopped,
     SafetyEnvelope,
@@ -212,9 +213,14 @@ def test_a_servo_with_a_hardware_error_is_refused_by_prepare():
 
 
 def test_xl430_runs_in_extended_position_mode(caplog):
+    """An XL430 has no current limit: refused at prepare (torque off) while its stall
+    tension is beyond the envelope's, run in extended position mode once allowed."""
     sim, bus = lockstep([4], SimModel.XL430_W250)
     with sim, bus:
-        runner = FoldRunner(bus, [Winch(4, 0)], SafetyEnvelope())
+        with pytest.raises(GeometryError, match="no current limit"):
+            FoldRunner(bus, [Winch(4, 0)], SafetyEnvelope()).prepare()
+        assert not sim.servo(4).torque_on
+        runner = FoldRunner(bus, [Winch(4, 0)], SafetyEnvelope(max_tension_n=200))
         runner.prepare()
         assert sim.servo(4).get(Item.OPERATING_MODE) == 4
         assert "no current limit" in caplog.text

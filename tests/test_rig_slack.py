@@ -149,7 +149,9 @@ def test_an_xl430_winch_is_refused_before_anything_moves():
     sim = LockstepBus.from_ids([1], SimModel.XL430_W250, baud=BAUD, return_delay=0)
     bus = MotorsBus(sim.port_handler(), [1], baud=BAUD, time_source=sim.clock)
     with sim, bus:
-        runner = FoldRunner(bus, [Winch(1, 0)], SafetyEnvelope(max_reel_mm=40))
+        # allowed its stall tension at prepare: the take-up itself refuses it
+        envelope = SafetyEnvelope(max_reel_mm=40, max_tension_n=200)
+        runner = FoldRunner(bus, [Winch(1, 0)], envelope)
         runner.prepare()
         runner.home()
         before = sim.servo(1).get(Item.PRESENT_POSITION)
