@@ -96,7 +96,8 @@ def prepare_servo(bus: MotorsBus, winch: Winch, envelope: SafetyEnvelope, *,
     else:
         log.warning("servo %d (%s) has no current limit: thread tension is bounded only by "
                     "its overload shutdown", sid, name)
-    pv = _set_profile_velocity(bus, winch, envelope.max_speed_mm_s, num_retry)
+    pv = _set_profile_velocity(bus, winch, envelope.max_speed_mm_s, num_retry,
+                               radius_mm=winch.radius_mm_at(envelope.max_reel_mm))
     for indirect, address in indirect_mapping():
         bus.write(indirect, sid, address, num_retry=num_retry)
     log.info("servo %d (%s): mode %s, profile velocity %d (%.1f mm/s), current limit %s",
@@ -133,13 +134,16 @@ def _set_current_limit(bus: MotorsBus, sid: int, limit_ma: float, n: int) -> Non
     bus.write(Reg.GOAL_CURRENT, sid, units, num_retry=n)
 
 
-def _set_profile_velocity(bus: MotorsBus, w: Winch, speed_mm_s: float, n: int) -> int:
+def _set_profile_velocity(bus: MotorsBus, w: Winch, speed_mm_s: float, n: int, *,
+                          radius_mm: float) -> int:
+    """Profile Velocity capping the thread at ``speed_mm_s`` where the spool is widest
+    (``radius_mm``: with thread build-up, at full reel)."""
     sid = w.servo_id
-    rpm = speed_mm_s / (2 * math.pi * w.spool_radius_mm) * 60.0
+    rpm = speed_mm_s / (2 * math.pi * radius_mm) * 60.0
     pv = math.floor(rpm / VELOCITY_UNIT_RPM)
     if pv < 1:
         raise RigInputError(f"servo {sid}: max speed {speed_mm_s} mm/s on a "
-                            f"{w.spool_radius_mm} mm spool is below one velocity unit "
+                            f"{radius_mm:g} mm spool is below one velocity unit "
                             f"({VELOCITY_UNIT_RPM} rpm)")
     vlim = bus.read(Reg.VELOCITY_LIMIT, sid, num_retry=n)
     if pv > vlim:
