@@ -78,6 +78,15 @@ class WinchSettings:
     slack_mm : float or sequence of float
         How much longer than rigged each thread hangs at the start (mm, >= 0; one for all or
         one per thread): it carries no tension until its winch has reeled that much in.
+    thread_stretch_mm : float
+        A thread within this of its set length still pulls (mm): the simulated threads are
+        rigid, a real one (0.3 mm nylon, 75 mm: about 0.5 mm per N) stays taut while the
+        sheet runs that far ahead of it between two plant steps.
+    tension_smoothing : float
+        Weight (0..1) of the previous step's tension in a taut thread's tension: the
+        quasi-static estimate of a sheet a few iterations short of equilibrium jitters from
+        step to step (down to 0 for a step while the thread stays stretched); a thread that
+        goes slack or breaks drops to 0 at once.
     """
 
     spool_radius_mm: float = 10.0
@@ -87,6 +96,8 @@ class WinchSettings:
     period_s: float = 0.02
     material: str | None = None
     slack_mm: float | tuple = 0.0
+    thread_stretch_mm: float = 0.3
+    tension_smoothing: float = 0.5
 
 
 class WinchPlant(Plant):
@@ -133,6 +144,9 @@ class WinchPlant(Plant):
             raise InputError(f"slack_mm: one value or one per thread ({q}), got {s.slack_mm!r}") from None
         if not (np.isfinite(self.slack_mm).all() and (self.slack_mm >= 0).all()):
             raise InputError(f"slack_mm must be finite and >= 0, got {s.slack_mm!r}")
+        if not (0 <= s.tension_smoothing < 1 and s.thread_stretch_mm >= 0):
+            raise InputError("tension_smoothing must be in [0, 1) and thread_stretch_mm >= 0, "
+                             f"got {s.tension_smoothing!r}, {s.thread_stretch_mm!r}")
         ids = [int(i) for i in servo_ids]
         if len(set(ids)) != len(ids):
             raise InputError(f"servo IDs repeat: {ids}")
@@ -144,6 +158,7 @@ class WinchPlant(Plant):
         self.angle0: dict[int, float] = {}
         self.angle: dict[int, float] = {}
         self.tension = np.zeros(q)
+        self.pull = np.zeros(q)  # the sheet's part of the tension (N), smoothed
         self.peak_tension = np.zeros(q)
         self.t = 0.0
         self.steps = 0
@@ -175,7 +190,13 @@ class WinchPlant(Plant):
         self.sheet.pull(self.rigged + self.slack_mm - reeled, 0 if snagged else s.iterations)
         x = self.sheet.excess()
         cap = 0.0 if snagged else self.sheet.settings.cap
-        tension = self.sheet.tension_n() + s.stall_stiffness_n_mm * np.maximum(x - cap, 0.0)
+        pull = self.sheet.tension_n(s.thread_stretch_mm)
+        taut = (self.sheet.thread_lengths() > self.sheet.threads.target - s.thread_stretch_mm) \
+            & ~self.sheet.slack
+        pull = np.where(taut, s.tension_smoothing * self.pull + (1 - s.tension_smoothing) * pull,
+                        0.0)
+        self.pull = pull
+        tension = pull + s.stall_stiffness_n_mm * np.maximum(x - cap, 0.0)
         tension[self.sheet.slack] = 0.0
         self.tension = tension
         self.peak_tension = np.maximum(self.peak_tension, tension)

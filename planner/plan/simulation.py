@@ -279,7 +279,7 @@ class StringDrivenSheet:
         x[self.slack] = 0.0
         return x
 
-    def thread_pull(self) -> np.ndarray:
+    def thread_pull(self, stretch_mm: float = THREAD_STRETCH_MM) -> np.ndarray:
         """(q,) float: the pull of each taut thread that balances the sheet now, in model
         units (energy per mm of thread; 0 for a slack thread).
 
@@ -288,12 +288,12 @@ class StringDrivenSheet:
         onto the taut threads' length gradients by non-negative least squares (threads only
         pull). Unlike the thread terms' own penalty ``2 kappa x`` it does not depend on how
         far the last Gauss-Newton iterations left the threads stretched. Taut means within
-        :data:`THREAD_STRETCH_MM` of the set length (the threads are rigid in the model; a
-        real one stretches more than that under these loads).
+        ``stretch_mm`` of the set length (default :data:`THREAD_STRETCH_MM`; the threads are
+        rigid in the model, a real one stretches more than that under these loads).
         """
         out = np.zeros(self.threads.n)
         L, J = self.threads.jacobian(self.state)
-        taut = np.flatnonzero((L > self.threads.target - THREAD_STRETCH_MM) & ~self.slack)
+        taut = np.flatnonzero((L > self.threads.target - stretch_mm) & ~self.slack)
         if not len(taut):
             return out
         g = sheet_gradient(self.model, self.state)
@@ -309,9 +309,9 @@ class StringDrivenSheet:
         out[taut], _ = nnls(A, -g[keep])
         return out
 
-    def tension_n(self) -> np.ndarray:
+    def tension_n(self, stretch_mm: float = THREAD_STRETCH_MM) -> np.ndarray:
         """(q,) float: :meth:`thread_pull` in newtons for the sheet's material."""
-        return self.thread_pull() * self.newtons_per_unit
+        return self.thread_pull(stretch_mm) * self.newtons_per_unit
 
     def max_strain(self) -> float:
         V = self._V
