@@ -82,10 +82,16 @@ rig.json (--config; every field optional, options on the command line win):
    "spool_radius_mm": 10.0,            (or a list, one per winch)
    "reel_in_positive": true,           (or a list: increasing ticks reel in)
    "control_hz": 100,
+   "journal": "stringfold-runs.sqlite", (relative to the file's folder)
+   "calibration": "calibration/",      (the fits of 'stringfold calibrate spool|tension')
    "envelope": {"max_reel_mm": 200, "max_payout_mm": 5, "max_speed_mm_s": 10,
-                "current_limit_ma": 1000},
+                "max_tension_n": 15,   (the current limit is derived from it)
+                "min_spool_radius_mm": 3, "max_spool_radius_mm": 60,
+                "max_spool_turns": 20},
    "monitor": {"tracking_tolerance_mm": 3, "tracking_grace_s": 0.5,
-               "max_comm_failures": 5, "num_retry": 2, "watchdog_s": 1.0}}
+               "max_comm_failures": 5, "num_retry": 2, "watchdog_s": 1.0},
+   "slack": {"max_mm": 30, "speed_mm_s": 2, "taut_tension_n": 0.3}}
+  (every key: rig/rig_config.py)
 
 examples:
   stringfold rig check --port /dev/ttyUSB0 --servos 1-5
