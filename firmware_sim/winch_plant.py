@@ -11,9 +11,10 @@ lengths and runs a few Gauss-Newton iterations.
 
 Tension, in newtons of the sheet's material (the plan's, ``plan.json`` ``material``, or
 ``WinchSettings.material``; :mod:`stringfold.planner` ``sim.material``): a taut thread
-(its length on the sheet above its set length) carries the pull that balances the sheet
-(:meth:`StringDrivenSheet.tension_n`: the sheet's elastic forces resolved onto the
-threads). A thread stretched by more than the simulation's cap ``c`` (the sheet no longer
+(its length on the sheet within ``thread_stretch_mm`` of its set length, or above it)
+carries the pull that balances the sheet (:meth:`StringDrivenSheet.tension_n`: the sheet's
+elastic forces resolved onto the threads), smoothed over plant steps
+(``tension_smoothing``). A thread stretched by more than the simulation's cap ``c`` (the sheet no longer
 follows: the winch reels in faster than it folds, or against a snag) also acts as a stiff
 spring, ``+ stall_stiffness_n_mm * (x - c)``; while a snag holds the sheet, from ``x = 0``.
 A slack thread (x = 0) pulls nothing. The load torque on the shaft is ``tension * r``
