@@ -92,9 +92,8 @@ def rehearsal(small_plan, tmp_path_factory):
         runner.prepare()
         runner.home()
         runner.run(sched, sinks=[rec], hold_at_end=True)
-        for _ in range(25):  # the held sheet, 2.5 s more
-            sim.clock.sleep(PERIOD_S)
-            rec.frames.append(render(plant.snapshot()["vertices"]))
+        sim.clock.sleep(PERIOD_S)
+        rec.frames += [render(plant.snapshot()["vertices"])] * 10  # then the held sheet
     rest = np.asarray(record.arrays["rest_vertices"], dtype=float)
     r2 = ((rest[:, :2] - rest[:, :2].mean(axis=0)) ** 2).sum(axis=1)
     crumpled = rest + np.c_[np.zeros((len(rest), 2)), 25.0 * np.exp(-r2 / 800.0)]  # a bulge
