@@ -204,15 +204,29 @@ def test_a_crumpled_sheet_deviates_and_stops_the_run_with_exit_3(small_plan, reh
     assert len(frames) == 3 and all(f["deviation"] for _, f in frames)
 
 
-def test_missing_camera_calibration_is_bad_input_before_anything_moves(small_plan, tmp_path):
+def test_the_cli_has_track_run_and_a_missing_camera_file_is_bad_input(small_plan, tmp_path,
+                                                                     capsys):
+    from stringfold.planner.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["track", "run", "--help"])
+    assert e.value.code == 0
+    text = capsys.readouterr().out
+    for option in ("--camera", "--calibration", "--release-at-end", "--journal", "--max-hold"):
+        assert option in text
     video = tmp_path / "v.mkv"
     _write_video(video, [np.zeros((480, 640), np.uint8)])
-    p = argparse.ArgumentParser()
-    add_track_run_arguments(p)
-    args = p.parse_args([str(small_plan[2]), "--camera", str(video), "--calibration",
-                         str(tmp_path), "--port", "lockstep", "--yes",
-                         "--journal", str(tmp_path / "j.sqlite")])
-    with pytest.raises(StringfoldError, match="camera.json: missing") as e:
-        track_run(args, open_bus=lambda *a: pytest.fail("the bus was opened"))
-    assert e.value.exit_code == EXIT_BAD_INPUT
-    assert not (tmp_path / "j.sqlite").exists()
+    journal = tmp_path / "j.sqlite"
+    code = main(["track", "run", str(small_plan[2]), "--camera", str(video), "--calibration",
+                 str(tmp_path), "--port", "/dev/null-port", "--yes", "--journal", str(journal)])
+    err = capsys.readouterr().err
+    assert code == EXIT_BAD_INPUT and "camera.json: missing" in err and "Traceback" not in err
+    assert not journal.exists()  # nothing started
+    with pytest.raises(StringfoldError, match="frames are 640 x 480 px, camera.json was "
+                       "calibrated at 320 x 240") as e:
+        CameraModel([[300.0, 0, 160.0], [0, 300.0, 120.0], [0, 0, 1]], [0.0] * 5,
+                    (320, 240)).save(tmp_path / "camera.json")
+        layout_for_plan(small_plan[1]).save(tmp_path / "markers.json")
+        track_run(_args(small_plan, {"v": str(video), "cal": tmp_path}, "v", journal),
+                  open_bus=lambda *a: pytest.fail("the bus was opened"))
+    assert e.value.exit_code == EXIT_BAD_INPUT and not journal.exists()
