@@ -14,12 +14,14 @@ Behaviour:
 - Frames: the user frame (what Present Position reads) is the shaft with Drive Mode
   reverse, Homing Offset and the multi-turn base applied; the physical shaft (what a plant
   sees, :meth:`MotorModel.shaft_state`) is never moved by a reboot or a frame change.
-- Overload: the motor gives at most ``Kt * min(Current Limit, stall current)`` (Goal
-  Current as well in current-based position mode; the XL430 has no current limit and gives
-  its stall torque), scaled by the input voltage. A load above that stalls the shaft
+- Load and overload: the motor gives at most ``Kt * min(Current Limit, stall current)``
+  (Goal Current as well in current-based position mode; the XL430 has no current limit and
+  gives its stall torque), scaled by the input voltage. A load above that stalls the shaft
   against it (the trajectory runs on, the shaft lags: Moving Status bit 3, following
-  error); if the excess lasts :data:`OVERLOAD_TRIP_S` seconds continuously, Overload trips.
-  The shaft is not back-driven (a high-ratio gearbox), also not with torque off.
+  error): that is what a current limit is for, not a fault. Overload trips, as the
+  e-Manual has it, on a load beyond the motor's maximum output (its stall torque at the
+  input voltage) lasting :data:`OVERLOAD_TRIP_S` seconds continuously. The shaft is not
+  back-driven (a high-ratio gearbox), also not with torque off.
 - Heat: first order towards ambient + :data:`TEMPERATURE_RISE_AT_STALL_C` ``* (I /
   I_stall)^2`` with time constant :data:`THERMAL_TIME_CONSTANT_S`.
 - Hardware errors: a detected condition (input voltage outside the voltage limits,
@@ -274,7 +276,9 @@ class MotorModel:
         volts = self.input_voltage()
         cap = self._max_torque_nm(volts)
         load = self._load_nm
-        overloaded = abs(load) > cap
+        overloaded = abs(load) > cap  # stalled at the current limit
+        spec = self.spec
+        beyond_output = abs(load) > spec.stall_torque_nm * volts / spec.nominal_voltage_v
         motor_nm = 0.0
         if self.torque_on and self.trajectory is not None:
             target_u, target_v = self.trajectory.at(t)
@@ -294,7 +298,7 @@ class MotorModel:
             else:
                 self.shaft_velocity_cps = step / dt if dt > 0 else 0.0
             motor_nm = -load if not overloaded else math.copysign(cap, -load)
-            if overloaded:
+            if beyond_output:
                 self._overload_s += dt
             else:
                 self._overload_s = 0.0

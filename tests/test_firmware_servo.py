@@ -270,6 +270,23 @@ def test_load_sets_present_current_and_overload_trips():
     assert s.get(Item.HARDWARE_ERROR_STATUS) & HardwareError.OVERLOAD and not s.torque_on
 
 
+def test_a_load_beyond_goal_current_but_within_the_motor_stalls_without_overload():
+    """Current-based position mode with a low Goal Current (a slack take-up, a tension
+    limit): a taut thread stalls the winch at that current; Overload is for loads beyond
+    the motor's own output, so the servo keeps torque and answers without an error."""
+    s = Servo(1)
+    write(s, Item.OPERATING_MODE, 5)  # current-based position
+    write(s, Item.TORQUE_ENABLE, 1)
+    write(s, Item.GOAL_CURRENT, 30, t=0.0)  # 30 x 2.69 mA
+    kt = MOTORS[Model.XM430_W350].torque_constant_nm_per_a
+    s.set_load_torque(-kt * 1.0)  # 1 A of load, over ten times the goal current
+    write(s, Item.GOAL_POSITION, 3000, t=0.1)
+    s.advance(0.1 + 3 * OVERLOAD_TRIP_S)
+    assert s.get(Item.PRESENT_POSITION) == 2048  # stalled against the thread
+    assert s.get(Item.PRESENT_CURRENT) == pytest.approx(30, abs=1)  # at its Goal Current
+    assert s.get(Item.HARDWARE_ERROR_STATUS) == 0 and s.torque_on
+
+
 def test_unmasked_input_voltage_error_shows_without_shutdown():
     s = Servo(1)
     write(s, Item.TORQUE_ENABLE, 1)
