@@ -95,7 +95,8 @@ class VideoSource:
         if not ok or first is None:
             self.close()
             raise CalibrationError("gives no frame", self.spec)
-        self._first: np.ndarray | None = first
+        # a file's first frame is its first; a camera's would be stale by the run's start
+        self._first: np.ndarray | None = first if self.is_file else None
         size = (first.shape[1], first.shape[0])
         if image_size is not None and tuple(image_size) != size:
             self.close()
