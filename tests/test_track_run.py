@@ -132,7 +132,7 @@ def _track(small_plan, rehearsal, video, tmp_path, *extra, sheet=True):
             try:
                 result = track_run(_args(small_plan, rehearsal, video, journal, *extra),
                                    open_bus=open_bus, out=f)
-            except StringfoldError as exc:
+            except (StringfoldError, KeyboardInterrupt) as exc:
                 result = exc
         torque = [sim.servo(i).torque_on for i in ids]
     db = sqlite3.connect(journal)
@@ -230,3 +230,23 @@ def test_the_cli_has_track_run_and_a_missing_camera_file_is_bad_input(small_plan
         track_run(_args(small_plan, {"v": str(video), "cal": tmp_path}, "v", journal),
                   open_bus=lambda *a: pytest.fail("the bus was opened"))
     assert e.value.exit_code == EXIT_BAD_INPUT and not journal.exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_winches_and_closes_the_journal(small_plan, rehearsal, tmp_path,
+                                                         monkeypatch):
+    from stringfold.calibration.track_run import VideoSource
+
+    grab = VideoSource.grab
+
+    def grab_then_ctrl_c(self):
+        if self.frames == 5:
+            raise KeyboardInterrupt
+        return grab(self)
+
+    monkeypatch.setattr(VideoSource, "grab", grab_then_ctrl_c)
+    result, run, frames, cycles, torque, out, _, _ = _track(small_plan, rehearsal, "folding",
+                                                            tmp_path, sheet=False)
+    assert isinstance(result, KeyboardInterrupt)  # the CLI: exit 130
+    assert run["outcome"] == "interrupted" and run["ended_utc"] and not run["holding"]
+    assert not any(torque) and len(frames) == 5 and cycles == 50  # stopped in cycle 50
