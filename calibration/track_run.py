@@ -18,7 +18,9 @@ journaled rig run (:func:`stringfold.rig.run_session.fold_journaled`, as ``rig r
   ``rate``, ``deviation``, ``max_rel``, ``rms_rel``, ``normal_deg_max``, ``markers``,
   ``error``) and turns a stop for a deviating sheet into :class:`SheetDeviates` (exit
   code 3, the verdict), the other stops (a sheet that has not followed, a camera that lost
-  it) staying the rig's :class:`~stringfold.rig.RunStopped` (exit code 4).
+  it) staying the rig's :class:`~stringfold.rig.RunStopped` (exit code 4). It also stops
+  the run when no frame has shown the sheet for the pace's ``stale_s`` (the pace itself
+  counts from the last frame, which a camera that fails every frame keeps new).
 """
 from __future__ import annotations
 
@@ -233,12 +235,12 @@ class JournaledPace:
         self._seen: _SeenWatch | None = None
         self._last: Frame | None = None
         self._deviating = 0
-        self._t0 = 0.0
+        self._t0 = self._seen_ok_s = 0.0
 
     def __call__(self, schedule_s: float, duration_s: float) -> float:
         if self.pace is None:
             self._seen = _SeenWatch(self.watch)
-            self._t0 = self.watch.clock()
+            self._t0 = self._seen_ok_s = self.watch.clock()
             self.pace = TrackingPace(self._seen, self.schedule, **self.pace_kw)
             self.watch.start()  # after the pace: its first frame is not older than it
         cycle = self.calls  # the row this cycle will be (the pace is asked before it)
@@ -256,6 +258,16 @@ class JournaledPace:
         frame = self._new_frame()
         if frame is not None:
             self._journal(frame, cycle, self.pace.history[-1])
+        seen = self._seen.seen
+        if seen is not None and seen.result is not None:
+            self._seen_ok_s = seen.wall_s
+        stale_s = self.pace.stale_s
+        if seen is not None and seen.result is None and \
+                self.watch.clock() - self._seen_ok_s > stale_s:
+            # (the pace itself measures from the last frame, which a camera failing every
+            # frame keeps new: the run would go on blind at the last rate)
+            raise RunStopped(f"the camera has not seen the sheet for {stale_s:g} s "
+                             f"({seen.error})", [])
         return rate
 
     def _new_frame(self) -> Frame | None:

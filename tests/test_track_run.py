@@ -65,7 +65,8 @@ def _write_video(path, frames) -> str:
 
 @pytest.fixture(scope="module")
 def rehearsal(small_plan, tmp_path_factory):
-    """The calibration folder and three videos: folding, flat, crumpled."""
+    """The calibration folder and the videos: folding (and its first 0.8 s), flat,
+    crumpled."""
     plan, record, folder = small_plan
     out = tmp_path_factory.mktemp("track_run")
     cal = out / "cal"
@@ -98,6 +99,7 @@ def rehearsal(small_plan, tmp_path_factory):
     r2 = ((rest[:, :2] - rest[:, :2].mean(axis=0)) ** 2).sum(axis=1)
     crumpled = rest + np.c_[np.zeros((len(rest), 2)), 25.0 * np.exp(-r2 / 800.0)]  # a bulge
     return {"cal": cal, "folding": _write_video(out / "folding.mkv", rec.frames),
+            "short": _write_video(out / "short.mkv", rec.frames[:8]),
             "flat": _write_video(out / "flat.mkv", [render(rest)] * 60),
             "crumpled": _write_video(out / "crumpled.mkv", [render(crumpled)] * 20),
             "frames": len(rec.frames), "final": plant.snapshot()["vertices"]}
@@ -250,3 +252,15 @@ def test_ctrl_c_stops_the_winches_and_closes_the_journal(small_plan, rehearsal, 
     assert isinstance(result, KeyboardInterrupt)  # the CLI: exit 130
     assert run["outcome"] == "interrupted" and run["ended_utc"] and not run["holding"]
     assert not any(torque) and len(frames) == 5 and cycles == 50  # stopped in cycle 50
+
+
+@pytest.mark.slow
+def test_a_camera_that_loses_the_sheet_stops_the_run(small_plan, rehearsal, tmp_path):
+    result, run, frames, cycles, torque, out, _, _ = _track(small_plan, rehearsal, "short",
+                                                            tmp_path, "--stale", "1", sheet=False)
+    assert isinstance(result, StringfoldError) and result.exit_code == EXIT_FAULT
+    assert "the camera has not seen the sheet for 1 s" in str(result)
+    assert "the end of the video after 8 frames" in str(result)
+    assert run["outcome"] == "stopped" and not any(torque)
+    assert [f["error"] is None for _, f in frames[:8]] == [True] * 8
+    assert all("end of the video" in f["error"] for _, f in frames[8:])
