@@ -51,7 +51,8 @@ def test_mesh_unknown_format_writes_nothing(tmp_path):
 
 @pytest.mark.parametrize("args", [[], ["inspect"], ["mesh"], ["fold"], ["strings"], ["plan"], ["export"],
                                   ["sim-bus"], ["rig"], ["rig", "run"], ["calibrate"],
-                                  ["calibrate", "track"], ["demo"]])
+                                  ["calibrate", "track"], ["track", "run"], ["runs"],
+                                  ["rig", "resume"], ["rig", "release"], ["demo"]])
 def test_help_everywhere(args):
     r = run(*args, "--help")
     assert r.returncode == 0 and "usage: stringfold" in r.stdout

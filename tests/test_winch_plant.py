@@ -121,9 +121,14 @@ def _drive_schedule(device, ids, thread_of, sched, ticks_per_mm):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_the_plan_schedule_sent_over_the_emulated_bus_folds_the_sheet(small_plan):
     """dynamixel_sdk drives one winch per thread on the emulated bus along the plan's
-    schedule; the simulated sheet folds into the target and the load shows as current."""
+    schedule; the simulated sheet folds into the target and the load shows as current.
+
+    Real time on purpose: the pty bus with its plant thread, paced by the wall clock, as an
+    external program drives it (the lockstep twin is tests/test_rig_lockstep.py); the
+    bound (5% of the diagonal) leaves a loaded host room."""
     import math
     import time
 
@@ -155,9 +160,11 @@ def test_the_plan_schedule_sent_over_the_emulated_bus_folds_the_sheet(small_plan
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_sim_bus_cli_with_a_plan_is_a_dry_run_of_the_fold(small_plan, tmp_path):
     """``stringfold sim-bus --plan DIR --record FILE`` in its own process, driven over its
-    pty: on SIGTERM it reports the sheet folded into the plan's target."""
+    pty: on SIGTERM it reports the sheet folded into the plan's target (real time on
+    purpose: a process, its pty and a signal)."""
     import json
     import math
     import shutil
