@@ -189,6 +189,7 @@ class TrackingPace:
         self._rate = 1.0
         self._held_since: float | None = None
         self._start = watch.clock()
+        self._seen_s = self._start  # the last frame that showed the sheet (or the start)
 
     def _schedule_at(self, wall: float) -> float:
         """Where the schedule's clock was at a past wall time."""
@@ -212,6 +213,7 @@ class TrackingPace:
                 log.warning("camera: %s", frame.error)
             else:
                 r = frame.result
+                self._seen_s = frame.wall_s
                 self._deviating = self._deviating + 1 if r.deviation else 0
                 if self._deviating >= self.deviation_frames:
                     raise RunStopped(
@@ -227,7 +229,9 @@ class TrackingPace:
                 self._rate = 0.0 if rate < self.min_rate else rate
         if frame is not None and now - frame.wall_s > self.stale_s + self.watch.period_s:
             raise RunStopped(f"the camera's last frame is {now - frame.wall_s:.1f} s old", [])
-        if frame is not None and frame.result is None and now - frame.wall_s > self.stale_s:
+        # timed from the last frame that showed the sheet: a camera failing on every frame
+        # keeps its latest frame new, and the run must not go on blind at the last rate
+        if frame is not None and frame.result is None and now - self._seen_s > self.stale_s:
             raise RunStopped(f"the camera has not seen the sheet for {self.stale_s:g} s "
                              f"({frame.error})", [])
         if self._rate == 0.0:

@@ -85,6 +85,17 @@ def test_no_frame_an_old_frame_or_a_lost_sheet_stop_the_run():
             watch.now += 0.1
             watch.frame = Frame(watch.now - 1.05, None, "only 2 markers seen")
             pace(0.1, 10.0)
+    # a new frame every cycle, none of which shows the sheet: stale after stale_s all the same
+    watch = FakeWatch()
+    pace = TrackingPace(watch, SCHED, stale_s=1.0)
+    step(pace, watch, 0.1, 0.1, result(0.01))
+    calls = 0
+    with pytest.raises(RunStopped, match="has not seen the sheet for 1 s"):
+        for calls in range(1, 40):
+            watch.now += 0.1
+            watch.frame = Frame(watch.now, None, "only 2 markers seen")
+            pace(0.1, 10.0)
+    assert 10 <= calls <= 11  # a cycle after 1.0 s without the sheet, not never
 
 
 def test_a_creep_slower_than_min_rate_is_a_hold_and_times_out():
