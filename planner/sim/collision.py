@@ -10,12 +10,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["edge_face_intersections", "segment_triangle_hits", "point_triangle_distance",
-           "vertex_face_pairs", "min_clearance"]
+           "vertex_face_pairs", "min_clearance", "PoseQueries"]
 
 
-def _pairs(points: np.ndarray, centres: np.ndarray, r: float):
-    """All (point, centre) index pairs closer than ``r`` (k-d trees, in C)."""
-    res = cKDTree(points).sparse_distance_matrix(cKDTree(centres), r, output_type="ndarray")
+def _pairs(points: np.ndarray, centres, r: float):
+    """All (point, centre) index pairs closer than ``r`` (k-d trees, in C); ``centres``
+    may be a prebuilt ``cKDTree``."""
+    tree = centres if isinstance(centres, cKDTree) else cKDTree(centres)
+    res = cKDTree(points).sparse_distance_matrix(tree, r, output_type="ndarray")
     return res["i"].astype(int), res["j"].astype(int)
 
 
@@ -52,6 +54,20 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray)
     touch = (faces[fi] == edges[ei, 0:1]).any(axis=1) | (faces[fi] == edges[ei, 1:2]).any(axis=1)
     near = np.linalg.norm(mid[ei] - centre[fi], axis=1) <= half[ei] + radius[fi]
     ei, fi = ei[~touch & near], fi[~touch & near]
+    return _crossings(a, b, p, ei, fi)
+
+
+def _crossings(a, b, p, ei, fi) -> np.ndarray:
+    """(k, 2) int: the pairs (edge ei, face fi) whose segment ``a -> b`` passes through
+    the triangle ``p`` strictly inside both. Only pairs whose ends are not clearly on one
+    side of the face's plane reach the Moller-Trumbore test (a crossing inside the
+    segment has its ends strictly on both sides; the tolerance keeps rounding out)."""
+    n = np.cross(p[fi, 1] - p[fi, 0], p[fi, 2] - p[fi, 0])
+    sa = np.einsum("ij,ij->i", a[ei] - p[fi, 0], n)
+    sb = np.einsum("ij,ij->i", b[ei] - p[fi, 0], n)
+    scale = np.abs(sa) + np.abs(sb)
+    both = sa * sb <= 1e-9 * scale * scale
+    ei, fi = ei[both], fi[both]
     hit = segment_triangle_hits(a[ei], b[ei] - a[ei], p[fi], 0.0, 1.0)
     return np.stack([ei[hit], fi[hit]], axis=1)
 
@@ -96,16 +112,23 @@ def point_triangle_distance(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 
 def vertex_face_pairs(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, radius: float,
-                      exclude: float):
+                      exclude: float, queries: "PoseQueries | None" = None):
     """Vertices and faces closer than ``radius`` that are at least ``exclude`` apart at rest.
+
+    ``queries`` (the :class:`PoseQueries` of the same ``V``) lends its face geometry and
+    k-d tree.
 
     Returns
     -------
     vi, fi : (k,) int
     dist : (k,) float
     """
-    p, centre, rad = _face_geometry(V, faces)
-    vi, fi = _pairs(V, centre, radius + rad.max())
+    if queries is None:
+        p, centre, rad = _face_geometry(V, faces)
+        tree = centre
+    else:
+        p, centre, rad, tree = queries.p, queries.centre, queries.radius, queries.tree
+    vi, fi = _pairs(V, tree, radius + rad.max())
     if len(vi) == 0:
         return vi, fi, np.zeros(0)
     rest_c = rest[faces].mean(axis=1)
@@ -121,7 +144,72 @@ def min_clearance(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, exclude: f
                   search: float) -> float:
     """Smallest distance (mm) from a vertex to a face not near it on the flat sheet.
 
-    Only pairs within ``search`` are examined; ``inf`` when none is that close.
+    Only pairs within ``search`` are examined; ``inf`` when none is that close. Exact
+    distances are computed only for the pairs whose bounding-sphere lower bound
+    ``|v - centre| - radius`` is below the best upper bound ``|v - centre|`` (a point of
+    the face), so the result is that of examining every pair.
     """
-    _, _, d = vertex_face_pairs(V, faces, rest, search, exclude)
+    p, centre, rad = _face_geometry(V, faces)
+    vi, fi = _pairs(V, centre, search + rad.max())
+    if len(vi) == 0:
+        return float("inf")
+    rest_c = rest[faces].mean(axis=1)
+    rest_r = np.linalg.norm(rest[faces] - rest_c[:, None], axis=2).max(axis=1)
+    far = np.linalg.norm(rest[vi] - rest_c[fi], axis=1) - rest_r[fi] >= exclude
+    vi, fi = vi[far], fi[far]
+    if len(vi) == 0:
+        return float("inf")
+    to_centre = np.linalg.norm(V[vi] - centre[fi], axis=1)
+    bound = min(float(to_centre.min()), search)
+    maybe = to_centre - rad[fi] <= bound
+    d = point_triangle_distance(V[vi[maybe]], p[fi[maybe]])
+    d = d[d < search]
     return float(d.min()) if len(d) else float("inf")
+
+
+class PoseQueries:
+    """The spatial structure of one pose, shared by the contact barrier's pair search and
+    the penetration tests of the line search's trial states from that pose.
+
+    On construction: face geometry, a k-d tree of the face centres, and every (edge, face)
+    pair not sharing a vertex whose bounding spheres are less than ``margin`` apart. A
+    trial pose whose vertices all moved by less than ``margin / 2`` can only have an edge
+    through a face among those pairs (every point of the sheet moved by at most the
+    largest vertex displacement, so spheres further apart cannot meet): the test runs on
+    them alone, without a new search; a trial that moved further gets the full test.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    faces : (f, 3) int
+    edges : (e, 2) int
+    margin : float
+        mm.
+    """
+
+    def __init__(self, V: np.ndarray, faces: np.ndarray, edges: np.ndarray, margin: float):
+        self.V, self.faces, self.edges, self.margin = V, faces, edges, float(margin)
+        self.p, self.centre, self.radius = _face_geometry(V, faces)
+        self.tree = cKDTree(self.centre)
+        a, b = V[edges[:, 0]], V[edges[:, 1]]
+        mid = 0.5 * (a + b)
+        half = 0.5 * np.linalg.norm(b - a, axis=1)
+        ei, fi = _pairs(mid, self.tree, half.max() + self.radius.max() + self.margin)
+        touch = (faces[fi] == edges[ei, 0:1]).any(axis=1) | (faces[fi] == edges[ei, 1:2]).any(axis=1)
+        gap = np.linalg.norm(mid[ei] - self.centre[fi], axis=1) - half[ei] - self.radius[fi]
+        keep = ~touch & (gap < self.margin)
+        self.ei, self.fi = ei[keep], fi[keep]
+        self.full_tests = 0
+        self.local_tests = 0
+
+    def penetrates(self, V: np.ndarray) -> bool:
+        """Whether a trial pose ``V`` (n, 3) of the same mesh has an edge through a face."""
+        moved = float(np.sqrt(np.einsum("ij,ij->i", V - self.V, V - self.V).max()))
+        if not moved < 0.5 * self.margin:
+            self.full_tests += 1
+            return len(edge_face_intersections(V, self.faces, self.edges)) > 0
+        self.local_tests += 1
+        if len(self.ei) == 0:
+            return False
+        return len(_crossings(V[self.edges[:, 0]], V[self.edges[:, 1]], V[self.faces],
+                              self.ei, self.fi)) > 0

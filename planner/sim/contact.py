@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .collision import edge_face_intersections, vertex_face_pairs
+from .collision import PoseQueries, edge_face_intersections, vertex_face_pairs
 from .primo import PrismModel, RigidState
 from .terms import Linearisation
 
@@ -132,9 +132,17 @@ class ContactGuard:
         cols = np.repeat(np.arange(len(f)), 3)
         self.vertex_faces = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, len(f)))
 
-    def barrier(self, state: RigidState, V: np.ndarray) -> ContactBarrier:
+    def queries(self, V: np.ndarray) -> PoseQueries:
+        """The spatial structure of pose ``V`` for its barrier and the penetration tests of
+        the steps from it (margin: twice the barrier's reach)."""
+        return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat)
+
+    def barrier(self, state: RigidState, V: np.ndarray,
+                queries: PoseQueries | None = None) -> ContactBarrier:
+        """Barrier pairs of the vertices within twice the barrier's reach of a face they
+        are not near on the flat sheet (``queries``: the pose's :meth:`queries`)."""
         vi, fk, _ = vertex_face_pairs(V, self.mesh.faces, self.mesh.vertices,
-                                      2 * self.dhat, self.exclude)
+                                      2 * self.dhat, self.exclude, queries)
         # Expand each vertex to its copies in its incident faces.
         vf = self.vertex_faces[vi]
         counts = np.diff(vf.indptr)
@@ -166,9 +174,11 @@ def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "Conta
     accept = None
     n_pairs = 0
     if contact is not None:
-        barrier = contact.barrier(state, model.vertex_positions(state))
+        V = model.vertex_positions(state)
+        queries = contact.queries(V)
+        barrier = contact.barrier(state, V, queries)
         n_pairs = len(barrier)
         if n_pairs:
             terms.append(barrier)
-        accept = lambda st: not contact.penetrates(st)  # noqa: E731
+        accept = lambda st: not queries.penetrates(model.vertex_positions(st))  # noqa: E731
     return model.gauss_newton_step(state, pin, terms, accept, newton=newton), n_pairs
