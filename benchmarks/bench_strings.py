@@ -2,7 +2,11 @@
 against the paper's relaxation, at the paper's sizes. One JSON line per measurement.
 
     python benchmarks/bench_strings.py [--sizes 66 120 210 325] [--poses 3 10]
-                                       [--paper-limit 400]
+                                       [--paper-cap 600] [--modes-only]
+
+Modes: process time (best of 3) of one factorisation with all m right-hand sides, with
+cholespy (what planning uses) and with SuperLU, against one SuperLU factorisation (the
+fastest for a single solve) per mode.
 
 Pattern: the built-in curved pleat at 1.4k faces, its motion to 100 degrees; candidates
 are the kept strings of iterative-midpoint sampling, subsampled (seeded) to each size m.
@@ -25,7 +29,7 @@ from stringfold.planner.strings.points import actuation_points
 from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.sim.primo import RigidState
-from stringfold.planner.sim.solver import SparseSPDSolver
+from stringfold.planner.sim.solver import ManyRHSSolver, SparseSPDSolver
 from stringfold.planner.strings.paper_relaxation import solve_paper
 from stringfold.planner.strings.selection import SelectionProblem, solve_ours
 from stringfold.planner.sim.string_lengths import length_jacobians, vertex_velocity_matrix
@@ -37,6 +41,7 @@ def main() -> None:
     ap.add_argument("--poses", type=int, nargs="+", default=[3, 10])
     ap.add_argument("--paper-cap", type=float, default=600.0,
                     help="stop the paper's relaxation after this many seconds per row")
+    ap.add_argument("--modes-only", action="store_true", help="only the modes' timings")
     args = ap.parse_args()
     p = load_pattern("builtin:curved-pleat")
     length = math.sqrt(4 * p.area / (math.sqrt(3) * 1400 * 1.15))
@@ -58,28 +63,41 @@ def main() -> None:
     kpose = len(motion.t) // 2
     state = RigidState(motion.R[kpose], motion.trans[kpose])
     model.alpha = np.sign(target) * np.minimum(np.abs(target), np.radians(motion.drive_deg[kpose]))
-    H, _ = model.system(state)
-    keepd = np.ones(H.shape[0], bool)
-    keepd[6 * pin : 6 * pin + 6] = False
-    Hk = H[keepd][:, keepd]
+    pattern = model.block_pattern(pin)
+    Hk = pattern.assemble(model.system_values(state)[0], 1e-12)  # reduced, in elimination order
+
+    def clock(func, repeat=3):  # best process time of a few runs (the host is shared)
+        best = math.inf
+        for _ in range(repeat):
+            t = time.process_time()
+            func()
+            best = min(best, time.process_time() - t)
+        return best
+
     for m in args.sizes:
         sel = allpairs[rng.choice(len(allpairs), size=min(m, len(allpairs)), replace=False)]
         va, vb = points.vertex[sel[:, 0]], points.vertex[sel[:, 1]]
         Vm = vertex_velocity_matrix(model, state)
         _, J = length_jacobians(model, state, va, vb, Vm)
-        rhs = -J[:, keepd].T.toarray()
-        t = time.perf_counter()
-        solver = SparseSPDSolver(Hk, model.dof_order(pin))
-        solver.solve(rhs)
-        t_one = time.perf_counter() - t
-        t = time.perf_counter()
-        for i in range(min(m, 8)):  # per-mode factorisations, extrapolated from 8
-            SparseSPDSolver(Hk, model.dof_order(pin)).solve(rhs[:, i])
-        t_each = (time.perf_counter() - t) / min(m, 8) * m
-        print(json.dumps({"benchmark": "modes", "faces": len(mesh.faces), "m": int(len(sel)),
-                          "one_factorisation_s": round(t_one, 4),
-                          "factorisation_per_mode_s": round(t_each, 3),
-                          "ratio": round(t_each / t_one, 1)}), flush=True)
+        rhs = -J[:, pattern.full_of].T.toarray()
+        row = {"benchmark": "modes", "faces": len(mesh.faces), "unknowns": int(Hk.shape[0]),
+               "m": int(len(sel))}
+        for backend in ("cholespy", "superlu"):
+            row[f"one_factorisation_{backend}_s"] = round(
+                clock(lambda: ManyRHSSolver(Hk, backend=backend).solve(rhs)), 4)
+        k = min(m, 8)  # per-mode factorisations (what is fastest for one solve), from 8
+
+        def per_mode():
+            for i in range(k):
+                SparseSPDSolver(Hk, prepermuted=True).solve(rhs[:, i])
+
+        t_each = clock(per_mode, 1) / k * m
+        row["factorisation_per_mode_s"] = round(t_each, 3)
+        row["ratio"] = round(t_each / row["one_factorisation_cholespy_s"], 1)
+        row["ratio_superlu"] = round(t_each / row["one_factorisation_superlu_s"], 1)
+        print(json.dumps(row), flush=True)
+        if args.modes_only:
+            continue
         for n in args.poses:
             times = np.arange(1, n + 1) / (n + 1)
             modes = compute_modes(mesh, motion, times, va, vb)

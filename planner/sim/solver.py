@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SparseSPDSolver", "nested_dissection"]
+__all__ = ["SparseSPDSolver", "ManyRHSSolver", "nested_dissection"]
 
 
 def nested_dissection(xy: np.ndarray, i: np.ndarray, j: np.ndarray, leaf: int = 64) -> np.ndarray:
@@ -94,4 +94,49 @@ class SparseSPDSolver:
             return self._lu.solve(b)
         x = np.empty_like(b)
         x[self.order] = self._lu.solve(b[self.order])
+        return x
+
+
+class ManyRHSSolver:
+    """Factor a sparse SPD matrix once for many right-hand sides at a time (the actuation
+    modes: every candidate string at one pose).
+
+    cholespy's supernodal Cholesky (``CholeskySolverD``) when it is installed: its
+    triangular solves with hundreds of right-hand sides cost 20-75x less than SuperLU's
+    (numerics notes); else :class:`SparseSPDSolver`.
+
+    Parameters
+    ----------
+    A : (n, n) sparse SPD
+    order : (n,) int, optional
+        Elimination order for the SuperLU fallback (cholespy orders by itself).
+    backend : {"auto", "cholespy", "superlu"}
+    """
+
+    def __init__(self, A: sp.spmatrix, order: np.ndarray | None = None, backend: str = "auto"):
+        self.n = A.shape[0]
+        self._chol = None
+        if backend in ("auto", "cholespy"):
+            try:
+                from cholespy import CholeskySolverD, MatrixType
+            except ImportError:
+                if backend == "cholespy":
+                    raise
+            else:
+                csc = sp.csc_matrix(A)
+                csc.sort_indices()
+                self._chol = CholeskySolverD(self.n, csc.indptr.astype(np.int32),
+                                             csc.indices.astype(np.int32),
+                                             np.ascontiguousarray(csc.data, dtype=np.float64),
+                                             MatrixType.CSC)
+        self.backend = "cholespy" if self._chol is not None else "superlu"
+        self._lu = None if self._chol is not None else SparseSPDSolver(A, order)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """Solutions for ``b`` (n,) or (n, k)."""
+        if self._lu is not None:
+            return self._lu.solve(b)
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.empty_like(b)
+        self._chol.solve(b, x)
         return x

@@ -4,7 +4,10 @@ At a pose of the target motion, shortening string i by ``dl`` adds the Gauss-New
 term ``kappa (len_i - (len_i - dl))^2`` to the prism energy; the system (16) becomes
 ``(H + 2 kappa J_i^T J_i) u = -2 kappa dl J_i^T``, whose solution is, by Sherman-Morrison,
 a multiple of ``H^-1 J_i^T``. So every mode at one pose comes from one factorisation of the
-prism Hessian ``H`` and one right-hand side per candidate (the rank-one string term never
+prism Hessian ``H`` (assembled on the model's fixed pattern; cholespy's Cholesky, whose
+solves with hundreds of right-hand sides are far cheaper than SuperLU's, or SuperLU when
+cholespy is missing: :class:`~stringfold.planner.sim.solver.ManyRHSSolver`) and one
+right-hand side per candidate (the rank-one string term never
 makes the matrix indefinite). Vertex fields are the eq. 7 averages of the face screws.
 
 Fields are compared with the area-weighted inner product of eq. 2 (lumped: each vertex
@@ -18,12 +21,11 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import RigidState
-from ..sim.solver import SparseSPDSolver
+from ..sim.solver import ManyRHSSolver
 from ..sim.string_lengths import length_jacobians, vertex_velocity_matrix
 
 log = logging.getLogger(__name__)
@@ -122,8 +124,7 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
     pin = default_pin_face(mesh)
     mass = vertex_masses(mesh)
     mass3 = np.repeat(mass, 3)
-    keep = np.ones(6 * model.n_faces, bool)
-    keep[6 * pin : 6 * pin + 6] = False
+    pattern = model.block_pattern(pin)  # reduced, in elimination order
     n_t, m = len(times), len(va)
     G = np.zeros((n_t, m, m))
     bvec = np.zeros((n_t, m))
@@ -135,18 +136,16 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
         k, Xt = target_field(motion.t, motion.vertices, t)
         state = RigidState(motion.R[k], motion.trans[k])
         model.alpha = np.sign(target) * np.minimum(np.abs(target), np.radians(motion.drive_deg[k]))
-        H, _ = model.system(state)
-        Hk = H[keep][:, keep]
-        Hk = Hk + (1e-12 * Hk.diagonal().max()) * sp.identity(Hk.shape[0], format="csr")
+        vals, _ = model.system_values(state)
+        Hk = pattern.assemble(vals, 1e-12)
         t0 = time.perf_counter()
-        solver = SparseSPDSolver(Hk, model.dof_order(pin))
+        solver = ManyRHSSolver(Hk)
         t_fac += time.perf_counter() - t0
         Vm = vertex_velocity_matrix(model, state)
         _, J = length_jacobians(model, state, va, vb, Vm)
-        rhs = -J[:, keep].T.toarray()  # shortening: d length = -1
+        rhs = -J[:, pattern.full_of].T.toarray()  # shortening: d length = -1
         t0 = time.perf_counter()
-        U = np.zeros((6 * model.n_faces, m))
-        U[keep] = solver.solve(rhs)
+        U = pattern.scatter(solver.solve(rhs))
         t_sol += time.perf_counter() - t0
         X = Vm @ U  # (3n, m) vertex fields
         scale = np.sqrt(np.einsum("ij,ij,i->j", X, X, mass3)) + 1e-300
