@@ -175,3 +175,40 @@ def test_wavy_pleats_at_default_resolution(shared_patterns, tmp_path):
     arrays = load_motion_npz(out / "motion.npz")
     assert all(len(edge_face_intersections(V, arrays["faces"], arrays["edges"])) == 0
                for V in arrays["vertices"])
+
+
+def test_strain_limit_stops_the_motion_with_a_reason_and_poses_within_it(tmp_path):
+    out = tmp_path / "s"
+    assert main(["fold", "builtin:curved-pleat?pleats=3", "-o", str(out), "--edge-length", "10",
+                 "--poses", "5", "--max-strain", "0.05"]) == 0
+    doc = json.loads((out / "motion.json").read_text())
+    assert doc["stop"] == MotionStop.STRAIN_LIMIT.value
+    assert "beyond 0.05%" in doc["stop_reason"] and "creases C" in doc["stop_reason"]
+    assert all(p["max_rel_edge_change"] <= 0.0005 for p in doc["poses"])
+    assert (out / "motion.npz").exists() and (out / "motion.glb").exists()
+
+
+def test_time_limit_ends_the_motion_cleanly():
+    mesh = mesh_of("builtin:curved-crease?angle=90", 10.0)
+    motion = fold_motion(mesh, FoldSettings(time_limit=0.0, poses=3))
+    assert motion.stop is MotionStop.TIME_LIMIT and "time limit" in motion.stop_reason
+    assert motion.steps >= 1 and motion.t[-1] == 1
+
+
+def test_final_iterations_stop_on_converged_angles_and_positions():
+    mesh = mesh_of("builtin:curved-crease?angle=60", 10.0)
+    motion = fold_motion(mesh, FoldSettings(poses=3))
+    assert motion.iterations < motion.steps + FoldSettings().final_iterations
+    assert motion.factorisations == motion.iterations
+
+
+def test_adaptive_steps_land_on_the_poses_and_follow_the_uniform_motion():
+    mesh = mesh_of("builtin:curved-crease?angle=60", 10.0)
+    fixed = fold_motion(mesh, FoldSettings(poses=5))
+    adaptive = fold_motion(mesh, FoldSettings(poses=5, adaptive=True))
+    assert np.allclose(adaptive.drive_deg, [0, 15, 30, 45, 60])
+    assert adaptive.steps < fixed.steps
+    a = [p["mean_abs_fold_angle_deg"] for p in adaptive.metrics]
+    b = [p["mean_abs_fold_angle_deg"] for p in fixed.metrics]
+    assert np.abs(np.array(a) - b).max() < 1.0
+    assert adaptive.metrics[-1]["max_rel_edge_change"] < 0.01

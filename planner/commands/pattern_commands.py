@@ -149,7 +149,9 @@ def cmd_fold(args) -> int:
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
-    for value, name in ((args.poses, "--poses"), (args.step, "--step")):
+    for value, name in ((args.poses, "--poses"), (args.step, "--step"),
+                        (args.max_step, "--max-step"),
+                        (1.0 if args.time_limit is None else args.time_limit, "--time-limit")):
         if value is not None and not value > 0:
             raise PatternError(f"{name} must be positive, got {value}", args.pattern)
     if args.max_angle is not None and not 0 < args.max_angle <= 180:
@@ -160,7 +162,8 @@ def cmd_fold(args) -> int:
     settings = FoldSettings(
         lam=args.lam, height=args.height, crease_height=args.crease_height,
         step_deg=args.step, max_angle_deg=args.max_angle, poses=args.poses,
-        contact=not args.no_contact,
+        contact=not args.no_contact, adaptive=args.adaptive, max_step_deg=args.max_step,
+        max_strain=args.max_strain / 100 if args.max_strain > 0 else None, time_limit=args.time_limit,
     )
     bar, progress = _progress_bar(args.quiet, "folding")
     try:
@@ -184,8 +187,9 @@ def register_fold(sub) -> None:
     p = sub.add_parser(
         "fold", help="compute the target folding motion (PriMo prism model)",
         description="Fold the pattern from flat by driving its mountain and valley creases "
-                    "in 1-degree steps to their target angles (paper section 6.2), keeping "
-                    "the sheet from passing through itself. Writes DIR/motion.npz, "
+                    "in 1-degree steps (--adaptive: steps that grow while Gauss-Newton "
+                    "converges at every drive) to their target angles (paper section 6.2), "
+                    "keeping the sheet from passing through itself. Writes DIR/motion.npz, "
                     "motion.glb, motion.fold and motion.json. The drive is not the fold "
                     "angle: the achieved angles are reported per pose.",
     )
@@ -198,7 +202,18 @@ def register_fold(sub) -> None:
     g.add_argument("--max-angle", type=float, metavar="DEG",
                    help="cap the drive (default: the pattern's target angles; 180 where none)")
     g.add_argument("--step", type=float, default=d.step_deg, metavar="DEG",
-                   help="drive increment (default %(default)s)")
+                   help="drive increment; with --adaptive the smallest step "
+                        "(default %(default)s)")
+    g.add_argument("--adaptive", action="store_true",
+                   help="adaptive drive steps from --step to --max-step, converged at every "
+                        "drive (default: the paper's uniform steps, one iteration each)")
+    g.add_argument("--max-step", type=float, default=d.max_step_deg, metavar="DEG",
+                   help="largest adaptive drive step (default %(default)s)")
+    g.add_argument("--max-strain", type=float, default=100 * d.max_strain, metavar="PCT",
+                   help="stop the motion, saying why, before a pose would stretch an edge "
+                        "beyond this (percent; 0: no limit; default %(default)g)")
+    g.add_argument("--time-limit", type=float, metavar="S",
+                   help="end the motion after S seconds with the poses it has")
     g.add_argument("--height", type=float, default=d.height, metavar="H",
                    help="prism half-height over the mean edge length; strain grows with "
                         "lambda h^2 (default %(default)s)")

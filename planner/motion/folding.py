@@ -31,8 +31,10 @@ import numpy as np
 from ..mesh.meshing import CreaseMesh
 from ..patterns.model import Assignment
 from ..sim.collision import min_clearance
-from ..sim.contact import ContactGuard, contact_step
+from ..sim.contact import ContactGuard
+from ..sim.newton import ModifiedNewton
 from ..sim.primo import PrismModel, RigidState
+from .drive import DriveContext, adaptive_drive, converge, fixed_drive
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +50,9 @@ class MotionStop(str, Enum):
     NOTHING_TO_FOLD = "nothing_to_fold"    # no mountain or valley creases
     LOCKED = "locked"                      # contact: no step without penetration
     STALLED = "stalled"                    # contact: the fold angles stopped growing
+    STRAIN_LIMIT = "strain_limit"          # the next pose would stretch beyond max_strain
+    DIVERGED = "diverged"                  # the solver produced values that are not finite
+    TIME_LIMIT = "time_limit"              # the time budget ran out
 
     @property
     def by_contact(self) -> bool:
@@ -71,7 +76,7 @@ class FoldSettings:
         h at crease edges over h: below 1 models precreasing (weaker creases). The target
         motion uses full height; string-driven folding the reduced one.
     step_deg : float
-        Drive increment.
+        Drive increment (with adaptive steps the smallest).
     max_angle_deg : float or None
         Cap on the drive; by default each crease's target angle.
     default_target_deg : float
@@ -91,11 +96,46 @@ class FoldSettings:
         Steps without fold progress while in contact that mean the sheet is locked.
     final_iterations : int
         Most Gauss-Newton iterations at the final drive.
-    tol_rad, tol_energy : float
-        The final iterations stop when a step rotates no face by more than ``tol_rad``
-        or lowers the energy by less than ``tol_energy`` of it.
+    final_tol_deg, final_tol_pos : float
+        The final iterations stop when one changes no fold angle by more than
+        ``final_tol_deg`` degrees and moves no vertex by more than ``final_tol_pos`` of the
+        sheet diagonal.
+    max_strain : float or None
+        Largest relative edge change a pose may have (every accepted step is checked;
+        non-finite values stop the motion as diverged); the motion stops before the first
+        pose beyond it (adaptive steps back off to the smallest first), saying which
+        creases lag their drive most. None: no limit.
+    time_limit : float or None
+        Seconds after which the motion ends with the poses it has.
+    translation_ridge : float
+        The Tikhonov term on the Gauss-Newton matrix's diagonal relative to its largest
+        translation entry (:meth:`~stringfold.planner.sim.sparse_pattern.BlockPattern.assemble`);
+        0 (default): 1e-12 of the largest entry, as the string modes and the string-driven
+        simulation use. That one damps the soft modes so much that Gauss-Newton converges
+        only linearly (about 0.85 per iteration on wavy pleats); 1e-10 here converges
+        quadratically (wavy pleats at 5146 faces to 100 deg: 112 instead of 130
+        factorisations, max strain 0.39% instead of 0.98%), but changes the string plans
+        unless the modes and the simulation take it too (issue 13).
+    adaptive : bool
+        Adaptive drive steps (continuation, :func:`~stringfold.planner.motion.drive.adaptive_drive`)
+        from ``step_deg``, the smallest step, up to ``max_step_deg``, converging at every
+        drive to ``step_tol_deg`` and ``step_tol_pos`` within ``step_iterations``; the step
+        grows while a drive converges within ``fast_iterations``. By default the paper's
+        uniform stepping, one iteration per ``step_deg``: on wavy pleats the adaptive
+        steps took as many iterations per degree (Gauss-Newton converges linearly here)
+        and, converged close to contact, locked where uniform steps pass.
     pin_face : int or None
         The face held fixed; default the face nearest the sheet's centre.
+    reuse_factor : bool
+        With adaptive steps, reuse a numeric factor across Gauss-Newton iterations while
+        its steps keep lowering the energy as predicted (modified Newton,
+        :class:`~stringfold.planner.sim.newton.ModifiedNewton`). Off by default: on wavy
+        pleats the stale factors' directions needed so many more iterations (halvings)
+        that the motion took 2-3x longer than factoring at every iteration.
+    extrapolate : float
+        Longest step along a Gauss-Newton direction in the final iterations and with
+        adaptive steps (see :class:`~stringfold.planner.sim.newton.ModifiedNewton`); 1 or
+        less: none.
     """
 
     lam: float = 0.1
@@ -111,9 +151,21 @@ class FoldSettings:
     contact_stiffness: float = 1.0
     stall_steps: int = 15
     final_iterations: int = 60
-    tol_rad: float = 1e-8
-    tol_energy: float = 1e-6
+    final_tol_deg: float = 0.01
+    final_tol_pos: float = 1e-4
+    adaptive: bool = False
+    max_strain: float | None = 0.01
+    translation_ridge: float = 0.0
+    time_limit: float | None = None
+    max_step_deg: float = 10.0
+    step_iterations: int = 8
+    fast_iterations: int = 3
+    step_tol_deg: float = 0.5
+    step_tol_pos: float = 1e-2
     pin_face: int | None = None
+    reuse_factor: bool = False
+    extrapolate: float = 8.0
+    predictor: bool = True
 
 
 @dataclass
@@ -154,6 +206,8 @@ class FoldingMotion:
     fold_angle_deg: np.ndarray = field(repr=False, default=None)  # (p, e) per mesh edge
     steps: int = 0
     stop: MotionStop = MotionStop.TARGET_REACHED
+    iterations: int = 0       # Gauss-Newton iterations (drive steps and final ones)
+    factorisations: int = 0   # numeric factorisations among them
 
     def summary(self) -> dict:
         """JSON-ready description (``motion.json``)."""
@@ -164,6 +218,8 @@ class FoldingMotion:
             "vertices": int(len(self.mesh.vertices)),
             "seconds": round(self.seconds, 3),
             "drive_steps": self.steps,
+            "iterations": self.iterations,
+            "factorisations": self.factorisations,
             "stop": self.stop.value,
             "stop_reason": self.stop_reason,
             "settings": asdict(self.settings),
@@ -263,6 +319,32 @@ def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.n
     return metrics, per_edge
 
 
+def _early_stop(mesh: CreaseMesh, model: PrismModel, ctx, out, history):
+    """Kind and words of a motion ended by the strain limit, divergence or the clock."""
+    at = f"t = {out.drive / max(float(np.abs(ctx.sign * ctx.mag).max()), 1e-300):.2f}"
+    if out.end == "time":
+        return MotionStop.TIME_LIMIT, (f"stopped by the time limit of {ctx.settings.time_limit:g} s "
+                                       f"at a drive of {math.degrees(out.drive):.1f} deg ({at})")
+    # The creases furthest behind their drive at the last good pose are the conflicting ones.
+    ctx.set_drive(history[-1][0])
+    lag = np.abs(model.alpha) - np.abs(model.fold_angles(history[-1][1]))
+    crease = mesh.edge_crease[model.edge_index]
+    worst = []
+    for i in np.argsort(-lag):
+        if ctx.folds[i] and crease[i] >= 0 and f"C{crease[i]}" not in worst:
+            worst.append(f"C{crease[i]}")
+        if len(worst) == 2:
+            break
+    names = " and ".join(worst) or "the creases"
+    if out.end == "diverged":
+        return MotionStop.DIVERGED, (f"the solver diverged at a drive of {math.degrees(out.drive):.1f} deg "
+                                     f"({at}); the motion ends at the last finite pose ({names} lag most)")
+    return MotionStop.STRAIN_LIMIT, (
+        f"creases {names} cannot reach their target angles together without stretching the "
+        f"sheet beyond {100 * ctx.settings.max_strain:g}%: locked at {at} (drive "
+        f"{math.degrees(out.drive):.1f} deg, strain {100 * out.strain:.2f}%)")
+
+
 def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress=None) -> FoldingMotion:
     """Compute the angle-driven folding motion of a mesh.
 
@@ -286,68 +368,55 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     n_steps = int(math.ceil(top / step - 1e-9)) if top > 0 else 0
     pin = default_pin_face(mesh) if s.pin_face is None else s.pin_face
     contact = ContactGuard(mesh, model, mean_edge, s) if s.contact else None
+    newton = ModifiedNewton(model, pin, reuse=s.reuse_factor,
+                            extrapolate=s.extrapolate if s.adaptive else 0.0,
+                            translation_ridge=s.translation_ridge)
     sign = np.sign(target)
     mag = np.abs(target)
 
-    state = RigidState.identity(len(mesh.faces))
-    history = [(0.0, state)]
+    want = np.linspace(0.0, 1.0, max(2, s.poses))
+    ctx = DriveContext(model, pin, contact, newton, sign, mag, folds, mesh.pattern.diagonal, s,
+                       mesh.edges, None if s.time_limit is None else t0 + s.time_limit)
+    if s.adaptive:
+        out = adaptive_drive(ctx, top, want * top, progress)
+    else:
+        out = fixed_drive(ctx, top, progress)
+    history = out.history
     if n_steps == 0:
         kind, stop = MotionStop.NOTHING_TO_FOLD, "nothing to fold: the pattern has no mountain or valley creases"
+    elif out.end == "locked":
+        kind = MotionStop.LOCKED
+        stop = (f"locked by contact at a drive of {math.degrees(out.drive):.1f} deg: every "
+                "step towards more folding would make the sheet penetrate itself")
+    elif out.end == "stalled":
+        kind = MotionStop.STALLED
+        stop = (f"locked by contact at a drive of {math.degrees(out.drive):.1f} deg: the "
+                f"fold angles stopped growing (mean {math.degrees(out.folded):.1f} deg) "
+                "while parts of the sheet touch")
+    elif out.end in ("strain", "diverged", "time"):
+        kind, stop = _early_stop(mesh, model, ctx, out, history)
     elif top < uncapped - 1e-12:
         kind, stop = MotionStop.DRIVE_CAP, f"reached the drive cap of {s.max_angle_deg:g} deg"
     else:
         kind = MotionStop.TARGET_REACHED
         stop = f"reached the drive of the target fold angles ({math.degrees(top):.1f} deg)"
-    refused = 0
-    best_progress, stalled = 0.0, 0
-    for k in range(1, n_steps + 1):
-        drive = min(k * step, top)
-        model.alpha = sign * np.minimum(mag, drive)
-        res, n_pairs = contact_step(model, state, pin, contact)
-        new = res.state
-        in_contact = n_pairs > 0
-        if not res.accepted:
-            refused += 1
-            if refused >= 3:
-                kind = MotionStop.LOCKED
-                stop = (f"locked by contact at a drive of {math.degrees(drive):.1f} deg: every "
-                        "step towards more folding would make the sheet penetrate itself")
-                break
-            continue
-        refused = 0
-        state = new
-        history.append((drive, state))
-        folded = float(np.abs(model.fold_angles(state)[folds]).mean())
-        if folded > best_progress + 0.05 * step:
-            best_progress, stalled = folded, 0
-        elif in_contact:
-            stalled += 1
-            if stalled >= s.stall_steps:
-                kind = MotionStop.STALLED
-                stop = (f"locked by contact at a drive of {math.degrees(drive):.1f} deg: the "
-                        f"fold angles stopped growing (mean {math.degrees(folded):.1f} deg) "
-                        "while parts of the sheet touch")
-                break
-        if progress is not None:
-            progress(k, n_steps, {"drive_deg": math.degrees(drive), "fold_deg": math.degrees(folded),
-                                  "contacts": n_pairs})
-    # Converge at the final drive (Gauss-Newton converges linearly here: stop when an
-    # iteration gains less than ``tol_energy`` of the energy or rotates by < tol_rad).
-    if len(history) > 1 and not kind.by_contact:
-        for _ in range(s.final_iterations):
-            res, _ = contact_step(model, state, pin, contact)
-            if not res.accepted:
-                break
-            state = res.state
-            history[-1] = (history[-1][0], state)
-            gain = (res.energy_before - res.energy) / max(res.energy_before, 1e-300)
-            if res.step < s.tol_rad or gain < s.tol_energy:
-                break
+    # Converge at the final drive: until an iteration changes no fold angle by more than
+    # ``final_tol_deg`` and moves no vertex by more than ``final_tol_pos`` of the diagonal.
+    if len(history) > 1 and not kind.by_contact and kind not in (MotionStop.TIME_LIMIT,
+                                                                  MotionStop.DIVERGED):
+        newton.extrapolate = s.extrapolate  # longer steps along the soft modes
+        ctx.set_drive(history[-1][0])
+        state, _, _, _ = converge(ctx, history[-1][1], s.final_tol_deg, s.final_tol_pos,
+                                  s.final_iterations)
+        if ctx.check(state) in ("strain", "diverged"):  # keep the last good pose
+            state = history[-1][1]
+        history[-1] = (history[-1][0], state)
 
     # Poses evenly spaced in fold progress.
     drives = np.array([h[0] for h in history])
     last = drives[-1] if drives[-1] > 0 else 1.0
-    want = np.linspace(0.0, 1.0, max(2, s.poses)) if len(history) > 1 else np.zeros(1)
+    if len(history) <= 1:
+        want = np.zeros(1)
     idx = np.unique(np.abs(drives[None, :] / last - want[:, None]).argmin(axis=1))
     R, T, Vs, metrics, angles = [], [], [], [], []
     for i in idx:
@@ -364,11 +433,11 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     if metrics and kind is not MotionStop.NOTHING_TO_FOLD:
         stop += f"; creases reached a mean of {metrics[-1]['mean_abs_fold_angle_deg']:.1f} deg"
     seconds = time.perf_counter() - t0
-    log.info("folded %d faces in %.1f s (%d drive steps): %s", len(mesh.faces), seconds,
-             len(history) - 1, stop)
+    log.info("folded %d faces in %.1f s (%d drive steps, %d iterations, %d factorisations): %s",
+             len(mesh.faces), seconds, len(history) - 1, newton.steps, newton.factorisations, stop)
     return FoldingMotion(
         mesh=mesh, t=drives[idx] / last, drive_deg=np.degrees(drives[idx]), R=np.array(R),
         trans=np.array(T), vertices=np.array(Vs), metrics=metrics, stop_reason=stop,
         seconds=seconds, settings=s, fold_angle_deg=np.array(angles), steps=len(history) - 1,
-        stop=kind,
+        stop=kind, iterations=newton.steps, factorisations=newton.factorisations,
     )

@@ -30,7 +30,10 @@ log = logging.getLogger(__name__)
 
 __all__ = ["ModifiedNewton"]
 
-#: Relative Tikhonov term on the diagonal (keeps free hinges definite).
+#: Relative Tikhonov term on the diagonal (keeps free hinges definite): of the largest
+#: diagonal entry (plain Gauss-Newton's, as it always was), or of the largest translation
+#: entry (``translation_ridge``, see :meth:`BlockPattern.assemble
+#: <stringfold.planner.sim.sparse_pattern.BlockPattern.assemble>`).
 RIDGE = 1e-12
 
 
@@ -52,6 +55,9 @@ class ModifiedNewton:
     extrapolate : float
         Longest step along a direction (1 = none): a full step that the energy's
         parabola says falls short is extended up to this (:meth:`_extrapolate`).
+    translation_ridge : float
+        Tikhonov term relative to the largest translation entry of the diagonal instead of
+        ``RIDGE`` of the largest entry (0: the latter, plain Gauss-Newton's).
 
     Attributes
     ----------
@@ -60,16 +66,18 @@ class ModifiedNewton:
     """
 
     def __init__(self, model: PrismModel, pinned: int, reuse: bool = True, max_age: int = 40,
-                 stall: float = 0.5, extrapolate: float = 0.0):
+                 stall: float = 0.5, extrapolate: float = 0.0, translation_ridge: float = 0.0):
         self.model, self.pinned = model, int(pinned)
         self.pattern = model.block_pattern(pinned)
         self.reuse, self.max_age, self.stall = reuse, int(max_age), float(stall)
         self.extrapolate = float(extrapolate)
+        self.translation_ridge = float(translation_ridge)
         self.solver: SparseSPDSolver | None = None
         self.age = 0
         self.renew = True
         self.factorisations = 0
         self.steps = 0
+        self.last_fresh = True  # the last step's factor was the step's own
 
     def invalidate(self) -> None:
         """Renew the factor at the next step (e.g. after the drive jumped)."""
@@ -77,7 +85,10 @@ class ModifiedNewton:
 
     def _factor(self, state: RigidState, sparse_terms) -> np.ndarray:
         vals, g = self.model.system_values(state)
-        A = self.pattern.assemble(vals, RIDGE)
+        if self.translation_ridge:
+            A = self.pattern.assemble(vals, translation_ridge=self.translation_ridge)
+        else:
+            A = self.pattern.assemble(vals, RIDGE)
         for r, c, v in sparse_terms:
             A = A + self.pattern.extra(r, c, v)
         self.solver = SparseSPDSolver(A.tocsc(), prepermuted=True)
@@ -100,6 +111,8 @@ class ModifiedNewton:
             if not res.accepted:  # the stale direction failed: a fresh one decides
                 g = self._factor(state, sparse_terms)
                 res, rho = self._search(state, g, lins, terms, accept, max_backtrack)
+                fresh = True
+        self.last_fresh = fresh
         self.age += 1
         self.steps += 1
         return res

@@ -92,8 +92,10 @@ class BlockPattern:
         slot[ok] = inv
         self.slot = slot[: len(rows)]
         self.diag = slot[len(rows):][keep]
+        self.diag_translation = (kept % 6) >= 3  # the diagonal's translation unknowns
 
-    def assemble(self, values: np.ndarray, ridge: float = 0.0) -> sp.csc_matrix:
+    def assemble(self, values: np.ndarray, ridge: float = 0.0,
+                 translation_ridge: float = 0.0) -> sp.csc_matrix:
         """The permuted, reduced matrix from the assembly's entries (duplicates add up).
 
         Parameters
@@ -103,10 +105,19 @@ class BlockPattern:
         ridge : float
             Added to every diagonal entry, relative to the largest one (a tiny Tikhonov
             term keeps the factorisation definite where a hinge is free).
+        translation_ridge : float
+            Added to every diagonal entry, relative to the largest translation entry. The
+            rotation entries grow with the squared distance from the origin (the screws are
+            about it), so a ridge relative to the largest entry damps the sheet's soft
+            modes: 1e-12 of it made Gauss-Newton converge linearly (rate about 0.85 on
+            wavy pleats), 1e-9 of the translation entries (about 1e-14 of the largest
+            there) quadratically.
         """
         data = np.bincount(self.slot, weights=values, minlength=self.nnz + 1)[: self.nnz]
         if ridge:
             data[self.diag] += ridge * np.abs(data[self.diag]).max()
+        if translation_ridge:
+            data[self.diag] += translation_ridge * np.abs(data[self.diag[self.diag_translation]]).max()
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
     def extra(self, rows, cols, values) -> sp.csc_matrix:
