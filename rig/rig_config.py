@@ -85,6 +85,7 @@ RIG_CONFIG_SCHEMA: dict[str, Any] = {
             "current_ma": _POS,
             "lag_mm": _POS,
             "back_off_mm": _POS,
+            "let_go_s": _POS,
             "confirm_cycles": {"type": "integer", "minimum": 1}}},
         "monitor": {"type": "object", "additionalProperties": False, "properties": {
             "tracking_tolerance_mm": _POS,

@@ -79,6 +79,10 @@ class SlackSettings:
     back_off_mm : float
         After the fast pass, how far (mm) before where it first read taut a winch pays back
         out, to come in again slowly.
+    let_go_s : float
+        How long (s) a winch backed off waits for its thread to let go. With several
+        threads on one sheet the others may keep it taut (the sheet follows the winch that
+        pays out); after this it comes in slowly from where it is all the same.
     confirm_cycles : int
         Cycles in a row that must show it.
     control_hz : float
@@ -91,12 +95,13 @@ class SlackSettings:
     current_ma: float | None = None
     lag_mm: float = 1.0
     back_off_mm: float = 0.5
+    let_go_s: float = 2.0
     confirm_cycles: int = 2
     control_hz: float = 50.0
 
     def __post_init__(self) -> None:
         for name in ("max_mm", "speed_mm_s", "taut_tension_n", "current_ma", "lag_mm",
-                     "back_off_mm", "control_hz"):
+                     "back_off_mm", "let_go_s", "control_hz"):
             v = getattr(self, name)
             if v is None and name in ("speed_mm_s", "current_ma"):
                 continue
@@ -263,9 +268,10 @@ def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvel
     seen = {w.servo_id: 0 for w in winches}
     first: dict[int, float] = {}  # servo -> reel (mm) where it first read taut
     phase = {w.servo_id: "reel" for w in winches}  # reel -> back -> approach
+    backed: dict[int, float] = {}  # servo -> when it had paid back out (s)
     found: dict[int, SlackResult] = {}
     results: dict[int, SlackResult] = {}
-    deadline_s = reach / speed + 8 * (2 * s.back_off_mm + s.lag_mm + 1.0) / speed + 4.0
+    deadline_s = reach / speed + 8 * (2 * s.back_off_mm + s.lag_mm + 1.0) / speed + s.let_go_s + 4.0
     k = 0
     while len(results) < len(winches):
         k += 1
@@ -297,8 +303,10 @@ def _reel_until_taut(bus: MotorsBus, winches: list[Winch], envelope: SafetyEnvel
             present = w.reel_for(m.position)
             tension = w.tension_n_for(m.current * CURRENT_UNIT_MA, present)
             if phase[sid] == "back":
-                if command[sid] <= first[sid] - s.back_off_mm and tension < s.taut_tension_n:
-                    phase[sid] = "approach"  # back, and the thread let go
+                if command[sid] <= first[sid] - s.back_off_mm:
+                    backed.setdefault(sid, t)
+                    if tension < s.taut_tension_n or t - backed[sid] >= s.let_go_s:
+                        phase[sid] = "approach"  # back, and the thread let go (or is held)
                 continue
             if phase[sid] == "approach":
                 if tension >= s.taut_tension_n or present >= first[sid] + s.back_off_mm:

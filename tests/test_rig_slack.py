@@ -204,3 +204,40 @@ def test_rig_json_sets_the_take_up_and_names_a_bad_key():
         config_from_dict({"slack": {"speed_mm_s": 0}}, "rig.json")
     with pytest.raises(RigConfigError, match="rig.json: slack: Additional properties"):
         config_from_dict({"slack": {"max_tension": 3}}, "rig.json")
+
+
+class HeldTaut(SlackThreads):
+    """Once tight, the thread stays under tension when its winch pays back out: the sheet
+    follows it (other threads pull the sheet after), as on a sheet with many threads."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.tight: set[int] = set()
+
+    def tension_n(self, sid, angle):
+        spring = super().tension_n(sid, angle)
+        if spring > 0:
+            self.tight.add(sid)
+        return max(spring, 0.5) if sid in self.tight else spring
+
+
+def test_a_thread_the_sheet_keeps_taut_after_the_back_off_still_ends_its_take_up():
+    """Many threads on one sheet: a winch that pays back out may not see its thread let
+    go. The take-up waits let_go_s, then comes in slowly from there (it was 31 s of
+    waiting and 'did not end in time' on a 10-thread plan)."""
+    ids = [1, 2]
+    plant = HeldTaut({1: 4.0, 2: 6.0})
+    sim, bus = _rig(ids, plant)
+    with sim, bus:
+        winches = [Winch(i, k, RADIUS_MM) for k, i in enumerate(ids)]
+        runner = FoldRunner(bus, winches, SafetyEnvelope(max_reel_mm=40, max_speed_mm_s=5))
+        runner.prepare()
+        runner.home()
+        t0 = sim.clock.now()
+        settings = SlackSettings(speed_mm_s=3.0)
+        result = take_up_slack(bus, runner.winches, runner.envelope, time_source=sim.clock,
+                               settings=settings)
+        assert sim.clock.now() - t0 < 8.0  # s of bus time: 6 mm at 3 mm/s, let_go_s, back
+        for i, slack in zip(ids, (4.0, 6.0)):  # taut there: at most the back-off short
+            assert slack - settings.back_off_mm - 0.05 < result[i].taken_up_mm < slack + 0.4
+        assert all(sim.servo(i).torque_on for i in ids)
