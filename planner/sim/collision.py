@@ -171,12 +171,15 @@ class PoseQueries:
     """The spatial structure of one pose, shared by the contact barrier's pair search and
     the penetration tests of the line search's trial states from that pose.
 
-    On construction: face geometry, a k-d tree of the face centres, and every (edge, face)
-    pair not sharing a vertex whose bounding spheres are less than ``margin`` apart. A
-    trial pose whose vertices all moved by less than ``margin / 2`` can only have an edge
-    through a face among those pairs (every point of the sheet moved by at most the
-    largest vertex displacement, so spheres further apart cannot meet): the test runs on
-    them alone, without a new search; a trial that moved further gets the full test.
+    On construction: face geometry and a k-d tree of the face centres (the barrier's
+    vertex-face search uses them). The first trial gets the full test (one search, as
+    many pairs as bounding spheres overlap); from the second on, the (edge, face) pairs not
+    sharing a vertex whose bounding spheres on this pose are less than ``margin`` apart
+    are found once, and a trial whose vertices all moved by less than ``margin / 2`` is
+    tested on them alone: every point of the sheet moved by at most the largest vertex
+    displacement, so spheres further apart cannot meet. A trial that moved further gets
+    the full test. (Building the pairs for every pose cost more than it saved: most steps
+    have one trial.)
 
     Parameters
     ----------
@@ -191,6 +194,12 @@ class PoseQueries:
         self.V, self.faces, self.edges, self.margin = V, faces, edges, float(margin)
         self.p, self.centre, self.radius = _face_geometry(V, faces)
         self.tree = cKDTree(self.centre)
+        self.ei = self.fi = None
+        self.full_tests = 0
+        self.local_tests = 0
+
+    def _near_pairs(self) -> None:
+        V, faces, edges = self.V, self.faces, self.edges
         a, b = V[edges[:, 0]], V[edges[:, 1]]
         mid = 0.5 * (a + b)
         half = 0.5 * np.linalg.norm(b - a, axis=1)
@@ -199,15 +208,15 @@ class PoseQueries:
         gap = np.linalg.norm(mid[ei] - self.centre[fi], axis=1) - half[ei] - self.radius[fi]
         keep = ~touch & (gap < self.margin)
         self.ei, self.fi = ei[keep], fi[keep]
-        self.full_tests = 0
-        self.local_tests = 0
 
     def penetrates(self, V: np.ndarray) -> bool:
         """Whether a trial pose ``V`` (n, 3) of the same mesh has an edge through a face."""
         moved = float(np.sqrt(np.einsum("ij,ij->i", V - self.V, V - self.V).max()))
-        if not moved < 0.5 * self.margin:
+        if self.full_tests + self.local_tests == 0 or not moved < 0.5 * self.margin:
             self.full_tests += 1
             return len(edge_face_intersections(V, self.faces, self.edges)) > 0
+        if self.ei is None:
+            self._near_pairs()
         self.local_tests += 1
         if len(self.ei) == 0:
             return False
