@@ -73,7 +73,7 @@ def sustained(baud: int, n: int, seconds: float) -> dict:
     limit = first["wire_limit_hz"]
     print(json.dumps(first), flush=True)
     for frac in np.arange(1.0, 0.05, -0.1):
-        row = measure(baud, n, seconds, round(limit * frac, 1))
+        row = measure(baud, n, seconds, round(min(limit * frac, 1000.0), 1))
         print(json.dumps(row), flush=True)
         if row["overruns"] <= 0.01 * row["cycles"]:
             return row
