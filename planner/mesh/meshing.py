@@ -22,7 +22,8 @@ from ..errors import PatternError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CreaseMesh", "mesh_pattern", "DEFAULT_MIN_ANGLE_DEG"]
+__all__ = ["CreaseMesh", "mesh_pattern", "DEFAULT_MIN_ANGLE_DEG", "AREA_FACTOR",
+           "pattern_triangle_input", "crease_mesh_from_triangle"]
 
 #: Triangle's area bound over the equilateral area of the target edge length: with it the
 #: mean edge length comes out near the target (measured: 0.98 L on the curved pleat).
@@ -169,12 +170,36 @@ def mesh_pattern(
     if n_faces_est > 5e6:
         raise PatternError(f"--edge-length {edge_length:g} mm would give about "
                            f"{n_faces_est:.3g} faces; choose a longer edge", pattern.source)
+    tri_in = pattern_triangle_input(pattern, edge_length)
+    max_area = AREA_FACTOR * math.sqrt(3) / 4 * edge_length**2
+    opts = f"pq{min_angle_deg:.6g}a{max_area:.17g}Q"
+    out = triangle.triangulate(tri_in, opts)
+    return crease_mesh_from_triangle(pattern, out, min_angle_deg, edge_length)
+
+
+def pattern_triangle_input(pattern: CreasePattern, piece_length) -> dict:
+    """Triangle's input for a pattern: its vertices and edges as marked segments.
+
+    Input segments longer than ``piece_length`` are split evenly so that boundary and
+    crease edges get that length too (Triangle's area bound only reaches the interior).
+    Segment ``i`` of the pattern is marked ``i + 2`` on all its pieces.
+
+    Parameters
+    ----------
+    pattern : CreasePattern
+    piece_length : float or (s,) float
+        Longest piece (mm), one for all or one per pattern edge.
+
+    Returns
+    -------
+    dict
+        ``vertices`` (m, 2) (the pattern's first), ``segments`` (k, 2), ``segment_markers``
+        (k, 1) and, with holes, ``holes`` (h, 2).
+    """
     v = pattern.vertices
     segs = pattern.edges
-    # Split input segments longer than the target so boundary and crease edges get the
-    # target length too (Triangle's area bound only reaches the interior).
     seg_len = np.linalg.norm(v[segs[:, 1]] - v[segs[:, 0]], axis=1)
-    pieces = np.maximum(1, np.ceil(seg_len / edge_length - 1e-9).astype(int))
+    pieces = np.maximum(1, np.ceil(seg_len / piece_length - 1e-9).astype(int))
     owner = np.repeat(np.arange(len(segs)), pieces)
     k = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
     t = k / pieces[owner]
@@ -197,9 +222,25 @@ def mesh_pattern(
         tri_in["holes"] = np.array(
             [np.asarray(shapely.Polygon(h).representative_point().coords)[0] for h in pattern.holes]
         )
-    max_area = AREA_FACTOR * math.sqrt(3) / 4 * edge_length**2
-    opts = f"pq{min_angle_deg:.6g}a{max_area:.17g}Q"
-    out = triangle.triangulate(tri_in, opts)
+    return tri_in
+
+
+def crease_mesh_from_triangle(pattern: CreasePattern, out: dict, min_angle_deg: float,
+                              edge_length: float) -> CreaseMesh:
+    """The CreaseMesh of a Triangle output whose segments carry the markers of
+    :func:`pattern_triangle_input` (crease chains, crease edges, cuts opened).
+
+    Parameters
+    ----------
+    pattern : CreasePattern
+    out : dict
+        Triangle's output: ``vertices`` (the pattern's first, unchanged), ``triangles``,
+        ``segments`` and ``segment_markers``.
+    min_angle_deg, edge_length : float
+        Recorded on the mesh (the quality bound and the target edge length, mm).
+    """
+    v = pattern.vertices
+    segs = pattern.edges
     verts2 = out["vertices"]
     faces = out["triangles"].astype(int)
     if not np.allclose(verts2[: len(v)], v):
