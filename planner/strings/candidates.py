@@ -5,8 +5,10 @@ sampled pose of the target motion, it leaves both its ends on that side and its 
 passes through no face except within ``tol`` of its ends (where it goes through its hole).
 "Leaves on that side": a point a little way along the string from its end lies on the
 threads' side of the face of the end's one-ring nearest to it, which is right both in the
-wedge of a valley and around the ridge of a mountain. Strings shorter than a minimum
-are dropped too. Sides: ``front`` is +z of the flat sheet (the operator's side, where
+wedge of a valley and around the ridge of a mountain. Strings shorter than a minimum or
+longer than a maximum are dropped first; when more survive than a cap (the modes and the
+selection grow with their number), those the target motion shortens most (relative to
+their flat length, over the sampled poses) are kept: a thread can only pull. Sides: ``front`` is +z of the flat sheet (the operator's side, where
 valleys rise), ``back`` is -z.
 """
 from __future__ import annotations
@@ -39,6 +41,9 @@ class Candidates:
     too_short, wrong_side, cuts_sheet : (m,) bool
         Why a pair was pruned (several may hold).
     side : str
+    too_long, over_cap : (m,) bool
+        Longer than the length cap; cut by the count cap (among the pairs that passed
+        every other rule).
     """
 
     a: np.ndarray
@@ -48,11 +53,19 @@ class Candidates:
     wrong_side: np.ndarray
     cuts_sheet: np.ndarray
     side: str
+    too_long: np.ndarray | None = None
+    over_cap: np.ndarray | None = None
 
     def counts(self) -> dict:
+        """How many pairs each rule cut, each pair counted once, in the order the rules run."""
+        zeros = np.zeros(len(self.a), bool)
+        long_ = (self.too_long if self.too_long is not None else zeros) & ~self.too_short
+        length_ok = ~(self.too_short | long_)
         return {"before_pruning": int(len(self.a)), "after_pruning": int(self.kept.sum()),
-                "too_short": int(self.too_short.sum()), "wrong_side": int(self.wrong_side.sum()),
-                "cuts_sheet": int((self.cuts_sheet & ~self.wrong_side & ~self.too_short).sum()),
+                "too_short": int(self.too_short.sum()), "too_long": int(long_.sum()),
+                "wrong_side": int((self.wrong_side & length_ok).sum()),
+                "cuts_sheet": int((self.cuts_sheet & ~self.wrong_side & length_ok).sum()),
+                "over_cap": int((self.over_cap if self.over_cap is not None else zeros).sum()),
                 "side": self.side}
 
 
@@ -102,7 +115,8 @@ def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
 
 
 def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarray,
-                      min_length: float, side: str = "auto", tol: float | None = None) -> Candidates:
+                      min_length: float, side: str = "auto", tol: float | None = None,
+                      max_length: float = np.inf, max_count: int | None = None) -> Candidates:
     """Prune all pairs of actuation points against the sampled poses of the target motion.
 
     Parameters
@@ -119,12 +133,20 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
     tol : float, optional
         Distance from an end within which the string may touch the sheet (mm); default
         one mean edge length.
+    max_length : float
+        Longest string kept (mm, on the flat sheet).
+    max_count : int, optional
+        Most strings kept: beyond it, those the motion shortens most (see the module
+        docstring). None: no cap.
     """
     k = len(points)
     ia, ib = np.triu_indices(k, 1)
     va, vb = points.vertex[ia], points.vertex[ib]
     flat_len = np.linalg.norm(points.position[ia] - points.position[ib], axis=1)
+    too_long = flat_len > max_length
     too_short = flat_len < min_length
+    # both length rules run first: they are cheap and bound the pruning along the motion
+    too_short_or_long = too_short | too_long
     mean_edge = float(mesh.edge_lengths().mean())
     tol = mean_edge if tol is None else tol
     moving = [V for V in poses if np.abs(V[:, 2] - V[0, 2]).max() > 1e-9 * mesh.pattern.diagonal]
@@ -137,7 +159,7 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
         wrong = np.zeros(len(ia), bool)
         cuts = np.zeros(len(ia), bool)
         for V in moving:
-            live = ~(wrong | cuts | too_short)
+            live = ~(wrong | cuts | too_short_or_long)
             if not live.any():
                 break
             d = V[vb] - V[va]
@@ -150,9 +172,21 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
             idx = np.flatnonzero(live)
             hit = _segments_hit_faces(V[va[idx]], V[vb[idx]], V, mesh.faces, va[idx], vb[idx], tol, mean_edge)
             cuts[idx[hit]] = True
-        kept = ~(too_short | wrong | cuts)
-        result[name] = Candidates(ia, ib, kept, too_short, wrong, cuts, name)
-    return max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
+        kept = ~(too_short_or_long | wrong | cuts)
+        result[name] = Candidates(ia, ib, kept, too_short, wrong, cuts, name, too_long,
+                                  np.zeros(len(ia), bool))
+    best = max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
+    if max_count is not None and best.kept.sum() > max_count:
+        live = np.flatnonzero(best.kept)
+        shortening = np.zeros(len(live))
+        for V in moving:
+            L = np.linalg.norm(V[va[live]] - V[vb[live]], axis=1)
+            shortening = np.maximum(shortening, 1 - L / flat_len[live])
+        order = np.lexsort((live, -shortening))  # most shortened first, ties by index
+        cut = live[order[max_count:]]
+        best.kept[cut] = False
+        best.over_cap[cut] = True
+    return best
 
 
 def segment_distances(p0, p1, q0, q1) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .modes import ModeSet, compute_modes
-from .points import ActuationPoints, actuation_points, parse_sampling
+from .points import ActuationPoints, actuation_points, parse_sampling_spec
 from .candidates import Candidates, candidate_strings, string_crossings
 from ..errors import PatternError
 from .selection import SelectionProblem, Solution, solve_many
@@ -39,13 +39,20 @@ class StringOptions:
     mode_crease_height: float = 0.1
     symmetry: bool = False
     crossing_clearance: float = 1.0
+    #: Longest candidate string (mm on the flat sheet); None: the sheet's diagonal.
+    max_length: float | None = None
+    #: Most candidate strings kept after pruning (the modes and the selection grow with it).
+    max_candidates: int = 400
 
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use (before any work is done)."""
-        parse_sampling(self.sampling)
+        parse_sampling_spec(self.sampling)
         if self.poses < 1 or self.solutions < 1 or not self.omega > 0:
             raise PatternError("--poses and --solutions must be at least 1 and --omega "
                                "positive", where)
+        if self.max_candidates < 1 or (self.max_length is not None and not self.max_length > 0):
+            raise PatternError("the candidate caps must be positive (max_candidates "
+                               f"{self.max_candidates}, max_length {self.max_length})", where)
 
 
 @dataclass
@@ -78,13 +85,19 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
     t0 = time.perf_counter()
     points = actuation_points(mesh, o.sampling)
     min_length = o.min_length if o.min_length is not None else 0.05 * pattern.diagonal
-    cands = candidate_strings(points, mesh, motion.vertices, min_length, o.side)
+    max_length = o.max_length if o.max_length is not None else pattern.diagonal
+    cands = candidate_strings(points, mesh, motion.vertices, min_length, o.side,
+                              max_length=max_length, max_count=o.max_candidates)
+    log.info("candidate strings: %s", cands.counts())
     kept = np.flatnonzero(cands.kept)
     pairs = np.stack([cands.a[kept], cands.b[kept]], axis=1)
     seconds["candidates"] = time.perf_counter() - t0
     if len(kept) == 0:
+        hint = "" if parse_sampling_spec(o.sampling).panels else \
+            ", points on the panels (e.g. --sampling midpoints,panels:20)"
         raise PatternError(f"no candidate string survives pruning ({cands.counts()}); try "
-                           "--side, a finer --sampling or a smaller --min-length", pattern.source)
+                           f"--side, a finer --sampling{hint} or a smaller --min-length",
+                           pattern.source)
     times = np.arange(1, o.poses + 1) / (o.poses + 1)
     t0 = time.perf_counter()
     va, vb = points.vertex[pairs[:, 0]], points.vertex[pairs[:, 1]]

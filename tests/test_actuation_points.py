@@ -1,0 +1,84 @@
+"""Actuation points beyond the creases (panels, boundary) and the candidate caps."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stringfold.planner import load_pattern
+from stringfold.planner.errors import PatternError
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.strings.candidates import candidate_strings
+from stringfold.planner.strings.points import actuation_points, parse_sampling_spec
+from stringfold.planner.strings.sheet_points import boundary_distance, crease_distance
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return mesh_pattern(load_pattern("builtin:curved-pleat", epsilon=8.0), 8.0)
+
+
+def test_panel_points_keep_the_hole_margin_from_creases_and_edge(mesh):
+    pts = actuation_points(mesh, "midpoints,panels:20,margin:6")
+    panel = np.array([k == "panel" for k in pts.kind])
+    assert panel.sum() >= 10
+    xy = pts.position[panel]
+    assert crease_distance(mesh, xy).min() >= 6 - 1e-9
+    assert boundary_distance(mesh, xy).min() >= 6 - 1e-9
+    assert (pts.crease[panel] == -1).all()
+    # the crease points are all still there
+    crease_only = actuation_points(mesh, "midpoints")
+    assert set(crease_only.vertex) <= set(pts.vertex)
+    # spread: no two panel points closer than half the spacing
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9
+    assert d.min() > 10
+
+
+def test_boundary_points_lie_on_the_edge_away_from_crease_points(mesh):
+    pts = actuation_points(mesh, "midpoints,boundary:25,margin:5")
+    on = np.array([k == "boundary" for k in pts.kind])
+    assert on.sum() >= 8
+    assert boundary_distance(mesh, pts.position[on]).max() < 1e-6
+    others = pts.position[~on]
+    gap = np.linalg.norm(pts.position[on][:, None] - others[None], axis=2).min()
+    assert gap >= 5 - 1e-9
+
+
+@pytest.mark.parametrize("spec", ["midpoints,panel:20", "midpoints,panels:0", "midpoints,panels:x",
+                                  "midpoints,panels:10,panels:20", "sideways,panels:10"])
+def test_bad_sampling_spec_names_the_part(spec):
+    with pytest.raises(PatternError) as e:
+        parse_sampling_spec(spec)
+    assert "--sampling" in str(e.value)
+
+
+def test_candidate_caps_count_each_rule_and_keep_the_most_shortened(mesh):
+    pts = actuation_points(mesh, "midpoints,panels:20")
+    # a synthetic motion: the sheet's right half lifts (a fold along x = centre)
+    V0 = mesh.vertices
+    cx = V0[:, 0].mean()
+    poses = []
+    for a in np.radians([0, 30, 60]):
+        V = V0.copy()
+        right = V0[:, 0] > cx
+        r = V0[right, 0] - cx
+        V[right, 0] = cx + r * np.cos(a)
+        V[right, 2] = r * np.sin(a)
+        poses.append(V)
+    poses = np.array(poses)
+    free = candidate_strings(pts, mesh, poses, 10.0, "front", max_length=np.inf)
+    capped = candidate_strings(pts, mesh, poses, 10.0, "front", max_length=120.0, max_count=20)
+    c = capped.counts()
+    assert c["after_pruning"] == 20 and capped.kept.sum() == 20
+    assert c["too_long"] > 0 and c["over_cap"] > 0
+    assert (c["before_pruning"] == c["after_pruning"] + c["too_short"] + c["too_long"]
+            + c["wrong_side"] + c["cuts_sheet"] + c["over_cap"])
+    kept = np.flatnonzero(capped.kept)
+    cut = np.flatnonzero(capped.over_cap)
+
+    def shortening(idx):
+        flat = np.linalg.norm(pts.position[capped.a[idx]] - pts.position[capped.b[idx]], axis=1)
+        fin = np.linalg.norm(poses[-1][pts.vertex[capped.a[idx]]] - poses[-1][pts.vertex[capped.b[idx]]], axis=1)
+        return 1 - fin / flat
+
+    assert shortening(kept).min() >= shortening(cut).max() - 1e-12
+    assert free.kept.sum() > capped.kept.sum()
