@@ -82,3 +82,37 @@ def test_candidate_caps_count_each_rule_and_keep_the_most_shortened(mesh):
 
     assert shortening(kept).min() >= shortening(cut).max() - 1e-12
     assert free.kept.sum() > capped.kept.sum()
+
+
+def test_tension_only_fit_sees_a_target_that_needs_a_push():
+    from stringfold.planner.plan.diagnosis import tension_only_fit
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(50, 4))  # four modes
+    pull_target = X @ np.array([1.0, 0.5, 0.0, 0.2])
+    push_target = X @ np.array([1.0, -2.0, 0.0, 0.0])  # needs a negative weight
+    for target, needs in ((pull_target, False), (push_target, True)):
+        G = (X.T @ X)[None]
+        b = (X.T @ target)[None]
+        c = np.array([target @ target])
+        pull, free = tension_only_fit(G, b, c)
+        assert free < 1e-9
+        assert bool(pull > 0.05) is needs
+
+
+def test_unspanned_creases_are_the_ones_no_string_crosses(mesh):
+    from stringfold.planner.plan.diagnosis import unspanned_creases
+
+    pts = actuation_points(mesh, "midpoints,panels:20")
+    panel = np.flatnonzero(np.array([k == "panel" for k in pts.kind]))
+    folding = [c.id for c in mesh.pattern.creases if c.assignment.folds]
+    # one string between the two panel points farthest apart in x crosses every pleat
+    xs = pts.position[panel, 0]
+    wide = np.array([[panel[xs.argmin()], panel[xs.argmax()]]])
+    assert unspanned_creases(mesh, pts.position, wide, pts.vertex) == []
+    # two nearby panel points in one panel span nothing
+    d = np.linalg.norm(pts.position[panel][:, None] - pts.position[panel][None], axis=2)
+    d[np.diag_indices_from(d)] = np.inf
+    i, j = np.unravel_index(d.argmin(), d.shape)
+    near = np.array([[panel[i], panel[j]]])
+    assert sorted(unspanned_creases(mesh, pts.position, near, pts.vertex)) == sorted(folding)
