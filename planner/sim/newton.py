@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .primo import PrismModel, RigidState, StepResult, helical_update
-from .solver import SparseSPDSolver
+from .solver import PatternSolver
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +72,10 @@ class ModifiedNewton:
         self.reuse, self.max_age, self.stall = reuse, int(max_age), float(stall)
         self.extrapolate = float(extrapolate)
         self.translation_ridge = float(translation_ridge)
-        self.solver: SparseSPDSolver | None = None
+        # A factor that outlives the step needs a solver of its own; plain Gauss-Newton
+        # shares the pattern's (one symbolic analysis per model and pinned face).
+        self._solver = PatternSolver(self.pattern.indptr, self.pattern.indices) if reuse else None
+        self.solver: PatternSolver | None = None
         self.age = 0
         self.renew = True
         self.factorisations = 0
@@ -91,7 +94,9 @@ class ModifiedNewton:
             A = self.pattern.assemble(vals, RIDGE)
         for r, c, v in sparse_terms:
             A = A + self.pattern.extra(r, c, v)
-        self.solver = SparseSPDSolver(A.tocsc(), prepermuted=True)
+        solver = self._solver if self._solver is not None else self.pattern.solver()
+        solver.factor(A)
+        self.solver = solver
         self.factorisations += 1
         self.age = 0
         self.renew = False

@@ -1,15 +1,24 @@
-"""The sparse solver of every Gauss-Newton step: one factorisation, many right-hand sides.
+"""The sparse solvers of the Gauss-Newton steps.
 
-SuperLU without pivoting in a geometric nested-dissection order of the sheet's face graph,
-measured here faster than cholespy at every size up to 25k faces and than SuperLU's own
-orderings (benchmarks/bench_solvers.py); it needs no extra wheel.
+* :class:`PatternSolver`, every iteration of a motion: matrices of one fixed sparsity
+  pattern, MKL PARDISO with one symbolic analysis for the whole motion and a numeric
+  Cholesky factorisation per iteration (:mod:`~stringfold.planner.sim.pardiso`; measured
+  6-12x faster than SuperLU at 5k faces), SuperLU where MKL is missing.
+* :class:`SparseSPDSolver`: SuperLU without pivoting in a geometric nested-dissection order
+  of the sheet's face graph (faster than cholespy for one right-hand side at every size up
+  to 25k faces and than SuperLU's own orderings, benchmarks/bench_solvers.py).
+* :class:`ManyRHSSolver`: one factorisation for hundreds of right-hand sides (cholespy).
 """
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SparseSPDSolver", "ManyRHSSolver", "nested_dissection"]
+__all__ = ["SparseSPDSolver", "ManyRHSSolver", "PatternSolver", "nested_dissection"]
+
+log = logging.getLogger(__name__)
 
 
 def nested_dissection(xy: np.ndarray, i: np.ndarray, j: np.ndarray, leaf: int = 64) -> np.ndarray:
@@ -140,3 +149,77 @@ class ManyRHSSolver:
         x = np.empty_like(b)
         self._chol.solve(b, x)
         return x
+
+
+class PatternSolver:
+    """Factor SPD matrices of one sparsity pattern again and again; solve with the last.
+
+    With MKL PARDISO (:func:`~stringfold.planner.sim.pardiso.available`) the symbolic
+    analysis of the pattern runs once, in the constructor, and :meth:`factor` is only the
+    numeric factorisation. A matrix with entries outside the pattern (the contact
+    barrier's couplings of faces far apart on the sheet) gets an analysis of its own
+    pattern, kept while the next matrices have that same pattern (the barrier's pairs
+    often last several iterations). Without MKL every :meth:`factor` is a SuperLU
+    factorisation (:class:`SparseSPDSolver`, the matrices already in elimination order).
+
+    Parameters
+    ----------
+    indptr, indices : (n + 1,) int, (nnz,) int
+        The pattern in CSC form (symmetric, sorted indices, every diagonal entry present).
+    backend : {"auto", "pardiso", "superlu"}
+
+    Attributes
+    ----------
+    backend : str
+        "pardiso" or "superlu".
+    analyses : int
+        Symbolic analyses so far.
+    """
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, backend: str = "auto"):
+        from . import pardiso
+
+        self.indptr, self.indices = np.asarray(indptr), np.asarray(indices)
+        self.n = len(self.indptr) - 1
+        self.analyses = 0
+        self._main = self._other = None
+        self._other_key = None
+        self._active = None
+        self._lu = None
+        use = backend == "pardiso" or (backend == "auto" and pardiso.available())
+        if use:
+            self._main = pardiso.PardisoSPD(self.indptr, self.indices)
+            self.analyses += 1
+        self.backend = "pardiso" if use else "superlu"
+
+    def _same(self, A: sp.csc_matrix, indptr, indices) -> bool:
+        return (A.nnz == len(indices) and (A.indices is indices or (
+            np.array_equal(A.indptr, indptr) and np.array_equal(A.indices, indices))))
+
+    def factor(self, A: sp.spmatrix) -> None:
+        """Numeric factorisation of ``A`` (n, n) SPD, CSC on this pattern (or a wider one)."""
+        A = sp.csc_matrix(A)
+        if self._main is None:
+            self._lu = SparseSPDSolver(A, prepermuted=True)
+            return
+        if not A.has_sorted_indices:
+            A.sort_indices()
+        if self._same(A, self.indptr, self.indices):
+            self._main.factor(A.data)
+            self._active = self._main
+            return
+        from . import pardiso
+
+        key = self._other_key
+        if key is None or not self._same(A, key[0], key[1]):
+            self._other = pardiso.PardisoSPD(A.indptr, A.indices)
+            self._other_key = (A.indptr.copy(), A.indices.copy())
+            self.analyses += 1
+        self._other.factor(A.data)
+        self._active = self._other
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """Solutions for ``b`` (n,) or (n, k) with the last factor."""
+        if self._lu is not None and self._main is None:
+            return self._lu.solve(b)
+        return self._active.solve(b)

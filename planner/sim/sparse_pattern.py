@@ -126,6 +126,15 @@ class BlockPattern:
         ok = (pr >= 0) & (pc >= 0)
         return sp.csc_matrix((np.asarray(values)[ok], (pr[ok], pc[ok])), shape=(self.n, self.n))
 
+    def solver(self):
+        """The pattern's :class:`~stringfold.planner.sim.solver.PatternSolver` (created on
+        first use, so its symbolic analysis runs once per pattern)."""
+        if getattr(self, "_solver", None) is None:
+            from .solver import PatternSolver
+
+            self._solver = PatternSolver(self.indptr, self.indices)
+        return self._solver
+
     def gather(self, v: np.ndarray) -> np.ndarray:
         """Full-numbered vector(s) (6f, ...) to the permuted system's (n, ...)."""
         return v[self.full_of]
