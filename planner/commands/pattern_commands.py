@@ -144,7 +144,8 @@ def register_mesh(sub) -> None:
 
 def cmd_fold(args) -> int:
     from ..motion.folding import FoldSettings, fold_motion
-    from ..formats.motion_files import MOTION_EXPORTERS, save_motion
+    from ..formats.atomic import write_files
+    from ..formats.motion_files import MOTION_EXPORTERS
 
     out = Path(args.output)
     if out.exists() and not out.is_dir():
@@ -157,6 +158,7 @@ def cmd_fold(args) -> int:
     if args.max_angle is not None and not 0 < args.max_angle <= 180:
         raise PatternError(f"--max-angle must be in (0, 180] degrees, got {args.max_angle}",
                            args.pattern)
+    remesh = remesh_settings_from_args(args)
     pattern = load_from_args(args)
     mesh = mesh_pattern(pattern, args.edge_length, args.min_angle)
     settings = FoldSettings(
@@ -165,18 +167,39 @@ def cmd_fold(args) -> int:
         contact=not args.no_contact, adaptive=args.adaptive, max_step_deg=args.max_step,
         max_strain=args.max_strain / 100 if args.max_strain > 0 else None, time_limit=args.time_limit,
     )
-    bar, progress = _progress_bar(args.quiet, "folding")
+    record = None
+    bar, progress = _progress_bar(args.quiet, "remesh: pilot" if remesh else "folding")
     try:
-        motion = fold_motion(mesh, settings, progress)
+        if remesh is None:
+            motion = fold_motion(mesh, settings, progress)
+        else:
+            from ..mesh.adaptive import remeshed_motion
+
+            def tagged(done, total, info):
+                bar.set_description("remesh: " + info["pass"], refresh=False)
+                progress(done, total, info)
+
+            mesh, motion, record, _ = remeshed_motion(pattern, mesh, settings, remesh, tagged)
     finally:
         bar.close()
-    save_motion(motion, out)
+    files = {name: writer(motion) for name, (writer, _) in MOTION_EXPORTERS.items()}
+    if record is not None:
+        files["remesh.json"] = (json.dumps(record.summary(with_field=True), indent=1)
+                                + "\n").encode()
+    write_files(out, files)
     last = motion.metrics[-1]
     worst = max(m["max_rel_edge_change"] for m in motion.metrics)
+    if record is not None:
+        p = record.pilot
+        print(f"remeshed {record.faces_before} faces to {record.faces_after} (edge lengths "
+              f"{record.sizing_mm[0]:.2f} to {record.sizing_mm[1]:.2f} mm, isotropic); the "
+              f"uniform mesh folded in {p['seconds']:.1f} s to a mean of "
+              f"{p['mean_fold_deg']:.1f} deg, max relative edge change "
+              f"{100 * p['max_strain']:.2f}%")
     print(f"folded {len(mesh.faces)} faces in {motion.seconds:.1f} s: {motion.stop_reason}")
     print(f"max relative edge change {worst * 100:.2f}%, last pose min clearance "
           f"{last['min_clearance_mm']} mm")
-    print(f"wrote {', '.join(str(out / n) for n in MOTION_EXPORTERS)}")
+    print(f"wrote {', '.join(str(out / n) for n in files)}")
     return 0
 
 
@@ -224,7 +247,48 @@ def register_fold(sub) -> None:
                    help="bending weight lambda of eq. 11 (default %(default)s)")
     g.add_argument("--no-contact", action="store_true",
                    help="do not prevent self-penetration (faster, may pass through itself)")
+    add_remesh_arguments(p)
     p.set_defaults(func=cmd_fold)
+
+
+def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
+    """``--remesh`` and its sizing options (``fold`` and ``plan``)."""
+    from ..mesh.remesh import RemeshSettings
+
+    d = RemeshSettings()
+    g = p.add_argument_group(
+        "adaptive remeshing",
+        "--remesh folds the uniform mesh of --edge-length first (the pilot), sizes the "
+        "sheet's edges from the curvature of its folded pose (short where the sheet "
+        "curves, long on flat panels), meshes the flat sheet again with every crease kept "
+        "as edges, and computes the motion on that mesh with the same absolute prism "
+        "height. Costs the pilot motion. The mesh is isotropic (each triangle sized by "
+        "the larger principal curvature). Writes DIR/remesh.json (faces before and after, "
+        "the edge lengths in mm, the field).")
+    g.add_argument("--remesh", action="store_true",
+                   help="remesh adaptively from the pilot motion's folded pose")
+    g.add_argument("--remesh-angle", type=float, default=d.angle_deg, metavar="DEG",
+                   help="largest turn of the surface normal along one edge: edge length = "
+                        "angle / curvature (default %(default)s)")
+    g.add_argument("--remesh-faces", type=int, metavar="N",
+                   help="face budget instead of --remesh-angle: the angle that gives about N "
+                        "faces")
+    g.add_argument("--remesh-min-edge", type=float, metavar="MM",
+                   help="shortest edge (default half of --edge-length)")
+    g.add_argument("--remesh-max-edge", type=float, metavar="MM",
+                   help="longest edge, on flat panels (default twice --edge-length)")
+
+
+def remesh_settings_from_args(args):
+    """The RemeshSettings of ``--remesh`` (checked), or None without it."""
+    from ..mesh.remesh import RemeshSettings
+
+    if not getattr(args, "remesh", False):
+        return None
+    r = RemeshSettings(min_edge=args.remesh_min_edge, max_edge=args.remesh_max_edge,
+                       angle_deg=args.remesh_angle, faces=args.remesh_faces)
+    r.check(args.pattern)
+    return r
 
 
 def _print_strings(doc: dict, out: Path) -> None:
@@ -258,6 +322,11 @@ def cmd_strings(args) -> int:
     t_mesh = time.perf_counter() - t0
     t0 = time.perf_counter()
     if args.motion:
+        remeshed = Path(args.motion) / "remesh.json"
+        if remeshed.is_file():  # a 'fold --remesh' folder: its sheet again, from its field
+            from ..mesh.remesh import remesh_from_record
+
+            mesh = remesh_from_record(pattern, mesh, json.loads(remeshed.read_text()))
         motion = load_motion(args.motion, mesh)
     else:
         bar, progress = _progress_bar(args.quiet, "target motion")
@@ -337,7 +406,8 @@ def register_strings(sub) -> None:
     g = add_string_arguments(p)
     g.add_argument("--motion", metavar="DIR",
                    help="reuse the motion of 'stringfold fold ... -o DIR' (same pattern and "
-                        "meshing options); default: compute it up to --max-angle")
+                        "meshing options; a --remesh folder's remeshed sheet is made again "
+                        "from its remesh.json); default: compute it up to --max-angle")
     g.add_argument("--max-angle", type=float, default=100.0, metavar="DEG",
                    help="drive of the target motion computed here (default %(default)s; the "
                         "folded end of a motion is where strings are most often pruned)")

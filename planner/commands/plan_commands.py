@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .pattern_commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
-                       load_from_args, string_options_from_args)
+from .pattern_commands import (add_mesh_arguments, add_pattern_arguments, add_remesh_arguments,
+                               add_string_arguments, load_from_args, remesh_settings_from_args,
+                               string_options_from_args)
 from ..errors import PatternError
 
 log = logging.getLogger(__name__)
@@ -70,7 +71,8 @@ def plan_options_from_args(args):
         duration=args.duration, winches=args.winches, anchor=_anchor(args.anchor, args.pattern),
         uniform_step=args.uniform_step / 100.0, seed=args.seed, jobs=args.jobs,
         sim=SimSettings(crease_height=args.crease_height, rest_angle_deg=args.rest_angle,
-                        cap=args.tension_cap, material=args.material))
+                        cap=args.tension_cap, material=args.material),
+        remesh=remesh_settings_from_args(args))
 
 
 def print_plan_summary(record, out: Path) -> None:
@@ -106,6 +108,10 @@ def print_plan_summary(record, out: Path) -> None:
     if max(reel) < 0.005 * diag:
         print(f"warning: no thread shortens by more than {max(reel):.2f} mm over the whole fold: "
               "these strings cannot fold this sheet (try a finer --sampling)")
+    rm = d["inputs"].get("remesh")
+    if rm:
+        print(f"remeshed {rm['faces_before']} faces to {rm['faces_after']} (edge lengths "
+              f"{rm['sizing_mm'][0]:.2f} to {rm['sizing_mm'][1]:.2f} mm, isotropic)")
     print(f"wrote {out}/ ({', '.join(sorted(d['files']))})")
 
 
@@ -166,6 +172,7 @@ def register_plan(sub) -> None:
     m.add_argument("--motion-poses", type=int, default=21, metavar="N",
                    help="poses of the target motion; the schedule has one row per pose "
                         "after the flat one (default %(default)s)")
+    add_remesh_arguments(p)
     add_string_arguments(p, omega=0.01)
     t = p.add_argument_group("threads and validation")
     t.add_argument("--threads", choices=("per-string", "loops"), default="per-string",

@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..errors import PatternError
+from ..mesh.remesh import RemeshSettings
 from ..sim.material import MATERIALS
 from ..strings.planning import StringOptions
 from .simulation import SimSettings
@@ -47,6 +48,9 @@ class PlanOptions:
     sim : SimSettings
         The precreased sheet the strings pull (weak creases, rest angle) and its material
         (``sim.material``: the tensions in newtons).
+    remesh : RemeshSettings or None
+        Remesh the sheet adaptively from the curvature of a pilot motion's folded pose
+        (:func:`planner.mesh.adaptive.remeshed_motion`); None (default): the uniform mesh.
     """
 
     strings: StringOptions = field(default_factory=lambda: StringOptions(omega=0.01))
@@ -65,10 +69,13 @@ class PlanOptions:
     seed: int = 0
     sim: SimSettings = field(default_factory=SimSettings)
     jobs: int = 0
+    remesh: RemeshSettings | None = None
 
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use, before any work is done."""
         self.strings.check(where)
+        if self.remesh is not None:
+            self.remesh.check(where)
         problems = []
         if self.threads not in THREADS:
             problems.append(f"threads must be one of {', '.join(THREADS)}")

@@ -3,7 +3,9 @@ schedules (``stringfold plan``).
 
 Stages, each reported through ``progress(stage, done, total, info)``:
 
-1. ``mesh`` and ``motion``: the crease-conforming mesh and the target folding motion;
+1. ``mesh`` and ``motion``: the crease-conforming mesh and the target folding motion
+   (with ``options.remesh``: a pilot motion on the uniform mesh, the sheet remeshed from its
+   folded pose's curvature and the motion on that mesh; ``inputs["remesh"]`` records it);
 2. per round of the paper's Fig. 6 loop, ``strings``: candidates, modes and the sparse
    selection at that round's omega (``omega * omega_factor**round``), K solutions;
 3. per solution ``validation``: its strings become threads (one per string by default,
@@ -35,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..mesh.adaptive import remeshed_motion
 from ..mesh.meshing import CreaseMesh, mesh_pattern
 from ..motion.folding import FoldingMotion, FoldSettings, fold_motion
 from ..strings.planning import StringPlan
@@ -154,10 +157,16 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     if progress:
         progress("mesh", 1, 1, {"faces": len(mesh.faces)})
     t0 = time.perf_counter()
+    remesh = None
     if motion is None:
         fold_progress = stage_progress(progress, "motion")
-        motion = fold_motion(mesh, FoldSettings(poses=o.poses, max_angle_deg=o.max_angle_deg),
-                             fold_progress)
+        fold = FoldSettings(poses=o.poses, max_angle_deg=o.max_angle_deg)
+        if o.remesh is None:
+            motion = fold_motion(mesh, fold, fold_progress)
+        else:
+            pilot_mesh = mesh
+            mesh, motion, remesh, _ = remeshed_motion(pattern, pilot_mesh, fold, o.remesh,
+                                                      fold_progress)
     seconds["motion"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     anchor = None if o.anchor is None else np.asarray(o.anchor, dtype=float)
@@ -182,6 +191,8 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     load = inputs or {"pattern": pattern.source, "width": summary["sheet_size_mm"][0],
                       "epsilon": summary["epsilon_mm"], "merge_tol": summary["merge_tol_mm"]}
     load = {**load, "edge_length": float(mesh.edge_length), "min_angle_deg": float(mesh.min_angle_deg)}
+    if remesh is not None:  # with the field: remesh_from_record makes the sheet again
+        load["remesh"] = remesh.summary(with_field=True)
     return Plan(o, pattern, mesh, motion, sps, results, chosen, anchor, uniform, propped,
                 shared, seconds, load, tension)
 

@@ -1,0 +1,135 @@
+"""Adaptive remeshing (paper section 6.3): curvature of a pose, sizing field, the remeshed
+sheet, and ``--remesh`` on ``fold``."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stringfold.planner import load_pattern
+from stringfold.planner.cli import main
+from stringfold.planner.errors import PatternError
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.mesh.remesh import (RemeshSettings, curvature_tensors, remesh_from_record,
+                                            remesh_pattern, sizing_from_pose)
+from stringfold.planner.mesh.adaptive import remeshed_motion
+from stringfold.planner.motion.folding import FoldSettings
+
+R = 30.0  # mm, radius the right half is rolled to
+
+
+def rolled(mesh, radius=R):
+    """A pose of the straight-crease sheet (150 x 100 mm, crease at x = 75): left half
+    flat, right half rolled about an axis along y (rulings along y, curvature along x)."""
+    x, y = mesh.vertices[:, 0], mesh.vertices[:, 1]
+    s = np.maximum(x - 75.0, 0.0)
+    V = np.column_stack([np.where(x > 75, 75 + radius * np.sin(s / radius), x), y,
+                         radius * (1 - np.cos(s / radius))])
+    return V
+
+
+@pytest.fixture(scope="module")
+def sheet():
+    pattern = load_pattern("builtin:straight-crease", epsilon=6.0)
+    return pattern, mesh_pattern(pattern, 6.0)
+
+
+def test_curvature_of_a_rolled_half_is_one_over_r_across_the_rulings(sheet):
+    _, mesh = sheet
+    S = curvature_tensors(mesh, rolled(mesh), smoothing=0)
+    k, vec = np.linalg.eigh(S)
+    x = mesh.vertices[:, 0]
+    inside = (x > 90) & (x < 140) & (mesh.vertices[:, 1] > 10) & (mesh.vertices[:, 1] < 90)
+    big = np.abs(k).argmax(axis=1)
+    kmax = np.abs(k)[np.arange(len(k)), big]
+    assert np.median(kmax[inside]) == pytest.approx(1 / R, rel=0.1)
+    d = vec[np.arange(len(k)), :, big]
+    assert np.median(np.abs(d[inside, 0])) > 0.95  # curvature across x, rulings along y
+    assert np.abs(k[x < 60]).max() < 1e-9  # the flat half
+
+
+def test_remeshed_sheet_is_fine_where_curved_coarse_where_flat_and_keeps_creases(sheet):
+    pattern, mesh = sheet
+    sizing = sizing_from_pose(mesh, rolled(mesh), RemeshSettings(angle_deg=8.0))
+    # 8 degrees on R = 30 mm: 4.2 mm across the rulings; 12 mm (the clamp) where flat.
+    assert np.median(sizing.iso[mesh.vertices[:, 0] > 100]) == pytest.approx(
+        np.radians(8.0) * R, rel=0.1)
+    assert sizing.iso[mesh.vertices[:, 0] < 30].min() == pytest.approx(12.0)
+    new = remesh_pattern(pattern, sizing, mesh.min_angle_deg, mesh.edge_length)
+    # A uniform mesh of about the same face count.
+    uniform = mesh_pattern(pattern, 6.0 * np.sqrt(len(mesh.faces) / len(new.faces)))
+    assert abs(len(uniform.faces) - len(new.faces)) < 0.15 * len(new.faces)
+
+    def faces_right(m):
+        c = m.vertices[m.faces, 0].mean(axis=1)
+        return (c > 80).sum(), (c < 70).sum()
+
+    r_new, l_new = faces_right(new)
+    r_uni, l_uni = faces_right(uniform)
+    assert r_new > 1.5 * r_uni and l_new < 0.6 * l_uni
+    # Every crease (and the boundary) is mesh edges, as long as the pattern's.
+    lengths = new.edge_lengths()
+    for c in pattern.creases:
+        assert lengths[new.edge_crease == c.id].sum() == pytest.approx(
+            pattern.crease_lengths()[c.id], rel=1e-9)
+    s = new.summary()
+    assert s["min_angle_deg"] >= mesh.min_angle_deg - 1e-6
+    assert new.area == pytest.approx(mesh.area, rel=1e-9)
+
+
+def test_remesh_record_makes_the_same_sheet_again(sheet):
+    pattern, mesh = sheet
+    r = RemeshSettings(faces=600)
+    sizing = sizing_from_pose(mesh, rolled(mesh), r)
+    new = remesh_pattern(pattern, sizing, mesh.min_angle_deg, mesh.edge_length)
+    from stringfold.planner.mesh.remesh import make_record
+
+    record = make_record(mesh, new, sizing, r, {})
+    doc = json.loads(json.dumps(record.summary(with_field=True)))
+    again = remesh_from_record(pattern, mesh, doc)
+    assert np.array_equal(again.faces, new.faces) and np.array_equal(again.vertices, new.vertices)
+    assert 450 < len(new.faces) < 800  # the face budget, roughly
+    with pytest.raises(PatternError):
+        remesh_from_record(pattern, mesh_pattern(pattern, 8.0), doc)
+
+
+def test_bad_remesh_settings_are_refused():
+    with pytest.raises(PatternError, match="remesh-min-edge"):
+        RemeshSettings(min_edge=5.0, max_edge=2.0).check("x")
+    with pytest.raises(PatternError, match="remesh-angle"):
+        RemeshSettings(angle_deg=0.0).check("x")
+
+
+def test_remeshed_motion_keeps_the_sheet_and_reaches_its_angles():
+    pattern = load_pattern("builtin:curved-crease?angle=60", epsilon=15.0)
+    pilot = mesh_pattern(pattern, 15.0)
+    settings = FoldSettings(poses=3)
+    mesh, motion, record, pilot_motion = remeshed_motion(
+        pattern, pilot, settings, RemeshSettings(angle_deg=2.0, max_edge=15.0))
+    assert record.faces_before == len(pilot.faces) < record.faces_after == len(mesh.faces)
+    assert 7.5 - 1e-9 <= record.sizing_mm[0] < record.sizing_mm[1] <= 15.0 + 1e-9
+    # The same absolute prism height as the pilot's.
+    h_pilot = settings.height * pilot.edge_lengths().mean()
+    assert motion.settings.height * mesh.edge_lengths().mean() == pytest.approx(h_pilot)
+    for m in (motion, pilot_motion):
+        assert max(p["max_rel_edge_change"] for p in m.metrics) <= 0.01
+    assert motion.metrics[-1]["mean_abs_fold_angle_deg"] >= \
+        pilot_motion.metrics[-1]["mean_abs_fold_angle_deg"] - 0.3
+
+
+def test_fold_remesh_writes_remesh_json_and_strings_reuse_it(tmp_path, capsys):
+    out = tmp_path / "m"
+    rc = main(["fold", "builtin:curved-crease?angle=30", "--edge-length", "12", "--poses", "3",
+               "--remesh", "--remesh-faces", "300", "-o", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    doc = json.loads((out / "remesh.json").read_text())
+    motion = json.loads((out / "motion.json").read_text())
+    assert f"remeshed {doc['faces_before']} faces to {doc['faces_after']}" in text
+    assert motion["faces"] == doc["faces_after"] != doc["faces_before"]
+    assert doc["sizing_mm"][0] <= doc["sizing_mm"][1] and doc["anisotropic"] is False
+    # 'strings --motion' rebuilds the remeshed sheet from remesh.json (else: another mesh)
+    pattern = load_pattern("builtin:curved-crease?angle=30", epsilon=12.0)
+    again = remesh_from_record(pattern, mesh_pattern(pattern, 12.0), doc)
+    assert len(again.faces) == motion["faces"]
