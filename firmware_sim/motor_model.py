@@ -78,6 +78,21 @@ _PWM_FULL = 885
 #: Present Load of the XL430 at stall torque (0.1 % units).
 _LOAD_FULL = 1000
 
+#: The registers :class:`MotorModel` derives its parameters from (cached; recomputed when
+#: one of them is stored: :meth:`RegisterFile.watch`).
+PARAMETER_ITEMS = (
+    Item.DRIVE_MODE, Item.HOMING_OFFSET, Item.VELOCITY_LIMIT, Item.CURRENT_LIMIT,
+    Item.GOAL_CURRENT, Item.OPERATING_MODE, Item.MIN_VOLTAGE_LIMIT, Item.MAX_VOLTAGE_LIMIT,
+    Item.TEMPERATURE_LIMIT, Item.SHUTDOWN, Item.TORQUE_ENABLE, Item.MOVING_THRESHOLD,
+)
+
+#: The live registers from Moving (122) to Present Temperature (146), stored at once.
+_LIVE_BLOCK = (
+    Item.MOVING, Item.MOVING_STATUS, Item.PRESENT_PWM, Item.PRESENT_CURRENT,
+    Item.PRESENT_VELOCITY, Item.PRESENT_POSITION, Item.VELOCITY_TRAJECTORY,
+    Item.POSITION_TRAJECTORY, Item.PRESENT_INPUT_VOLTAGE, Item.PRESENT_TEMPERATURE,
+)
+
 # Bits of Moving Status (123).
 _IN_POSITION = 0x01
 _PROFILE_ONGOING = 0x02
@@ -124,12 +139,48 @@ class MotorModel:
         self._forced_voltage_v: float | None = None
         self._latched = 0
         self._live_errors = 0
+        self._has_current_limit = registers.has(Item.CURRENT_LIMIT)
+        self._no_load_cps = spec.no_load_speed_rpm / 60.0 * POSITION_COUNTS_PER_REV
+        registers.watch(PARAMETER_ITEMS)
+        self._live_block = registers.block(_LIVE_BLOCK)
+        self._version = -1
+        self._load_parameters()
+
+    # ------------------------------------------------------------------ parameters
+
+    def _load_parameters(self) -> None:
+        """What :meth:`step` and :meth:`refresh` need of the control table, derived once
+        per change of :data:`PARAMETER_ITEMS` (they run several times per transaction)."""
+        regs = self.registers
+        get = regs.get
+        self._version = regs.watched_version
+        self._sign_value = -1.0 if get(Item.DRIVE_MODE) & DriveMode.REVERSE else 1.0
+        self._offset = get(Item.HOMING_OFFSET)
+        self._vlim_cps = get(Item.VELOCITY_LIMIT) * VELOCITY_UNIT_CPS
+        self._mode_value = get(Item.OPERATING_MODE)
+        limit_a = None
+        if self._has_current_limit:
+            limit_a = get(Item.CURRENT_LIMIT) * CURRENT_UNIT_A
+            if self._mode_value == OperatingMode.CURRENT_BASED_POSITION:
+                limit_a = min(limit_a, abs(get(Item.GOAL_CURRENT)) * CURRENT_UNIT_A)
+        self._limit_a = limit_a
+        self._volts_ok = (get(Item.MIN_VOLTAGE_LIMIT) * VOLTAGE_UNIT_V,
+                          get(Item.MAX_VOLTAGE_LIMIT) * VOLTAGE_UNIT_V)
+        self._temperature_limit = get(Item.TEMPERATURE_LIMIT)
+        self._shutdown_mask = get(Item.SHUTDOWN)
+        self._torque = bool(get(Item.TORQUE_ENABLE))
+        self._moving_threshold = get(Item.MOVING_THRESHOLD)
+
+    def _fresh(self) -> None:
+        if self._version != self.registers.watched_version:
+            self._load_parameters()
 
     # ------------------------------------------------------------------ state
 
     @property
     def torque_on(self) -> bool:
-        return bool(self.registers.get(Item.TORQUE_ENABLE))
+        self._fresh()
+        return self._torque
 
     @property
     def hardware_error_status(self) -> int:
@@ -162,13 +213,16 @@ class MotorModel:
     # ------------------------------------------------------------------ frames
 
     def _sign(self) -> float:
-        return -1.0 if self.registers.get(Item.DRIVE_MODE) & DriveMode.REVERSE else 1.0
+        self._fresh()
+        return self._sign_value
 
     def _to_user(self, m: float) -> float:
-        return self._sign() * (m - self._turn_base) + self.registers.get(Item.HOMING_OFFSET)
+        self._fresh()
+        return self._sign_value * (m - self._turn_base) + self._offset
 
     def _to_phys(self, u: float) -> float:
-        return self._sign() * (u - self.registers.get(Item.HOMING_OFFSET)) + self._turn_base
+        self._fresh()
+        return self._sign_value * (u - self._offset) + self._turn_base
 
     def present_position_counts(self) -> float:
         """Present position (counts, user frame) as a float."""
@@ -212,10 +266,12 @@ class MotorModel:
     # ------------------------------------------------------------------ trajectories
 
     def _mode(self) -> int:
-        return self.registers.get(Item.OPERATING_MODE)
+        self._fresh()
+        return self._mode_value
 
     def _velocity_limit_cps(self) -> float:
-        return self.registers.get(Item.VELOCITY_LIMIT) * VELOCITY_UNIT_CPS
+        self._fresh()
+        return self._vlim_cps
 
     def _profile(self, distance: float) -> tuple[float, float]:
         """(vmax counts/s, amax counts/s^2) for a move of ``distance`` counts."""
@@ -259,14 +315,12 @@ class MotorModel:
     # ------------------------------------------------------------------ physics
 
     def _max_torque_nm(self, volts: float) -> float:
-        spec, regs = self.spec, self.registers
-        stall_a = spec.stall_current_a * volts / spec.nominal_voltage_v
-        if not regs.has(Item.CURRENT_LIMIT):
+        spec = self.spec
+        self._fresh()
+        if self._limit_a is None:
             return spec.stall_torque_nm * volts / spec.nominal_voltage_v
-        limit_a = regs.get(Item.CURRENT_LIMIT) * CURRENT_UNIT_A
-        if self._mode() == OperatingMode.CURRENT_BASED_POSITION:
-            limit_a = min(limit_a, abs(regs.get(Item.GOAL_CURRENT)) * CURRENT_UNIT_A)
-        return spec.torque_constant_nm_per_a * min(limit_a, stall_a)
+        stall_a = spec.stall_current_a * volts / spec.nominal_voltage_v
+        return spec.torque_constant_nm_per_a * min(self._limit_a, stall_a)
 
     def step(self, t: float, dt: float) -> None:
         """Integrate shaft, motor torque, heat and error conditions over ``dt`` s to ``t``.
@@ -280,21 +334,21 @@ class MotorModel:
         spec = self.spec
         beyond_output = abs(load) > spec.stall_torque_nm * volts / spec.nominal_voltage_v
         motor_nm = 0.0
-        if self.torque_on and self.trajectory is not None:
+        if self._torque and self.trajectory is not None:  # _max_torque_nm made them fresh
             target_u, target_v = self.trajectory.at(t)
-            target_m = self._to_phys(target_u)
+            sign = self._sign_value
+            target_m = sign * (target_u - self._offset) + self._turn_base
             dm = target_m - self.shaft_counts
             if overloaded and dm * load < 0:
                 step = 0.0  # stalled: cannot turn against the load
             else:
-                vcap = max(self.spec.no_load_speed_rpm / 60.0 * POSITION_COUNTS_PER_REV,
-                           self._velocity_limit_cps(), abs(target_v)) * 1.05
+                vcap = max(self._no_load_cps, self._vlim_cps, abs(target_v)) * 1.05
                 lim = vcap * dt
                 step = max(-lim, min(lim, dm))
             self.shaft_counts += step
             if step == dm:
                 self.shaft_counts = target_m
-                self.shaft_velocity_cps = self._sign() * target_v
+                self.shaft_velocity_cps = sign * target_v
             else:
                 self.shaft_velocity_cps = step / dt if dt > 0 else 0.0
             motor_nm = -load if not overloaded else math.copysign(cap, -load)
@@ -319,60 +373,64 @@ class MotorModel:
                 1.0 - math.exp(-dt / THERMAL_TIME_CONSTANT_S))
 
     def _detect_errors(self, volts: float) -> None:
-        regs = self.registers
+        self._fresh()
         live = 0
-        if not (regs.get(Item.MIN_VOLTAGE_LIMIT) * VOLTAGE_UNIT_V <= volts
-                <= regs.get(Item.MAX_VOLTAGE_LIMIT) * VOLTAGE_UNIT_V):
+        lo, hi = self._volts_ok
+        if not lo <= volts <= hi:
             live |= HardwareError.INPUT_VOLTAGE
-        if self._temperature_c > regs.get(Item.TEMPERATURE_LIMIT):
+        if self._temperature_c > self._temperature_limit:
             live |= HardwareError.OVERHEATING
         if self._overload_s >= OVERLOAD_TRIP_S:
             live |= HardwareError.OVERLOAD
-        trip = live & regs.get(Item.SHUTDOWN)
+        trip = live & self._shutdown_mask
         if trip & ~self._latched:
             self._latched |= trip
             self._shutdown(trip)
-        self._live_errors = live & ~regs.get(Item.SHUTDOWN)
+            self._fresh()  # torque went off
+        self._live_errors = live & ~self._shutdown_mask
 
     # ------------------------------------------------------------------ live registers
 
     def refresh(self, t: float) -> None:
         """Write the live values at ``t`` into the control table."""
-        regs, spec = self.registers, self.spec
-        torque = self.torque_on
-        pos = self.present_position_counts()
-        vel_u = self._sign() * self.shaft_velocity_cps
-        regs.set(Item.PRESENT_POSITION, round(pos))
-        regs.set(Item.PRESENT_VELOCITY, round(vel_u / VELOCITY_UNIT_CPS))
-        motor_nm = self._motor_nm * self._sign()
-        if regs.has(Item.CURRENT_LIMIT):
-            amps = motor_nm / spec.torque_constant_nm_per_a
-            regs.set(Item.PRESENT_CURRENT, round(amps / CURRENT_UNIT_A))
+        spec = self.spec
+        self._fresh()
+        torque = self._torque
+        sign = self._sign_value
+        pos = sign * (self.shaft_counts - self._turn_base) + self._offset
+        vel_u = sign * self.shaft_velocity_cps
+        present_position = round(pos)
+        present_velocity = round(vel_u / VELOCITY_UNIT_CPS)
+        motor_nm = self._motor_nm * sign
+        if self._has_current_limit:
+            present_current = round(motor_nm / spec.torque_constant_nm_per_a / CURRENT_UNIT_A)
         else:  # Present Load
-            regs.set(Item.PRESENT_CURRENT, max(-_LOAD_FULL, min(_LOAD_FULL, round(
-                _LOAD_FULL * motor_nm / spec.stall_torque_nm))))
-        no_load_cps = spec.no_load_speed_rpm / 60 * POSITION_COUNTS_PER_REV
-        regs.set(Item.PRESENT_PWM, max(-_PWM_FULL, min(_PWM_FULL, round(
-            _PWM_FULL * vel_u / no_load_cps))))
-        tp, tv = self.trajectory_state(t) if torque else (pos, 0.0)
-        regs.set(Item.POSITION_TRAJECTORY, round(tp))
-        regs.set(Item.VELOCITY_TRAJECTORY, round(tv / VELOCITY_UNIT_CPS))
-        ongoing = bool(torque and self.trajectory is not None and self.trajectory.ongoing(t))
+            present_current = max(-_LOAD_FULL, min(_LOAD_FULL, round(
+                _LOAD_FULL * motor_nm / spec.stall_torque_nm)))
+        present_pwm = max(-_PWM_FULL, min(_PWM_FULL, round(
+            _PWM_FULL * vel_u / self._no_load_cps)))
+        trajectory = self.trajectory
+        if not torque or trajectory is None:
+            tp, tv = pos, 0.0
+        else:
+            tp, tv = trajectory.at(t)
+        ongoing = bool(torque and trajectory is not None and trajectory.ongoing(t))
         lag = abs(tp - pos)
-        moving = ongoing or lag > 0.5 or abs(regs.get(Item.PRESENT_VELOCITY)) > regs.get(
-            Item.MOVING_THRESHOLD)
-        regs.set(Item.MOVING, int(bool(moving and torque)))
+        threshold = self._moving_threshold
+        moving = ongoing or lag > 0.5 or abs(present_velocity) > threshold
         status = 0
-        if torque and self._mode() in POSITION_MODES and \
-                abs(regs.get(Item.GOAL_POSITION) - pos) <= regs.get(Item.MOVING_THRESHOLD):
+        if torque and self._mode_value in POSITION_MODES and \
+                abs(self.registers.get(Item.GOAL_POSITION) - pos) <= threshold:
             status |= _IN_POSITION
         if ongoing:
             status |= _PROFILE_ONGOING
         if torque and lag > FOLLOWING_ERROR_COUNTS:
             status |= _FOLLOWING_ERROR
-        if self.trajectory is not None:
-            status |= (self.trajectory.profile_type & 0x3) << _PROFILE_TYPE_SHIFT
-        regs.set(Item.MOVING_STATUS, status)
-        regs.set(Item.PRESENT_INPUT_VOLTAGE, round(self.input_voltage() / VOLTAGE_UNIT_V))
-        regs.set(Item.PRESENT_TEMPERATURE, max(0, min(255, round(self._temperature_c))))
-        regs.set(Item.HARDWARE_ERROR_STATUS, self.hardware_error_status)
+        if trajectory is not None:
+            status |= (trajectory.profile_type & 0x3) << _PROFILE_TYPE_SHIFT
+        self.registers.set_block(self._live_block, (
+            int(bool(moving and torque)), status, present_pwm, present_current,
+            present_velocity, present_position, round(tv / VELOCITY_UNIT_CPS), round(tp),
+            round(self.input_voltage() / VOLTAGE_UNIT_V),
+            max(0, min(255, round(self._temperature_c)))))
+        self.registers.set(Item.HARDWARE_ERROR_STATUS, self.hardware_error_status)

@@ -25,6 +25,7 @@ Reads of reserved bytes inside the table return 0; a read past the end is an Acc
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
@@ -49,7 +50,7 @@ from .protocol import ErrorCode, ServoError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DRIVE_MODE_BITS", "PendingWrite", "RegisterFile"]
+__all__ = ["DRIVE_MODE_BITS", "PendingWrite", "RegisterBlock", "RegisterFile"]
 
 #: Drive Mode bits a client may set (any other bit is a Data Range error).
 DRIVE_MODE_BITS = (DriveMode.REVERSE | DriveMode.TIME_BASED_PROFILE
@@ -80,6 +81,18 @@ class PendingWrite(NamedTuple):
     item: Item | None = None
 
 
+class RegisterBlock(NamedTuple):
+    """Registers that lie back to back, stored together (:meth:`RegisterFile.set_block`)."""
+
+    items: tuple[Item, ...]
+    address: int
+    layout: struct.Struct
+
+
+_STRUCT_CODES = {(1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h",
+                 (4, False): "I", (4, True): "i"}
+
+
 class RegisterFile:
     """The control-table memory of one servo of ``model``.
 
@@ -103,11 +116,23 @@ class RegisterFile:
         for item, entry in self.table.items():
             for a in range(entry.address, entry.address + entry.size):
                 self._owner[a] = (item, entry)
-        #: item -> (first address, end address, signed, size): what get/set need, looked
-        #: up once (they run tens of times per servo per transaction)
-        self._spans: dict[Item, tuple[int, int, bool, int]] = {
-            item: (e.address, e.address + e.size, e.signed, e.size)
+        #: item -> (first address, end address, size, mask, sign bit or 0): what set needs,
+        #: looked up once (it runs tens of times per servo per transaction)
+        self._spans: dict[Item, tuple[int, int, int, int, int]] = {
+            item: (e.address, e.address + e.size, e.size, (1 << (8 * e.size)) - 1,
+                   1 << (8 * e.size - 1) if e.signed else 0)
             for item, e in self.table.items()}
+        #: item -> its value as :meth:`get` returns it, kept by :meth:`set` (every store of
+        #: an item goes through it; the raw cells written otherwise are indirect ones,
+        #: never an item's)
+        self._values: dict[Item, int] = {}
+        #: bumped on every store of a watched item (:meth:`watch`)
+        self.watched_version = 0
+        self._watched: frozenset[Item] = frozenset()
+        #: (address, length) of a read -> the addresses its bytes come from (indirect data
+        #: resolved), or None when it covers no indirect data; dropped when an indirect
+        #: address is written
+        self._read_plans: dict[tuple[int, int], tuple[int, ...] | None] = {}
         self.mem = bytearray(TABLE_SIZE)
         self.load_factory_defaults()
 
@@ -118,28 +143,72 @@ class RegisterFile:
         return item in self.table
 
     def get(self, item: Item) -> int:
-        """Value of a register (signed where the register is)."""
-        a, b, signed, _ = self._spans[item]
-        return int.from_bytes(self.mem[a:b], "little", signed=signed)
+        """Value of a register (signed where the register is).
+
+        Raises
+        ------
+        KeyError
+            The model lacks ``item``.
+        """
+        return self._values[item]
 
     def set(self, item: Item, value: int) -> None:
         """Store a register value with no checks (the servo's own state; tests).
 
-        An item the model lacks is ignored.
+        The value is taken modulo the register's width, as its bytes hold it. An item the
+        model lacks is ignored.
         """
         span = self._spans.get(item)
         if span is None:
             return
-        a, b, _, size = span
-        self.mem[a:b] = (int(value) & ((1 << (8 * size)) - 1)).to_bytes(size, "little")
+        a, b, size, mask, sign = span
+        raw = int(value) & mask
+        self.mem[a:b] = raw.to_bytes(size, "little")
+        self._values[item] = raw - (raw & sign) * 2 if sign else raw
+        if item in self._watched:
+            self.watched_version += 1
+
+    def block(self, items: Sequence[Item]) -> RegisterBlock:
+        """``items`` (back to back in the table, none of them watched) as one block.
+
+        Raises
+        ------
+        ValueError
+            They are not back to back, or one is watched.
+        """
+        entries = [self.table[i] for i in items]
+        for a, b in zip(entries, entries[1:]):
+            if a.address + a.size != b.address:
+                raise ValueError(f"registers {items} are not back to back")
+        if self._watched.intersection(items):
+            raise ValueError("a block holds no watched register")
+        return RegisterBlock(tuple(items), entries[0].address, struct.Struct(
+            "<" + "".join(_STRUCT_CODES[e.size, e.signed] for e in entries)))
+
+    def set_block(self, block: RegisterBlock, values: Sequence[int]) -> None:
+        """:meth:`set` of every register of ``block`` (ints, in its order), in one store."""
+        try:
+            block.layout.pack_into(self.mem, block.address, *values)
+        except struct.error:  # a value beyond its register's width: wrapped one by one
+            for item, v in zip(block.items, values):
+                self.set(item, v)
+            return
+        self._values.update(zip(block.items, values))
+
+    def watch(self, items) -> None:
+        """Count stores of ``items`` in :attr:`watched_version` (a reader of them caches
+        what it derives and recomputes when the count moved)."""
+        self._watched = frozenset(items)
+        self.watched_version += 1
 
     def store(self, write: PendingWrite) -> None:
         """Store one checked piece of a write (see :meth:`check_write`)."""
         if write.item is not None:
             self.set(write.item, write.value)
-        else:
+        else:  # an indirect address (or an indirect data byte another one names)
             self.mem[write.address:write.address + write.size] = write.value.to_bytes(
                 write.size, "little")
+            self._read_plans.clear()
 
     # ------------------------------------------------------------------ defaults
 
@@ -162,6 +231,7 @@ class RegisterFile:
             a = indirect_address_of(k)
             self.mem[a:a + 2] = indirect_data_of(k).to_bytes(2, "little")
             self.mem[indirect_data_of(k)] = 0
+        self._read_plans.clear()
         for item, v in keep.items():
             self.set(item, v)
 
@@ -205,13 +275,30 @@ class RegisterFile:
             raise ServoError(ErrorCode.DATA_LENGTH, "read of 0 bytes")
         if address + length > TABLE_SIZE:
             raise ServoError(ErrorCode.ACCESS, f"read of {address}+{length} past the table")
-        out = bytearray(self.mem[address:address + length])
+        key = (address, length)
+        try:
+            plan = self._read_plans[key]
+        except KeyError:
+            plan = self._read_plans[key] = self._read_plan(address, length)
+        mem = self.mem
+        if plan is None:
+            return bytes(mem[address:address + length])
+        return bytes([mem[a] for a in plan])
+
+    def _read_plan(self, address: int, length: int) -> tuple[int, ...] | None:
+        """Where each byte of a read comes from (indirect data resolved; None: no indirect
+        data in it, the bytes as they lie). Every target an indirect address may hold
+        (:data:`INDIRECT_TARGET_RANGE`, checked on write) lies in the table."""
+        sources = []
+        indirect = False
         for i in range(length):
             k = indirect_index_of_data(address + i)
-            if k is not None:
-                target = self._indirect_target(k)
-                out[i] = self.mem[target] if 0 <= target < TABLE_SIZE else 0
-        return bytes(out)
+            if k is None:
+                sources.append(address + i)
+            else:
+                indirect = True
+                sources.append(self._indirect_target(k))
+        return tuple(sources) if indirect else None
 
     def check_write(self, address: int, data: bytes) -> list[PendingWrite]:
         """Check a write of ``data`` at ``address``; nothing is stored.
