@@ -23,8 +23,9 @@ from .registers import Reg, decode, encode
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FAST_HEADER_BYTES", "FAST_SEGMENT_OVERHEAD", "ReadKind", "addr_size",
-           "decode_value", "encode_value", "group_sync_read", "group_sync_write", "reg_name"]
+__all__ = ["FAST_HEADER_BYTES", "FAST_SEGMENT_OVERHEAD", "ReadKind", "addr_size", "crc16",
+           "decode_value", "encode_value", "fast_segments", "group_sync_read",
+           "group_sync_write", "reg_name"]
 
 #: A Fast Sync Read reply: header, reserved, ID 0xFE, length (2), instruction 0x55 (bytes).
 FAST_HEADER_BYTES = 8
@@ -120,8 +121,32 @@ def group_sync_read(bus, reg, ids: list[int], *, kind: ReadKind, num_retry: int,
             return data, result if result != 0 else sdk.COMM_RX_CORRUPT, {}, ids[len(data):]
         return data, 0, errors, []
 
-    return bus.transact(fast_read if fast else plain, f"{kind.value} of {reg_name(reg)}",
-                        ids, num_retry, allow_alert=allow_alert)
+    return bus.transact(fast_read if fast else plain,
+                        lambda: f"{kind.value} of {reg_name(reg)}", ids, num_retry,
+                        allow_alert=allow_alert)
+
+
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for i in range(256):
+        crc = i << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return tuple(table)
+
+
+#: CRC-16 of Protocol 2.0 (polynomial 0x8005, not reflected), one entry per byte value:
+#: the SDK's ``updateCRC`` rebuilds its table on every call.
+_CRC_TABLE = _crc_table()
+
+
+def crc16(data, crc: int = 0) -> int:
+    """Protocol 2.0's CRC-16 of ``data`` (bytes or ints), continuing from ``crc``."""
+    table = _CRC_TABLE
+    for b in data:
+        crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF
+    return crc
 
 
 def fast_segments(ph, packet, ids: list[int], size: int
@@ -129,7 +154,8 @@ def fast_segments(ph, packet, ids: list[int], size: int
     """The servo segments of a Fast Sync Read reply that arrived whole, in request order.
 
     Each segment's CRC is the running CRC of the packet up to it, so a truncated or
-    corrupted packet still vouches for the segments before the damage.
+    corrupted packet still vouches for the segments before the damage. The running CRC is
+    carried from one segment to the next (one pass over the packet).
 
     Returns
     -------
@@ -137,37 +163,45 @@ def fast_segments(ph, packet, ids: list[int], size: int
         Servo ID -> data bytes, servo ID -> error byte, for the leading servos whose
         segment (ID in place, CRC right) was read.
     """
-    packet = list(packet or [])
+    packet = bytes(packet or b"")
     data: dict[int, bytes] = {}
     errors: dict[int, int] = {}
     if len(packet) < FAST_HEADER_BYTES or packet[4] != 0xFE:
         return data, errors
     step = size + FAST_SEGMENT_OVERHEAD
+    crc, done = 0, 0  # the running CRC of packet[:done]
     for k, sid in enumerate(ids):
         start = FAST_HEADER_BYTES + k * step
         end = start + step
         if len(packet) < end or packet[start + 1] != sid:
             break
-        crc = packet[end - 2] | (packet[end - 1] << 8)
-        if ph.updateCRC(0, packet, end - 2) != crc:
+        crc = crc16(packet[done:end - 2], crc)
+        if crc != packet[end - 2] | (packet[end - 1] << 8):
             break
+        crc, done = crc16(packet[end - 2:end], crc), end
         errors[sid] = packet[start]
-        data[sid] = bytes(packet[start + 2:start + 2 + size])
+        data[sid] = packet[start + 2:start + 2 + size]
     return data, errors
 
 
 def group_sync_write(bus, reg, values: Mapping[int, int], *, num_retry: int) -> None:
-    """One Sync Write of ``reg``: servo ID -> value (no replies)."""
+    """One Sync Write of ``reg``: servo ID -> value (no replies).
+
+    The packet is the one ``GroupSyncWrite.txPacket`` sends (``syncWriteTxOnly`` with the
+    ID and data of each servo in turn), its parameters built in one go.
+    """
     sdk, port, ph = bus.handlers()
     if not values:
         return
     address, size = addr_size(reg)
-    group = sdk.GroupSyncWrite(port, ph, address, size)
+    param: list[int] = []
     for sid, v in values.items():
-        group.addParam(sid, list(encode_value(reg, v)))
+        param.append(sid)
+        param.extend(encode_value(reg, v))
 
     def fn():
-        return None, group.txPacket(), {}, list(values)
+        return None, ph.syncWriteTxOnly(port, address, size, param, len(param)), {}, \
+            list(values)
 
-    bus.transact(fn, f"sync write of {reg_name(reg)}", list(values), num_retry,
+    bus.transact(fn, lambda: f"sync write of {reg_name(reg)}", list(values), num_retry,
                  allow_alert=True)

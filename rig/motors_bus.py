@@ -251,11 +251,13 @@ class MotorsBus:
         port, ph = self._require()
         return self._sdk, port, ph
 
-    def transact(self, fn: Callable[[], tuple], instruction: str, ids: list[int],
-                 num_retry: int, *, allow_alert: bool):
+    def transact(self, fn: Callable[[], tuple], instruction: str | Callable[[], str],
+                 ids: list[int], num_retry: int, *, allow_alert: bool):
         """Run ``fn`` (returns ``(values, comm_result, errors, silent_ids)``) under the
         lock, retrying communication failures (``num_retry`` times, a drain after each);
-        then apply the error policy (the module's docstring)."""
+        then apply the error policy (the module's docstring). ``instruction`` names the
+        transaction in errors and the log (a callable: made only when needed, the control
+        loop's transactions run hundreds of times a second)."""
         if num_retry < 0:
             raise ValueError("num_retry must be >= 0")
         port, ph = self._require()
@@ -272,12 +274,18 @@ class MotorsBus:
                 try:
                     values, result, errors, silent = fn()
                 except PORT_FAILURES as exc:
+                    if callable(instruction):
+                        instruction = instruction()
                     kind = type(exc)
                     name = kind.__name__ if kind.__module__ == "builtins" else \
                         f"{kind.__module__}.{kind.__name__}"
                     self.lost = PortLostError(self.port, f"{instruction}: {name}: {exc}")
                     log.debug("port lost: %s", self.lost)
                     raise PortLostError(self.lost.port, self.lost.cause_text) from None
+            if result == self._sdk.COMM_SUCCESS and not any(errors.values()):
+                return values  # no error, no alert: what _outcome would return
+            if callable(instruction):
+                instruction = instruction()
             if result == self._sdk.COMM_SUCCESS:
                 return self._outcome(instruction, values, errors, allow_alert)
             message = ph.getTxRxResult(result)
