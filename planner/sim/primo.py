@@ -29,6 +29,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from .solver import nested_dissection
 from .sparse_pattern import BlockPattern
@@ -63,7 +64,7 @@ class RigidState:
 
     def apply(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Transform ``points`` (k, 3) by the transforms of ``faces`` (k,)."""
-        return np.einsum("kij,kj->ki", self.R[faces], points) + self.t[faces]
+        return (self.R[faces] @ np.asarray(points, dtype=float)[:, :, None])[:, :, 0] + self.t[faces]
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -81,32 +82,53 @@ def helical_update(state: RigidState, u: np.ndarray, step: float = 1.0) -> Rigid
 
     The velocity field ``v(x) = cbar + c x x`` has axis direction ``c/|c|``, a point
     ``a = c x cbar / |c|^2`` on it and pitch ``p = c.cbar / |c|^2``: rotate by ``|c|``
-    about the axis and slide ``p |c|`` along it (the exponential of the twist).
+    about the axis and slide ``p |c|`` along it (the exponential of the twist). The
+    rotation is Rodrigues' formula in closed form; one Newton-Schulz step of the polar
+    decomposition re-orthonormalises the composed rotation (rounding would otherwise
+    accumulate over thousands of steps; an SVD per face cost 10x more).
 
     Parameters
     ----------
+    state : RigidState
     u : (f, 6) float
         ``(c, cbar)`` per face.
+    step : float
+
+    Returns
+    -------
+    RigidState
     """
     c = step * u[:, :3]
     cbar = step * u[:, 3:]
-    ang = np.linalg.norm(c, axis=1)
+    ang = np.sqrt(np.einsum("ij,ij->i", c, c))
     small = ang < 1e-12
     safe = np.where(small, 1.0, ang)
     g = c / safe[:, None]
-    K = _skew(g)
-    s, co = np.sin(ang)[:, None, None], np.cos(ang)[:, None, None]
-    rot = np.eye(3) + s * K + (1 - co) * (K @ K)
+    sn = np.sin(ang)
+    vc = 1.0 - np.cos(ang)
+    # Rodrigues: I + sin K + (1 - cos) K^2 with K^2 = g g^T - I.
+    rot = (vc[:, None, None] * g[:, :, None]) * g[:, None, :]
+    diag = 1.0 - vc
+    rot[:, 0, 0] += diag
+    rot[:, 1, 1] += diag
+    rot[:, 2, 2] += diag
+    sg = sn[:, None] * g
+    rot[:, 0, 1] -= sg[:, 2]
+    rot[:, 0, 2] += sg[:, 1]
+    rot[:, 1, 0] += sg[:, 2]
+    rot[:, 1, 2] -= sg[:, 0]
+    rot[:, 2, 0] -= sg[:, 1]
+    rot[:, 2, 1] += sg[:, 0]
     a = np.cross(c, cbar) / (safe**2)[:, None]
     pitch = np.einsum("ij,ij->i", c, cbar) / safe**2
-    trans = a - np.einsum("kij,kj->ki", rot, a) + (pitch * ang)[:, None] * g
-    rot[small] = np.eye(3) + _skew(c[small])  # first order for a vanishing rotation
-    trans[small] = cbar[small]
+    trans = a - (rot @ a[:, :, None])[:, :, 0] + (pitch * ang)[:, None] * g
+    if small.any():
+        rot[small] = np.eye(3) + _skew(c[small])  # first order for a vanishing rotation
+        trans[small] = cbar[small]
     R = rot @ state.R
-    # Re-orthonormalise (keeps rounding from accumulating over thousands of steps).
-    U, _, Vt = np.linalg.svd(R)
-    R = U @ Vt
-    t = np.einsum("kij,kj->ki", rot, state.t) + trans
+    # Newton-Schulz: R (3 I - R^T R) / 2, the nearest rotation to second order.
+    R = 1.5 * R - 0.5 * R @ (R.transpose(0, 2, 1) @ R)
+    t = (rot @ state.t[:, :, None])[:, :, 0] + trans
     return RigidState(R, t)
 
 
@@ -157,7 +179,27 @@ class PrismModel:
         W[:, :2, :2] = weight[:, None, None] * M1
         W[:, 2:, 2:] = (lam * weight * bend)[:, None, None] * M_PRISM
         self.W = W
+        # The same weights factored for the vectorised products (``_Wx``): W = B * C with
+        # the constant block-diagonal B = diag(M1, M_PRISM) and per-edge column scales C.
+        self._B = np.zeros((6, 6))
+        self._B[:2, :2] = M1
+        self._B[2:, 2:] = M_PRISM
+        C = np.empty((len(e), 1, 6))
+        C[:, 0, :2] = weight[:, None]
+        C[:, 0, 2:] = (lam * weight * bend)[:, None]
+        self._C = C
+        self._r = W.sum(axis=2)  # (e, 6)
+        self._s = self._r.sum(axis=1)  # (e,)
+        blk = np.arange(6)
+        self._grad_rows = np.r_[(6 * fi[:, None] + blk).ravel(), (6 * fj[:, None] + blk).ravel()]
+        self._rest_cache = None
         self.n_faces = len(self.faces)
+        nv = len(self.vertices)
+        self._corners = self.vertices[self.faces]  # (f, 3 corners, 3)
+        count = np.bincount(self.faces.ravel(), minlength=nv)
+        self._average = sp.csr_matrix(
+            (1.0 / np.maximum(count, 1)[self.faces.ravel()],
+             (self.faces.ravel(), np.arange(3 * self.n_faces))), shape=(nv, 3 * self.n_faces))
         self._orders: dict[int, np.ndarray] = {}
         self._patterns: dict[int, BlockPattern] = {}
         self.alpha = np.zeros(len(e))  # drive angle per interior edge, valley positive (rad)
@@ -198,31 +240,55 @@ class PrismModel:
             return np.stack([pa, pb, pa - h * n, pb - h * n, pa + h * n, pb + h * n], axis=1)
         return pts(ni), pts(nj)
 
-    def gaps(self, state: RigidState):
-        """Transformed points (yi, yj) and gaps d = yi - yj, each (e, 6, 3)."""
-        xi, xj = self.rest_points()
-        k = xi.shape[1]
-        yi = state.apply(np.repeat(self.fi, k), xi.reshape(-1, 3)).reshape(xi.shape)
-        yj = state.apply(np.repeat(self.fj, k), xj.reshape(-1, 3)).reshape(xj.shape)
+    def _rest_t(self):
+        """Rest points of :meth:`rest_points` as (e, 3, 6) arrays (coordinates by points),
+        cached for the current ``alpha``."""
+        key = self._rest_cache
+        if key is None or not np.array_equal(key[0], self.alpha):
+            xi, xj = self.rest_points()
+            key = (self.alpha.copy(), np.ascontiguousarray(xi.transpose(0, 2, 1)),
+                   np.ascontiguousarray(xj.transpose(0, 2, 1)))
+            self._rest_cache = key
+        return key[1], key[2]
+
+    def _posed(self, state: RigidState):
+        """Transformed points (yi, yj) and gaps d, each (e, 3, 6): coordinates by points."""
+        xi, xj = self._rest_t()
+        yi = state.R[self.fi] @ xi + state.t[self.fi][:, :, None]
+        yj = state.R[self.fj] @ xj + state.t[self.fj][:, :, None]
         return yi, yj, yi - yj
 
+    def _Wx(self, x: np.ndarray) -> np.ndarray:
+        """``W x`` per edge for points ``x`` (e, 3, 6) (W symmetric: ``x W`` row-wise)."""
+        return (x.reshape(-1, 6) @ self._B).reshape(x.shape) * self._C
+
+    def gaps(self, state: RigidState):
+        """Transformed points (yi, yj) and gaps d = yi - yj, each (e, 6, 3)."""
+        yi, yj, d = self._posed(state)
+        return yi.transpose(0, 2, 1), yj.transpose(0, 2, 1), d.transpose(0, 2, 1)
+
     def energy(self, state: RigidState) -> float:
-        _, _, d = self.gaps(state)
-        return float(np.einsum("ekl,eka,ela->", self.W, d, d))
+        _, _, d = self._posed(state)
+        return float(np.einsum("ij,ij->", d.reshape(-1, 6), self._Wx(d).reshape(-1, 6)))
 
     def gradient(self, state: RigidState) -> np.ndarray:
         """(6f,) float: gradient of the energy in the face unknowns (no Hessian)."""
-        yi, yj, d = self.gaps(state)
-        return self._gradient(yi, yj, np.einsum("ekl,ela->eka", self.W, d))
+        yi, yj, d = self._posed(state)
+        return self._gradient(yi, yj, self._Wx(d))
+
+    @staticmethod
+    def _cross_sum(y, w):
+        """sum_k y_k x w_k for (e, 3, 6) point arrays: (e, 3)."""
+        P = y @ w.transpose(0, 2, 1)  # P_ab = sum_k y_ak w_bk
+        return np.stack([P[:, 1, 2] - P[:, 2, 1], P[:, 2, 0] - P[:, 0, 2],
+                         P[:, 0, 1] - P[:, 1, 0]], axis=1)
 
     def _gradient(self, yi, yj, Wd):
         # sum_kl W_kl J(y_k)^T d_l = [sum_k y_k x (W d)_k ; sum_k (W d)_k]
-        blk = np.arange(6)
-        ri = 6 * self.fi[:, None] + blk
-        rj = 6 * self.fj[:, None] + blk
-        gi = 2 * np.concatenate([np.cross(yi, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
-        gj = -2 * np.concatenate([np.cross(yj, Wd).sum(axis=1), Wd.sum(axis=1)], axis=1)
-        return np.bincount(np.r_[ri.ravel(), rj.ravel()], weights=np.r_[gi.ravel(), gj.ravel()],
+        tr = Wd.sum(axis=2)
+        gi = np.concatenate([self._cross_sum(yi, Wd), tr], axis=1)
+        gj = np.concatenate([self._cross_sum(yj, Wd), tr], axis=1)
+        return np.bincount(self._grad_rows, weights=np.r_[2 * gi.ravel(), -2 * gj.ravel()],
                            minlength=6 * self.n_faces)
 
     def system_values(self, state: RigidState):
@@ -236,34 +302,39 @@ class PrismModel:
             (:meth:`block_pattern` scatters them).
         grad : (6f,) float
         """
-        yi, yj, d = self.gaps(state)
-        W = self.W
-        grad = self._gradient(yi, yj, np.einsum("ekl,ela->eka", W, d))
+        yi, yj, d = self._posed(state)
+        grad = self._gradient(yi, yj, self._Wx(d))
         # With J(y) = [-[y]x | I] the sums over point pairs have closed forms:
         #   sum W_kl J(a_k)^T J(b_l) = [[tr(S) I - S^T, [ma]x], [-[mb]x, s I]]
         # with S = sum W_kl a_k b_l^T, ma = sum_k r_k a_k, mb = sum_l r_l b_l, r = W 1,
         # s = sum W_kl, using [a]x [b]x = b a^T - (a.b) I.
-        r = W.sum(axis=2)
-        s = r.sum(axis=1)
-        mi = np.einsum("ek,eka->ea", r, yi)
-        mj = np.einsum("ek,eka->ea", r, yj)
-        Wyi = np.einsum("ekl,ela->eka", W, yi)
-        Wyj = np.einsum("ekl,ela->eka", W, yj)
-        eye3 = np.eye(3)
-
-        def block(S, ma, mb):
-            out = np.empty((len(S), 6, 6))
-            out[:, :3, :3] = np.trace(S, axis1=1, axis2=2)[:, None, None] * eye3 - S.transpose(0, 2, 1)
-            out[:, :3, 3:] = _skew(ma)
-            out[:, 3:, :3] = -_skew(mb)
-            out[:, 3:, 3:] = s[:, None, None] * eye3
-            return out
-
-        Hii = 2 * block(np.einsum("eka,ekb->eab", yi, Wyi), mi, mi)
-        Hjj = 2 * block(np.einsum("eka,ekb->eab", yj, Wyj), mj, mj)
-        Hij = -2 * block(np.einsum("eka,ekb->eab", Wyi, yj), mi, mj)
-        vals = np.concatenate([Hii.ravel(), Hjj.ravel(), Hij.ravel(), Hij.transpose(0, 2, 1).ravel()])
-        return vals, grad
+        r = self._r[:, :, None]
+        mi = (yi @ r)[:, :, 0]
+        mj = (yj @ r)[:, :, 0]
+        Wyi = self._Wx(yi)
+        Wyj = self._Wx(yj)
+        ne = len(self.fi)
+        out = np.zeros((4, ne, 6, 6))
+        # S^T for ii, jj and ij: (sum_k a_k (W b)_k^T)^T = sum (W b)_k a_k^T
+        St = [Wyi @ yi.transpose(0, 2, 1), Wyj @ yj.transpose(0, 2, 1), yj @ Wyi.transpose(0, 2, 1)]
+        pairs = ((mi, mi, 2.0), (mj, mj, 2.0), (mi, mj, -2.0))
+        s2 = self._s
+        for b, (ST, (ma, mb, f)) in enumerate(zip(St, pairs)):
+            o = out[b]
+            tr = ST[:, 0, 0] + ST[:, 1, 1] + ST[:, 2, 2]
+            o[:, :3, :3] = -f * ST
+            for k in range(3):
+                o[:, k, k] += f * tr
+                o[:, 3 + k, 3 + k] = f * s2
+            fa, fb = f * ma, f * mb
+            o[:, 0, 4], o[:, 0, 5] = -fa[:, 2], fa[:, 1]
+            o[:, 1, 3], o[:, 1, 5] = fa[:, 2], -fa[:, 0]
+            o[:, 2, 3], o[:, 2, 4] = -fa[:, 1], fa[:, 0]
+            o[:, 3, 1], o[:, 3, 2] = fb[:, 2], -fb[:, 1]
+            o[:, 4, 0], o[:, 4, 2] = -fb[:, 2], fb[:, 0]
+            o[:, 5, 0], o[:, 5, 1] = fb[:, 1], -fb[:, 0]
+        out[3] = out[2].transpose(0, 2, 1)
+        return out.ravel(), grad
 
     def block_pattern(self, pinned: int | None = None) -> BlockPattern:
         """The matrix's fixed pattern without the ``pinned`` face's unknowns, in the
@@ -287,20 +358,15 @@ class PrismModel:
 
     def vertex_positions(self, state: RigidState) -> np.ndarray:
         """(n, 3) float: each vertex at the mean of its transformed corners (eq. 7)."""
-        f = np.repeat(np.arange(self.n_faces), 3)
-        v = self.faces.ravel()
-        y = state.apply(f, self.vertices[v])
-        n = len(self.vertices)
-        count = np.bincount(v, minlength=n)
-        out = np.stack([np.bincount(v, weights=y[:, d], minlength=n) for d in range(3)], axis=1)
-        return out / np.maximum(count, 1)[:, None]
+        y = self._corners @ state.R.transpose(0, 2, 1) + state.t[:, None, :]
+        return self._average @ y.reshape(-1, 3)
 
     def fold_angles(self, state: RigidState) -> np.ndarray:
         """(e_inner,) float: signed dihedral angle per interior edge, valley positive."""
-        z = np.array([0.0, 0.0, 1.0])
-        ni = state.R[self.fi] @ z
-        nj = state.R[self.fj] @ z
-        x = np.einsum("kij,kj->ki", state.R[self.fi], self.edge_dir)
+        Ri = state.R[self.fi]
+        ni = Ri[:, :, 2]
+        nj = state.R[self.fj][:, :, 2]
+        x = (Ri @ self.edge_dir[:, :, None])[:, :, 0]
         s = np.einsum("ij,ij->i", np.cross(ni, nj), x)
         return -np.arctan2(s, np.einsum("ij,ij->i", ni, nj))
 
