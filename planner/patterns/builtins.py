@@ -9,6 +9,14 @@ All are drawn in millimetres, y up, with the sheet's lower-left corner at the or
                            bulge (fraction of the width), angle
 ``builtin:straight-crease`` one straight valley crease across the middle; keys: width,
                            height, angle
+``builtin:apricot``        after the paper's Apricot (a Mitani design): a regular polygon
+                           with one petal per corner, bounded by a curved valley (base) and a
+                           curved mountain (tip); keys: petals, radius, depth, bulge, tip,
+                           angle, tip_angle (:mod:`.builtin_apricot`)
+``builtin:sphere-strip``   after the paper's Nautilus: globe gores bounded by curved valley
+                           folds, tucks between them, straight mountains between segments;
+                           keys: segments, warp, width, height, gore, latitude, angle,
+                           mountain (:mod:`.builtin_sphere_strip`)
 """
 from __future__ import annotations
 
@@ -20,6 +28,8 @@ import svgelements as se
 from .model import Assignment, SourceRef
 from ..errors import PatternError
 from .builder import PhysicalScale, Stroke
+from .builtin_apricot import apricot
+from .builtin_sphere_strip import sphere_strip
 
 __all__ = ["BUILTIN_PATTERNS", "read_builtin_strokes"]
 
@@ -90,6 +100,8 @@ BUILTIN_PATTERNS = {
     "curved-pleat": curved_pleat,
     "curved-crease": curved_crease,
     "straight-crease": straight_crease,
+    "apricot": apricot,
+    "sphere-strip": sphere_strip,
 }
 
 
