@@ -127,9 +127,10 @@ def apricot(petals=5, radius=100.0, depth=0.3, bulge=1.6, tip=0.5, angle=90.0, t
             raise ValueError(f"bulge={bulge:g} puts petal {i + 1}'s base outside the sheet; "
                              "lower bulge or depth")
     for i in range(petals):
-        if lines[i].intersects(lines[(i + 1) % petals]):
-            raise ValueError(f"depth={depth:g} with bulge={bulge:g} makes neighbouring petals' "
-                             "creases cross; lower depth or bulge")
+        for j in range(i + 1, petals):
+            if lines[i].intersects(lines[j]):
+                raise ValueError(f"depth={depth:g} with bulge={bulge:g} makes the bases of "
+                                 f"petals {i + 1} and {j + 1} cross; lower depth or bulge")
 
     ref = lambda what: SourceRef(NAME, what)  # noqa: E731
     strokes = [Stroke(polygon_lines(corners), Assignment.BOUNDARY, None, ref("sheet"))]

@@ -97,8 +97,8 @@ class Warp:
         return np.c_[w.real, w.imag], np.c_[dw.real, dw.imag]
 
 
-def sphere_strip(segments=6, warp=0.0, width=40.0, height=120.0, gore=0.7, latitude=60.0,
-                 angle=60.0, mountain=90.0, bow=0.0):
+def sphere_strip(segments=6, warp=0.0, width=40.0, height=120.0, gore=0.7, latitude=45.0,
+                 angle=60.0, mountain=90.0):
     """Strokes of ``builtin:sphere-strip`` (lengths mm, angles degrees; see the module docstring).
 
     Keys: segments (integer, 1 to 30), warp (growth per segment, 0 to 1), width (one
@@ -159,7 +159,7 @@ def sphere_strip(segments=6, warp=0.0, width=40.0, height=120.0, gore=0.7, latit
             strokes.append(Stroke(hermite_beziers(pts, tan, dt), Assignment.VALLEY,
                                   math.radians(angle), ref(f"segment {k + 1} gore {side}")))
         if k > 0:
-            pts, tan = vertical(k * s, bow)
+            pts, tan = vertical(k * s)
             strokes.append(Stroke(hermite_beziers(pts, tan, dt), Assignment.MOUNTAIN,
                                   -math.radians(mountain), ref(f"mountain {k}")))
     log.debug("sphere-strip: %d segments, warp %.3g", segments, warp)
