@@ -11,9 +11,9 @@ from stringfold.planner import load_pattern
 from stringfold.planner.cli import main
 from stringfold.planner.errors import PatternError
 from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.mesh.remesh import (RemeshSettings, curvature_tensors, remesh_from_record,
-                                            remesh_pattern, sizing_from_pose)
-from stringfold.planner.mesh.adaptive import remeshed_motion
+from stringfold.planner.mesh.remesh import (RemeshSettings, curvature_tensors, remesh_pattern,
+                                            sizing_from_pose)
+from stringfold.planner.mesh.adaptive import make_record, remesh_from_record, remeshed_motion
 from stringfold.planner.motion.folding import FoldSettings
 
 R = 30.0  # mm, radius the right half is rolled to
@@ -51,7 +51,7 @@ def test_curvature_of_a_rolled_half_is_one_over_r_across_the_rulings(sheet):
 
 def test_remeshed_sheet_is_fine_where_curved_coarse_where_flat_and_keeps_creases(sheet):
     pattern, mesh = sheet
-    sizing = sizing_from_pose(mesh, rolled(mesh), RemeshSettings(angle_deg=8.0))
+    sizing = sizing_from_pose(mesh, rolled(mesh), RemeshSettings(angle_deg=8.0, crease_edge=0))
     # 8 degrees on R = 30 mm: 4.2 mm across the rulings; 12 mm (the clamp) where flat.
     assert np.median(sizing.iso[mesh.vertices[:, 0] > 100]) == pytest.approx(
         np.radians(8.0) * R, rel=0.1)
@@ -78,18 +78,41 @@ def test_remeshed_sheet_is_fine_where_curved_coarse_where_flat_and_keeps_creases
     assert new.area == pytest.approx(mesh.area, rel=1e-9)
 
 
-def test_remesh_record_makes_the_same_sheet_again(sheet):
+def test_anisotropic_remesh_stretches_triangles_along_the_rulings(sheet):
     pattern, mesh = sheet
-    r = RemeshSettings(faces=600)
-    sizing = sizing_from_pose(mesh, rolled(mesh), r)
-    new = remesh_pattern(pattern, sizing, mesh.min_angle_deg, mesh.edge_length)
-    from stringfold.planner.mesh.remesh import make_record
+    iso_s, ani_s = (sizing_from_pose(mesh, rolled(mesh), RemeshSettings(
+        angle_deg=8.0, crease_edge=0, anisotropic=a)) for a in (False, True))
+    iso = remesh_pattern(pattern, iso_s, mesh.min_angle_deg, mesh.edge_length)
+    ani = remesh_pattern(pattern, ani_s, mesh.min_angle_deg, mesh.edge_length, anisotropic=True)
+    assert len(ani.faces) < 0.6 * len(iso.faces)
+    # On the rolled half the edges across the rulings (along x) are short, those along
+    # them (y) long; the metric length of every edge is at most the split threshold.
+    d = ani.vertices[ani.edges[:, 1], :2] - ani.vertices[ani.edges[:, 0], :2]
+    mid = 0.5 * (ani.vertices[ani.edges[:, 0], 0] + ani.vertices[ani.edges[:, 1], 0])
+    right = mid > 85
+    assert np.median(np.abs(d[right, 0])) < 0.6 * np.median(np.abs(d[right, 1]))
+    Q = ani_s.metric_at(0.5 * (ani.vertices[ani.edges[:, 0], :2] + ani.vertices[ani.edges[:, 1], :2]))
+    assert np.sqrt(np.einsum("ki,kij,kj->k", d, Q, d)).max() <= 1.5 + 1e-9
+    lengths = ani.edge_lengths()
+    for c in pattern.creases:
+        assert lengths[ani.edge_crease == c.id].sum() == pytest.approx(
+            pattern.crease_lengths()[c.id], rel=1e-9)
+    assert ani.area == pytest.approx(mesh.area, rel=1e-9) and (ani.face_areas > 0).all()
 
+
+@pytest.mark.parametrize("anisotropic", [False, True])
+def test_remesh_record_makes_the_same_sheet_again(sheet, anisotropic):
+    pattern, mesh = sheet
+    r = RemeshSettings(faces=600, crease_edge=0, anisotropic=anisotropic)
+    sizing = sizing_from_pose(mesh, rolled(mesh), r)
+    new = remesh_pattern(pattern, sizing, mesh.min_angle_deg, mesh.edge_length,
+                         anisotropic=anisotropic)
     record = make_record(mesh, new, sizing, r, {})
     doc = json.loads(json.dumps(record.summary(with_field=True)))
     again = remesh_from_record(pattern, mesh, doc)
     assert np.array_equal(again.faces, new.faces) and np.array_equal(again.vertices, new.vertices)
-    assert 450 < len(new.faces) < 800  # the face budget, roughly
+    if not anisotropic:
+        assert 450 < len(new.faces) < 800  # the face budget, roughly
     with pytest.raises(PatternError):
         remesh_from_record(pattern, mesh_pattern(pattern, 8.0), doc)
 
@@ -97,6 +120,8 @@ def test_remesh_record_makes_the_same_sheet_again(sheet):
 def test_bad_remesh_settings_are_refused():
     with pytest.raises(PatternError, match="remesh-min-edge"):
         RemeshSettings(min_edge=5.0, max_edge=2.0).check("x")
+    with pytest.raises(PatternError, match="remesh-crease-edge"):
+        RemeshSettings(crease_edge=-1.0).check("x")
     with pytest.raises(PatternError, match="remesh-angle"):
         RemeshSettings(angle_deg=0.0).check("x")
 

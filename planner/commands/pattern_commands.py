@@ -191,8 +191,9 @@ def cmd_fold(args) -> int:
     worst = max(m["max_rel_edge_change"] for m in motion.metrics)
     if record is not None:
         p = record.pilot
+        kind = "anisotropic" if record.anisotropic else "isotropic"
         print(f"remeshed {record.faces_before} faces to {record.faces_after} (edge lengths "
-              f"{record.sizing_mm[0]:.2f} to {record.sizing_mm[1]:.2f} mm, isotropic); the "
+              f"{record.sizing_mm[0]:.2f} to {record.sizing_mm[1]:.2f} mm, {kind}); the "
               f"uniform mesh folded in {p['seconds']:.1f} s to a mean of "
               f"{p['mean_fold_deg']:.1f} deg, max relative edge change "
               f"{100 * p['max_strain']:.2f}%")
@@ -260,11 +261,12 @@ def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
         "adaptive remeshing",
         "--remesh folds the uniform mesh of --edge-length first (the pilot), sizes the "
         "sheet's edges from the curvature of its folded pose (short where the sheet "
-        "curves, long on flat panels), meshes the flat sheet again with every crease kept "
-        "as edges, and computes the motion on that mesh with the same absolute prism "
-        "height. Costs the pilot motion. The mesh is isotropic (each triangle sized by "
-        "the larger principal curvature). Writes DIR/remesh.json (faces before and after, "
-        "the edge lengths in mm, the field).")
+        "curves, long on flat panels) and near the folding creases, meshes the flat sheet "
+        "again with every crease kept as edges, and computes the motion on that mesh with "
+        "the pilot's absolute prism height (the same sheet). Costs the pilot motion. The "
+        "mesh is isotropic (each triangle sized for the larger principal curvature) unless "
+        "--remesh-anisotropic. Writes DIR/remesh.json (faces before and after, the edge "
+        "lengths in mm, the field).")
     g.add_argument("--remesh", action="store_true",
                    help="remesh adaptively from the pilot motion's folded pose")
     g.add_argument("--remesh-angle", type=float, default=d.angle_deg, metavar="DEG",
@@ -273,10 +275,16 @@ def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--remesh-faces", type=int, metavar="N",
                    help="face budget instead of --remesh-angle: the angle that gives about N "
                         "faces")
+    g.add_argument("--remesh-crease-edge", type=float, metavar="MM",
+                   help="edge length at the mountain and valley creases, graded away from "
+                        "them (default 0.6 of --edge-length; 0: from curvature only)")
     g.add_argument("--remesh-min-edge", type=float, metavar="MM",
                    help="shortest edge (default half of --edge-length)")
     g.add_argument("--remesh-max-edge", type=float, metavar="MM",
                    help="longest edge, on flat panels (default twice --edge-length)")
+    g.add_argument("--remesh-anisotropic", action="store_true",
+                   help="stretch triangles along the rulings (metric splits and flips after "
+                        "Triangle; the --min-angle bound no longer holds)")
 
 
 def remesh_settings_from_args(args):
@@ -286,15 +294,22 @@ def remesh_settings_from_args(args):
     if not getattr(args, "remesh", False):
         return None
     r = RemeshSettings(min_edge=args.remesh_min_edge, max_edge=args.remesh_max_edge,
-                       angle_deg=args.remesh_angle, faces=args.remesh_faces)
+                       angle_deg=args.remesh_angle, faces=args.remesh_faces,
+                       crease_edge=args.remesh_crease_edge,
+                       anisotropic=args.remesh_anisotropic)
     r.check(args.pattern)
     return r
 
 
 def _print_strings(doc: dict, out: Path) -> None:
     c = doc["candidates"]
-    print(f"{len(doc['actuation_points'])} actuation points, {c['before_pruning']} candidate "
-          f"strings, {c['after_pruning']} kept (threads on the {c['side']}); symmetries: "
+    kinds = [p["kind"] for p in doc["actuation_points"]]
+    extra = ", ".join(f"{kinds.count(k)} {k}" for k in ("panel", "boundary", "anchor") if k in kinds)
+    print(f"{len(doc['actuation_points'])} actuation points{' (' + extra + ')' if extra else ''}, "
+          f"{c['before_pruning']} candidate strings, {c['after_pruning']} kept (threads on the "
+          f"{c['side']}; cut: {c['too_short']} too short, {c.get('too_long', 0)} too long, "
+          f"{c['wrong_side']} wrong side, {c['cuts_sheet']} through the sheet, "
+          f"{c.get('over_cap', 0)} over --max-candidates); symmetries: "
           + (", ".join(doc["symmetries"]) or "none") + (" (tied)" if doc["symmetry_tied"] else ""))
     for i, sol in enumerate(doc["solutions"], 1):
         names = " ".join(s["name"] for s in sol["strings"]) or "(none)"
@@ -324,7 +339,7 @@ def cmd_strings(args) -> int:
     if args.motion:
         remeshed = Path(args.motion) / "remesh.json"
         if remeshed.is_file():  # a 'fold --remesh' folder: its sheet again, from its field
-            from ..mesh.remesh import remesh_from_record
+            from ..mesh.adaptive import remesh_from_record
 
             mesh = remesh_from_record(pattern, mesh, json.loads(remeshed.read_text()))
         motion = load_motion(args.motion, mesh)
@@ -358,8 +373,23 @@ def add_string_arguments(p: argparse.ArgumentParser, omega: float = 0.1):
                         "%(default)s)")
     g.add_argument("--sampling", default="midpoints", metavar="SPEC",
                    help="actuation points besides crease ends and intersections: endpoints, "
-                        "midpoints[:K] (iterative midpoints, K levels) or spacing:MM "
+                        "midpoints[:K] (iterative midpoints, K levels) or spacing:MM, then "
+                        "optionally ,panels:MM (a hexagonal grid of points on the panels), "
+                        ",boundary:MM (points along the sheet's edge) and ,margin:MM (least "
+                        "distance of a panel hole from creases and the edge; default a quarter "
+                        "of the panel spacing, at least 2 mm), e.g. midpoints,panels:25 "
                         "(default %(default)s)")
+    g.add_argument("--anchors", default="none", metavar="SPEC",
+                   help="anchor strings, each tying one point to a fixed hole the winch pulls "
+                        "it towards: none, below (the anchor below the folded model) or "
+                        "grid:MM (a base plate with holes MM apart; each point's candidate is "
+                        "the hole nearest below it) (default %(default)s)")
+    g.add_argument("--max-candidates", type=int, default=400, metavar="N",
+                   help="most candidate strings kept after pruning, those the target motion "
+                        "shortens most (default %(default)s)")
+    g.add_argument("--max-string-length", type=float, metavar="MM",
+                   help="longest candidate string on the flat sheet (default: the sheet "
+                        "diagonal)")
     g.add_argument("--solver", choices=("ours", "paper"), default="ours",
                    help="ours: local search with a certified gap; paper: the relaxation of "
                         "eq. 6 (default %(default)s)")
@@ -387,7 +417,9 @@ def string_options_from_args(args, **overrides):
     kw = dict(sampling=args.sampling, poses=args.poses, omega=args.omega,
               solutions=args.solutions, solver=args.solver, side=args.side,
               min_length=args.min_length, mode_crease_height=args.mode_crease_height,
-              symmetry=args.symmetry, crossing_clearance=args.crossing_clearance)
+              symmetry=args.symmetry, crossing_clearance=args.crossing_clearance,
+              anchors=args.anchors, max_candidates=args.max_candidates,
+              max_length=args.max_string_length)
     kw.update(overrides)
     return StringOptions(**kw)
 

@@ -110,8 +110,9 @@ def print_plan_summary(record, out: Path) -> None:
               "these strings cannot fold this sheet (try a finer --sampling)")
     rm = d["inputs"].get("remesh")
     if rm:
+        kind = "anisotropic" if rm["anisotropic"] else "isotropic"
         print(f"remeshed {rm['faces_before']} faces to {rm['faces_after']} (edge lengths "
-              f"{rm['sizing_mm'][0]:.2f} to {rm['sizing_mm'][1]:.2f} mm, isotropic)")
+              f"{rm['sizing_mm'][0]:.2f} to {rm['sizing_mm'][1]:.2f} mm, {kind})")
     print(f"wrote {out}/ ({', '.join(sorted(d['files']))})")
 
 

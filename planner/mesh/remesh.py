@@ -29,14 +29,15 @@ along the rulings. New vertices on a crease lie on its sampled polyline (not re-
 the original curve).
 
 A remeshed mesh is a deterministic function of the pattern, the pilot mesh and the sizing
-field's per-vertex metric, which :class:`RemeshRecord` keeps
-(:func:`remesh_from_record` makes the same mesh again without the pilot motion).
+field's per-vertex sizes, which :class:`~planner.mesh.adaptive.RemeshRecord` keeps
+(:func:`~planner.mesh.adaptive.remesh_from_record` makes the same mesh again without the
+pilot motion).
 """
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 import triangle
@@ -46,13 +47,14 @@ from scipy.spatial import cKDTree
 
 from ..errors import PatternError
 from ..patterns.model import CreasePattern
+from .anisotropic import refine_in_metric
 from .meshing import (AREA_FACTOR, CreaseMesh, crease_mesh_from_triangle,
                       pattern_triangle_input)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RemeshSettings", "SizingField", "RemeshRecord", "curvature_tensors",
-           "sizing_from_pose", "remesh_pattern", "remesh_from_record", "predicted_faces"]
+__all__ = ["RemeshSettings", "SizingField", "curvature_tensors", "sizing_from_pose",
+           "remesh_pattern", "predicted_faces"]
 
 #: Mean area of Triangle's triangles under an area bound ``AREA_FACTOR * sqrt(3)/4 h^2``,
 #: over the equilateral area of ``h`` (the mean edge comes out near ``h``).
@@ -74,8 +76,19 @@ class RemeshSettings:
     faces : int or None
         Face budget instead of ``angle_deg``: the angle is chosen so the remeshed sheet has
         about this many faces (within the clamps' reach).
+    crease_edge : float or None
+        Edge length at the folding (M, V) creases' vertices (mm), graded away from them:
+        the sheet bends most beside the creases, and the fold angles a motion reaches grow
+        with the resolution there. Default 0.6 of the pilot's target edge length; 0:
+        curvature only.
     gradation : float
         Largest growth of the edge length per mm of distance (dimensionless).
+    anisotropic : bool
+        Mesh in the field's metric (:mod:`.anisotropic`: an isotropic mesh of the larger
+        principal size, split and flipped in the metric) instead of isotropically at the
+        smaller size.
+    max_aspect : float
+        Largest ratio of the two principal sizes.
     smoothing : int
         One-ring averaging passes over the curvature tensors (noise of the pilot pose).
     pose : int
@@ -88,7 +101,10 @@ class RemeshSettings:
     max_edge: float | None = None
     angle_deg: float = 8.0
     faces: int | None = None
+    crease_edge: float | None = None
     gradation: float = 0.3
+    anisotropic: bool = False
+    max_aspect: float = 4.0
     smoothing: int = 2
     pose: int = -1
     max_passes: int = 8
@@ -96,9 +112,9 @@ class RemeshSettings:
     def check(self, where: str) -> None:
         """Raise PatternError for settings no remesh can use."""
         problems = []
-        for name in ("min_edge", "max_edge"):
+        for name in ("min_edge", "max_edge", "crease_edge"):
             v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
+            if v is not None and not (math.isfinite(v) and (v > 0 or name == "crease_edge" and v == 0)):
                 problems.append(f"--remesh-{name.replace('_', '-')} must be a positive number of mm")
         if (self.min_edge is not None and self.max_edge is not None
                 and not self.min_edge <= self.max_edge):
@@ -107,6 +123,8 @@ class RemeshSettings:
             problems.append("--remesh-angle must be in (0, 90] degrees")
         if self.faces is not None and self.faces < 2:
             problems.append("--remesh-faces must be at least 2")
+        if not self.max_aspect >= 1:
+            problems.append("--remesh-max-aspect must be at least 1")
         if not self.gradation > 0:
             problems.append("--remesh-gradation must be positive")
         if problems:
@@ -164,13 +182,23 @@ class SizingField:
             Inverse-distance weighting of the four nearest samples (squared distances; a
             point on a sample gets its value), clamped to the field's range.
         """
+        return np.clip(self._blend(xy, self.iso), self.min_edge, self.max_edge)
+
+    def metric_at(self, xy: np.ndarray) -> np.ndarray:
+        """(k, 2, 2) float: the metric ``Q`` (1/mm^2) at flat points ``xy`` (k, 2), blended
+        component-wise like :meth:`size_at`."""
+        return self._blend(xy, self.metric.reshape(-1, 4)).reshape(-1, 2, 2)
+
+    def _blend(self, xy: np.ndarray, values: np.ndarray) -> np.ndarray:
         if self._interp is None:
             self._interp = cKDTree(self.points)
         d, i = self._interp.query(xy, k=min(4, len(self.points)))
         d, i = np.atleast_2d(d.T).T, np.atleast_2d(i.T).T
         w = 1.0 / np.maximum(d, 1e-9) ** 2
-        h = (w * self.iso[i]).sum(axis=1) / w.sum(axis=1)
-        return np.clip(h, self.min_edge, self.max_edge)
+        w /= w.sum(axis=1, keepdims=True)
+        if values.ndim == 1:
+            return (w * values[i]).sum(axis=1)
+        return np.einsum("kj,kjc->kc", w, values[i])
 
 
 def _face_normals(V: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -292,9 +320,14 @@ def sizing_from_pose(mesh: CreaseMesh, V: np.ndarray, settings: RemeshSettings |
     k_sorted = np.take_along_axis(np.abs(kappa), order, axis=1)
     first = np.take_along_axis(vec, order[:, None, :1], axis=2)[:, :, 0]
     lengths = mesh.edge_lengths()
+    folding = [c.id for c in mesh.pattern.creases if c.assignment.folds]
+    on_fold = np.isin(mesh.vertex_crease, folding) & (mesh.vertex_crease >= 0)
+    crease_edge = 0.6 * mesh.edge_length if s.crease_edge is None else s.crease_edge
 
     def sizes_for(angle: float) -> np.ndarray:
         h = angle / np.maximum(k_sorted, 1e-300)
+        if crease_edge > 0:
+            h[on_fold] = np.minimum(h[on_fold], crease_edge)
         h = np.clip(h, h_min, h_max)
         return np.stack([_grade(h[:, 0], mesh.edges, lengths, s.gradation),
                          _grade(h[:, 1], mesh.edges, lengths, s.gradation)], axis=1)
@@ -313,13 +346,14 @@ def sizing_from_pose(mesh: CreaseMesh, V: np.ndarray, settings: RemeshSettings |
     sizes = sizes_for(angle)
     # The second size may have been graded below the first: keep them ordered.
     sizes = np.sort(sizes, axis=1)
+    sizes[:, 1] = np.minimum(sizes[:, 1], s.max_aspect * sizes[:, 0])
     return SizingField(mesh.vertices[:, :2].copy(), sizes, first, float(h_min), float(h_max),
                        math.degrees(angle))
 
 
 def remesh_pattern(pattern: CreasePattern, sizing: SizingField, min_angle_deg: float,
-                   edge_length: float, max_passes: int = 8) -> CreaseMesh:
-    """Mesh the flat sheet again with edge lengths from a sizing field (isotropic).
+                   edge_length: float, max_passes: int = 8, anisotropic: bool = False) -> CreaseMesh:
+    """Mesh the flat sheet again with edge lengths from a sizing field.
 
     A coarse constrained Delaunay mesh (every crease a segment, pattern edges split to the
     field's size at their midpoints, the longest edge ``sizing.max_edge``) is refined by
@@ -327,6 +361,9 @@ def remesh_pattern(pattern: CreasePattern, sizing: SizingField, min_angle_deg: f
     field's smaller principal size ``h`` at each triangle's centroid, pass after pass until
     every triangle meets its bound (at most ``max_passes``). Triangle only adds vertices,
     also on segments (on the sampled crease), and keeps the minimum-angle bound.
+    ``anisotropic``: that mesh is made for the *larger* principal size, then split and
+    flipped in the field's metric (:func:`~planner.mesh.anisotropic.refine_in_metric`;
+    the minimum-angle bound then no longer holds).
 
     Parameters
     ----------
@@ -337,11 +374,25 @@ def remesh_pattern(pattern: CreasePattern, sizing: SizingField, min_angle_deg: f
     edge_length : float
         Recorded on the mesh as its target edge length (the pilot's, mm).
     max_passes : int
+    anisotropic : bool
 
     Returns
     -------
     CreaseMesh
     """
+    if anisotropic:
+        long = SizingField(sizing.points, sizing.sizes[:, [1, 1]], sizing.directions,
+                           sizing.min_edge, sizing.max_edge, sizing.angle_deg)
+        out = _isotropic(pattern, long, min_angle_deg, max_passes)
+        out = refine_in_metric(out, sizing.metric_at)
+    else:
+        out = _isotropic(pattern, sizing, min_angle_deg, max_passes)
+    return crease_mesh_from_triangle(pattern, out, min_angle_deg, edge_length)
+
+
+def _isotropic(pattern: CreasePattern, sizing: SizingField, min_angle_deg: float,
+               max_passes: int) -> dict:
+    """Triangle's output for the isotropic size of ``sizing`` (see :func:`remesh_pattern`)."""
     v = pattern.vertices
     mid = 0.5 * (v[pattern.edges[:, 0]] + v[pattern.edges[:, 1]])
     tri_in = pattern_triangle_input(pattern, sizing.size_at(mid))
@@ -364,93 +415,4 @@ def remesh_pattern(pattern: CreasePattern, sizing: SizingField, min_angle_deg: f
              "segment_markers": out["segment_markers"],
              "triangle_max_area": np.where(over, bound, -1.0)[:, None]},
             f"rp{q}aQ")
-    return crease_mesh_from_triangle(pattern, out, min_angle_deg, edge_length)
-
-
-@dataclass
-class RemeshRecord:
-    """What a remesh did, and enough to make the same mesh again.
-
-    Attributes
-    ----------
-    faces_before, faces_after : int
-        Faces of the pilot (uniform) mesh and of the remeshed one.
-    sizing_mm : (float, float)
-        Smallest and largest edge length the field asked for (mm).
-    clamp_mm : (float, float)
-        The field's clamps ``min_edge``, ``max_edge`` (mm).
-    angle_deg : float
-        Normal turn per edge the field was made for (chosen by the face budget if one was
-        given).
-    anisotropic : bool
-        Whether the mesh follows the field's anisotropy (False: isotropic meshing of the
-        smaller principal size, see the module docstring).
-    pilot : dict
-        ``edge_length``, ``min_angle_deg``, ``faces``, ``seconds`` of the pilot mesh and
-        motion, its ``stop_reason``, ``max_strain`` and ``mean_fold_deg``.
-    settings : dict
-        The :class:`RemeshSettings`.
-    iso_mm : (n,) float
-        The isotropic size at every pilot vertex (mm): with the pilot mesh, the field the
-        remeshed sheet was made from.
-    """
-
-    faces_before: int
-    faces_after: int
-    sizing_mm: tuple
-    clamp_mm: tuple
-    angle_deg: float
-    pilot: dict
-    settings: dict
-    iso_mm: np.ndarray = field(repr=False, default=None)
-    anisotropic: bool = False
-
-    def summary(self, with_field: bool = False) -> dict:
-        """JSON-ready; with ``with_field`` also ``iso_mm`` (full precision, for rebuilding)."""
-        d = {"faces_before": self.faces_before, "faces_after": self.faces_after,
-             "sizing_mm": [round(float(x), 6) for x in self.sizing_mm],
-             "clamp_mm": [round(float(x), 6) for x in self.clamp_mm],
-             "angle_deg": round(float(self.angle_deg), 6), "anisotropic": self.anisotropic,
-             "pilot": self.pilot, "settings": self.settings}
-        if with_field:
-            d["iso_mm"] = [float(x) for x in self.iso_mm]
-        return d
-
-
-def make_record(pilot_mesh: CreaseMesh, mesh: CreaseMesh, sizing: SizingField,
-                settings: RemeshSettings, pilot: dict) -> RemeshRecord:
-    """The :class:`RemeshRecord` of a remesh."""
-    iso = sizing.iso
-    return RemeshRecord(len(pilot_mesh.faces), len(mesh.faces), (float(iso.min()), float(iso.max())),
-                        (sizing.min_edge, sizing.max_edge), sizing.angle_deg,
-                        {"edge_length": float(pilot_mesh.edge_length),
-                         "min_angle_deg": float(pilot_mesh.min_angle_deg),
-                         "faces": int(len(pilot_mesh.faces)), **pilot},
-                        asdict(settings), iso.copy())
-
-
-def remesh_from_record(pattern: CreasePattern, pilot_mesh: CreaseMesh, record: dict) -> CreaseMesh:
-    """The remeshed sheet of a record (``RemeshRecord.summary(with_field=True)``) again.
-
-    Parameters
-    ----------
-    pattern : CreasePattern
-    pilot_mesh : CreaseMesh
-        ``mesh_pattern(pattern, record["pilot"]["edge_length"], record["pilot"]["min_angle_deg"])``.
-    record : dict
-
-    Raises
-    ------
-    PatternError
-        When the pilot mesh is not the record's (another pattern or meshing options).
-    """
-    iso = np.asarray(record["iso_mm"], dtype=float)
-    if len(iso) != len(pilot_mesh.vertices) or len(pilot_mesh.faces) != record["faces_before"]:
-        raise PatternError("the remesh record was made on another mesh: give the same pattern "
-                           "and meshing options", pattern.source)
-    n = len(iso)
-    sizing = SizingField(pilot_mesh.vertices[:, :2].copy(), np.stack([iso, iso], axis=1),
-                         np.tile([1.0, 0.0], (n, 1)), record["clamp_mm"][0],
-                         record["clamp_mm"][1], record["angle_deg"])
-    return remesh_pattern(pattern, sizing, pilot_mesh.min_angle_deg, pilot_mesh.edge_length,
-                          record["settings"].get("max_passes", 8))
+    return out
