@@ -15,6 +15,11 @@ z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last t
 - ``options``: every option of the run;
 - ``motion``: the target motion's poses, stop reason, strain and fold angle;
 - ``actuation_points``: ``{"id", "u", "kind"}`` of the chosen round (holes are a subset);
+  kinds ``endpoint``, ``intersection``, ``sample`` (on creases), ``panel``, ``boundary``,
+  and ``anchor``: a hole of the base plate that anchor strings run to, after the points of
+  the sheet, with ``hole`` (``H1``, ...) and ``xyz_mm`` (``u`` is its x, y);
+- ``anchors``: ``mode`` (``below``, ``grid``), ``spacing_mm`` and the ``holes``
+  (``id``, ``xyz_mm``, ``grid``) of the chosen round's anchor strings, or null;
 - ``candidates``: counts per round;
 - ``rounds``: the Fig. 6 loop, per round its omega, solution ids and whether one passed;
 - ``solutions``: every evaluated solution: ``strings`` (``name``, ``points``, ``u``, ``v``,
@@ -58,6 +63,7 @@ from ..sim.material import DEFAULT_MATERIAL, Material, get_material
 from .fold import mesh_to_fold
 from ..plan.schedules import Schedule
 from .strings_files import string_name
+from ..strings.anchors import anchor_name
 
 __all__ = ["SCHEMA_ID", "plan_document", "plan_arrays", "plan_schema", "validate_plan_document",
            "PlanRecord", "read_plan", "loop_name", "NPZ_KEYS"]
@@ -79,7 +85,8 @@ NPZ_KEYS = {
     "simulated_time_s": "(k,)",
     "simulated_vertices": "(k, n, 3) the chosen schedule's simulation",
     "simulated_lengths_mm": "(k, q) pulled length per thread reached",
-    "point_vertex": "(a,) mesh vertex of each actuation point",
+    "point_vertex": "(a,) mesh vertex of each actuation point; n + h for base-plate hole h",
+    "anchor_positions": "(h, 3) the base-plate holes of anchor strings (mm)",
 }
 
 
@@ -113,15 +120,19 @@ def _schedule(s: Schedule, names: list[str], tension_n=None) -> dict:
 
 
 def _solution_doc(plan, k: int) -> dict:
+    from ..plan.validation import with_anchors
+
     res = plan.results[k]
     sp = plan.string_plans[res.round]
-    pos, V = sp.points.position, plan.motion.vertices
-    pv = sp.points.vertex
+    holes = sp.anchor_positions
+    pos = np.r_[sp.points.position, holes[:, :2]]
+    V = with_anchors(plan.motion.vertices, holes)
+    pv = sp.point_vertex
     strings = []
     for j, (a, b) in enumerate(res.pairs.tolist()):
         strings.append({"name": string_name(j), "points": [a, b], "u": _r(pos[a], 4),
                         "v": _r(pos[b], 4),
-                        "length_flat_mm": round(float(np.linalg.norm(pos[a] - pos[b])), 4),
+                        "length_flat_mm": round(float(np.linalg.norm(V[0, pv[a]] - V[0, pv[b]])), 4),
                         "length_final_mm": round(float(np.linalg.norm(V[-1, pv[a]] - V[-1, pv[b]])), 4)})
     names = [loop_name(q) for q in range(len(res.loops))]
     loops = [{"name": names[q], "points": [int(p) for p in lp.points],
@@ -191,7 +202,10 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
                    "mean_fold_deg_final": round(float(motion.metrics[-1]["mean_abs_fold_angle_deg"]), 4),
                    "seconds": round(motion.seconds, 3)},
         "actuation_points": [{"id": i, "u": _r(p, 4), "kind": kd}
-                             for i, (p, kd) in enumerate(zip(sp.points.position, sp.points.kind))],
+                             for i, (p, kd) in enumerate(zip(sp.points.position, sp.points.kind))]
+        + [{"id": len(sp.points) + h, "u": _r(x[:2], 4), "kind": "anchor",
+            "hole": anchor_name(h), "xyz_mm": _r(x, 4)} for h, x in enumerate(sp.anchor_positions)],
+        "anchors": None if sp.anchors is None else sp.anchors.document(),
         "side": sp.candidates.side,
         "anchor_mm": _r(plan.anchor, 4),
         "rounds": rounds,
@@ -221,7 +235,8 @@ def plan_arrays(plan) -> dict[str, np.ndarray]:
         "target_fold_angle_deg": motion.fold_angle_deg,
         "simulated_t": sim.t, "simulated_time_s": res.schedule.time_s,
         "simulated_vertices": sim.vertices, "simulated_lengths_mm": sim.loop_lengths,
-        "point_vertex": plan.string_plans[res.round].points.vertex,
+        "point_vertex": plan.string_plans[res.round].point_vertex,
+        "anchor_positions": plan.string_plans[res.round].anchor_positions,
     }
 
 
@@ -310,6 +325,20 @@ class PlanRecord:
         return thread_segments(self.loops, self.arrays["point_vertex"])
 
     @property
+    def anchor_positions(self) -> np.ndarray:
+        """(h, 3) float: base-plate holes of the anchor strings (thread ends ``n + h``),
+        empty when the plan has none (mm)."""
+        return np.asarray(self.arrays["anchor_positions"]) if "anchor_positions" in self.arrays \
+            else np.zeros((0, 3))
+
+    @property
+    def fixed_points(self) -> np.ndarray:
+        """(h, 3) float: what a string-driven sheet of this plan needs as its anchors: the
+        holes, or the anchor below the model when there are none."""
+        holes = self.anchor_positions
+        return holes if len(holes) else np.asarray(self.doc["anchor_mm"], dtype=float)[None]
+
+    @property
     def material(self) -> Material:
         """The sheet's material: ``options.sim.material`` (a plan.json from before
         materials has none: :data:`~planner.sim.material.DEFAULT_MATERIAL`)."""
@@ -323,10 +352,19 @@ class PlanRecord:
 
     @property
     def holes(self) -> list[dict]:
-        """Actuation points the chosen threads pass through: ``{"id", "u"}`` (mm)."""
+        """Actuation points the chosen threads pass through: ``{"id", "u"}`` (mm); not the
+        base-plate holes of anchor strings (see :attr:`plate_holes`)."""
         used = sorted({p for lp in self.solution["loops"] for p in lp["points"]})
         pts = self.doc["actuation_points"]
-        return [{"id": i, "u": pts[i]["u"]} for i in used]
+        return [{"id": i, "u": pts[i]["u"]} for i in used if pts[i]["kind"] != "anchor"]
+
+    @property
+    def plate_holes(self) -> list[dict]:
+        """Base-plate holes the chosen threads run to: ``{"id", "hole", "xyz_mm"}``."""
+        used = sorted({p for lp in self.solution["loops"] for p in lp["points"]})
+        pts = self.doc["actuation_points"]
+        return [{"id": i, "hole": pts[i]["hole"], "xyz_mm": pts[i]["xyz_mm"]}
+                for i in used if pts[i]["kind"] == "anchor"]
 
 
 def _rebuild_mesh(record: "PlanRecord"):

@@ -59,7 +59,16 @@ def fig_pattern(record) -> str:
     names = {s["name"]: s for s in sol["strings"]}
     placed: list[np.ndarray] = []
     box = np.array([0.16 * w, 0.04 * h])  # a label's extent, about
+    kinds = {p["id"]: p for p in record.doc["actuation_points"]}
     for q, lp in enumerate(sol["loops"]):
+        plate = [kinds[p]["hole"] for p in lp["points"] if kinds[p]["kind"] == "anchor"]
+        if plate:  # an anchor string: straight down from its point to a base-plate hole
+            x, y = pts[lp["points"][0]]
+            ax.plot(x, y, "s", ms=9, mfc="none", mec=cmap(q % 10), mew=2.0)
+            ax.annotate(f"{lp['name']} \u2193 {plate[0]}", (x, y), xytext=(6, -10),
+                        textcoords="offset points", fontsize=8, color=cmap(q % 10),
+                        fontweight="bold")
+            continue
         P = np.array([pts[p] for p in lp["points"]])
         ax.plot(P[:, 0], P[:, 1], color=cmap(q % 10), lw=2.2, alpha=0.9, solid_capstyle="round")
         for sname in lp["strings"]:
@@ -139,7 +148,8 @@ def target_lengths(record) -> np.ndarray:
     from ..plan.validation import target_thread_lengths
 
     z = record.arrays
-    return target_thread_lengths(record.loops, z["point_vertex"], z["target_vertices"])
+    return target_thread_lengths(record.loops, z["point_vertex"], z["target_vertices"],
+                                 record.anchor_positions)
 
 
 def fig_lengths(record) -> str:
@@ -252,11 +262,24 @@ def _rigging(record) -> str:
                    [[f"P{h['id']}", f"{h['u'][0]:.2f}", f"{h['u'][1]:.2f}", pts[h["id"]]["kind"],
                      " ".join(dict.fromkeys(uses[h["id"]]))] for h in record.holes])
     anchor = d["anchor_mm"]
+    plate = record.plate_holes
+    if plate:
+        holes += ("<p>Base-plate holes the anchor strings run to (mm in the sheet's frame, the "
+                  "flat sheet in z = 0):</p>"
+                  + _table(["base hole", "x (mm)", "y (mm)", "z (mm)", "threads"],
+                           [[h["hole"], *(f"{c:.1f}" for c in h["xyz_mm"]),
+                             " ".join(dict.fromkeys(uses[h["id"]]))] for h in plate]))
     steps = []
     margin = 100.0
     for q, lp in enumerate(sol["loops"]):
         chain = " &rarr; ".join(f"P{p}" for p in lp["points"])
-        if lp["closed"]:
+        plate = [pts[p] for p in lp["points"] if pts[p]["kind"] == "anchor"]
+        if plate:
+            x = plate[0]["xyz_mm"]
+            how = (f"tie it at hole P{lp['points'][0]} and run it on the {d['side']} side "
+                   f"straight to base-plate hole {plate[0]['hole']} at ({x[0]:.1f}, {x[1]:.1f}, "
+                   f"{x[2]:.1f}) mm, through it to its winch")
+        elif lp["closed"]:
             how = (f"thread through {chain} along strings {', '.join(lp['strings'])}, "
                    "close it on itself")
         else:

@@ -39,7 +39,8 @@ def strings_document(plan, source: str, options) -> dict:
     :class:`~stringfold.planner.strings.planning.StringPlan` found with ``options``
     (:class:`~stringfold.planner.strings.planning.StringOptions`) on the pattern ``source``."""
     points, pairs = plan.points, plan.pairs
-    pos = points.position
+    holes = plan.anchor_positions
+    pos = np.r_[points.position, holes[:, :2]]  # anchor strings end at a base-plate hole
     sols, counter = [], 0
     for sol, cross in zip(plan.solutions, plan.crossings):
         strings = []
@@ -69,7 +70,9 @@ def strings_document(plan, source: str, options) -> dict:
         "times": [round(float(t), 6) for t in plan.times],
         "side": plan.candidates.side,
         "actuation_points": [{"id": i, "u": np.round(p, 4).tolist(), "kind": k}
-                             for i, (p, k) in enumerate(zip(pos, points.kind))],
+                             for i, (p, k) in enumerate(zip(points.position, points.kind))]
+        + [{"id": len(points) + h, "u": np.round(x[:2], 4).tolist(), "kind": "anchor",
+            "hole": f"H{h + 1}", "xyz_mm": np.round(x, 4).tolist()} for h, x in enumerate(holes)],
         "candidates": {**plan.candidates.counts(), "pairs": [[int(a), int(b)] for a, b in pairs]},
         "solutions": sols,
         "seconds": {k: round(v, 3) for k, v in plan.seconds.items()},
@@ -111,12 +114,20 @@ def strings_svg(pattern, points, pairs: np.ndarray, doc: dict) -> bytes:
             ax.plot(pts[:, 0], pts[:, 1], color=colours.get(c.assignment.value, "grey"),
                     lw=0.8 if c.assignment.value != "B" else 1.2)
         if ax_i == 0:
+            uv_all = np.array([p["u"] for p in doc["actuation_points"]])
             for a, b in pairs:
-                ax.plot(*np.stack([points.position[a], points.position[b]]).T, color="0.55", lw=0.5)
+                if b >= len(points):  # an anchor string: straight down, drawn as its point
+                    ax.plot(*points.position[a], "s", ms=3, mfc="none", mec="0.55")
+                    continue
+                ax.plot(*np.stack([uv_all[a], uv_all[b]]).T, color="0.55", lw=0.5)
             ax.set_title(f"{len(pairs)} candidate strings", fontsize=8)
         else:
             sol = doc["solutions"][ax_i - 1]
             for s in sol["strings"]:
+                if s["points"][1] >= len(points):
+                    ax.plot(*s["u"], "s", ms=5, mfc="none", mec="#ff7f0e", mew=1.5)
+                    ax.text(s["u"][0], s["u"][1], s["name"] + "\u2193", fontsize=8)
+                    continue
                 uv = np.array([s["u"], s["v"]])
                 ax.plot(uv[:, 0], uv[:, 1], color="#ff7f0e", lw=1.6)
                 mid = uv.mean(axis=0)

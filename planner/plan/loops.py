@@ -83,12 +83,24 @@ def place_anchor(final_vertices: np.ndarray, normals_side: np.ndarray, diagonal:
     return final_vertices.mean(axis=0) + 0.5 * diagonal * direction
 
 
-def loop_lengths(loops: list[Loop], point_vertex: np.ndarray, V: np.ndarray, anchor: np.ndarray) -> np.ndarray:
-    """(q,) float: thread length of every loop at vertex positions ``V`` (mm)."""
+def loop_lengths(loops: list[Loop], point_vertex: np.ndarray, V: np.ndarray, anchor: np.ndarray,
+                 holes: np.ndarray | None = None) -> np.ndarray:
+    """(q,) float: thread length of every loop at vertex positions ``V`` (mm).
+
+    ``holes`` (h, 3): fixed holes of anchor strings (``point_vertex`` ids ``n + h``); a
+    thread that ends at one runs down through it to its winch (no leg to ``anchor``).
+    """
+    n = len(V)
+    if holes is not None and len(holes):
+        V = np.concatenate([V, np.asarray(holes, float)])
     out = np.zeros(len(loops))
     for i, lp in enumerate(loops):
-        P = V[point_vertex[lp.points]]
+        ids = point_vertex[lp.points]
+        P = V[ids]
         length = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+        if (ids >= n).any():
+            out[i] = length
+            continue
         if not lp.closed:
             length += np.linalg.norm(P[0] - anchor) + np.linalg.norm(P[-1] - anchor)
         out[i] = length

@@ -97,21 +97,23 @@ def _comparisons(mesh, motion, sp: StringPlan, res: SolutionResult, o: PlanOptio
     """The paper's uniform pull, with its props, and the shared-winch schedule."""
     L = res.target_lengths
     uni_s = uniform_schedule(motion.t, L, step_fraction=o.uniform_step, **o.timing)
-    uni_v = validate_schedule(mesh, motion, res.loops, sp.points.vertex, uni_s, o.threshold,
-                              o.sim, progress=stage_progress(progress, "uniform pull"))
+    uni_v = validate_schedule(mesh, motion, res.loops, sp.point_vertex, uni_s, o.threshold,
+                              o.sim, progress=stage_progress(progress, "uniform pull"),
+                              anchors=res.anchors)
     props = find_props(L[-1], uni_v.simulated.loop_lengths[-1], prop_tol)
     uniform = Comparison(uni_s, uni_v, props)
     propped = None
     if props:
-        pv = validate_schedule(mesh, motion, res.loops, sp.points.vertex, uni_s, o.threshold,
+        pv = validate_schedule(mesh, motion, res.loops, sp.point_vertex, uni_s, o.threshold,
                                o.sim, progress=stage_progress(progress, "uniform with props"),
-                               props=props)
+                               props=props, anchors=res.anchors)
         propped = Comparison(uni_s, pv, props)
     shared = None
     if o.winches is not None and o.winches < len(res.loops):
         sh_s = shared_winch_schedule(motion.t, L, o.winches, **o.timing)
-        sh_v = validate_schedule(mesh, motion, res.loops, sp.points.vertex, sh_s, o.threshold,
-                                 o.sim, progress=stage_progress(progress, "shared winch"))
+        sh_v = validate_schedule(mesh, motion, res.loops, sp.point_vertex, sh_s, o.threshold,
+                                 o.sim, progress=stage_progress(progress, "shared winch"),
+                                 anchors=res.anchors)
         shared = Comparison(sh_s, sh_v, find_props(L[-1], sh_v.simulated.loop_lengths[-1], prop_tol))
     return uniform, propped, shared
 
@@ -199,8 +201,9 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
 
 def _tensions(mesh, sp: StringPlan, res: SolutionResult, o: PlanOptions) -> np.ndarray:
     """Each thread's tension (N) along the chosen schedule, in the sheet's material."""
-    segments = thread_segments(res.loops, sp.points.vertex)
-    tension = schedule_tensions(mesh, segments, np.zeros(3), res.validation.simulated,
+    segments = thread_segments(res.loops, sp.point_vertex)
+    fixed = res.anchors if len(res.anchors) else np.zeros((1, 3))
+    tension = schedule_tensions(mesh, segments, fixed, res.validation.simulated,
                                 res.schedule.lengths, o.sim)
     log.info("thread tension (%s): peak %s N", o.sim.material,
              np.array2string(tension.max(axis=0), precision=2))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,6 +49,8 @@ class SolutionResult:
     validation : Validation
     props : list of (int, float)
         ``(thread, prop length mm)`` for threads the simulation leaves too short at t = 1.
+    anchors : (h, 3) float
+        Holes of the round's anchor strings (string ends after the actuation points).
     """
 
     round: int
@@ -65,11 +67,20 @@ class SolutionResult:
     schedule: Schedule
     validation: Validation
     props: list
+    anchors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 
-def _threads(pairs: np.ndarray, kind: str, seed: int) -> list[Loop]:
-    return per_string_loops(pairs) if kind == "per-string" else trace_loops(pairs, seed)
+def _threads(pairs: np.ndarray, kind: str, seed: int, n_points: int | None = None) -> list[Loop]:
+    """Threads of a string set; anchor strings (an end ``>= n_points``) are each their own."""
+    if kind == "per-string":
+        return per_string_loops(pairs)
+    anchored = np.zeros(len(pairs), bool) if n_points is None else pairs.max(axis=1) >= n_points
+    surface = np.flatnonzero(~anchored)
+    loops = [Loop(lp.points, [int(surface[k]) for k in lp.strings], lp.closed)
+             for lp in trace_loops(pairs[surface], seed)] if len(surface) else []
+    return loops + [Loop([int(a), int(b)], [int(k)], False)
+                    for k, (a, b) in zip(np.flatnonzero(anchored), pairs[anchored].tolist())]
 
 
 def _default_anchor(mesh: CreaseMesh, motion: FoldingMotion, side: str) -> np.ndarray:
@@ -82,18 +93,25 @@ def _default_anchor(mesh: CreaseMesh, motion: FoldingMotion, side: str) -> np.nd
 
 
 def _evaluate(mesh, motion, pairs: np.ndarray, point_vertex: np.ndarray, meta: dict,
-              o: PlanOptions, anchor: np.ndarray, prop_tol: float, progress=None) -> SolutionResult:
-    """Threads, per-loop schedule and its validation for one selected string set."""
-    loops = _threads(pairs, o.threads, o.seed)
-    lengths = target_thread_lengths(loops, point_vertex, motion.vertices)
+              o: PlanOptions, anchor: np.ndarray, prop_tol: float, progress=None,
+              holes: np.ndarray | None = None) -> SolutionResult:
+    """Threads, per-loop schedule and its validation for one selected string set.
+
+    ``point_vertex`` holds the anchor ids ``n + h`` after the actuation points' vertices
+    when the round has anchor strings to ``holes`` (h, 3).
+    """
+    holes = np.zeros((0, 3)) if holes is None else np.asarray(holes, float)
+    n_points = len(point_vertex) - len(holes)
+    loops = _threads(pairs, o.threads, o.seed, n_points)
+    lengths = target_thread_lengths(loops, point_vertex, motion.vertices, holes)
     sched = per_loop_schedule(motion.t, lengths, **o.timing)
     v = validate_schedule(mesh, motion, loops, point_vertex, sched, o.threshold, o.sim,
-                          progress=progress)
+                          progress=progress, anchors=holes)
     props = find_props(lengths[-1], v.simulated.loop_lengths[-1], prop_tol)
-    path = loop_lengths(loops, point_vertex, mesh.vertices, anchor)
+    path = loop_lengths(loops, point_vertex, mesh.vertices, anchor, holes)
     return SolutionResult(meta["round"], meta["index"], meta["omega"], meta["strings"], pairs,
                           meta["objective"], meta["gap"], meta["lower_bound"], loops, path,
-                          lengths, sched, v, props)
+                          lengths, sched, v, props, holes)
 
 
 def _validate_round(mesh, motion, sp: StringPlan, r: int, omega: float, o: PlanOptions, anchor,
@@ -110,15 +128,17 @@ def _validate_round(mesh, motion, sp: StringPlan, r: int, omega: float, o: PlanO
         meta = {"round": r, "index": i, "omega": omega, "strings": np.asarray(sol.strings),
                 "objective": float(sol.objective), "gap": float(sol.gap),
                 "lower_bound": float(sol.lower_bound)}
-        jobs.append((sp.pairs[sol.strings], sp.points.vertex, meta))
+        jobs.append((sp.pairs[sol.strings], sp.point_vertex, meta))
     stage = f"validation {r + 1}"
     if pool is None or len(jobs) < 2:
         out = []
         for k, (pairs, pv, meta) in enumerate(jobs):
             step = stage_progress(progress, f"{stage}.{meta['index'] + 1}")
-            out.append(_evaluate(mesh, motion, pairs, pv, meta, o, anchor, prop_tol, step))
+            out.append(_evaluate(mesh, motion, pairs, pv, meta, o, anchor, prop_tol, step,
+                                 sp.anchor_positions))
         return out
-    futures = [pool.submit(_evaluate, mesh, motion, pairs, pv, meta, o, anchor, prop_tol)
+    futures = [pool.submit(_evaluate, mesh, motion, pairs, pv, meta, o, anchor, prop_tol, None,
+                           sp.anchor_positions)
                for pairs, pv, meta in jobs]
     if progress:
         progress(stage, 0, len(futures), {})

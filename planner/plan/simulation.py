@@ -34,7 +34,7 @@ from ..sim.contact import ContactGuard, contact_step
 from ..sim.material import DEFAULT_MATERIAL, get_material, newtons_per_model_unit
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import PrismModel, RigidState
-from ..sim.string_lengths import vertex_velocity_matrix
+from ..sim.string_lengths import end_positions, vertex_velocity_matrix
 from ..sim.terms import Linearisation
 
 log = logging.getLogger(__name__)
@@ -81,8 +81,11 @@ class ThreadTerm:
     ----------
     model : PrismModel
     segments : list of list of (int, int)
-        Per thread its segments ``(a, b)`` between mesh vertices; ``b = -1`` is the anchor.
-    anchor : (3,) float
+        Per thread its segments ``(a, b)`` between mesh vertices; ``b = -1`` is the
+        (first) anchor, ``b = n + h`` anchor ``h`` (``n`` mesh vertices: a hole of the base
+        plate, :mod:`~stringfold.planner.strings.anchors`).
+    anchor : (3,) or (h, 3) float
+        The fixed points.
     kind : {"tension", "compression"}
         A thread pulls when longer than its target; a prop pushes when shorter.
     """
@@ -90,18 +93,21 @@ class ThreadTerm:
     def __init__(self, model: PrismModel, segments, anchor, stiffness: float, cap: float,
                  kind: str = "tension"):
         self.model = model
-        self.anchor = np.asarray(anchor, dtype=float)
+        self.anchors = np.atleast_2d(np.asarray(anchor, dtype=float))
         self.kappa, self.cap, self.kind = float(stiffness), float(cap), kind
+        nv = len(model.vertices)
         self.seg_a = np.array([a for th in segments for a, _ in th], dtype=int)
         self.seg_b = np.array([b for th in segments for _, b in th], dtype=int)
+        self.seg_b = np.where(self.seg_b < 0, nv, self.seg_b)  # -1: the first anchor
+        if (self.seg_a >= nv).any() or (self.seg_b - nv >= len(self.anchors)).any():
+            raise ValueError("a thread segment starts at an anchor or names an anchor that "
+                             f"does not exist ({len(self.anchors)} given)")
         self.seg_thread = np.repeat(np.arange(len(segments)), [len(th) for th in segments])
         self.n = len(segments)
         self.target = np.zeros(self.n)
 
     def _ends(self, V):
-        pa = V[self.seg_a]
-        pb = np.where(self.seg_b[:, None] >= 0, V[np.maximum(self.seg_b, 0)], self.anchor)
-        return pa, pb
+        return V[self.seg_a], end_positions(V, self.seg_b, self.anchors)
 
     def lengths(self, state: RigidState, V=None) -> np.ndarray:
         V = self.model.vertex_positions(state) if V is None else V
@@ -147,7 +153,7 @@ class ThreadTerm:
         Vm = vertex_velocity_matrix(self.model, state)
         rows = np.repeat(self.seg_thread, 3)
         cols_a = (3 * self.seg_a[:, None] + np.arange(3)).ravel()
-        has_b = self.seg_b >= 0
+        has_b = self.seg_b < len(V)
         rows_b = np.repeat(self.seg_thread[has_b], 3)
         cols_b = (3 * self.seg_b[has_b][:, None] + np.arange(3)).ravel()
         S = sp.csr_matrix((np.r_[e.ravel(), -e[has_b].ravel()], (np.r_[rows, rows_b], np.r_[cols_a, cols_b])),
@@ -187,7 +193,7 @@ class StringDrivenSheet:
     mesh : CreaseMesh
     thread_segments : list of list of (int, int)
         See :class:`ThreadTerm`.
-    anchor : (3,) float
+    anchor : (3,) or (h, 3) float
     settings : SimSettings, optional
     props : tuple of (list of list of (int, int), (p,) float), optional
         Spacers as segments and their lengths.
@@ -328,7 +334,7 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
     ----------
     thread_segments : list of list of (int, int)
         See :class:`ThreadTerm`.
-    anchor : (3,) float
+    anchor : (3,) or (h, 3) float
     schedule_t : (k,) float
         Fold progress of each step.
     schedule_lengths : (k, q) float

@@ -22,7 +22,7 @@ from .schedules import Schedule
 from ..sim.alignment import hausdorff_rel
 from .simulation import SimSettings, SimulatedMotion, simulate
 
-__all__ = ["per_string_loops", "thread_segments", "target_thread_lengths", "Validation",
+__all__ = ["per_string_loops", "thread_segments", "target_thread_lengths", "with_anchors", "Validation",
            "validate_schedule", "find_props"]
 
 
@@ -40,12 +40,23 @@ def thread_segments(loops: list[Loop], point_vertex: np.ndarray) -> list[list[tu
     return out
 
 
-def target_thread_lengths(loops: list[Loop], point_vertex: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """(k, q) float: each loop's string length at each pose (mm)."""
+def with_anchors(poses: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
+    """(k, n + h, 3) float: the poses with the fixed holes appended as vertices n.."""
+    if anchors is None or len(anchors) == 0:
+        return poses
+    holes = np.broadcast_to(np.asarray(anchors, float), (len(poses),) + np.shape(anchors))
+    return np.concatenate([poses, holes], axis=1)
+
+
+def target_thread_lengths(loops: list[Loop], point_vertex: np.ndarray, poses: np.ndarray,
+                          anchors: np.ndarray | None = None) -> np.ndarray:
+    """(k, q) float: each loop's string length at each pose (mm); ``anchors`` (h, 3): the
+    holes anchor strings run to (ends ``n + h``)."""
     segs = thread_segments(loops, point_vertex)
     a = np.array([s[0] for th in segs for s in th])
     b = np.array([s[1] for th in segs for s in th])
     owner = np.repeat(np.arange(len(segs)), [len(th) for th in segs])
+    poses = with_anchors(poses, anchors)
     d = np.linalg.norm(poses[:, a] - poses[:, b], axis=2)
     return np.stack([np.bincount(owner, weights=row, minlength=len(segs)) for row in d])
 
@@ -75,17 +86,20 @@ class Validation:
 def validate_schedule(mesh, motion, loops: list[Loop], point_vertex: np.ndarray,
                       schedule: Schedule, threshold: float = 0.05,
                       settings: SimSettings | None = None, progress=None,
-                      props: list[tuple[int, float]] | None = None) -> Validation:
+                      props: list[tuple[int, float]] | None = None,
+                      anchors: np.ndarray | None = None) -> Validation:
     """Simulate ``schedule`` and compare every step with the target pose of the same t.
 
     The target pose at a time is the motion's pose nearest in fold progress. ``props``
     ``(thread, length)`` put a spacer of that length along the thread's strings.
+    ``anchors`` (h, 3): the holes of anchor strings (thread ends ``n + h``).
     """
     segments = thread_segments(loops, point_vertex)
     spacers = None
     if props:
         spacers = ([segments[k] for k, _ in props], [length for _, length in props])
-    sim = simulate(mesh, segments, np.zeros(3), schedule.t, schedule.lengths, settings,
+    fixed = np.zeros((1, 3)) if anchors is None or len(anchors) == 0 else np.asarray(anchors, float)
+    sim = simulate(mesh, segments, fixed, schedule.t, schedule.lengths, settings,
                    props=spacers, progress=progress)
     diag = mesh.pattern.diagonal
     nearest = np.abs(motion.t[None, :] - schedule.t[:, None]).argmin(axis=1)

@@ -5,6 +5,10 @@ A thread is attached at mesh vertices; a vertex moves with the average of its co
 its incident faces (eq. 7), so under the screw velocities ``u = (c, cbar)`` of the faces
 ``dp = mean_f (c_f x y_f + cbar_f)``. The length of a polyline through such points changes
 by ``J u`` with ``J`` sparse over the faces around its points.
+
+Fixed points (anchors: holes of the base plate a thread runs through) take the ids after
+the mesh's vertices: end ``n + h`` of a string is anchor ``h`` (``n`` vertices), and it does
+not move.
 """
 from __future__ import annotations
 
@@ -13,7 +17,29 @@ import scipy.sparse as sp
 
 from .primo import PrismModel, RigidState
 
-__all__ = ["vertex_velocity_matrix", "length_jacobians"]
+__all__ = ["vertex_velocity_matrix", "length_jacobians", "end_positions"]
+
+
+def end_positions(V: np.ndarray, ends: np.ndarray, anchors: np.ndarray | None = None) -> np.ndarray:
+    """(k, 3) float: positions of string ends, vertex ids below ``len(V)``, anchors after.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    ends : (k,) int
+    anchors : (h, 3) float, optional
+    """
+    ends = np.asarray(ends, dtype=int)
+    n = len(V)
+    fixed = ends >= n
+    if not fixed.any():
+        return V[ends]
+    if anchors is None or (ends[fixed] - n).max() >= len(anchors):
+        raise IndexError(f"string end {int(ends.max())} is neither a vertex (< {n}) nor an anchor")
+    out = np.empty((len(ends), 3))
+    out[~fixed] = V[ends[~fixed]]
+    out[fixed] = np.asarray(anchors, dtype=float)[ends[fixed] - n]
+    return out
 
 
 def _corners(model: PrismModel):
@@ -48,8 +74,9 @@ def vertex_velocity_matrix(model: PrismModel, state: RigidState) -> sp.csr_matri
 
 
 def length_jacobians(model: PrismModel, state: RigidState, a: np.ndarray, b: np.ndarray,
-                     velocity: sp.csr_matrix | None = None):
-    """Lengths and length Jacobians of straight strings between vertices ``a`` and ``b``.
+                     velocity: sp.csr_matrix | None = None, anchors: np.ndarray | None = None):
+    """Lengths and length Jacobians of straight strings between vertices ``a`` and ``b``
+    (``b`` may be an anchor, ``n + h``: see the module docstring).
 
     Returns
     -------
@@ -59,13 +86,16 @@ def length_jacobians(model: PrismModel, state: RigidState, a: np.ndarray, b: np.
     """
     Vm = vertex_velocity_matrix(model, state) if velocity is None else velocity
     P = model.vertex_positions(state)
-    d = P[a] - P[b]
+    a, b = np.asarray(a, dtype=int), np.asarray(b, dtype=int)
+    d = P[a] - end_positions(P, b, anchors)
     length = np.linalg.norm(d, axis=1)
     e = d / length[:, None]
     m = len(a)
-    # d length = e . (dp_a - dp_b): a row combination of the velocity matrix.
-    rows = np.repeat(np.arange(m), 6)
-    cols = np.concatenate([3 * a[:, None] + np.arange(3), 3 * b[:, None] + np.arange(3)], axis=1).ravel()
-    vals = np.concatenate([e, -e], axis=1).ravel()
+    moves = b < len(P)
+    # d length = e . (dp_a - dp_b): a row combination of the velocity matrix; an anchor
+    # end does not move.
+    rows = np.r_[np.repeat(np.arange(m), 3), np.repeat(np.flatnonzero(moves), 3)]
+    cols = np.r_[(3 * a[:, None] + np.arange(3)).ravel(), (3 * b[moves][:, None] + np.arange(3)).ravel()]
+    vals = np.r_[e.ravel(), -e[moves].ravel()]
     S = sp.csr_matrix((vals, (rows, cols)), shape=(m, Vm.shape[0]))
     return length, (S @ Vm).tocsr()

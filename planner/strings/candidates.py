@@ -8,7 +8,9 @@ threads' side of the face of the end's one-ring nearest to it, which is right bo
 wedge of a valley and around the ridge of a mountain. Strings shorter than a minimum or
 longer than a maximum are dropped first; when more survive than a cap (the modes and the
 selection grow with their number), those the target motion shortens most (relative to
-their flat length, over the sampled poses) are kept: a thread can only pull. Sides: ``front`` is +z of the flat sheet (the operator's side, where
+their flat length, over the sampled poses) are kept: a thread can only pull. Anchor
+strings (:mod:`~stringfold.planner.strings.anchors`: a point tied to a fixed hole) are
+pruned by the same side and cut rules and count towards the cap. Sides: ``front`` is +z of the flat sheet (the operator's side, where
 valleys rise), ``back`` is -z.
 """
 from __future__ import annotations
@@ -20,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from scipy.sparse import csr_matrix
 
+from .anchors import Anchors, place_anchors
 from .points import ActuationPoints
 from ..sim.collision import point_triangle_distance, segment_triangle_hits
 from ..mesh.meshing import CreaseMesh
@@ -44,6 +47,9 @@ class Candidates:
     too_long, over_cap : (m,) bool
         Longer than the length cap; cut by the count cap (among the pairs that passed
         every other rule).
+    anchor : (m,) bool
+        Anchor strings: ``b - len(points)`` is the hole in ``anchors``.
+    anchors : Anchors
     """
 
     a: np.ndarray
@@ -55,6 +61,8 @@ class Candidates:
     side: str
     too_long: np.ndarray | None = None
     over_cap: np.ndarray | None = None
+    anchor: np.ndarray | None = None
+    anchors: Anchors | None = None
 
     def counts(self) -> dict:
         """How many pairs each rule cut, each pair counted once, in the order the rules run."""
@@ -66,6 +74,9 @@ class Candidates:
                 "wrong_side": int((self.wrong_side & length_ok).sum()),
                 "cuts_sheet": int((self.cuts_sheet & ~self.wrong_side & length_ok).sum()),
                 "over_cap": int((self.over_cap if self.over_cap is not None else zeros).sum()),
+                "anchor_strings": int((self.anchor if self.anchor is not None else zeros).sum()),
+                "anchor_strings_kept": int((self.kept & (self.anchor if self.anchor is not None
+                                                         else zeros)).sum()),
                 "side": self.side}
 
 
@@ -114,9 +125,47 @@ def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
     return out
 
 
+def _below_anchor(mesh: CreaseMesh, V: np.ndarray, sgn: float):
+    """The anchor below the final pose on a side, and the direction to it."""
+    import trimesh
+
+    normals = sgn * trimesh.Trimesh(V, mesh.faces, process=False).vertex_normals
+    d = normals.mean(axis=0)
+    d /= max(np.linalg.norm(d), 1e-12)
+    return V.mean(axis=0) + 0.5 * mesh.pattern.diagonal * d, d
+
+
+def _anchor_candidates(spec, points, mesh, poses, moving, ring, sgn, mean_edge, tol):
+    """Anchor strings of one side: holes, their points, hole per string, pruning flags."""
+    final = poses[-1]
+    below, direction = _below_anchor(mesh, final, sgn)
+    holes, hole_of_point = place_anchors(spec, below, direction, final[points.vertex])
+    hp = np.flatnonzero(hole_of_point >= 0)
+    hole_of = hole_of_point[hp]
+    wrong = np.zeros(len(hp), bool)
+    cuts = np.zeros(len(hp), bool)
+    pv = points.vertex[hp]
+    for V in moving:
+        live = ~(wrong | cuts)
+        if not live.any():
+            break
+        idx = np.flatnonzero(live)
+        target = holes.position[hole_of[idx]]
+        d = target - V[pv[idx]]
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        bad = ~_leaves_on_side(V, mesh.faces, ring, pv[idx], d, sgn, 0.3 * mean_edge)
+        wrong[idx[bad]] = True
+        idx = idx[~bad]
+        hit = _segments_hit_faces(V[pv[idx]], holes.position[hole_of[idx]], V, mesh.faces,
+                                  pv[idx], np.full(len(idx), -1), tol, mean_edge)
+        cuts[idx[hit]] = True
+    return holes, hp, hole_of, wrong, cuts
+
+
 def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarray,
                       min_length: float, side: str = "auto", tol: float | None = None,
-                      max_length: float = np.inf, max_count: int | None = None) -> Candidates:
+                      max_length: float = np.inf, max_count: int | None = None,
+                      anchors: str = "none") -> Candidates:
     """Prune all pairs of actuation points against the sampled poses of the target motion.
 
     Parameters
@@ -138,6 +187,8 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
     max_count : int, optional
         Most strings kept: beyond it, those the motion shortens most (see the module
         docstring). None: no cap.
+    anchors : str
+        ``--anchors`` spec of the anchor strings (``none``, ``below``, ``grid:MM``).
     """
     k = len(points)
     ia, ib = np.triu_indices(k, 1)
@@ -173,15 +224,31 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
             hit = _segments_hit_faces(V[va[idx]], V[vb[idx]], V, mesh.faces, va[idx], vb[idx], tol, mean_edge)
             cuts[idx[hit]] = True
         kept = ~(too_short_or_long | wrong | cuts)
-        result[name] = Candidates(ia, ib, kept, too_short, wrong, cuts, name, too_long,
-                                  np.zeros(len(ia), bool))
+        holes, hp, hole_of, h_wrong, h_cuts = _anchor_candidates(
+            anchors, points, mesh, poses, moving, ring, sgn, mean_edge, tol)
+        m_h = len(hp)
+        no = np.zeros(m_h, bool)
+        result[name] = Candidates(
+            np.r_[ia, hp], np.r_[ib, k + hole_of], np.r_[kept, ~(h_wrong | h_cuts)],
+            np.r_[too_short, no], np.r_[wrong, h_wrong], np.r_[cuts, h_cuts], name,
+            np.r_[too_long, no], np.zeros(len(ia) + m_h, bool),
+            np.r_[np.zeros(len(ia), bool), np.ones(m_h, bool)], holes)
     best = max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
     if max_count is not None and best.kept.sum() > max_count:
         live = np.flatnonzero(best.kept)
+        ends_a = points.vertex[best.a[live]]
+        ends_b = np.where(best.anchor[live], -1, points.vertex[np.minimum(best.b[live], k - 1)])
+        hole = np.where(best.anchor[live], best.b[live] - k, 0)
+        hole_xyz = best.anchors.position[hole] if len(best.anchors) else np.zeros((len(live), 3))
+
+        def lengths(V):
+            pb = np.where(best.anchor[live][:, None], hole_xyz, V[ends_b])
+            return np.linalg.norm(V[ends_a] - pb, axis=1)
+
+        L0 = lengths(mesh.vertices)
         shortening = np.zeros(len(live))
         for V in moving:
-            L = np.linalg.norm(V[va[live]] - V[vb[live]], axis=1)
-            shortening = np.maximum(shortening, 1 - L / flat_len[live])
+            shortening = np.maximum(shortening, 1 - lengths(V) / L0)
         order = np.lexsort((live, -shortening))  # most shortened first, ties by index
         cut = live[order[max_count:]]
         best.kept[cut] = False

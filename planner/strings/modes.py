@@ -104,7 +104,7 @@ def target_field(times_all: np.ndarray, V_all: np.ndarray, t: float) -> tuple[in
 
 def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
                   vb: np.ndarray, settings: FoldSettings | None = None,
-                  keep_fields: bool = False) -> ModeSet:
+                  keep_fields: bool = False, anchors: np.ndarray | None = None) -> ModeSet:
     """Modes of strings ``va``-``vb`` (mesh vertices) at ``times`` of a motion.
 
     Parameters
@@ -115,6 +115,9 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
         Time samples t_j.
     settings : FoldSettings
         The prism model's parameters (the motion's own by default).
+    anchors : (h, 3) float, optional
+        Fixed holes: a string end ``vb = n + h`` (``n`` mesh vertices) is hole h, and the
+        string's mode is the pull of its point towards it.
     """
     import time
 
@@ -142,7 +145,7 @@ def compute_modes(mesh: CreaseMesh, motion, times: np.ndarray, va: np.ndarray,
         solver = ManyRHSSolver(Hk)
         t_fac += time.perf_counter() - t0
         Vm = vertex_velocity_matrix(model, state)
-        _, J = length_jacobians(model, state, va, vb, Vm)
+        _, J = length_jacobians(model, state, va, vb, Vm, anchors=anchors)
         rhs = -J[:, pattern.full_of].T.toarray()  # shortening: d length = -1
         t0 = time.perf_counter()
         U = pattern.scatter(solver.solve(rhs))

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .modes import ModeSet, compute_modes
+from .anchors import Anchors, parse_anchors
 from .points import ActuationPoints, actuation_points, parse_sampling_spec
 from .candidates import Candidates, candidate_strings, string_crossings
 from ..errors import PatternError
@@ -43,10 +44,14 @@ class StringOptions:
     max_length: float | None = None
     #: Most candidate strings kept after pruning (the modes and the selection grow with it).
     max_candidates: int = 400
+    #: Anchor strings (a point tied to a fixed hole): ``none``, ``below`` or ``grid:MM``
+    #: (:mod:`~stringfold.planner.strings.anchors`).
+    anchors: str = "none"
 
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use (before any work is done)."""
         parse_sampling_spec(self.sampling)
+        parse_anchors(self.anchors)
         if self.poses < 1 or self.solutions < 1 or not self.omega > 0:
             raise PatternError("--poses and --solutions must be at least 1 and --omega "
                                "positive", where)
@@ -69,6 +74,19 @@ class StringPlan:
     symmetries: list
     tied: bool
     seconds: dict = field(default_factory=dict)
+    anchors: Anchors | None = None
+    end_vertex: np.ndarray | None = None  # (a + h,) see point_vertex
+
+    @property
+    def point_vertex(self) -> np.ndarray:
+        """(a + h,) int: mesh vertex of every actuation point, then ``n + h`` for hole h
+        (``n`` mesh vertices; :mod:`~stringfold.planner.sim.string_lengths`)."""
+        return self.points.vertex if self.end_vertex is None else self.end_vertex
+
+    @property
+    def anchor_positions(self) -> np.ndarray:
+        """(h, 3) float: the holes anchor strings run to (mm); none: empty."""
+        return np.zeros((0, 3)) if self.anchors is None else self.anchors.position
 
 
 def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) -> StringPlan:
@@ -87,7 +105,8 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
     min_length = o.min_length if o.min_length is not None else 0.05 * pattern.diagonal
     max_length = o.max_length if o.max_length is not None else pattern.diagonal
     cands = candidate_strings(points, mesh, motion.vertices, min_length, o.side,
-                              max_length=max_length, max_count=o.max_candidates)
+                              max_length=max_length, max_count=o.max_candidates,
+                              anchors=o.anchors)
     log.info("candidate strings: %s", cands.counts())
     kept = np.flatnonzero(cands.kept)
     pairs = np.stack([cands.a[kept], cands.b[kept]], axis=1)
@@ -100,19 +119,29 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
                            pattern.source)
     times = np.arange(1, o.poses + 1) / (o.poses + 1)
     t0 = time.perf_counter()
-    va, vb = points.vertex[pairs[:, 0]], points.vertex[pairs[:, 1]]
+    anchors = cands.anchors
+    holes = anchors.position if anchors is not None else np.zeros((0, 3))
+    point_vertex = np.r_[points.vertex, len(mesh.vertices) + np.arange(len(holes))]
+    va, vb = point_vertex[pairs[:, 0]], point_vertex[pairs[:, 1]]
     settings = dataclasses.replace(motion.settings, crease_height=o.mode_crease_height)
-    modes = compute_modes(mesh, motion, times, va, vb, settings)
+    modes = compute_modes(mesh, motion, times, va, vb, settings, anchors=holes)
     seconds["modes"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     symmetries = detect_symmetries(pattern)
     groups = None
     if o.symmetry and symmetries:
-        groups = string_groups(symmetries, points.position, pairs, 0.005 * pattern.diagonal)
+        surface = pairs[:, 1] < len(points)
+        groups = string_groups(symmetries, points.position, pairs[surface], 0.005 * pattern.diagonal)
+        ids = np.flatnonzero(surface)
+        groups = [ids[g] for g in groups] + [np.array([i]) for i in np.flatnonzero(~surface)]
     problem = SelectionProblem(modes.G, modes.bvec, modes.c, o.omega, groups)
     solutions = solve_many(problem, o.solutions, o.solver)
     seconds["selection"] = time.perf_counter() - t0
-    crossings = [string_crossings(va[s.strings], vb[s.strings], motion.vertices, motion.t,
+    poses = motion.vertices
+    if len(holes):
+        poses = np.concatenate([poses, np.broadcast_to(holes, (len(poses),) + holes.shape)], axis=1)
+    crossings = [string_crossings(va[s.strings], vb[s.strings], poses, motion.t,
                                   o.crossing_clearance) for s in solutions]
     return StringPlan(points, cands, pairs, times, modes, solutions, crossings, symmetries,
-                      bool(groups), seconds)
+                      bool(groups), seconds, anchors if len(holes) else None,
+                      point_vertex if len(holes) else None)
