@@ -158,3 +158,14 @@ def test_fold_remesh_writes_remesh_json_and_strings_reuse_it(tmp_path, capsys):
     pattern = load_pattern("builtin:curved-crease?angle=30", epsilon=12.0)
     again = remesh_from_record(pattern, mesh_pattern(pattern, 12.0), doc)
     assert len(again.faces) == motion["faces"]
+
+
+def test_bad_remesh_options_fail_before_any_work(tmp_path):
+    from stringfold.planner.plan.options import PlanOptions
+
+    with pytest.raises(PatternError, match="remesh-angle"):
+        PlanOptions(remesh=RemeshSettings(angle_deg=100.0)).check("x")
+    out = tmp_path / "m"
+    rc = main(["fold", "builtin:curved-crease", "--remesh", "--remesh-min-edge", "5",
+               "--remesh-max-edge", "2", "-o", str(out)])
+    assert rc == 2 and not out.exists()

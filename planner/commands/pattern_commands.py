@@ -16,6 +16,7 @@ from ..patterns.model import ASSIGNMENT_ORDER
 from ..errors import PatternError
 from ..formats.mesh_files import MESH_EXPORTERS, export_mesh
 from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, mesh_pattern
+from ..mesh.remesh_options import add_remesh_arguments, remesh_settings_from_args
 from ..patterns.loading import load_pattern
 
 log = logging.getLogger(__name__)
@@ -190,13 +191,7 @@ def cmd_fold(args) -> int:
     last = motion.metrics[-1]
     worst = max(m["max_rel_edge_change"] for m in motion.metrics)
     if record is not None:
-        p = record.pilot
-        kind = "anisotropic" if record.anisotropic else "isotropic"
-        print(f"remeshed {record.faces_before} faces to {record.faces_after} (edge lengths "
-              f"{record.sizing_mm[0]:.2f} to {record.sizing_mm[1]:.2f} mm, {kind}); the "
-              f"uniform mesh folded in {p['seconds']:.1f} s to a mean of "
-              f"{p['mean_fold_deg']:.1f} deg, max relative edge change "
-              f"{100 * p['max_strain']:.2f}%")
+        print(record.describe())
     print(f"folded {len(mesh.faces)} faces in {motion.seconds:.1f} s: {motion.stop_reason}")
     print(f"max relative edge change {worst * 100:.2f}%, last pose min clearance "
           f"{last['min_clearance_mm']} mm")
@@ -250,55 +245,6 @@ def register_fold(sub) -> None:
                    help="do not prevent self-penetration (faster, may pass through itself)")
     add_remesh_arguments(p)
     p.set_defaults(func=cmd_fold)
-
-
-def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
-    """``--remesh`` and its sizing options (``fold`` and ``plan``)."""
-    from ..mesh.remesh import RemeshSettings
-
-    d = RemeshSettings()
-    g = p.add_argument_group(
-        "adaptive remeshing",
-        "--remesh folds the uniform mesh of --edge-length first (the pilot), sizes the "
-        "sheet's edges from the curvature of its folded pose (short where the sheet "
-        "curves, long on flat panels) and near the folding creases, meshes the flat sheet "
-        "again with every crease kept as edges, and computes the motion on that mesh with "
-        "the pilot's absolute prism height (the same sheet). Costs the pilot motion. The "
-        "mesh is isotropic (each triangle sized for the larger principal curvature) unless "
-        "--remesh-anisotropic. Writes DIR/remesh.json (faces before and after, the edge "
-        "lengths in mm, the field).")
-    g.add_argument("--remesh", action="store_true",
-                   help="remesh adaptively from the pilot motion's folded pose")
-    g.add_argument("--remesh-angle", type=float, default=d.angle_deg, metavar="DEG",
-                   help="largest turn of the surface normal along one edge: edge length = "
-                        "angle / curvature (default %(default)s)")
-    g.add_argument("--remesh-faces", type=int, metavar="N",
-                   help="face budget instead of --remesh-angle: the angle that gives about N "
-                        "faces")
-    g.add_argument("--remesh-crease-edge", type=float, metavar="MM",
-                   help="edge length at the mountain and valley creases, graded away from "
-                        "them (default 0.6 of --edge-length; 0: from curvature only)")
-    g.add_argument("--remesh-min-edge", type=float, metavar="MM",
-                   help="shortest edge (default half of --edge-length)")
-    g.add_argument("--remesh-max-edge", type=float, metavar="MM",
-                   help="longest edge, on flat panels (default twice --edge-length)")
-    g.add_argument("--remesh-anisotropic", action="store_true",
-                   help="stretch triangles along the rulings (metric splits and flips after "
-                        "Triangle; the --min-angle bound no longer holds)")
-
-
-def remesh_settings_from_args(args):
-    """The RemeshSettings of ``--remesh`` (checked), or None without it."""
-    from ..mesh.remesh import RemeshSettings
-
-    if not getattr(args, "remesh", False):
-        return None
-    r = RemeshSettings(min_edge=args.remesh_min_edge, max_edge=args.remesh_max_edge,
-                       angle_deg=args.remesh_angle, faces=args.remesh_faces,
-                       crease_edge=args.remesh_crease_edge,
-                       anisotropic=args.remesh_anisotropic)
-    r.check(args.pattern)
-    return r
 
 
 def _print_strings(doc: dict, out: Path) -> None:

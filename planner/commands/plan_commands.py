@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .pattern_commands import (add_mesh_arguments, add_pattern_arguments, add_remesh_arguments,
-                               add_string_arguments, load_from_args, remesh_settings_from_args,
-                               string_options_from_args)
+from .pattern_commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
+                               load_from_args, string_options_from_args)
+from ..mesh.remesh_options import add_remesh_arguments, remesh_settings_from_args
 from ..errors import PatternError
 
 log = logging.getLogger(__name__)
@@ -110,9 +110,9 @@ def print_plan_summary(record, out: Path) -> None:
               "these strings cannot fold this sheet (try a finer --sampling)")
     rm = d["inputs"].get("remesh")
     if rm:
-        kind = "anisotropic" if rm["anisotropic"] else "isotropic"
-        print(f"remeshed {rm['faces_before']} faces to {rm['faces_after']} (edge lengths "
-              f"{rm['sizing_mm'][0]:.2f} to {rm['sizing_mm'][1]:.2f} mm, {kind})")
+        from ..mesh.adaptive import describe_remesh
+
+        print(describe_remesh(rm))
     print(f"wrote {out}/ ({', '.join(sorted(d['files']))})")
 
 

@@ -23,8 +23,8 @@ from .remesh import RemeshSettings, SizingField, remesh_pattern, sizing_from_pos
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RemeshRecord", "remeshed_motion", "remesh_from_record", "same_sheet_settings",
-           "make_record"]
+__all__ = ["RemeshRecord", "describe_remesh", "make_record", "remeshed_motion",
+           "remesh_from_record", "same_sheet_settings"]
 
 
 def same_sheet_settings(settings, pilot_mesh: CreaseMesh, mesh: CreaseMesh):
@@ -135,6 +135,10 @@ class RemeshRecord:
     directions: np.ndarray = field(repr=False, default=None)
     anisotropic: bool = False
 
+    def describe(self) -> str:
+        """One line for the user: faces before and after, the sizes, the pilot's figures."""
+        return describe_remesh(self.summary())
+
     def summary(self, with_field: bool = False) -> dict:
         """JSON-ready; with ``with_field`` also ``sizes_mm`` and ``directions`` (full
         precision, for :func:`remesh_from_record`)."""
@@ -147,6 +151,20 @@ class RemeshRecord:
             d["sizes_mm"] = self.sizes_mm.tolist()
             d["directions"] = self.directions.tolist()
         return d
+
+
+def describe_remesh(doc: dict) -> str:
+    """The line of :meth:`RemeshRecord.describe` from its summary (a plan.json's
+    ``inputs.remesh``)."""
+    p = doc["pilot"]
+    text = (f"remeshed {doc['faces_before']} faces to {doc['faces_after']} (edge lengths "
+            f"{doc['sizing_mm'][0]:.2f} to {doc['sizing_mm'][1]:.2f} mm, "
+            f"{'anisotropic' if doc['anisotropic'] else 'isotropic'})")
+    if "mean_fold_deg" in p:
+        text += (f"; the uniform mesh folded in {p['seconds']:.1f} s to a mean of "
+                 f"{p['mean_fold_deg']:.1f} deg, max relative edge change "
+                 f"{100 * p['max_strain']:.2f}%")
+    return text
 
 
 def make_record(pilot_mesh: CreaseMesh, mesh: CreaseMesh, sizing: SizingField,
