@@ -12,21 +12,25 @@ motions:
    the surface's own metric). Crease edges are left out: they are folds, not curvature;
 3. :func:`sizing_from_pose`: edge lengths from it, after Narain et al.: along a principal
    direction of curvature ``kappa`` an edge turns the normal by at most ``angle``, so its
-   length is ``angle / |kappa|``, clamped to ``[min_edge, max_edge]`` and graded (the size
-   grows by at most ``gradation`` mm per mm away from fine regions). A face budget instead
-   of the angle picks the angle that gives that many faces;
+   length is ``angle / |kappa|``; at the folding creases' vertices at most ``crease_edge``
+   (the sheet bends most beside its creases); clamped to ``[min_edge, max_edge]`` and
+   graded (the size grows by at most ``gradation`` mm per mm away from fine regions). A
+   face budget instead of the angle picks the angle that gives that many faces;
 4. :func:`remesh_pattern`: the flat sheet meshed again conforming to every crease (Triangle,
    constrained Delaunay, every crease a constrained segment, the minimum-angle bound kept),
    refined with a per-triangle area bound from the sizing field until every triangle meets
    it; cuts are opened as in :func:`~planner.mesh.meshing.mesh_pattern`.
 
-Anisotropy: the sizing field itself is anisotropic (two principal sizes and directions per
-vertex: short across the curvature, long along the rulings), but the mesh built from it is
-**isotropic**: Triangle has no metric, so each triangle gets the area of the *smaller*
-principal size. Curved parts get the resolution and flat panels stay coarse, but a curved
-panel is refined in both directions where an anisotropic mesh would stretch its triangles
-along the rulings. New vertices on a crease lie on its sampled polyline (not re-projected on
-the original curve).
+Anisotropy: the sizing field is anisotropic (two principal sizes and directions per
+vertex: short across the curvature, long along the rulings; their ratio at most
+``max_aspect``). By default the mesh built from it is **isotropic**: Triangle has no metric,
+so each triangle gets the area of the *smaller* principal size; curved parts get the
+resolution and flat panels stay coarse, but a curved panel is refined in both directions.
+With ``anisotropic`` the isotropic mesh is made for the *larger* size and then split and
+flipped in the field's metric (:mod:`.anisotropic`): triangles stretch along the rulings,
+without the minimum-angle bound (no smoothing or collapses, so some slivers). The refinement
+beside the creases is isotropic either way. New vertices on a crease lie on its sampled
+polyline (not re-projected on the original curve).
 
 A remeshed mesh is a deterministic function of the pattern, the pilot mesh and the sizing
 field's per-vertex sizes, which :class:`~planner.mesh.adaptive.RemeshRecord` keeps

@@ -18,7 +18,8 @@ def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
         "sheet's edges from the curvature of its folded pose (short where the sheet "
         "curves, long on flat panels) and near the folding creases, meshes the flat sheet "
         "again with every crease kept as edges, and computes the motion on that mesh with "
-        "the pilot's absolute prism height (the same sheet). Costs the pilot motion. The "
+        "the pilot's absolute prism height (the same sheet). Costs the pilot motion "
+        "(--time-limit applies to each motion). The "
         "mesh is isotropic (each triangle sized for the larger principal curvature) unless "
         "--remesh-anisotropic. Writes DIR/remesh.json (faces before and after, the edge "
         "lengths in mm, the field).")
