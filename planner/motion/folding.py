@@ -30,11 +30,11 @@ import numpy as np
 
 from ..mesh.meshing import CreaseMesh
 from ..patterns.model import Assignment
-from ..sim.collision import min_clearance
+from ..sim.collision import vertex_face_pairs
 from ..sim.contact import ContactGuard
 from ..sim.newton import ModifiedNewton
 from ..sim.primo import PrismModel, RigidState
-from .drive import DriveContext, adaptive_drive, converge, fixed_drive
+from .drive import DriveContext, adaptive_drive, converge, fixed_drive, tracking_drive
 
 log = logging.getLogger(__name__)
 
@@ -116,6 +116,12 @@ class FoldSettings:
         quadratically (wavy pleats at 5146 faces to 100 deg: 112 instead of 130
         factorisations, max strain 0.39% instead of 0.98%), but changes the string plans
         unless the modes and the simulation take it too (issue 13).
+    polish_ridge : float
+        ``translation_ridge`` of the final iterations only (0: as the drive's). 1e-10 makes
+        them converge quadratically (wavy pleats at 1462 faces: 6 instead of 57
+        iterations) to the same minimum; the drive keeps the damping of the soft modes,
+        whose one iteration per step tracks the drive with less strain (with 1e-10 there
+        2-degree steps stopped at 70 degrees on the strain limit).
     adaptive : bool
         Adaptive drive steps (continuation, :func:`~stringfold.planner.motion.drive.adaptive_drive`)
         from ``step_deg``, the smallest step, up to ``max_step_deg``, converging at every
@@ -156,6 +162,7 @@ class FoldSettings:
     adaptive: bool = False
     max_strain: float | None = 0.01
     translation_ridge: float = 0.0
+    polish_ridge: float = 1e-10
     time_limit: float | None = None
     max_step_deg: float = 10.0
     step_iterations: int = 8
@@ -273,7 +280,7 @@ def build_model(mesh: CreaseMesh, s: FoldSettings) -> tuple[PrismModel, float]:
 
 
 def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.ndarray,
-                 exclude: float) -> tuple[dict, np.ndarray]:
+                 exclude: float, search: float | None = None) -> tuple[dict, np.ndarray]:
     """Metrics of one pose, and the fold angle of every mesh edge (deg, NaN off creases).
 
     Keys: ``max_rel_edge_change``, ``mean_rel_edge_change`` (edge lengths between the
@@ -281,7 +288,9 @@ def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.n
     (length-weighted over M/V crease edges), ``creases`` (per folding crease: id,
     assignment, min/mean/max fold angle in degrees, valley positive),
     ``min_clearance_mm`` (smallest vertex-face distance between parts that are not
-    neighbours on the flat sheet), ``energy``.
+    neighbours on the flat sheet, i.e. further than ``exclude`` apart there, among the
+    pairs within ``search`` mm, the contact barrier's candidate radius in
+    :func:`fold_motion`; None when no such pair is that close), ``energy``.
     """
     rest = mesh.edge_lengths()
     now = np.linalg.norm(V[mesh.edges[:, 1]] - V[mesh.edges[:, 0]], axis=1)
@@ -306,7 +315,12 @@ def pose_metrics(mesh: CreaseMesh, model: PrismModel, state: RigidState, V: np.n
                             "mean_deg": round(float(np.average(a, weights=length[on])), 4),
                             "max_deg": round(float(a.max()), 4)})
     mean_abs = float(np.average(np.abs(inner_angle[folding]), weights=length[folding])) if folding.any() else 0.0
-    clearance = min_clearance(V, mesh.faces, mesh.vertices, exclude, search=2 * exclude)
+    # The barrier's candidate pairs (vertex-face within ``search``, not neighbours at
+    # rest) give the clearance: a search as wide as the neighbourhood itself cost 0.2 s
+    # per pose at 5k faces, for a number that says "no contact near".
+    _, _, dist = vertex_face_pairs(V, mesh.faces, mesh.vertices,
+                                   2 * exclude if search is None else search, exclude)
+    clearance = float(dist.min()) if len(dist) else math.inf
     metrics = {
         "max_rel_edge_change": float(rel.max()),
         "mean_rel_edge_change": float(rel.mean()),
@@ -377,7 +391,9 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     want = np.linspace(0.0, 1.0, max(2, s.poses))
     ctx = DriveContext(model, pin, contact, newton, sign, mag, folds, mesh.pattern.diagonal, s,
                        mesh.edges, None if s.time_limit is None else t0 + s.time_limit)
-    if s.adaptive:
+    if s.adaptive and s.step_iterations <= 1:
+        out = tracking_drive(ctx, top, want * top, progress)
+    elif s.adaptive:
         out = adaptive_drive(ctx, top, want * top, progress)
     else:
         out = fixed_drive(ctx, top, progress)
@@ -405,6 +421,8 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     if len(history) > 1 and not kind.by_contact and kind not in (MotionStop.TIME_LIMIT,
                                                                   MotionStop.DIVERGED):
         newton.extrapolate = s.extrapolate  # longer steps along the soft modes
+        if s.polish_ridge:  # quadratic convergence at the final drive
+            newton.translation_ridge = s.polish_ridge
         ctx.set_drive(history[-1][0])
         state, _, _, _ = converge(ctx, history[-1][1], s.final_tol_deg, s.final_tol_pos,
                                   s.final_iterations)
@@ -423,7 +441,8 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         st = history[i][1]
         V = model.vertex_positions(st)
         model.alpha = sign * np.minimum(mag, drives[i])
-        m, per_edge = pose_metrics(mesh, model, st, V, s.contact_exclude * mean_edge)
+        m, per_edge = pose_metrics(mesh, model, st, V, s.contact_exclude * mean_edge,
+                                   2 * s.contact_distance * mean_edge)
         m = {"t": round(float(drives[i] / last), 6), "drive_deg": round(math.degrees(drives[i]), 4), **m}
         R.append(st.R)
         T.append(st.t)
