@@ -59,6 +59,21 @@ def _anchor(text: str | None, where: str):
     return xyz
 
 
+def _winches_arg(text: str):
+    import argparse
+
+    if text in ("auto", "per-thread"):
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected auto, per-thread or a number of winches >= 1, "
+                                         f"got {text!r}")
+    return n
+
+
 def plan_options_from_args(args):
     from ..plan.options import PlanOptions
     from ..plan.simulation import SimSettings
@@ -68,7 +83,8 @@ def plan_options_from_args(args):
         poses=args.motion_poses, threads=args.threads, threshold=args.threshold / 100.0,
         rounds=args.rounds, omega_factor=args.omega_factor,
         max_speed=None if args.duration is not None else args.max_speed,
-        duration=args.duration, winches=args.winches, anchor=_anchor(args.anchor, args.pattern),
+        duration=args.duration,
+        winches=args.winches if args.winches is not None else PlanOptions.winches, anchor=_anchor(args.anchor, args.pattern),
         uniform_step=args.uniform_step / 100.0, seed=args.seed, jobs=args.jobs,
         sim=SimSettings(crease_height=args.crease_height, rest_angle_deg=args.rest_angle,
                         cap=args.tension_cap, material=args.material),
@@ -89,6 +105,14 @@ def print_plan_summary(record, out: Path) -> None:
     print(f"chosen #{d['chosen']}: {len(sol['strings'])} strings on {len(sol['loops'])} threads, "
           f"{state}: Hausdorff at most {100 * v['hausdorff_rel_max']:.2f}% of the diagonal "
           f"(threshold {100 * v['threshold']:.1f}%), max strain {100 * v['max_strain']:.2f}%")
+    w = d.get("winches")
+    if w and len(w["tried"]) > 1:
+        rows = ", ".join(f"{r['winches']}: {100 * r['hausdorff_rel_max']:.1f}%"
+                         + (" ok" if r["validated"] else "") for r in w["tried"])
+        print(f"winches ({w['asked']}): {w['threads']} threads on {w['chosen']} winch(es); "
+              f"tried winches -> Hausdorff {rows}")
+    if d.get("diagnosis"):
+        print("why not: " + d["diagnosis"]["words"])
     for key, label in (("uniform", "uniform pull"), ("uniform_props", "uniform pull + props"),
                        ("shared_winch", "shared winch")):
         c = d["comparisons"].get(key)
@@ -103,7 +127,7 @@ def print_plan_summary(record, out: Path) -> None:
         print(f"thread tension ({material}): peak " + ", ".join(
             f"{n} {f:.2f} N" for n, f in zip(d["schedule"]["loops"], peak)))
     diag = float(np.hypot(*d["pattern"]["sheet_size_mm"]))
-    print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {len(d['schedule']['loops'])} winches, "
+    print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {max(d['schedule']['winch'])} winches, "
           f"each reels in {min(reel):.1f} to {max(reel):.1f} mm")
     if max(reel) < 0.005 * diag:
         print(f"warning: no thread shortens by more than {max(reel):.2f} mm over the whole fold: "
@@ -211,8 +235,12 @@ def register_plan(sub) -> None:
     timing.add_argument("--max-speed", type=float, default=5.0, metavar="MM_S",
                         help="fastest thread speed, sets the timing (default %(default)s mm/s)")
     timing.add_argument("--duration", type=float, metavar="S", help="total time instead")
-    s.add_argument("--winches", type=int, metavar="N",
-                   help="also build and validate a shared-winch schedule on N winches")
+    s.add_argument("--winches", type=_winches_arg, metavar="auto|N|per-thread",
+                   help="winches the plan drives: auto searches the fewest whose shared "
+                        "schedule (threads with alike reel-in profiles on one spool) still "
+                        "validates, each grouping simulated; N groups the threads onto N "
+                        "winches; per-thread keeps one winch per thread (default: the plan "
+                        "options' default, auto)")
     s.add_argument("--uniform-step", type=float, default=1.0, metavar="PCT",
                    help="the paper's uniform pull: shortening per step, %% of each thread's "
                         "initial length (default %(default)s)")

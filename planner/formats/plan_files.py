@@ -39,7 +39,16 @@ z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last t
   the schedule, in the sheet's material; :func:`planner.plan.simulation.schedule_tensions`)
   and ``peak_tension_n`` (per loop, N);
 - ``comparisons``: ``uniform`` (the paper's pull), ``uniform_props`` and ``shared_winch``
-  (or null): their validation figures and props;
+  (null since the winch search; kept for older readers): their validation figures and props;
+- ``winches``: the winch search (:mod:`~stringfold.planner.plan.winch_search`): ``asked``
+  (``auto``, ``per-thread`` or N), ``threads``, ``chosen`` (winches the schedule uses),
+  ``tried``: per grouping ``winches``, ``winch`` (per thread, from 1),
+  ``hausdorff_rel_max``, ``validated``, and the per-thread schedule's row;
+- ``schedule_per_thread``: the chosen threads' one-winch-per-thread schedule (as
+  ``schedule``), the reference, when a grouping onto fewer winches was chosen, else null;
+- ``diagnosis``: why a plan that is not validated misses its target (``lagging_creases``,
+  ``unspanned_creases``, ``pull_residual``, ``free_residual``, ``needs_compression``,
+  ``suggestions``, ``words``), null for a validated plan;
 - ``seconds``: per stage; ``files``: what else the folder holds.
 
 ``plan.npz`` holds the arrays the other files are made from (mesh, target and simulated
@@ -146,6 +155,22 @@ def _solution_doc(plan, k: int) -> dict:
             "validation": _validation(res.validation), "props": _props(res.props, names)}
 
 
+def _winches_doc(plan, names: list[str]) -> dict:
+    """The winch search's table (see the module docstring)."""
+    o, res = plan.options, plan.solution
+    search = getattr(plan, "winch_search", None)
+    per = getattr(plan, "per_thread", None)
+    ref = per.validation if per is not None else res.validation
+    q = len(names)
+    rows = [] if search is None else [t.row() for t in search.trials]
+    rows.append({"winches": q, "winch": list(range(1, q + 1)),
+                 "hausdorff_rel_max": round(float(ref.hausdorff_rel_max), 6),
+                 "validated": bool(ref.accepted)})
+    rows.sort(key=lambda r: r["winches"])
+    return {"asked": o.winches, "threads": q, "chosen": int(np.max(res.schedule.winch)) + 1,
+            "tried": rows}
+
+
 def _version() -> str:
     try:
         return version("stringfold")
@@ -214,6 +239,11 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "validated": bool(plan.validated),
         "material": get_material(o.sim.material).document(),
         "schedule": _schedule(res.schedule, names, plan.tension_n),
+        "winches": _winches_doc(plan, names),
+        "schedule_per_thread": (None if getattr(plan, "per_thread", None) is None
+                                else _schedule(plan.per_thread.schedule, names)),
+        "diagnosis": (None if getattr(plan, "diagnosis", None) is None
+                      else {**plan.diagnosis.document(), "words": plan.diagnosis.words()}),
         "comparisons": {"uniform": comparison(plan.uniform),
                         "uniform_props": comparison(plan.uniform_props),
                         "shared_winch": comparison(plan.shared)},

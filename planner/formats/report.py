@@ -331,7 +331,11 @@ def report_html(record, extra_sections: list[tuple[str, str]] = ()) -> str:
                     "yes" if s["validation"]["accepted"] else "no",
                     _pct(s["validation"]["max_strain"]), len(s["props"])]
                    for s in d["solutions"]])
-    comp_rows = [["per-loop (chosen)", _pct(v["hausdorff_rel_max"]), _pct(v["max_strain"]),
+    w = d.get("winches") or {}
+    n_winch = max(s_ for s_ in d["schedule"]["winch"])
+    chosen_label = "per-loop (chosen)" if n_winch == len(sol["loops"]) else \
+        f"{n_winch} winch(es) (chosen)"
+    comp_rows = [[chosen_label, _pct(v["hausdorff_rel_max"]), _pct(v["max_strain"]),
                   "none needed" if not sol["props"] else
                   ", ".join(f"{p['loop']} {p['length_mm']:.1f} mm" for p in sol["props"])]]
     for key, label in (("uniform", "uniform pull (paper)"),
@@ -344,6 +348,21 @@ def report_html(record, extra_sections: list[tuple[str, str]] = ()) -> str:
                               ", ".join(f"{p['loop']} {p['length_mm']:.1f} mm" for p in c["props"])
                               or "none"])
     comps = _table(["schedule", "Hausdorff max", "max strain", "props (loop, length)"], comp_rows)
+    winch_html = ""
+    if w.get("tried"):
+        winch_html = (f"<p>Winches ({e(str(w['asked']))}): the threads are grouped onto fewer "
+                      "winches by how alike their reel-in profiles are (one spool reels a "
+                      "group's threads together), each grouping simulated and validated like "
+                      f"the plan. Chosen: {w['chosen']} winch(es) for {w['threads']} "
+                      "thread(s).</p>"
+                      + _table(["winches", "threads per winch", "Hausdorff max", "validated"],
+                               [[f"{r['winches']}{' (chosen)' if r['winches'] == w['chosen'] else ''}",
+                                 " ".join(f"L{q + 1}:{g}" for q, g in enumerate(r["winch"])),
+                                 _pct(r["hausdorff_rel_max"]), "yes" if r["validated"] else "no"]
+                                for r in w["tried"]]))
+    why = ""
+    if d.get("diagnosis"):
+        why = f"<p class='note'><b>Why not.</b> {e(d['diagnosis']['words'])}</p>"
     uni = d["comparisons"].get("uniform")
     props_text = ("The chosen per-loop schedule needs none." if not sol["props"] else
                   "The chosen schedule needs the props listed in the table above.")
@@ -365,11 +384,12 @@ def report_html(record, extra_sections: list[tuple[str, str]] = ()) -> str:
 <html lang="en"><head><meta charset="utf-8">
 <title>stringfold plan: {e(d['source'])}</title><style>{CSS}</style></head><body>
 <h1>String plan for {e(d['source'])}</h1>
-<p>{verdict}. {len(sol['strings'])} strings on {len(sol['loops'])} threads, one winch per
-thread; the schedule takes {s['time_s'][-1]:.1f} s. Sheet {d['pattern']['sheet_size_mm'][0]:.1f}
+<p>{verdict}. {len(sol['strings'])} strings on {len(sol['loops'])} threads, {n_winch}
+winch(es); the schedule takes {s['time_s'][-1]:.1f} s. Sheet {d['pattern']['sheet_size_mm'][0]:.1f}
 &times; {d['pattern']['sheet_size_mm'][1]:.1f} mm, mesh of {m['faces']} faces; target motion of
 {mo['poses']} poses to a mean fold of {mo['mean_fold_deg_final']:.1f}&deg; ({e(mo['stop_reason'])}),
 strain at most {_pct(mo['max_strain'])}.</p>
+{why}
 <p class="note"><b>Precrease the sheet.</b> {e(pre['note'])}</p>
 <h2>Crease pattern, holes and threads</h2>{figs['pattern']}
 <h2>Rigging</h2>{_rigging(record)}
@@ -380,7 +400,7 @@ schedule at the same fold progress, rigidly aligned to the target.</p>{figs['mot
 <h2>Validation</h2>
 <p>At each scheduled time the simulated sheet is aligned rigidly to the target pose of the
 same fold progress and the symmetric Hausdorff distance between the two is taken, over the
-sheet diagonal.</p>{figs['validation']}{comps}
+sheet diagonal.</p>{figs['validation']}{comps}{winch_html}
 <h3>Every solution (the Fig. 6 rounds lower omega until one passes)</h3>{sols}
 <h2>Props</h2>
 <p>Strings the simulation leaves too short at the end (the sheet overfolds there) need a

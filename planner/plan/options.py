@@ -10,9 +10,10 @@ from ..sim.material import MATERIALS
 from ..strings.planning import StringOptions
 from .simulation import SimSettings
 
-__all__ = ["PlanOptions", "THREADS"]
+__all__ = ["PlanOptions", "THREADS", "WINCH_MODES"]
 
 THREADS = ("per-string", "loops")
+WINCH_MODES = ("auto", "per-thread")
 
 
 @dataclass(frozen=True)
@@ -32,8 +33,11 @@ class PlanOptions:
         The Fig. 6 loop: at most ``rounds`` selections, omega times ``omega_factor`` each.
     max_speed, duration : float or None
         Schedule timing, exactly one: the fastest thread's speed (mm/s) or the total (s).
-    winches : int or None
-        Also build and validate a shared-winch schedule on this many winches.
+    winches : "auto", "per-thread" or int
+        Winches the plan drives (:mod:`~stringfold.planner.plan.winch_search`): ``auto``
+        searches the fewest whose shared schedule still validates (after the per-thread
+        schedule did), N groups the threads onto N winches (validated or not),
+        ``per-thread`` keeps one winch per thread.
     anchor : (3,) float or None
         Anchor position (mm, the flat sheet's frame); default below the folded model.
     uniform_step : float
@@ -62,7 +66,7 @@ class PlanOptions:
     omega_factor: float = 0.25
     max_speed: float | None = 5.0
     duration: float | None = None
-    winches: int | None = None
+    winches: int | str = "per-thread"
     anchor: tuple | None = None
     uniform_step: float = 0.01
     prop_tolerance: float | None = None
@@ -91,8 +95,11 @@ class PlanOptions:
             problems.append("--max-speed / --duration must be positive")
         if self.jobs < 0:
             problems.append("--jobs must be 0 (one per core) or more")
-        if self.winches is not None and self.winches < 1:
-            problems.append("--winches must be at least 1")
+        if not (self.winches in WINCH_MODES or (isinstance(self.winches, int)
+                                                 and not isinstance(self.winches, bool)
+                                                 and self.winches >= 1)):
+            problems.append(f"--winches must be auto, per-thread or a number of winches >= 1, "
+                            f"got {self.winches!r}")
         if not 0 < self.max_angle_deg <= 180:
             problems.append(f"--max-angle must be in (0, 180] degrees, got {self.max_angle_deg}")
         if self.poses < 3:
@@ -111,6 +118,11 @@ class PlanOptions:
     def prop_tol(self, diagonal: float) -> float:
         """Shortfall (mm) that needs a prop on a sheet of this diagonal."""
         return self.prop_tolerance if self.prop_tolerance is not None else 0.005 * diagonal
+
+    @property
+    def asked_winches(self) -> int | None:
+        """``--winches N``'s N; None for ``auto`` and ``per-thread``."""
+        return self.winches if isinstance(self.winches, int) else None
 
     @property
     def timing(self) -> dict:

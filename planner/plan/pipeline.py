@@ -21,8 +21,13 @@ Stages, each reported through ``progress(stage, done, total, info)``:
    sheet's material (``options.sim.material``; :func:`planner.plan.simulation.schedule_tensions`:
    the simulated poses settled a little, shapes untouched), and ``uniform``: the paper's
    pull (every thread shortened by 1% of its initial length per step), its props and the
-   re-run with them (``props``), and with ``winches`` the ``shared-winch`` schedule, each
-   validated like any schedule.
+   re-run with them (``props``), each validated like any schedule;
+6. winches (``options.winches``, :mod:`~stringfold.planner.plan.winch_search`): with
+   ``auto`` (after the per-thread schedule validated) the fewest winches whose shared
+   schedule still validates, with N that grouping; the chosen grouping becomes the plan's
+   schedule and validation, the per-thread schedule stays as the reference;
+7. a plan that is not validated gets a :class:`~stringfold.planner.plan.diagnosis.Diagnosis`
+   (lagging creases, creases no string spans, tension only, what to try).
 
 Why one thread per string by default: merging strings into loops was measured to make
 every case worse (wavy pleats, 7 strings: 7.1% of the diagonal as separate threads, 17% as
@@ -45,7 +50,9 @@ from .options import PlanOptions
 from .rounds import SolutionResult, plan_rounds, stage_progress
 from .schedules import Schedule, shared_winch_schedule, uniform_schedule
 from .simulation import schedule_tensions
+from .diagnosis import Diagnosis, diagnose
 from .validation import Validation, find_props, thread_segments, validate_schedule
+from .winch_search import WinchSearch, search_winches
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +85,9 @@ class Plan:
     seconds: dict
     inputs: dict = field(default_factory=dict)
     tension_n: np.ndarray | None = None  # (k, q) N along the chosen schedule, its material
+    winch_search: WinchSearch | None = None
+    per_thread: Comparison | None = None  # the chosen threads' per-thread schedule (reference)
+    diagnosis: Diagnosis | None = None
 
     @property
     def solution(self) -> SolutionResult:
@@ -108,13 +118,7 @@ def _comparisons(mesh, motion, sp: StringPlan, res: SolutionResult, o: PlanOptio
                                o.sim, progress=stage_progress(progress, "uniform with props"),
                                props=props, anchors=res.anchors)
         propped = Comparison(uni_s, pv, props)
-    shared = None
-    if o.winches is not None and o.winches < len(res.loops):
-        sh_s = shared_winch_schedule(motion.t, L, o.winches, **o.timing)
-        sh_v = validate_schedule(mesh, motion, res.loops, sp.point_vertex, sh_s, o.threshold,
-                                 o.sim, progress=stage_progress(progress, "shared winch"),
-                                 anchors=res.anchors)
-        shared = Comparison(sh_s, sh_v, find_props(L[-1], sh_v.simulated.loop_lengths[-1], prop_tol))
+    shared = None  # the winch search replaced the one --winches N comparison
     return uniform, propped, shared
 
 
@@ -179,6 +183,16 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     seconds["validation"] = seconds["strings_and_validation"] - sum(
         seconds[k] for k in ("candidates", "modes", "selection"))
     t0 = time.perf_counter()
+    search, per_thread = _fewer_winches(mesh, motion, sps[results[chosen].round], results[chosen],
+                                        o, pattern.diagonal, progress)
+    seconds["winches"] = time.perf_counter() - t0
+    diagnosis = None
+    if not results[chosen].validation.accepted:
+        t0 = time.perf_counter()
+        diagnosis = diagnose(mesh, motion, sps[results[chosen].round], results[chosen], o)
+        log.info("not validated: %s", diagnosis.words())
+        seconds["diagnosis"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     tension = _tensions(mesh, sps[results[chosen].round], results[chosen], o)
     seconds["tension"] = time.perf_counter() - t0
     uniform = propped = shared = None
@@ -196,7 +210,37 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     if remesh is not None:  # with the field: remesh_from_record makes the sheet again
         load["remesh"] = remesh.summary(with_field=True)
     return Plan(o, pattern, mesh, motion, sps, results, chosen, anchor, uniform, propped,
-                shared, seconds, load, tension)
+                shared, seconds, load, tension, search, per_thread, diagnosis)
+
+
+def _fewer_winches(mesh, motion, sp: StringPlan, res: SolutionResult, o: PlanOptions,
+                   diagonal: float, progress):
+    """Search the winches (``o.winches``) and make the chosen grouping the solution's
+    schedule; returns the search and the per-thread schedule it replaced (or None)."""
+    from .rounds import _worker_pool
+
+    asked = o.asked_winches
+    q = len(res.loops)
+    if o.winches == "per-thread" or q < 2 or (asked is None and not res.validation.accepted):
+        return None, None
+    if asked is not None and asked >= q:
+        return None, None
+    with _worker_pool(o, tasks=q - 1) as pool:
+        batch = getattr(pool, "_max_workers", 1) if pool is not None else 1
+        search = search_winches(mesh, motion, res.loops, sp.point_vertex, res.target_lengths,
+                                asked=asked, threshold=o.threshold, sim=o.sim, timing=o.timing,
+                                prop_tol=o.prop_tol(diagonal), pool=pool, batch=batch,
+                                progress=progress, anchors=res.anchors)
+    best = search.best
+    if best is None:
+        log.info("winches: no grouping of the %d threads onto fewer winches validates; one "
+                 "winch per thread", q)
+        return search, None
+    per_thread = Comparison(res.schedule, res.validation, res.props)
+    res.schedule, res.validation, res.props = best.schedule, best.validation, best.props
+    log.info("winches: %d threads on %d winch(es), Hausdorff max %.2f%% of the diagonal",
+             q, best.winches, 100 * best.validation.hausdorff_rel_max)
+    return search, per_thread
 
 
 def _tensions(mesh, sp: StringPlan, res: SolutionResult, o: PlanOptions) -> np.ndarray:

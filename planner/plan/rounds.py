@@ -175,15 +175,16 @@ def plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor=None, progress=Non
         return _plan_rounds(pattern, mesh, motion, o, anchor, progress, pool)
 
 
-def _worker_pool(o: PlanOptions):
-    """Processes for the validations of a round (``o.jobs``; 0 = one per core)."""
+def _worker_pool(o: PlanOptions, tasks: int | None = None):
+    """Processes for the validations of a round (``o.jobs``; 0 = one per core), at most
+    ``tasks`` (default: the solutions per round)."""
     import contextlib
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
 
     jobs = o.jobs or (os.cpu_count() or 1)
-    jobs = min(jobs, o.strings.solutions)
+    jobs = min(jobs, o.strings.solutions if tasks is None else tasks)
     if jobs < 2 or "fork" not in multiprocessing.get_all_start_methods():
         return contextlib.nullcontext(None)
     return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))

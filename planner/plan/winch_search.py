@@ -91,9 +91,9 @@ def winch_counts(threads: int, asked: int | None) -> list[int]:
 
 def _trial(mesh, motion, loops: list[Loop], point_vertex: np.ndarray, t: np.ndarray,
            target_lengths: np.ndarray, k: int, threshold: float, sim, timing: dict,
-           prop_tol: float) -> WinchTrial:
+           prop_tol: float, anchors=None) -> WinchTrial:
     sched = shared_winch_schedule(t, target_lengths, k, **timing)
-    v = validate_schedule(mesh, motion, loops, point_vertex, sched, threshold, sim)
+    v = validate_schedule(mesh, motion, loops, point_vertex, sched, threshold, sim, anchors=anchors)
     props = find_props(target_lengths[-1], v.simulated.loop_lengths[-1], prop_tol)
     return WinchTrial(int(sched.winch.max()) + 1, sched, v, props)
 
@@ -102,7 +102,7 @@ def search_winches(mesh, motion, loops: list[Loop], point_vertex: np.ndarray,
                    target_lengths: np.ndarray, *, asked: int | None = None,
                    threshold: float = 0.05, sim=None, timing: dict | None = None,
                    prop_tol: float = 0.0, pool=None, batch: int = 1,
-                   progress=None) -> WinchSearch:
+                   progress=None, anchors: np.ndarray | None = None) -> WinchSearch:
     """Search the fewest winches whose shared schedule validates (module docstring).
 
     Parameters
@@ -124,6 +124,8 @@ def search_winches(mesh, motion, loops: list[Loop], point_vertex: np.ndarray,
         Runs ``batch`` groupings side by side (the results do not depend on it).
     progress : callable, optional
         ``progress(stage, done, total, info)`` after every grouping.
+    anchors : (h, 3) float, optional
+        Holes of anchor strings among the threads.
     """
     q = len(loops)
     timing = timing or {"max_speed": 5.0}
@@ -135,10 +137,11 @@ def search_winches(mesh, motion, loops: list[Loop], point_vertex: np.ndarray,
     for start in range(0, len(counts), batch):
         ks = counts[start:start + batch]
         if pool is not None and len(ks) > 1:
-            futures = [pool.submit(_trial, *args, k, threshold, sim, timing, prop_tol) for k in ks]
+            futures = [pool.submit(_trial, *args, k, threshold, sim, timing, prop_tol, anchors)
+                       for k in ks]
             got = [f.result() for f in futures]
         else:
-            got = [_trial(*args, k, threshold, sim, timing, prop_tol) for k in ks]
+            got = [_trial(*args, k, threshold, sim, timing, prop_tol, anchors) for k in ks]
         for tr in got:
             # k-means may leave a winch empty: the same grouping under another k
             if tr.winches in seen:
