@@ -63,16 +63,30 @@ from .control_table import Model
 from .faults import FaultSchedule
 from .plant import Plant
 from .plant_process import ProcessPlant
-from .protocol import BITS_PER_BYTE, InstructionPacket
-from .pty_line import line_speed, make_link, open_pty, remove_link, write_paced
+from .protocol import BITS_PER_BYTE, Instruction, InstructionPacket
+from .pty_line import (
+    SPIN_OWN_PROCESS_S,
+    SPIN_S,
+    line_speed,
+    make_link,
+    open_pty,
+    remove_link,
+    write_paced,
+)
 from .servo import Servo
 
 log = logging.getLogger(__name__)
 
-__all__ = ["INTER_BYTE_TIMEOUT_S", "REPLY_NICE", "SimBus", "raise_reply_priority"]
+__all__ = ["DEFER_S", "INTER_BYTE_TIMEOUT_S", "NO_REPLY", "REPLY_NICE", "SimBus",
+           "raise_reply_priority"]
 
 #: Nice value asked for when real-time priority is not allowed (lower runs first).
 REPLY_NICE = -10
+#: Instructions no servo answers (their ID is the broadcast one): run after the next
+#: request arrived (:meth:`SimBus._transaction`).
+NO_REPLY = frozenset({Instruction.SYNC_WRITE, Instruction.BULK_WRITE})
+#: How long a put-off transaction waits for the next request before it is run anyway (s).
+DEFER_S = 0.001
 
 
 def raise_reply_priority() -> str:
@@ -122,7 +136,10 @@ class SimBus(BusViews):
     reply_priority : bool
         On :meth:`start`, raise the priority of the thread that starts the bus and so of
         the bus's threads (:func:`raise_reply_priority`; default False: a bus inside a
-        test or another program leaves that program's priority alone).
+        test or another program leaves that program's priority alone). Such a bus is taken
+        to serve from its own process: between reply slices it sleeps, spinning only the
+        last :data:`~firmware_sim.pty_line.SPIN_OWN_PROCESS_S` (in a client's interpreter
+        it spins up to :data:`~firmware_sim.pty_line.SPIN_S`, see there).
 
     Attributes
     ----------
@@ -147,12 +164,15 @@ class SimBus(BusViews):
         self.link = Path(link) if link is not None else None
         self.lock = threading.RLock()
         self.reply_priority = reply_priority
+        self.spin_s = SPIN_OWN_PROCESS_S if reply_priority else SPIN_S
         self.device_path: str | None = None
         self.replies_out = 0
         self._master = self._slave = -1
         self._wake_r = self._wake_w = -1
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        #: no-reply transactions timed but not yet run: (packet, end of request s, speed)
+        self._deferred: list[tuple[InstructionPacket, float, int]] = []
         self._t0 = time.monotonic()
 
     @classmethod
@@ -169,8 +189,9 @@ class SimBus(BusViews):
         return time.monotonic() - self._t0
 
     def servo(self, servo_id: int) -> Servo:
-        """The servo that currently has ``servo_id``."""
+        """The servo that currently has ``servo_id`` (writes still put off are done first)."""
         with self.lock:
+            self._run_deferred()
             return self.core.servo(servo_id)
 
     def start(self) -> SimBus:
@@ -218,6 +239,8 @@ class SimBus(BusViews):
         for th in self._threads:
             th.join(timeout=5.0)
         self._threads = []
+        with self.lock:
+            self._run_deferred()
         try:
             self.plant.close()
         finally:
@@ -248,6 +271,7 @@ class SimBus(BusViews):
         while not self._stop.wait(period):
             t = self.clock()
             with self.lock:
+                self._run_deferred()
                 states = core.shaft_states(t)
             torques = core.plant_torques(states, t)  # may be slow: the bus keeps answering
             with self.lock:
@@ -258,8 +282,9 @@ class SimBus(BusViews):
     def _serve(self) -> None:
         master = self._master
         while not self._stop.is_set():
+            timeout = DEFER_S if self._deferred else INTER_BYTE_TIMEOUT_S
             try:
-                ready, _, _ = select.select([master, self._wake_r], [], [], INTER_BYTE_TIMEOUT_S)
+                ready, _, _ = select.select([master, self._wake_r], [], [], timeout)
             except (OSError, ValueError):
                 return
             if self._stop.is_set():
@@ -267,6 +292,7 @@ class SimBus(BusViews):
             now = self.clock()
             if master not in ready:
                 with self.lock:
+                    self._run_deferred()
                     self.core.expire_partial(now)
                 continue
             try:
@@ -288,15 +314,35 @@ class SimBus(BusViews):
                     log.exception("error handling packet %r", packet)
 
     def _transaction(self, packet: InstructionPacket, t_read: float) -> None:
-        """Run one instruction through the servos and put their replies on the wire."""
+        """Run one instruction through the servos and put their replies on the wire.
+
+        One that no servo answers (:data:`NO_REPLY`) is timed on the line now and run
+        through the servos, at that time, just before whatever next touches them (the next
+        transaction, the plant, :meth:`servo`, or :data:`DEFER_S` without traffic): a Sync
+        Write of goals is then computed while the request that follows it is on the wire,
+        and that request's time is taken when it arrives, not after the write's work.
+        """
         speed = line_speed(self._master)
         if not speed:
             return
         byte_s = BITS_PER_BYTE / speed
         with self.lock:
             end = self.core.request_end(packet, t_read, byte_s)
+            if packet.instruction in NO_REPLY:
+                self._deferred.append((packet, end, speed))
+                return
+            self._run_deferred()
             schedule = self.core.transaction(packet, end, speed)
         if schedule:
             t0 = self._t0
             self.replies_out += write_paced(self._master, [(t0 + t, data) for t, data in schedule],
-                                            byte_s)
+                                            byte_s, self.spin_s)
+
+    def _run_deferred(self) -> None:
+        """Run the transactions put off by :meth:`_transaction`, in order (lock held)."""
+        while self._deferred:
+            packet, end, speed = self._deferred.pop(0)
+            try:
+                self.core.transaction(packet, end, speed)
+            except Exception:  # one bad transaction must not stop the bus
+                log.exception("error handling packet %r", packet)

@@ -29,8 +29,8 @@ from .protocol import BITS_PER_BYTE
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BITS_PER_BYTE", "DeviceLinkError", "line_speed", "make_link", "open_pty",
-           "remove_link", "wait_until", "write_paced"]
+__all__ = ["BITS_PER_BYTE", "DeviceLinkError", "SPIN_OWN_PROCESS_S", "SPIN_S", "line_speed",
+           "make_link", "open_pty", "remove_link", "wait_until", "write_paced"]
 
 #: Longest piece of a reply written at once (s of wire time); each piece is released when
 #: its last byte would have arrived.
@@ -38,7 +38,12 @@ _SLICE_S = 0.004
 #: Waits shorter than this (s) spin (keeping the interpreter lock) instead of sleeping: an
 #: in-process client that busy-polls (dynamixel_sdk does) would otherwise hold the lock
 #: for a whole switch interval (5 ms) each time the bus thread gives it up.
-_SPIN_S = 0.002
+_SPIN_S = SPIN_S = 0.002
+#: What a bus in its own process spins (s): sleeping frees the core for the client, and a
+#: thread at real-time priority that spun through every reply (most of a core at a few
+#: hundred round trips a second) ran into the kernel's real-time throttling (95 % of each
+#: second: replies held back by tens of ms); its wake-up from a sleep is within tens of us.
+SPIN_OWN_PROCESS_S = 0.0002
 
 _SPEEDS = {getattr(termios, n): int(n[1:]) for n in dir(termios)
            if n.startswith("B") and n[1:].isdigit()}
@@ -103,16 +108,18 @@ def remove_link(link: Path | None, device_path: str | None) -> None:
             log.warning("could not remove %s: %s", link, exc)
 
 
-def wait_until(deadline: float) -> None:
-    """Return at ``deadline`` (``time.monotonic`` s): sleep, then spin the last bit."""
+def wait_until(deadline: float, spin_s: float = _SPIN_S) -> None:
+    """Return at ``deadline`` (``time.monotonic`` s): sleep, then spin the last ``spin_s``
+    (at most; s)."""
     rem = deadline - time.monotonic()
-    if rem > _SPIN_S:
-        time.sleep(rem - _SPIN_S / 2)
+    if rem > spin_s:
+        time.sleep(rem - spin_s / 2)
     while time.monotonic() < deadline:
         pass
 
 
-def write_paced(fd: int, schedule: Sequence[tuple[float, bytes]], byte_s: float) -> int:
+def write_paced(fd: int, schedule: Sequence[tuple[float, bytes]], byte_s: float,
+                spin_s: float = _SPIN_S) -> int:
     """Write replies at wire pace.
 
     Parameters
@@ -123,6 +130,10 @@ def write_paced(fd: int, schedule: Sequence[tuple[float, bytes]], byte_s: float)
         Each reply's first byte time (``time.monotonic`` s) and its bytes.
     byte_s : float
         Wire time of one byte (s).
+    spin_s : float
+        Waits up to this long (s) spin instead of sleeping (:data:`SPIN_S`, for a client in
+        the same interpreter; a bus in its own process sleeps all but
+        :data:`SPIN_OWN_PROCESS_S`).
 
     Returns
     -------
@@ -133,7 +144,7 @@ def write_paced(fd: int, schedule: Sequence[tuple[float, bytes]], byte_s: float)
     for begin, data in schedule:
         for i in range(0, len(data), per_slice):
             chunk = data[i:i + per_slice]
-            wait_until(begin + (i + len(chunk)) * byte_s)
+            wait_until(begin + (i + len(chunk)) * byte_s, spin_s)
             _write_all(fd, chunk)
     return len(schedule)
 
