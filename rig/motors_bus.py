@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import os
+import select
 import threading
 from collections.abc import Callable, Iterable, Mapping
 
@@ -81,6 +82,26 @@ def _port_failures() -> tuple[type[BaseException], ...]:
 
 #: The exceptions that mean the port itself failed (:class:`PortLostError`).
 PORT_FAILURES = _port_failures()
+
+
+def waiting_port_handler(sdk, path: str):
+    """The SDK's ``PortHandler`` on ``path``, whose reads wait for bytes instead of
+    returning empty at once: ``rxPacket`` polls ``readPort`` until its packet timeout, and
+    each call now blocks in ``select`` until a byte arrives or that timeout is due. The
+    same bytes and timeouts, without a core spent polling: on a busy host a process that
+    spins is the first the scheduler preempts (round trips of 1.4 ms took 5-12 ms at the
+    90th percentile), one that sleeps is woken when its reply arrives."""
+
+    class WaitingPortHandler(sdk.PortHandler):
+        def readPort(self, length):
+            ser = self.ser
+            left_s = (self.packet_timeout - self.getTimeSinceStart()) / 1000.0
+            fd = getattr(ser, "fd", None)
+            if fd is not None and left_s > 0:
+                select.select([fd], [], [], left_s)
+            return super().readPort(length)
+
+    return WaitingPortHandler(path)
 
 #: After a failed try, wait this long (s) and then discard what arrived: a late reply to
 #: the failed request would otherwise be taken for the reply to the next one (Protocol 2.0
@@ -189,7 +210,7 @@ class MotorsBus:
         import dynamixel_sdk as sdk
         import serial
 
-        port = self._given if self._given is not None else sdk.PortHandler(self.port)
+        port = self._given if self._given is not None else waiting_port_handler(sdk, self.port)
         opened = not port.is_open
         if opened:
             try:
