@@ -144,9 +144,11 @@ def test_remeshed_motion_keeps_the_sheet_and_reaches_its_angles():
 
 
 def test_fold_remesh_writes_remesh_json_and_strings_reuse_it(tmp_path, capsys):
-    out = tmp_path / "m"
-    rc = main(["fold", "builtin:curved-crease?angle=30", "--edge-length", "12", "--poses", "3",
-               "--remesh", "--remesh-faces", "300", "-o", str(out)])
+    out, uniform = tmp_path / "m", tmp_path / "u"
+    base = ["fold", "builtin:curved-crease?angle=30", "--edge-length", "12", "--poses", "3"]
+    assert main(base + ["-o", str(uniform)]) == 0
+    rc = main(base + ["--remesh", "--remesh-faces", "300", "--remesh-pilot", str(uniform),
+                      "-o", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     doc = json.loads((out / "remesh.json").read_text())
@@ -154,6 +156,8 @@ def test_fold_remesh_writes_remesh_json_and_strings_reuse_it(tmp_path, capsys):
     assert f"remeshed {doc['faces_before']} faces to {doc['faces_after']}" in text
     assert motion["faces"] == doc["faces_after"] != doc["faces_before"]
     assert doc["sizing_mm"][0] <= doc["sizing_mm"][1] and doc["anisotropic"] is False
+    pilot = json.loads((uniform / "motion.json").read_text())  # reused, not folded again
+    assert doc["pilot"]["seconds"] == pilot["seconds"] and pilot["faces"] == doc["faces_before"]
     # 'strings --motion' rebuilds the remeshed sheet from remesh.json (else: another mesh)
     pattern = load_pattern("builtin:curved-crease?angle=30", epsilon=12.0)
     again = remesh_from_record(pattern, mesh_pattern(pattern, 12.0), doc)

@@ -180,7 +180,13 @@ def cmd_fold(args) -> int:
                 bar.set_description("remesh: " + info["pass"], refresh=False)
                 progress(done, total, info)
 
-            mesh, motion, record, _ = remeshed_motion(pattern, mesh, settings, remesh, tagged)
+            pilot = None
+            if args.remesh_pilot:
+                from ..formats.motion_files import load_motion
+
+                pilot = load_motion(args.remesh_pilot, mesh)
+            mesh, motion, record, _ = remeshed_motion(pattern, mesh, settings, remesh, tagged,
+                                                      pilot)
     finally:
         bar.close()
     files = {name: writer(motion) for name, (writer, _) in MOTION_EXPORTERS.items()}
@@ -243,7 +249,7 @@ def register_fold(sub) -> None:
                    help="bending weight lambda of eq. 11 (default %(default)s)")
     g.add_argument("--no-contact", action="store_true",
                    help="do not prevent self-penetration (faster, may pass through itself)")
-    add_remesh_arguments(p)
+    add_remesh_arguments(p, pilot=True)
     p.set_defaults(func=cmd_fold)
 
 

@@ -9,8 +9,9 @@ from .remesh import RemeshSettings
 __all__ = ["add_remesh_arguments", "remesh_settings_from_args"]
 
 
-def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
-    """``--remesh`` and its sizing options (``fold`` and ``plan``)."""
+def add_remesh_arguments(p: argparse.ArgumentParser, pilot: bool = False) -> None:
+    """``--remesh`` and its sizing options (``fold`` and ``plan``); with ``pilot`` also
+    ``--remesh-pilot DIR`` (reuse a uniform motion)."""
     d = RemeshSettings()
     g = p.add_argument_group(
         "adaptive remeshing",
@@ -41,6 +42,11 @@ def add_remesh_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--remesh-anisotropic", action="store_true",
                    help="stretch triangles along the rulings (metric splits and flips after "
                         "Triangle; the --min-angle bound no longer holds)")
+    if pilot:
+        g.add_argument("--remesh-pilot", metavar="DIR",
+                       help="size from the motion of 'stringfold fold ... -o DIR' (the same "
+                            "pattern and meshing options, no --remesh) instead of folding the "
+                            "uniform mesh again")
 
 
 def remesh_settings_from_args(args):
