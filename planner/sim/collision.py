@@ -32,7 +32,10 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray)
     """Pairs (edge, face) where a mesh edge passes through a face it does not touch.
 
     A sheet penetrates itself exactly when some edge crosses some face (Moller-Trumbore
-    test on every candidate pair whose bounding spheres overlap).
+    test on every candidate pair whose bounding spheres overlap). The candidates come from
+    two k-d tree searches, one per half of the faces split at the median radius, each
+    with the largest radius of its half (one search with the overall largest found twice
+    as many pairs to throw away); the tree's distances decide the sphere overlap.
 
     Parameters
     ----------
@@ -47,14 +50,25 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray)
     p, centre, radius = _face_geometry(V, faces)
     a, b = V[edges[:, 0]], V[edges[:, 1]]
     mid = 0.5 * (a + b)
-    half = 0.5 * np.linalg.norm(b - a, axis=1)
-    ei, fi = _pairs(mid, centre, half.max() + radius.max())
-    if len(ei) == 0:
+    half = 0.5 * np.sqrt(np.einsum("ij,ij->i", b - a, b - a))
+    mid_tree = cKDTree(mid)
+    big = radius > np.median(radius)
+    eis, fis = [], []
+    for part in (np.flatnonzero(~big), np.flatnonzero(big)):
+        if len(part) == 0:
+            continue
+        res = mid_tree.sparse_distance_matrix(cKDTree(centre[part]), half.max() + radius[part].max(),
+                                              output_type="ndarray")
+        ei, fi = res["i"].astype(np.intp), part[res["j"]]
+        near = res["v"] <= half[ei] + radius[fi]
+        eis.append(ei[near])
+        fis.append(fi[near])
+    if not eis:
         return np.zeros((0, 2), dtype=int)
-    touch = (faces[fi] == edges[ei, 0:1]).any(axis=1) | (faces[fi] == edges[ei, 1:2]).any(axis=1)
-    near = np.linalg.norm(mid[ei] - centre[fi], axis=1) <= half[ei] + radius[fi]
-    ei, fi = ei[~touch & near], fi[~touch & near]
-    return _crossings(a, b, p, ei, fi)
+    ei, fi = np.concatenate(eis), np.concatenate(fis)
+    fe = faces[fi]
+    touch = ((fe == edges[ei, 0:1]) | (fe == edges[ei, 1:2])).any(axis=1)
+    return _crossings(a, b, p, ei[~touch], fi[~touch])
 
 
 def _crossings(a, b, p, ei, fi) -> np.ndarray:
