@@ -236,9 +236,25 @@ def test_a_pattern_no_string_can_fold_is_refused_clearly(tmp_path, capsys):
     help the fold; the plan says why and what to try, and writes nothing."""
     out = tmp_path / "p"
     assert main(["plan", "builtin:straight-crease", "--edge-length", "25", "--max-angle", "60",
-                 "--motion-poses", "5", "-o", str(out)]) == 2
+                 "--motion-poses", "5", "--extra-points", "", "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "builtin:straight-crease" in err and "error:" in err
     assert "selected any string" in err or "survives pruning" in err
     assert "--sampling" in err  # what to try
     assert not out.exists()
+
+
+def test_points_beyond_the_creases_fold_what_crease_points_cannot(tmp_path, capsys):
+    """The same straight crease with the default options: the later rounds add points on
+    the panels and the boundary, and one string across the crease folds it."""
+    out = tmp_path / "p"
+    assert main(["plan", "builtin:straight-crease", "--edge-length", "25", "--max-angle", "60",
+                 "--motion-poses", "5", "-o", str(out)]) == 0
+    d = json.loads((out / "plan.json").read_text())
+    assert d["validated"]
+    sol = d["solutions"][d["chosen"]]
+    kinds = {p["id"]: p["kind"] for p in d["actuation_points"]}
+    used = {kinds[p] for s in sol["strings"] for p in s["points"]}
+    assert used & {"panel", "boundary"}
+    assert d["rounds"][sol["round"] - 1]["sampling"].startswith("midpoints,panels:")
+    assert "round 2" in capsys.readouterr().out

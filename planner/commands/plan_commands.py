@@ -86,6 +86,7 @@ def plan_options_from_args(args):
         duration=args.duration,
         winches=args.winches if args.winches is not None else PlanOptions.winches, anchor=_anchor(args.anchor, args.pattern),
         uniform_step=args.uniform_step / 100.0, seed=args.seed, jobs=args.jobs,
+        extra_points=args.extra_points if args.extra_points is not None else PlanOptions.extra_points,
         sim=SimSettings(crease_height=args.crease_height, rest_angle_deg=args.rest_angle,
                         cap=args.tension_cap, material=args.material),
         remesh=remesh_settings_from_args(args))
@@ -241,6 +242,11 @@ def register_plan(sub) -> None:
                         "validates, each grouping simulated; N groups the threads onto N "
                         "winches; per-thread keeps one winch per thread (default: the plan "
                         "options' default, auto)")
+    s.add_argument("--extra-points", metavar="SPEC",
+                   help="sampling parts added from the second round on (and in the first when "
+                        "no string between crease points survives pruning), e.g. "
+                        "'panels:12%%,boundary:8%%' (the default: points on the panels and the "
+                        "boundary, spacings in %% of the sheet diagonal); '' for none")
     s.add_argument("--uniform-step", type=float, default=1.0, metavar="PCT",
                    help="the paper's uniform pull: shortening per step, %% of each thread's "
                         "initial length (default %(default)s)")

@@ -200,7 +200,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
     for r, s in enumerate(plan.string_plans):
         ids = [k for k, x in enumerate(plan.results) if x.round == r]
         omega = o.strings.omega * o.omega_factor**r
-        rounds.append({"round": r + 1, "omega": omega,
+        rounds.append({"round": r + 1, "omega": omega, "sampling": getattr(s, "sampling", ""),
                        "solutions": ids, "candidates": s.candidates.counts(),
                        "accepted": any(plan.results[k].validation.accepted for k in ids)})
     return {

@@ -49,6 +49,10 @@ class PlanOptions:
     jobs : int
         Processes that validate a round's solutions side by side (0: one per core; the
         results do not depend on it).
+    extra_points : str
+        Sampling parts added to ``strings.sampling`` from the second round on (and in the
+        first when no string between crease points survives pruning): points on the panels
+        and the boundary (:mod:`~stringfold.planner.strings.points`); empty: none.
     sim : SimSettings
         The precreased sheet the strings pull (weak creases, rest angle) and its material
         (``sim.material``: the tensions in newtons).
@@ -71,6 +75,7 @@ class PlanOptions:
     uniform_step: float = 0.01
     prop_tolerance: float | None = None
     seed: int = 0
+    extra_points: str = "panels:12%,boundary:8%"
     sim: SimSettings = field(default_factory=SimSettings)
     jobs: int = 0
     remesh: RemeshSettings | None = None
@@ -78,6 +83,11 @@ class PlanOptions:
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use, before any work is done."""
         self.strings.check(where)
+        if self.extra_points:  # the widened sampling of the later rounds must parse too
+            import dataclasses
+
+            base = self.strings.sampling.split(",")[0]
+            dataclasses.replace(self.strings, sampling=f"{base},{self.extra_points}").check(where)
         if self.remesh is not None:
             self.remesh.check(where)
         problems = []

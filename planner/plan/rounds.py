@@ -190,14 +190,40 @@ def _worker_pool(o: PlanOptions, tasks: int | None = None):
     return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork"))
 
 
+def _widened(o: PlanOptions) -> str:
+    """The sampling of the rounds after the first: the crease points and ``o.extra_points``
+    (points on panels and the boundary), unless the user's sampling has such parts already
+    or ``extra_points`` is empty."""
+    from ..strings.points import parse_sampling_spec
+
+    spec = parse_sampling_spec(o.strings.sampling)
+    if not o.extra_points or spec.panels or spec.boundary:
+        return o.strings.sampling
+    return f"{o.strings.sampling},{o.extra_points}"
+
+
 def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
     prop_tol = o.prop_tol(pattern.diagonal)
     string_plans, results = [], []
+    widen = False
     for r in range(o.rounds):
         omega = o.strings.omega * o.omega_factor**r
         if progress:
             progress(f"strings {r + 1}", 0, None, {"omega": omega})
-        sp = plan_strings(pattern, mesh, motion, dataclasses.replace(o.strings, omega=omega))
+        sampling = o.strings.sampling if r == 0 and not widen else _widened(o)
+        try:
+            sp = plan_strings(pattern, mesh, motion,
+                              dataclasses.replace(o.strings, omega=omega, sampling=sampling))
+        except PatternError as exc:
+            if sampling == _widened(o) or "no candidate string survives" not in str(exc):
+                raise
+            log.info("round %d: %s; again with points beyond the creases (--sampling %s)",
+                     r + 1, exc, _widened(o))
+            widen = True
+            sampling = _widened(o)
+            sp = plan_strings(pattern, mesh, motion,
+                              dataclasses.replace(o.strings, omega=omega, sampling=sampling))
+        sp.sampling = sampling
         string_plans.append(sp)
         if anchor is None:
             anchor = _default_anchor(mesh, motion, sp.candidates.side)

@@ -76,6 +76,7 @@ class StringPlan:
     seconds: dict = field(default_factory=dict)
     anchors: Anchors | None = None
     end_vertex: np.ndarray | None = None  # (a + h,) see point_vertex
+    sampling: str = ""  # the --sampling spec its points came from
 
     @property
     def point_vertex(self) -> np.ndarray:
@@ -144,4 +145,4 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
                                   o.crossing_clearance) for s in solutions]
     return StringPlan(points, cands, pairs, times, modes, solutions, crossings, symmetries,
                       bool(groups), seconds, anchors if len(holes) else None,
-                      point_vertex if len(holes) else None)
+                      point_vertex if len(holes) else None, o.sampling)

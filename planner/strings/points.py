@@ -11,7 +11,9 @@ Sampling specs (``--sampling``): comma-separated parts, the crease sampling firs
 optionally ``panels:MM`` (a hexagonal grid on the panels at that spacing), ``boundary:MM``
 (points along the outline at that spacing) and ``margin:MM`` (least distance of a panel
 point from creases and the edge, and of a boundary point from the crease points; default
-a quarter of the panel spacing, at least 2 mm). Example: ``midpoints,panels:25,boundary:40``.
+a quarter of the panel spacing, at least 2 mm). Each of these lengths may be given in
+percent of the sheet diagonal instead (``panels:12%``). Example:
+``midpoints,panels:25,boundary:40``.
 """
 from __future__ import annotations
 
@@ -75,24 +77,28 @@ class SamplingSpec:
 
 
 _SAMPLING_HELP = ("use endpoints, midpoints[:K] or spacing:MM, optionally followed by "
-                  ",panels:MM ,boundary:MM ,margin:MM")
+                  ",panels:MM ,boundary:MM ,margin:MM (MM or a percentage of the diagonal, e.g. 10%)")
 
 
-def parse_sampling_spec(spec: str) -> SamplingSpec:
-    """The parts of a sampling spec; raises PatternError naming the bad part."""
+def parse_sampling_spec(spec: str, diagonal: float = 1.0) -> SamplingSpec:
+    """The parts of a sampling spec, percentages of the sheet ``diagonal`` (mm) turned into
+    mm; raises PatternError naming the bad part."""
     parts = [p.strip() for p in spec.split(",")]
     mode, value = parse_sampling(parts[0])
     extra: dict[str, float] = {}
     for part in parts[1:]:
         name, _, arg = part.partition(":")
+        scale = 1.0
+        if arg.endswith("%"):
+            arg, scale = arg[:-1], diagonal / 100.0
         try:
-            number = float(arg)
+            number = float(arg) * scale
         except ValueError:
             number = float("nan")
         if name not in ("panels", "boundary", "margin") or name in extra or not number > 0 \
                 or not np.isfinite(number):
             raise PatternError(f"bad part {part!r} of --sampling {spec!r}: {_SAMPLING_HELP} "
-                               "(each once, a positive length in mm)")
+                               "(each once, a positive length in mm or % of the diagonal)")
         extra[name] = number
     return SamplingSpec(mode, value, extra.get("panels"), extra.get("boundary"), extra.get("margin"))
 
@@ -131,7 +137,7 @@ def actuation_points(mesh: CreaseMesh, sampling: str = "midpoints") -> Actuation
     """
     from .sheet_points import boundary_vertices, panel_vertices
 
-    spec = parse_sampling_spec(sampling)
+    spec = parse_sampling_spec(sampling, mesh.pattern.diagonal)
     mode, value = spec.crease_mode, spec.crease_value
     pattern = mesh.pattern
     inter = set(mesh.pattern_vertex[pattern.intersections()].tolist())
