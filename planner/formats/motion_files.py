@@ -20,9 +20,14 @@ edge_faces             (e, 2)           faces beside each edge, -1 on the bounda
 max_rel_edge_change    (p,)             and the other scalar metrics of motion.json
 =====================  ===============  ===============================================
 
-``motion.glb``: one node per pose (``pose_000`` ...), in place, mm, double-sided.
+``motion.glb``: glTF 2.0 in metres: one mesh ``target`` whose morph targets are the poses
+and one animation that plays them, keyframe ``k`` at fold progress ``t_k`` times
+:data:`~.gltf.PROGRESS_SECONDS` (10 s for the whole fold; the exact ``t`` per keyframe in
+the animation's ``extras``), :func:`~.gltf.motion_glb`.
 ``motion.fold``: FOLD 1.2, frame 0 the meshed crease pattern, one ``foldedForm`` frame
-per pose (``stringfold:t``, ``stringfold:drive_deg``, achieved ``edges_foldAngle``).
+per pose of the ``target`` sequence (``frame_classes`` ``["foldedForm",
+"stringfold:target"]``, ``stringfold:t``, ``stringfold:drive_deg``, achieved
+``edges_foldAngle``).
 ``motion.json``: :meth:`FoldingMotion.summary` (settings, ``stop_reason``, ``seconds``,
 ``faces``, ``vertices``, and a list ``poses`` with ``t``, ``max_rel_edge_change``,
 ``mean_abs_fold_angle_deg``, ``min_clearance_mm``, per-crease angles, ...).
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +47,11 @@ import numpy as np
 from ..motion.folding import FoldingMotion
 from .atomic import json_bytes, write_files
 from .fold import motion_fold
-from .gltf import poses_glb
+from .gltf import PROGRESS_SECONDS, SHEET_COLOUR, motion_glb, progress_times
 
 __all__ = ["MOTION_EXPORTERS", "save_motion", "load_motion", "load_motion_npz"]
+
+logger = logging.getLogger(__name__)
 
 SCALAR_METRICS = ("max_rel_edge_change", "mean_rel_edge_change", "rel_area_change",
                   "mean_abs_fold_angle_deg", "min_clearance_mm", "energy")
@@ -64,6 +72,18 @@ def _npz(motion: FoldingMotion) -> bytes:
     return buf.getvalue()
 
 
+def _glb(motion: FoldingMotion) -> bytes:
+    t = np.asarray(motion.t, dtype=float)
+    times, what = progress_times(t), f"fold progress x {PROGRESS_SECONDS:g} s"
+    if len(t) > 1 and np.any(np.diff(t) <= 0):  # poses at one progress: one per second
+        logger.warning("the motion's fold progress does not increase: motion.glb plays one "
+                       "pose per second instead")
+        times, what = np.arange(len(t), dtype=float), "pose number x 1 s"
+    return motion_glb(motion.vertices, motion.mesh.faces, times, "target", SHEET_COLOUR, t=t,
+                      extras={"stringfold:source": motion.mesh.pattern.source,
+                              "stringfold:motion": "target", "stringfold:keyframes": what})
+
+
 def _json(motion: FoldingMotion) -> bytes:
     doc = motion.summary()
     doc["files"] = {name: desc for name, (_, desc) in MOTION_EXPORTERS.items()}
@@ -73,7 +93,8 @@ def _json(motion: FoldingMotion) -> bytes:
 #: file name -> (writer returning bytes, description)
 MOTION_EXPORTERS = {
     "motion.npz": (_npz, "poses, transforms, fold angles and metrics (numpy; mm, deg)"),
-    "motion.glb": (lambda m: poses_glb(m.vertices, m.mesh.faces, "pose"), "every pose as a node pose_NNN (glTF binary, mm)"),
+    "motion.glb": (_glb, "the motion as one mesh with a morph target per pose and an animation "
+                         "over fold progress x 10 s (glTF binary, m)"),
     "motion.fold": (motion_fold, "FOLD 1.2: the crease pattern and one foldedForm frame per pose (mm)"),
     "motion.json": (_json, "metrics per pose, settings, stop reason, timings"),
 }
