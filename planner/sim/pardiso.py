@@ -13,10 +13,12 @@ its documented C interface (``pardiso``, ``MKL_Domain_Set_Num_Threads``),
 with no wrapper package in between. :func:`available` says whether it loaded; callers
 fall back to SuperLU (:class:`~stringfold.planner.sim.solver.SparseSPDSolver`) when not.
 
-Determinism: factorisation runs on :data:`THREADS` threads (1 by default: the same input
-gives bit-identical factors and so identical motions; ``STRINGFOLD_PARDISO_THREADS``
-overrides it) with MKL's conditional numerical reproducibility set to ``COMPATIBLE``
-before the first call.
+Determinism: factorisation runs on :data:`THREADS` threads (2, or fewer cores, by default;
+``STRINGFOLD_PARDISO_THREADS`` overrides it) in MKL's conditional numerical
+reproducibility mode (``MKL_CBWR=AUTO`` unless the environment sets it, and PARDISO's
+``iparm[33]``): two runs of the same motion give bit-identical poses (without it, on 2
+threads they differed by 2e-8 mm). (``MKL_CBWR_Set`` crashed this mkl_rt when called
+through ctypes, hence the environment variable.)
 """
 from __future__ import annotations
 
@@ -35,10 +37,9 @@ log = logging.getLogger(__name__)
 __all__ = ["PardisoSPD", "available", "THREADS"]
 
 #: Threads of PARDISO's factorisation (see the module docstring).
-THREADS = int(os.environ.get("STRINGFOLD_PARDISO_THREADS", "1"))
+THREADS = int(os.environ.get("STRINGFOLD_PARDISO_THREADS", str(min(2, os.cpu_count() or 1))))
 
 _MKL_DOMAIN_PARDISO = 4
-_MKL_CBWR_COMPATIBLE = 2
 
 _lib = None
 _tried = False
@@ -52,6 +53,9 @@ def _load():
     _tried = True
     if os.environ.get("STRINGFOLD_NO_PARDISO"):
         return None
+    # Conditional numerical reproducibility (with iparm[33] = THREADS below): the same
+    # input gives bit-identical factors on 2 threads too. MKL reads it when it loads.
+    os.environ.setdefault("MKL_CBWR", "AUTO")
     names = []
     found = find_library("mkl_rt")
     if found:
@@ -120,6 +124,7 @@ class PardisoSPD:
         self.iparm[17] = -1   # report nonzeros of the factor
         self.iparm[23] = 0    # classic parallel factorisation (reproducible)
         self.iparm[26] = 0    # no matrix checker
+        self.iparm[33] = THREADS  # threads of the reproducible (CNR) mode
         self.iparm[34] = 1    # zero-based indices
         self.perm = np.zeros(n, dtype=np.int32)
         if order is not None:

@@ -193,6 +193,7 @@ class PrismModel:
         blk = np.arange(6)
         self._grad_rows = np.r_[(6 * fi[:, None] + blk).ravel(), (6 * fj[:, None] + blk).ravel()]
         self._rest_cache = None
+        self._state_cache: dict = {}
         self.n_faces = len(self.faces)
         nv = len(self.vertices)
         self._corners = self.vertices[self.faces]  # (f, 3 corners, 3)
@@ -267,9 +268,24 @@ class PrismModel:
         yi, yj, d = self._posed(state)
         return yi.transpose(0, 2, 1), yj.transpose(0, 2, 1), d.transpose(0, 2, 1)
 
+    def _cached(self, name: str, state: RigidState):
+        """A value computed for this very ``state`` (same arrays) and drive, or None."""
+        c = self._state_cache.get(name)
+        if c is not None and c[0] is state.R and c[1] is state.t and np.array_equal(c[2], self.alpha):
+            return c[3]
+        return None
+
+    def _remember(self, name: str, state: RigidState, value):
+        self._state_cache[name] = (state.R, state.t, self.alpha.copy(), value)
+        return value
+
     def energy(self, state: RigidState) -> float:
+        e = self._cached("energy", state)
+        if e is not None:
+            return e
         _, _, d = self._posed(state)
-        return float(np.einsum("ij,ij->", d.reshape(-1, 6), self._Wx(d).reshape(-1, 6)))
+        return self._remember("energy", state, float(np.einsum("ij,ij->", d.reshape(-1, 6),
+                                                                 self._Wx(d).reshape(-1, 6))))
 
     def gradient(self, state: RigidState) -> np.ndarray:
         """(6f,) float: gradient of the energy in the face unknowns (no Hessian)."""
@@ -303,7 +319,9 @@ class PrismModel:
         grad : (6f,) float
         """
         yi, yj, d = self._posed(state)
-        grad = self._gradient(yi, yj, self._Wx(d))
+        Wd = self._Wx(d)
+        grad = self._gradient(yi, yj, Wd)
+        self._remember("energy", state, float(np.einsum("ij,ij->", d.reshape(-1, 6), Wd.reshape(-1, 6))))
         # With J(y) = [-[y]x | I] the sums over point pairs have closed forms:
         #   sum W_kl J(a_k)^T J(b_l) = [[tr(S) I - S^T, [ma]x], [-[mb]x, s I]]
         # with S = sum W_kl a_k b_l^T, ma = sum_k r_k a_k, mb = sum_l r_l b_l, r = W 1,
@@ -358,8 +376,13 @@ class PrismModel:
 
     def vertex_positions(self, state: RigidState) -> np.ndarray:
         """(n, 3) float: each vertex at the mean of its transformed corners (eq. 7)."""
+        c = self._state_cache.get("V")
+        if c is not None and c[0] is state.R and c[1] is state.t:
+            return c[3].copy()
         y = self._corners @ state.R.transpose(0, 2, 1) + state.t[:, None, :]
-        return self._average @ y.reshape(-1, 3)
+        V = self._average @ y.reshape(-1, 3)
+        self._state_cache["V"] = (state.R, state.t, None, V)
+        return V.copy()
 
     def fold_angles(self, state: RigidState) -> np.ndarray:
         """(e_inner,) float: signed dihedral angle per interior edge, valley positive."""
