@@ -30,6 +30,9 @@ plant
     The plant contract (:class:`Plant`), :class:`NoLoadPlant`, :class:`ConstantLoadPlant`.
 winch_plant
     Winches reeling a plan's threads against the planner's simulated sheet.
+winch_keyframes
+    The winch plant in real time (``sim-bus --plan``): the sheet solved to rest each step,
+    the tensions between two solves from a keyframe the bus side evaluates.
 bus_core
     :class:`BusCore`: what a bus does whatever carries its bytes (servos, plant exchange,
     faults, the wire schedule of the replies); both transports below use it.

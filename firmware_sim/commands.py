@@ -187,7 +187,8 @@ def _plant(args: argparse.Namespace) -> Plant:
     try:
         return plant_from_plan(args.plan, args.servos,
                                WinchSettings(spool_radius_mm=args.spool_radius,
-                                             slack_mm=args.slack_mm, material=args.material))
+                                             slack_mm=args.slack_mm, material=args.material,
+                                             equilibrium=True))
     except (OSError, ValueError) as exc:
         raise InputError(f"--plan {args.plan}: {exc}") from exc
 

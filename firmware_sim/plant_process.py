@@ -30,6 +30,13 @@ parent changes (``os.getppid``, polled while idle). It ignores SIGINT: a Ctrl-C 
 terminal reaches the whole process group, and the bus process ends the child itself once
 it has the last snapshot.
 
+The child runs at nice +:data:`PLANT_NICE`. A plant that models its loads between steps (``answers_after_step`` true, e.g. the
+real-time winch plant, :mod:`firmware_sim.winch_keyframes`) answers each step only once it
+is done, with its ``torque_model()``: a small picklable object whose ``load_torque(servo_id,
+angle, velocity, t, faults)`` the proxy then evaluates for every servo each period, in the
+bus's process, until the next answer replaces it. The bus thus gets loads that follow the
+shafts at the bus's rate, however long the plant's steps take.
+
 A plant's ``load_torque`` and ``step`` run in the child, so what they change (the sheet,
 tensions, steps) is not seen on the bus side's copy :attr:`ProcessPlant.plant`; ask
 through :meth:`~ProcessPlant.snapshot` or :meth:`~ProcessPlant.call`.
@@ -58,6 +65,11 @@ __all__ = ["PlantProcessError", "ProcessPlant"]
 PR_SET_PDEATHSIG = 1
 #: How often an idle child checks that its parent is still there (s).
 PARENT_POLL_S = 0.2
+#: Nice increment of the plant's process (and the threads its numerics start): the
+#: simulated sheet yields to the host's own work, the rig's control loop beside it above
+#: all (with the plant at the rig's priority, a 10-thread dry run at 100 Hz overran 307
+#: of 587 cycles on two busy cores).
+PLANT_NICE = 5
 
 
 class PlantProcessError(StringfoldError, RuntimeError):
@@ -97,6 +109,10 @@ def serve_plant(plant: Plant, conn, parent_end, parent_pid: int, pdeathsig: bool
         os._exit(0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        os.nice(PLANT_NICE)
+    except OSError:
+        pass
     parent_end.close()
     failed = False
     while True:
@@ -113,8 +129,12 @@ def serve_plant(plant: Plant, conn, parent_end, parent_pid: int, pdeathsig: bool
             _, _, t, states = msg
             try:
                 torques = [float(plant.load_torque(pid, a, v, t)) for pid, a, v in states]
-                conn.send(("torques", seq, torques))
-                plant.step(t)
+                if getattr(plant, "answers_after_step", False):
+                    plant.step(t)
+                    conn.send(("torques", seq, torques, plant.torque_model()))
+                else:
+                    conn.send(("torques", seq, torques))
+                    plant.step(t)
             except (BrokenPipeError, EOFError):
                 break
             except Exception:
@@ -171,6 +191,7 @@ class ProcessPlant(Plant):
         self.late_steps = 0
         self.pid: int | None = None
         self._torques: dict[int, float] = {}
+        self._model = None  # the child's latest torque model (answers_after_step plants)
         self._batch: list[tuple[int, float, float]] = []
         self._sent: list[int] = []
         self._in_flight = False
@@ -234,6 +255,10 @@ class ProcessPlant(Plant):
         if not self._batch:
             self._drain(blocking=False)
         self._batch.append((int(servo_id), float(shaft_angle_rad), float(shaft_velocity_rad_s)))
+        model = self._model
+        if model is not None:
+            return float(model.load_torque(int(servo_id), float(shaft_angle_rad),
+                                           float(shaft_velocity_rad_s), t, self.faults))
         return self._torques.get(int(servo_id), 0.0)
 
     def step(self, t: float) -> None:
@@ -323,6 +348,8 @@ class ProcessPlant(Plant):
     def _handle(self, msg) -> None:
         if msg[0] == "torques":
             self._torques.update(zip(self._sent, msg[2]))
+            if len(msg) > 3 and msg[3] is not None:
+                self._model = msg[3]
             self._in_flight = False
 
     def _wait_for(self, kind: str, seq: int | None):

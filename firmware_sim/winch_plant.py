@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -51,6 +52,7 @@ from stringfold.planner import InputError
 from .faults import PlantFault
 from .plant import Plant
 from .plant_process import ProcessPlant
+from .winch_keyframes import TensionKeyframe, settle
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +90,16 @@ class WinchSettings:
         quasi-static estimate of a sheet a few iterations short of equilibrium jitters from
         step to step (down to 0 for a step while the thread stays stretched); a thread that
         goes slack or breaks drops to 0 at once.
+    equilibrium : bool
+        Real-time plant (:mod:`firmware_sim.winch_keyframes`): every step solves the sheet
+        to rest at the lengths reeled (``max_iterations``, ``settle_mm``) however long that
+        takes, and ends in a :class:`~firmware_sim.winch_keyframes.TensionKeyframe` the
+        bus side evaluates until the next one (``stringfold sim-bus --plan`` does; default
+        False: ``iterations`` per step, for the lockstep bus, whose steps take no time).
+    max_iterations : int
+        Most Gauss-Newton iterations of one equilibrium step.
+    settle_mm : float
+        The sheet is at rest when no vertex moves this much (mm) in an iteration.
     """
 
     spool_radius_mm: float = 10.0
@@ -99,6 +111,13 @@ class WinchSettings:
     slack_mm: float | tuple = 0.0
     thread_stretch_mm: float = 0.3
     tension_smoothing: float = 0.5
+    equilibrium: bool = False
+    max_iterations: int = 6
+    settle_mm: float = 0.05
+
+
+#: Thread lengths within this of an equilibrium's (mm) leave the sheet where it rests.
+_SAME_MM = 1e-4
 
 
 class WinchPlant(Plant):
@@ -163,6 +182,11 @@ class WinchPlant(Plant):
         self.peak_tension = np.zeros(q)
         self.t = 0.0
         self.steps = 0
+        self.iterations = 0  # Gauss-Newton iterations of the sheet so far
+        self.solves_at_rest = 0  # equilibrium steps that ended with the sheet at rest
+        self._rest = None  # (faults, lengths) of the last step that ended at rest
+        self._solved: np.ndarray | None = None  # the lengths of the last solve
+        self._keyframe: TensionKeyframe | None = None
         self._lock = threading.Lock()
         self._snapshot = self._make_snapshot(np.zeros(q))
 
@@ -178,16 +202,34 @@ class WinchPlant(Plant):
         sense = 1.0 if self.settings.reel_in_positive else -1.0
         return -sense * float(self.tension[k]) * r
 
-    def step(self, t: float) -> None:
-        s = self.settings
-        reeled = self.reeled_mm()
+    @property
+    def answers_after_step(self) -> bool:
+        """In its own process, answer each step with :meth:`torque_model` once it is done
+        (:class:`~firmware_sim.plant_process.ProcessPlant`): the equilibrium plant."""
+        return self.settings.equilibrium
+
+    def torque_model(self) -> TensionKeyframe | None:
+        """The latest keyframe of the equilibrium plant (None before its first step)."""
+        return self._keyframe
+
+    def _faults_now(self, t: float) -> bool:
+        """Mark the threads broken by ``t`` slack; whether a snag holds the sheet."""
         faults = {sid: self.faults.plant_faults(sid, t) if self.faults is not None else ()
                   for sid in self.thread_of}
         for sid, k in self.thread_of.items():
             if PlantFault.BROKEN_THREAD in faults[sid] and not self.sheet.slack[k]:
                 log.info("plant: thread L%d of servo %d broke at %.2f s", k + 1, sid, t)
                 self.sheet.slack[k] = True
-        snagged = any(PlantFault.SNAG in f for f in faults.values())
+        return any(PlantFault.SNAG in f for f in faults.values())
+
+    def step(self, t: float) -> None:
+        if self.settings.equilibrium:
+            self._step_to_equilibrium(t)
+            return
+        s = self.settings
+        reeled = self.reeled_mm()
+        snagged = self._faults_now(t)
+        self.iterations += 0 if snagged else s.iterations
         self.sheet.pull(self.rigged + self.slack_mm - reeled, 0 if snagged else s.iterations)
         x = self.sheet.excess()
         cap = 0.0 if snagged else self.sheet.settings.cap
@@ -199,6 +241,9 @@ class WinchPlant(Plant):
         self.pull = pull
         tension = pull + s.stall_stiffness_n_mm * np.maximum(x - cap, 0.0)
         tension[self.sheet.slack] = 0.0
+        self._finish_step(t, tension, reeled)
+
+    def _finish_step(self, t: float, tension: np.ndarray, reeled: np.ndarray) -> None:
         self.tension = tension
         self.peak_tension = np.maximum(self.peak_tension, tension)
         self.t = t
@@ -206,6 +251,52 @@ class WinchPlant(Plant):
         snap = self._make_snapshot(reeled)
         with self._lock:
             self._snapshot = snap
+
+    def _step_to_equilibrium(self, t: float) -> None:
+        """One step of the real-time plant (:mod:`firmware_sim.winch_keyframes`)."""
+        s = self.settings
+        started = time.monotonic()
+        reeled = self.reeled_mm()
+        snagged = self._faults_now(t)
+        lengths = self.rigged + self.slack_mm - reeled
+        key = (snagged, self.sheet.slack.tobytes())
+        if self._rest is not None and self._rest[0] == key and \
+                np.abs(self._rest[1] - lengths).max() < _SAME_MM:
+            self._finish_step(t, self.tension, reeled)  # at rest where it was: nothing to do
+            return
+        at_rest = True
+        if snagged:  # the sheet is held: it does not move
+            self.sheet.threads.target = np.where(self.sheet.slack, 1e12, lengths)
+        else:
+            done, moved = settle(self.sheet, lengths, s.max_iterations, s.settle_mm,
+                                 start=self._solved)
+            self.iterations += done
+            at_rest = moved < s.settle_mm
+            log.debug("plant: solve at %.2f s: %d iteration(s), the sheet moved %.3f mm in the "
+                      "last (%s), %.2f s", t, done, moved, "at rest" if at_rest else "moving",
+                      time.monotonic() - started)
+        self.solves_at_rest += at_rest
+        over = np.maximum(self.sheet.excess() - (0.0 if snagged else self.sheet.settings.cap),
+                          0.0)
+        taut = (self.sheet.thread_lengths() > self.sheet.threads.target - s.thread_stretch_mm) \
+            & ~self.sheet.slack
+        previous = self._keyframe.tension_n if self._keyframe is not None else np.zeros_like(over)
+        # the quasi-static tension is a tension only at rest; a sheet still moving keeps
+        # the last one on its taut threads (its elastic forces are not yet balanced)
+        pull = np.where(taut, self.sheet.tension_n(s.thread_stretch_mm) if at_rest else
+                        previous, 0.0)
+        pull[self.sheet.slack] = 0.0
+        over[self.sheet.slack] = 0.0
+        self.pull = pull
+        self._keyframe = TensionKeyframe(
+            t_solved=t, ramp_s=time.monotonic() - started, tension_n=pull.copy(),
+            previous_n=previous, reeled_mm=reeled, stalled=over > 0, excess_mm=over,
+            thread_of=dict(self.thread_of), angle0=dict(self.angle0),
+            radius_mm=s.spool_radius_mm, sense=1.0 if s.reel_in_positive else -1.0,
+            stall_stiffness_n_mm=s.stall_stiffness_n_mm)
+        self._rest = (key, lengths) if at_rest else None
+        self._solved = lengths
+        self._finish_step(t, pull + s.stall_stiffness_n_mm * over, reeled)
 
     # ---------------------------------------------------------------- observers
     def reeled_mm(self) -> np.ndarray:
@@ -227,6 +318,7 @@ class WinchPlant(Plant):
                 "thread_lengths_mm": self.sheet.thread_lengths(),
                 "tension_n": self.tension.copy(), "peak_tension_n": self.peak_tension.copy(),
                 "slack": self.sheet.slack.copy(), "max_strain": self.sheet.max_strain(),
+                "iterations": self.iterations, "solves_at_rest": self.solves_at_rest,
                 "material": self.sheet.material.name}
 
     def snapshot(self) -> dict:
@@ -276,6 +368,9 @@ def dry_run_summary(plant: WinchPlant | ProcessPlant) -> dict:
                         "slack": bool(snap["slack"][k])}
                        for sid, k in sorted(plant.thread_of.items(), key=lambda x: x[1])],
            "max_strain": round(snap["max_strain"], 6)}
+    if "iterations" in snap:
+        out["plant_iterations"] = snap["iterations"]
+        out["plant_solves_at_rest"] = snap.get("solves_at_rest", 0)
     record = plant.record
     if record is not None:
         target = record.arrays["target_vertices"][-1]
