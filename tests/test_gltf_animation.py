@@ -31,7 +31,8 @@ import pytest
 import trimesh
 
 from stringfold.planner.cli import main
-from stringfold.planner.formats.gltf import MM_TO_M, motion_glb, poses_glb, progress_times
+from stringfold.planner.formats.gltf import MM_TO_M, motion_glb, poses_glb, progress_times, \
+    rehearsal_glb
 from stringfold.planner.formats.motion_files import MOTION_EXPORTERS
 from stringfold.planner.formats.plan_files import read_plan
 from stringfold.planner.formats.plan_folder import plan_motion_glb
@@ -220,6 +221,7 @@ def test_every_glb_passes_the_khronos_validator(record, tmp_path):
     files = {"simulated.glb": plan_motion_glb(record, "simulated"),
              "target.glb": plan_motion_glb(record, "target"),
              "motion.glb": motion_glb(V, F, [0, 2, 4], "target"),
+             "rehearsal.glb": rehearsal_glb([0, 0.5, 0.5, 1.0], np.r_[V, V[-1:]], F),
              "simulated_poses.glb": poses_glb(record.arrays["simulated_vertices"],
                                               record.arrays["faces"], "simulated")}
     for name, data in files.items():
@@ -236,3 +238,14 @@ def test_every_glb_passes_the_khronos_validator(record, tmp_path):
     assert sim["animationCount"] == 1 and sim["hasMorphTargets"] and sim["drawCallCount"] == 1
     assert sim["totalVertexCount"] == len(record.arrays["rest_vertices"])
     assert reports["simulated_poses.glb"]["info"]["drawCallCount"] == 21
+
+
+def test_a_long_rehearsal_keeps_a_bounded_number_of_keyframes():
+    V, F = v_fold(np.linspace(0, 90, 500))
+    T = np.repeat(np.arange(250) * 0.01, 2)  # two sheets per instant, as a log may hold
+    doc, blob = read_glb(rehearsal_glb(T, V, F, max_keyframes=40))
+    times = accessor(doc, blob, doc["animations"][0]["samplers"][0]["input"])
+    assert len(times) <= 40 and times[0] == 0 and times[-1] == pytest.approx(2.49)
+    assert np.all(np.diff(times) > 0)
+    np.testing.assert_allclose(pose_at(doc, blob, times[-1]), V[-1] * MM_TO_M, atol=1e-7)
+    assert doc["meshes"][0]["name"] == "rehearsal"

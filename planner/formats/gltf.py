@@ -34,7 +34,8 @@ import struct
 import numpy as np
 
 __all__ = ["SHEET_COLOUR", "SIMULATED_COLOUR", "REHEARSAL_COLOUR", "MM_TO_M",
-           "PROGRESS_SECONDS", "Z_UP_TO_Y_UP", "motion_glb", "poses_glb", "progress_times"]
+           "PROGRESS_SECONDS", "Z_UP_TO_Y_UP", "keyframe_rows", "motion_glb", "poses_glb",
+           "progress_times", "rehearsal_glb"]
 
 logger = logging.getLogger(__name__)
 
@@ -284,3 +285,67 @@ def poses_glb(vertices: np.ndarray, faces: np.ndarray, prefix: str,
     b.doc["scenes"] = [{"name": prefix, "nodes": [0]}]
     b.doc["scene"] = 0
     return b.glb()
+
+
+def keyframe_rows(times_s: np.ndarray, max_keyframes: int) -> np.ndarray:
+    """Which of many recorded rows to keep as keyframes: at most ``max_keyframes``, spread
+    evenly in time, the first and the last always, every kept time later than the one
+    before.
+
+    Parameters
+    ----------
+    times_s : (k,) float
+        When each row was recorded, s (never decreasing).
+    max_keyframes : int
+        At least 2.
+
+    Returns
+    -------
+    (m,) int
+        Row indices, increasing, with strictly increasing times.
+    """
+    T = np.asarray(times_s, dtype=float)
+    if max_keyframes < 2:
+        raise ValueError("max_keyframes must be at least 2")
+    if len(T) == 0:
+        return np.zeros(0, dtype=int)
+    # the last row of every run of equal times (the latest state at that instant)
+    last = np.flatnonzero(np.r_[np.diff(T) > 0, True])
+    if len(last) <= max_keyframes:
+        return last
+    goals = np.linspace(T[last[0]], T[last[-1]], max_keyframes)
+    pick = np.unique(last[np.clip(np.searchsorted(T[last], goals), 0, len(last) - 1)])
+    return np.unique(np.r_[last[0], pick, last[-1]])
+
+
+def rehearsal_glb(times_s: np.ndarray, vertices: np.ndarray, faces: np.ndarray, *,
+                  max_keyframes: int = 120, extras: dict | None = None) -> bytes:
+    """``rehearsal.glb``: a rehearsed (or tracked) sheet as one animated mesh, in metres.
+
+    The sheet's vertices as recorded during a run (e.g. every few control cycles of the
+    emulated rig), at most ``max_keyframes`` of them kept (:func:`keyframe_rows`; viewers
+    handle tens to a few hundred morph targets), keyframed at the run's seconds.
+
+    Parameters
+    ----------
+    times_s : (k,) float
+        Schedule time of each recorded sheet, s (never decreasing).
+    vertices : (k, n, 3) float
+        The sheet at those times, mm.
+    faces : (f, 3) int
+        Triangles, counter-clockwise from +z on the flat sheet.
+    max_keyframes : int
+        Most poses written.
+    extras : dict, optional
+        More facts for ``asset.extras``.
+    """
+    T = np.asarray(times_s, dtype=float)
+    V = np.asarray(vertices, dtype=float)
+    if len(T) != len(V):
+        raise ValueError(f"{len(T)} times for {len(V)} recorded sheets")
+    rows = keyframe_rows(T, max_keyframes)
+    logger.debug("rehearsal.glb: %d of %d recorded sheets as keyframes", len(rows), len(T))
+    return motion_glb(V[rows], faces, T[rows], "rehearsal", REHEARSAL_COLOUR,
+                      extras={"stringfold:motion": "rehearsal",
+                              "stringfold:keyframes": "the run's schedule seconds",
+                              "stringfold:recorded": int(len(T)), **(extras or {})})
