@@ -11,10 +11,11 @@ The plan is ``tests/data/plan_small`` (plan.json + plan.npz), a real plan writte
 ``--edge-length 12``, omega 0.01, one solution, one round; 366 faces, 21 poses), kept
 so these tests need no planning. Remake it with that recipe when plan.json's schema changes.
 
-The Khronos glTF validator (npm package ``gltf-validator``, run with Node.js) is looked up
-in ``$GLTF_VALIDATOR_DIR`` (default ``~/.cache/stringfold/npm``) and installed there with
-npm when absent; the test skips, saying why, only when Node.js or npm is missing or the
-install fails.
+The Khronos glTF validator (npm package ``gltf-validator``) and a real viewer's loader and
+animation mixer (npm package ``three``: GLTFLoader, AnimationMixer), run with Node.js, are
+looked up in ``$GLTF_VALIDATOR_DIR`` (default ``~/.cache/stringfold/npm``) and installed
+there with npm when absent; those tests skip, saying why, only when Node.js or npm is
+missing or the install fails.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from stringfold.planner.formats.plan_folder import plan_motion_glb
 
 PLAN = Path(__file__).parent / "data" / "plan_small"
 VALIDATOR_VERSION = "2.0.0-dev.3.10"
+THREE_VERSION = "0.187.0"
 
 
 @pytest.fixture(scope="module")
@@ -178,25 +180,33 @@ def test_export_writes_animated_glbs_and_the_static_poses_on_request(tmp_path):
         assert static["nodes"][1]["name"] == f"{name}_000"
 
 
-def _validator_dir() -> Path:
-    """A folder whose node_modules holds gltf-validator, installed with npm if needed."""
+def _npm_folder(package: str, version: str) -> Path:
+    """A folder whose node_modules holds ``package``, installed there with npm if needed
+    (``$GLTF_VALIDATOR_DIR``, default ``~/.cache/stringfold/npm``)."""
     folder = Path(os.environ.get("GLTF_VALIDATOR_DIR",
                                  Path.home() / ".cache" / "stringfold" / "npm"))
-    if (folder / "node_modules" / "gltf-validator" / "package.json").is_file():
+    if (folder / "node_modules" / package / "package.json").is_file():
         return folder
     npm = shutil.which("npm")
     if npm is None:
-        pytest.skip("npm is not installed: cannot install the Khronos glTF validator")
+        pytest.skip(f"npm is not installed: cannot install {package}")
     folder.mkdir(parents=True, exist_ok=True)
     try:
         run = subprocess.run([npm, "install", "--prefix", str(folder), "--no-audit", "--no-fund",
-                              f"gltf-validator@{VALIDATOR_VERSION}"],
+                              f"{package}@{version}"],
                              capture_output=True, text=True, timeout=180)
     except subprocess.TimeoutExpired:
-        pytest.skip("npm install gltf-validator took over 180 s")
+        pytest.skip(f"npm install {package} took over 180 s")
     if run.returncode != 0:
-        pytest.skip(f"npm install gltf-validator failed: {run.stderr.strip()[-300:]}")
+        pytest.skip(f"npm install {package} failed: {run.stderr.strip()[-300:]}")
     return folder
+
+
+def _node() -> str:
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("Node.js is not installed: cannot run the Khronos glTF validator or three.js")
+    return node
 
 
 VALIDATE_JS = """
@@ -213,10 +223,8 @@ const v = require('gltf-validator'); const fs = require('fs');
 
 
 def test_every_glb_passes_the_khronos_validator(record, tmp_path):
-    node = shutil.which("node")
-    if node is None:
-        pytest.skip("Node.js is not installed: cannot run the Khronos glTF validator")
-    folder = _validator_dir()
+    node = _node()
+    folder = _npm_folder("gltf-validator", VALIDATOR_VERSION)
     V, F = v_fold([0, 60, 120])
     files = {"simulated.glb": plan_motion_glb(record, "simulated"),
              "target.glb": plan_motion_glb(record, "target"),
@@ -249,3 +257,59 @@ def test_a_long_rehearsal_keeps_a_bounded_number_of_keyframes():
     assert np.all(np.diff(times) > 0)
     np.testing.assert_allclose(pose_at(doc, blob, times[-1]), V[-1] * MM_TO_M, atol=1e-7)
     assert doc["meshes"][0]["name"] == "rehearsal"
+
+
+PLAY_MJS = """
+import fs from 'fs';
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
+const buf = fs.readFileSync(process.argv[2]);
+const times = JSON.parse(process.argv[3]);
+new GLTFLoader().parse(buf.buffer.slice(buf.byteOffset, buf.byteOffset + buf.byteLength), '',
+  (gltf) => {
+    const meshes = []; gltf.scene.traverse(o => { if (o.isMesh) meshes.push(o); });
+    const mesh = meshes[0], clip = gltf.animations[0];
+    const mixer = new THREE.AnimationMixer(gltf.scene);
+    const action = mixer.clipAction(clip);
+    action.setLoop(THREE.LoopOnce); action.clampWhenFinished = true; action.play();
+    const pos = mesh.geometry.attributes.position, morph = mesh.geometry.morphAttributes.position;
+    const frames = times.map(t => {
+      mixer.setTime(t); gltf.scene.updateMatrixWorld(true);
+      const v = new THREE.Vector3(), p = new THREE.Vector3(), out = [];
+      for (let i = 0; i < pos.count; i++) {  // as the GPU morphs: base + sum w_k target_k
+        p.fromBufferAttribute(pos, i);
+        mesh.morphTargetInfluences.forEach((w, k) => {
+          if (w) p.addScaledVector(v.fromBufferAttribute(morph[k], i), w); });
+        out.push(p.applyMatrix4(mesh.matrixWorld).toArray());
+      }
+      return out;
+    });
+    console.log(JSON.stringify({meshes: meshes.length, animations: gltf.animations.length,
+      targets: mesh.morphTargetInfluences.length, duration: clip.duration, frames}));
+  }, (e) => { console.error(String(e)); process.exit(2); });
+"""
+
+
+def test_three_js_plays_the_simulated_fold(record, tmp_path):
+    """three.js (the engine of most web glTF viewers) loads simulated.glb and its animation
+    mixer shows the simulated sheet of each schedule row at that row's second, in metres,
+    y up."""
+    node = _node()
+    folder = _npm_folder("three", THREE_VERSION)
+    z = record.arrays
+    glb = tmp_path / "simulated.glb"
+    glb.write_bytes(plan_motion_glb(record, "simulated"))
+    script = folder / "stringfold_play.mjs"  # ESM resolves 'three' from the script's folder
+    script.write_text(PLAY_MJS)
+    k = len(z["simulated_t"])
+    rows = [0, k // 2, k - 1]
+    times = [float(z["simulated_time_s"][i]) for i in rows]
+    run = subprocess.run([node, str(script), str(glb), json.dumps(times)], capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    played = json.loads(run.stdout)
+    assert played["meshes"] == 1 and played["animations"] == 1 and played["targets"] == k - 1
+    assert played["duration"] == pytest.approx(times[-1], rel=1e-5)
+    for i, frame in zip(rows, played["frames"]):
+        x, y, zz = (z["simulated_vertices"][i] * MM_TO_M).T
+        np.testing.assert_allclose(frame, np.c_[x, zz, -y], atol=1e-6)  # glTF y up
