@@ -24,7 +24,7 @@ def test_apricot_petals_and_assignments():
     p = load_pattern("builtin:apricot")
     v, m = creases_of(p, "V"), creases_of(p, "M")
     assert len(v) == len(m) == 5
-    assert all(math.isclose(c.fold_angle, math.radians(130)) for c in v)
+    assert all(math.isclose(c.fold_angle, math.radians(90)) for c in v)
     assert all(math.isclose(c.fold_angle, -math.radians(45)) for c in m)
     # Every crease runs from edge to edge: both ends on the boundary, none closed.
     outline = p.outline

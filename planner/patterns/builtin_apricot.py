@@ -100,7 +100,7 @@ def apricot_creases(petals: int, radius: float, depth: float, bulge: float, tip:
     return corners, valleys, mountains
 
 
-def apricot(petals=5, radius=100.0, depth=0.45, bulge=1.8, tip=0.5, angle=130.0, tip_angle=45.0):
+def apricot(petals=5, radius=100.0, depth=0.3, bulge=1.6, tip=0.5, angle=90.0, tip_angle=45.0):
     """Strokes of ``builtin:apricot`` (lengths mm, angles degrees; see the module docstring).
 
     Keys: petals (integer, 3 to 12), radius (mm, > 0), depth (0 to 0.5, exclusive), bulge
