@@ -5,8 +5,10 @@ against the paper's relaxation, at the paper's sizes. One JSON line per measurem
                                        [--paper-cap 600] [--modes-only]
 
 Modes: process time (best of 3) of one factorisation with all m right-hand sides, with
-cholespy (what planning uses) and with SuperLU, against one SuperLU factorisation (the
-fastest for a single solve) per mode.
+cholespy (what planning uses), SuperLU and PARDISO, against one SuperLU factorisation per
+mode (``ratio``) and against one PARDISO numeric factorisation per mode with its analysis
+reused (``ratio_pardiso_per_mode_vs_cholespy``: PARDISO is the fastest for a single solve;
+its process time counts all its threads, ``pardiso_threads``).
 
 Pattern: the built-in curved pleat at 1.4k faces, its motion to 100 degrees; candidates
 are the kept strings of iterative-midpoint sampling, subsampled (seeded) to each size m.
@@ -29,7 +31,8 @@ from stringfold.planner.strings.points import actuation_points
 from stringfold.planner.motion.folding import FoldSettings, crease_drive, default_pin_face, build_model, fold_motion
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.sim.primo import RigidState
-from stringfold.planner.sim.solver import ManyRHSSolver, SparseSPDSolver
+from stringfold.planner.sim import pardiso
+from stringfold.planner.sim.solver import ManyRHSSolver, PatternSolver, SparseSPDSolver
 from stringfold.planner.strings.paper_relaxation import solve_paper
 from stringfold.planner.strings.selection import SelectionProblem, solve_ours
 from stringfold.planner.sim.string_lengths import length_jacobians, vertex_velocity_matrix
@@ -95,6 +98,25 @@ def main() -> None:
         row["factorisation_per_mode_s"] = round(t_each, 3)
         row["ratio"] = round(t_each / row["one_factorisation_cholespy_s"], 1)
         row["ratio_superlu"] = round(t_each / row["one_factorisation_superlu_s"], 1)
+        if pardiso.available():
+            # PARDISO, what the motion's iterations use: its analysis once (not timed), then
+            # one numeric factorisation with all m right-hand sides, and one per mode.
+            ps = PatternSolver(pattern.indptr, pattern.indices)
+
+            def all_at_once():
+                ps.factor(Hk)
+                ps.solve(rhs)
+
+            def per_mode_pardiso():
+                for i in range(k):
+                    ps.factor(Hk)
+                    ps.solve(rhs[:, i])
+
+            row["pardiso_threads"] = pardiso.THREADS
+            row["one_factorisation_pardiso_s"] = round(clock(all_at_once), 4)
+            t_each_p = clock(per_mode_pardiso, 1) / k * m
+            row["factorisation_per_mode_pardiso_s"] = round(t_each_p, 3)
+            row["ratio_pardiso_per_mode_vs_cholespy"] = round(t_each_p / row["one_factorisation_cholespy_s"], 1)
         print(json.dumps(row), flush=True)
         if args.modes_only:
             continue

@@ -212,3 +212,11 @@ def test_adaptive_steps_land_on_the_poses_and_follow_the_uniform_motion():
     b = [p["mean_abs_fold_angle_deg"] for p in fixed.metrics]
     assert np.abs(np.array(a) - b).max() < 1.0
     assert adaptive.metrics[-1]["max_rel_edge_change"] < 0.01
+
+
+def test_same_mesh_same_motion_bit_for_bit():
+    mesh = mesh_of("builtin:curved-pleat?pleats=3", 10.0)
+    a = fold_motion(mesh, FoldSettings(poses=3, max_angle_deg=40))
+    b = fold_motion(mesh, FoldSettings(poses=3, max_angle_deg=40))
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.R, b.R)
+    assert a.iterations == b.iterations and a.stop_reason == b.stop_reason

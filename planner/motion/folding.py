@@ -110,12 +110,13 @@ class FoldSettings:
     translation_ridge : float
         The Tikhonov term on the Gauss-Newton matrix's diagonal relative to its largest
         translation entry (:meth:`~stringfold.planner.sim.sparse_pattern.BlockPattern.assemble`);
-        0 (default): 1e-12 of the largest entry, as the string modes and the string-driven
+        0: 1e-12 of the largest entry, as the string modes and the string-driven
         simulation use. That one damps the soft modes so much that Gauss-Newton converges
-        only linearly (about 0.85 per iteration on wavy pleats); 1e-10 here converges
-        quadratically (wavy pleats at 5146 faces to 100 deg: 112 instead of 130
-        factorisations, max strain 0.39% instead of 0.98%), but changes the string plans
-        unless the modes and the simulation take it too (issue 13).
+        only linearly (about 0.85 per iteration on wavy pleats); 1e-10 (default) converges
+        quadratically: wavy pleats at 5146 faces to 100 deg, 112 instead of 125
+        iterations, max strain 0.39% instead of 0.98% (the 1-degree steps lag less),
+        final mean fold 95.8 instead of 95.0 deg. The built-in plan still validates
+        (tests/test_plan.py).
     polish_ridge : float
         ``translation_ridge`` of the final iterations only (0: as the drive's). 1e-10 makes
         them converge quadratically (wavy pleats at 1462 faces: 6 instead of 57
@@ -161,7 +162,7 @@ class FoldSettings:
     final_tol_pos: float = 1e-4
     adaptive: bool = False
     max_strain: float | None = 0.01
-    translation_ridge: float = 0.0
+    translation_ridge: float = 1e-10
     polish_ridge: float = 1e-10
     time_limit: float | None = None
     max_step_deg: float = 10.0

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["edge_face_intersections", "segment_triangle_hits", "point_triangle_distance",
+__all__ = ["coincident_ids", "edge_face_intersections", "segment_triangle_hits", "point_triangle_distance",
            "vertex_face_pairs", "min_clearance", "PoseQueries"]
 
 
@@ -28,7 +28,26 @@ def _face_geometry(V, faces):
     return p, centre, radius
 
 
-def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> np.ndarray:
+def coincident_ids(rest: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) int: one id per group of vertices that coincide on the flat sheet (within
+    ``tol`` mm), e.g. the two copies of a vertex along a seam of an imported mesh.
+
+    The touch tests take them as one vertex: an edge ending on a face's corner copy lies
+    along that face's side, and on a nearly flat sheet rounding makes it "cross" it.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(rest)
+    pairs = cKDTree(rest).query_pairs(tol, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.arange(n)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray,
+                            ids: np.ndarray | None = None) -> np.ndarray:
     """Pairs (edge, face) where a mesh edge passes through a face it does not touch.
 
     A sheet penetrates itself exactly when some edge crosses some face (Moller-Trumbore
@@ -42,6 +61,8 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray)
     V : (n, 3) float
     faces : (f, 3) int
     edges : (e, 2) int
+    ids : (n,) int, optional
+        Vertex ids for the touch test (:func:`coincident_ids`); the indices by default.
 
     Returns
     -------
@@ -66,8 +87,8 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray)
     if not eis:
         return np.zeros((0, 2), dtype=int)
     ei, fi = np.concatenate(eis), np.concatenate(fis)
-    fe = faces[fi]
-    touch = ((fe == edges[ei, 0:1]) | (fe == edges[ei, 1:2])).any(axis=1)
+    fe, ee = (faces[fi], edges[ei]) if ids is None else (ids[faces[fi]], ids[edges[ei]])
+    touch = ((fe == ee[:, 0:1]) | (fe == ee[:, 1:2])).any(axis=1)
     return _crossings(a, b, p, ei[~touch], fi[~touch])
 
 
@@ -202,10 +223,14 @@ class PoseQueries:
     edges : (e, 2) int
     margin : float
         mm.
+    ids : (n,) int, optional
+        Vertex ids for the touch tests (:func:`coincident_ids`).
     """
 
-    def __init__(self, V: np.ndarray, faces: np.ndarray, edges: np.ndarray, margin: float):
+    def __init__(self, V: np.ndarray, faces: np.ndarray, edges: np.ndarray, margin: float,
+                 ids: np.ndarray | None = None):
         self.V, self.faces, self.edges, self.margin = V, faces, edges, float(margin)
+        self.ids = ids
         self.p, self.centre, self.radius = _face_geometry(V, faces)
         self.tree = cKDTree(self.centre)
         self.ei = self.fi = None
@@ -218,7 +243,9 @@ class PoseQueries:
         mid = 0.5 * (a + b)
         half = 0.5 * np.linalg.norm(b - a, axis=1)
         ei, fi = _pairs(mid, self.tree, half.max() + self.radius.max() + self.margin)
-        touch = (faces[fi] == edges[ei, 0:1]).any(axis=1) | (faces[fi] == edges[ei, 1:2]).any(axis=1)
+        ids = np.arange(len(V)) if self.ids is None else self.ids
+        fe, ee = ids[faces[fi]], ids[edges[ei]]
+        touch = (fe == ee[:, 0:1]).any(axis=1) | (fe == ee[:, 1:2]).any(axis=1)
         gap = np.linalg.norm(mid[ei] - self.centre[fi], axis=1) - half[ei] - self.radius[fi]
         keep = ~touch & (gap < self.margin)
         self.ei, self.fi = ei[keep], fi[keep]
@@ -228,7 +255,7 @@ class PoseQueries:
         moved = float(np.sqrt(np.einsum("ij,ij->i", V - self.V, V - self.V).max()))
         if self.full_tests + self.local_tests == 0 or not moved < 0.5 * self.margin:
             self.full_tests += 1
-            return len(edge_face_intersections(V, self.faces, self.edges)) > 0
+            return len(edge_face_intersections(V, self.faces, self.edges, self.ids)) > 0
         if self.ei is None:
             self._near_pairs()
         self.local_tests += 1

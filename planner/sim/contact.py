@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .collision import PoseQueries, edge_face_intersections, vertex_face_pairs
+from .collision import PoseQueries, coincident_ids, edge_face_intersections, vertex_face_pairs
 from .primo import PrismModel, RigidState
 from .terms import Linearisation
 
@@ -131,11 +131,13 @@ class ContactGuard:
         rows = f.ravel()
         cols = np.repeat(np.arange(len(f)), 3)
         self.vertex_faces = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, len(f)))
+        # Vertices that coincide on the flat sheet (a seam of an imported mesh) touch.
+        self.ids = coincident_ids(mesh.vertices, 1e-9 * max(mesh.pattern.diagonal, 1.0))
 
     def queries(self, V: np.ndarray) -> PoseQueries:
         """The spatial structure of pose ``V`` for its barrier and the penetration tests of
         the steps from it (margin: twice the barrier's reach)."""
-        return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat)
+        return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat, self.ids)
 
     def barrier(self, state: RigidState, V: np.ndarray,
                 queries: PoseQueries | None = None) -> ContactBarrier:
@@ -157,7 +159,7 @@ class ContactGuard:
 
     def penetrates(self, state: RigidState) -> bool:
         V = self.model.vertex_positions(state)
-        return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges)) > 0
+        return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges, self.ids)) > 0
 
 
 def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "ContactGuard | None",
