@@ -1,7 +1,7 @@
 """Achieved control rate of the rig's run loop against the wire-time limit.
 
     python benchmarks/bench_control.py [--bauds 57600 1000000] [--winches 1 4 8]
-                                       [--seconds 2] [--json]
+                                       [--seconds 2] [--priority rt|normal] [--json]
 
 For each baud and number of winches, ``python -m stringfold.firmware_sim`` runs in its own
 process (a pty, the wall clock, factory Return Delay Time: the runner's prepare sets it to
@@ -15,12 +15,24 @@ therefore asks for the wire limit, then for 90 %, 80 %, ... of it, and reports t
 highest rate asked for that the loop kept with at most 1 % of its cycles overrunning
 (``achieved_hz``: cycles / schedule time at that rate), beside the wire limit and the
 ratio. It prints one JSON line per run, then the table.
+
+Priority: the emulator serves at real-time round-robin priority (``stringfold sim-bus``
+asks for it); the benchmark's own process, the rig's control loop, asks for the same by
+default (``--priority rt``; ``normal`` leaves it at ordinary priority). On a host whose
+cores are busy with other work an ordinary process waits for a core every few cycles
+(4-winch cycles of 1.6 ms at 1 Mbaud: p99 5-8 ms, max 9-15 ms with the load average at
+9 on two cores; at real-time priority p99 1.8-1.9 ms), so at ordinary priority the table
+measures the host's other load more than the loop. A real rig's control process is
+best run the same way (``chrt -r 1 stringfold rig run ...``, as root or with
+``CAP_SYS_NICE``). The client reads through the rig's waiting port (no busy-poll), so a
+real-time client does not starve the emulator or the host.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import os
 import subprocess
 import sys
 import time
@@ -80,6 +92,19 @@ def sustained(baud: int, n: int, seconds: float) -> dict:
     return row
 
 
+def raise_priority(kind: str) -> str:
+    """Ask for real-time round-robin priority (``kind`` ``"rt"``); what was granted."""
+    if kind != "rt":
+        return "ordinary"
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(os.sched_get_priority_min(
+            os.SCHED_RR)))
+        return "real-time round-robin"
+    except (AttributeError, OSError) as exc:
+        print(f"real-time priority not granted ({exc}): ordinary priority", file=sys.stderr)
+        return "ordinary"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -87,14 +112,20 @@ def main() -> None:
     ap.add_argument("--bauds", type=int, nargs="+", default=[57600, 1_000_000])
     ap.add_argument("--winches", type=int, nargs="+", default=[1, 4, 8])
     ap.add_argument("--seconds", type=float, default=2.0, help="schedule length (s)")
+    ap.add_argument("--priority", choices=("rt", "normal"), default="rt",
+                    help="the control loop's scheduling (default rt: real-time round-robin)")
     ap.add_argument("--json", action="store_true", help="JSON lines only")
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
+    granted = raise_priority(args.priority)
+    load = os.getloadavg()[0]
     rows = [sustained(baud, n, args.seconds) for baud in args.bauds for n in args.winches]
     if args.json:
         return
     print(f"\nhighest control rate kept with <= 1 % overruns over {args.seconds:g} s of "
-          "schedule; emulator in its own process (pty, wall clock)")
+          f"schedule; emulator in its own process (pty, wall clock); control loop at "
+          f"{granted} priority; load average {load:.1f} at the start, "
+          f"{os.getloadavg()[0]:.1f} at the end ({os.cpu_count()} cores)")
     print(f"{'baud':>8} {'winches':>7} {'read':>9} {'achieved Hz':>11} {'wire Hz':>8} "
           f"{'ratio':>6} {'overruns':>8}")
     for r in rows:

@@ -25,7 +25,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["FAST_HEADER_BYTES", "FAST_SEGMENT_OVERHEAD", "ReadKind", "addr_size", "crc16",
            "decode_value", "encode_value", "fast_segments", "group_sync_read",
-           "group_sync_write", "reg_name"]
+           "group_sync_write", "reg_name", "table_update_crc"]
 
 #: A Fast Sync Read reply: header, reserved, ID 0xFE, length (2), instruction 0x55 (bytes).
 FAST_HEADER_BYTES = 8
@@ -147,6 +147,14 @@ def crc16(data, crc: int = 0) -> int:
     for b in data:
         crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF
     return crc
+
+
+def table_update_crc(crc_accum: int, data_blk_ptr, data_blk_size: int) -> int:
+    """``PacketHandler.updateCRC`` with the same arguments and result, from a table built
+    once (the SDK's builds its 256-entry table on every call: about a third of the
+    SDK's time per control cycle). :class:`~rig.motors_bus.MotorsBus` puts it on its
+    packet handler; the SDK's framing, stuffing and checks are unchanged."""
+    return crc16(data_blk_ptr[:data_blk_size], crc_accum)
 
 
 def fast_segments(ph, packet, ids: list[int], size: int

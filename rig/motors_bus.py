@@ -51,6 +51,7 @@ from .bus_groups import (
     group_sync_read,
     group_sync_write,
     reg_name,
+    table_update_crc,
 )
 from .registers import ALERT_BIT, FACTORY_BAUD, status_error_names
 from .time_source import WALL_CLOCK, TimeSource, check_time_source
@@ -228,6 +229,7 @@ class MotorsBus:
         self._port = port
         self._opened = opened
         self._ph = sdk.PacketHandler(2.0)
+        self._ph.updateCRC = table_update_crc  # the same CRC, its table built once
         if self._given is None:
             self.latency_timer_ms = check_latency_timer(self.port, self.usb_serial_sysfs)
         log.info("bus %s open at %d baud, servos %s", self.port, self.baud, self.ids)

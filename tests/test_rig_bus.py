@@ -131,3 +131,24 @@ def test_over_a_pty_device_path():
         assert bus.ping(2, num_retry=3) == 1020
         bus.write(Reg.LED, 1, 1, num_retry=3)
         assert bus.sync_read(Reg.LED, num_retry=3) == {1: 1, 2: 0}
+
+
+def test_the_bus_crc_is_the_sdks_from_a_table_built_once():
+    """MotorsBus puts rig.bus_groups.table_update_crc on its PacketHandler in place of
+    the SDK's updateCRC (which builds its table per call): the same value for any bytes,
+    start value and length, and the SDK's own test vector (ping to ID 1)."""
+    import random
+
+    import dynamixel_sdk as sdk
+
+    from stringfold.rig.bus_groups import table_update_crc
+
+    ph = sdk.PacketHandler(2.0)
+    rng = random.Random(11)
+    for _ in range(200):
+        n = rng.randint(0, 70)
+        data = [rng.randrange(256) for _ in range(n + rng.randint(0, 5))]
+        crc = rng.randrange(1 << 16)
+        assert table_update_crc(crc, data, n) == ph.updateCRC(crc, data, n)
+    ping = [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]
+    assert table_update_crc(0, ping, len(ping)) == 0x4E19
