@@ -1,0 +1,134 @@
+"""What a worker runs for one sweep task: ``stringfold plan`` without its printing.
+
+:func:`run_plan_task` takes the task's pattern and ``plan`` options, makes the plan exactly
+as ``stringfold plan`` does (the same option parsing, loading, ``inputs`` and
+:func:`~stringfold.planner.formats.plan_folder.save_plan`), with ``--jobs 1`` and
+PARDISO on one thread (``STRINGFOLD_PARDISO_THREADS``, unless the worker's environment sets
+it) so that one task uses one core, and returns the folder's files as bytes with the
+figures of its ``sweep.sqlite`` row. Any exception becomes a result with ``error`` set: a
+failing plan is a row, never a lost sweep.
+
+The files travel back to the client, which alone writes the sweep's folder, so workers on
+other machines need no shared file system (a pattern file is sent as bytes too).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+__all__ = ["plan_figures", "run_plan_task"]
+
+
+def plan_figures(doc: dict) -> dict:
+    """The row figures of a ``plan.json`` document.
+
+    Returns
+    -------
+    dict
+        ``validated`` (bool), ``hausdorff`` (the chosen solution's worst Hausdorff distance
+        over the sheet diagonal), ``strings``, ``threads``, ``winches`` (the chosen
+        schedule's), ``faces``, ``rounds`` and ``chosen_omega`` (of the chosen solution's round).
+    """
+    sol = doc["solutions"][doc["chosen"]]
+    winches = doc.get("winches") or {}
+    schedule = doc.get("schedule") or {}
+    chosen_round = next((r for r in doc["rounds"] if doc["chosen"] in r["solutions"]), None)
+    return {
+        "validated": bool(doc["validated"]),
+        "hausdorff": float(sol["validation"]["hausdorff_rel_max"]),
+        "strings": len(sol["strings"]),
+        "threads": len(sol["loops"]),
+        "winches": int(winches.get("chosen") or max(schedule.get("winch") or [0])),
+        "faces": int(doc["mesh"].get("faces", 0)) if isinstance(doc.get("mesh"), dict) else None,
+        "rounds": len(doc["rounds"]),
+        "chosen_omega": float(chosen_round["omega"]) if chosen_round else None,
+    }
+
+
+def _load(ns, pattern_bytes: bytes | None):
+    """The pattern as ``stringfold plan`` loads it; a file missing on this machine (or with
+    other bytes) is loaded from the client's bytes, under its own name."""
+    from ..commands.pattern_commands import load_from_args
+
+    spec = ns.pattern
+    if pattern_bytes is None or spec.startswith("builtin:"):
+        return load_from_args(ns)
+    path = Path(spec)
+    try:
+        same = path.is_file() and path.read_bytes() == pattern_bytes
+    except OSError:
+        same = False
+    if same:
+        return load_from_args(ns)
+    import argparse
+
+    with tempfile.TemporaryDirectory(prefix="stringfold-sweep-") as tmp:
+        local = Path(tmp) / path.name
+        local.write_bytes(pattern_bytes)
+        pattern = load_from_args(argparse.Namespace(**{**vars(ns), "pattern": str(local)}))
+    pattern.source = spec
+    return pattern
+
+
+def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
+                  pattern_bytes: bytes | None = None) -> dict:
+    """Plan one task (on a worker) and return its files and figures; never raises.
+
+    Parameters
+    ----------
+    key : str
+        The task key (returned as is).
+    pattern : str
+        ``stringfold plan``'s PATTERN: an absolute path or ``builtin:...``.
+    argv : sequence of str
+        ``stringfold plan`` options (``--jobs 1`` among them).
+    pattern_bytes : bytes, optional
+        The pattern file's bytes as the client read them (used where the path does not hold
+        them, e.g. on another machine).
+
+    Returns
+    -------
+    dict
+        ``key``, ``ok``, ``seconds`` (wall time on the worker), ``worker`` (host and pid),
+        ``started``/``finished`` (Unix times); when ``ok``: ``files`` (name -> bytes of the
+        plan folder) and ``figures`` (:func:`plan_figures`); else ``error`` (one line) and
+        ``traceback``.
+    """
+    os.environ.setdefault("STRINGFOLD_PARDISO_THREADS", "1")
+    started = time.time()
+    t0 = time.perf_counter()
+    out = {"key": key, "worker": f"{platform.node()}:{os.getpid()}", "started": started}
+    try:
+        from ..commands.plan_commands import plan_options_from_args
+        from ..formats.plan_folder import save_plan
+        from ..plan.pipeline import make_plan
+        from .spec import plan_namespace
+
+        ns = plan_namespace(pattern, list(argv))
+        options = plan_options_from_args(ns)
+        options.check(ns.pattern)
+        loaded = _load(ns, pattern_bytes)
+        inputs = {"pattern": ns.pattern, "width": ns.width, "scale": ns.scale,
+                  "epsilon": ns.epsilon if ns.epsilon is not None else ns.edge_length,
+                  "merge_tol": ns.merge_tol, "strict": ns.strict, "frame": ns.frame}
+        plan = make_plan(loaded, options, edge_length=ns.edge_length,
+                         min_angle_deg=ns.min_angle, compare=not ns.no_compare,
+                         inputs=inputs, progress=None)
+        with tempfile.TemporaryDirectory(prefix="stringfold-sweep-") as tmp:
+            record, paths = save_plan(plan, tmp)
+            files = {p.name: p.read_bytes() for p in paths}
+        out.update(ok=True, files=files, figures=plan_figures(record.doc))
+    except Exception as exc:  # a failing plan is a row of the sweep, not its end
+        log.info("task %s failed: %s", key[:12], exc)
+        out.update(ok=False, error=f"{type(exc).__name__}: {exc}",
+                   traceback=traceback.format_exc())
+    out["seconds"] = time.perf_counter() - t0
+    out["finished"] = time.time()
+    return out
