@@ -16,9 +16,12 @@ With :attr:`~firmware_sim.winch_plant.WinchSettings.equilibrium` the plant inste
   less than ``settle_mm`` in an iteration; at most ``max_iterations``), then reads the
   tensions once (:meth:`StringDrivenSheet.tension_n`, which is meaningful at
   equilibrium). A step takes as long as it takes; the next one starts from the lengths
-  reeled when it begins. What the sheet says there is what the winches get: a thread not
-  taut at equilibrium (or broken) carries nothing, one stretched beyond the cap at
-  equilibrium (the sheet cannot follow: folded as far as it goes, or snagged) stalls;
+  reeled when it begins, taking the threads there over its first iterations. What the
+  sheet says there is what the winches get: a thread not taut (or broken) carries
+  nothing, one stretched beyond the cap at rest (the sheet cannot follow: folded as far as
+  it goes, or snagged) stalls. A sheet that did not come to rest within
+  ``max_iterations`` keeps the last solve's tensions on its taut threads and the stalls
+  judged at rest (its unbalanced forces are no tension, and it may yet follow);
 - **keyframes** (:class:`TensionKeyframe`): each solve ends in a small picklable model of
   the winches' tensions that the bus side evaluates every plant period (in the bus's
   process, through :class:`~firmware_sim.plant_process.ProcessPlant`), until the next solve

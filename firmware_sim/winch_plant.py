@@ -278,9 +278,13 @@ class WinchPlant(Plant):
         self.solves_at_rest += at_rest
         over = np.maximum(self.sheet.excess() - (0.0 if snagged else self.sheet.settings.cap),
                           0.0)
+        last = self._keyframe
+        if not at_rest:  # a moving sheet may still follow: the stalls judged at rest stand
+            over = np.zeros_like(over) if last is None else np.where(
+                last.stalled, last.excess_mm + np.maximum(reeled - last.reeled_mm, 0.0), 0.0)
         taut = (self.sheet.thread_lengths() > self.sheet.threads.target - s.thread_stretch_mm) \
             & ~self.sheet.slack
-        previous = self._keyframe.tension_n if self._keyframe is not None else np.zeros_like(over)
+        previous = last.tension_n if last is not None else np.zeros_like(over)
         # the quasi-static tension is a tension only at rest; a sheet still moving keeps
         # the last one on its taut threads (its elastic forces are not yet balanced)
         pull = np.where(taut, self.sheet.tension_n(s.thread_stretch_mm) if at_rest else
