@@ -307,6 +307,8 @@ def keyframe_rows(times_s: np.ndarray, max_keyframes: int) -> np.ndarray:
     T = np.asarray(times_s, dtype=float)
     if max_keyframes < 2:
         raise ValueError("max_keyframes must be at least 2")
+    if not np.all(np.isfinite(T)) or np.any(np.diff(T) < 0):
+        raise ValueError("recorded times must be finite and never decrease (s)")
     if len(T) == 0:
         return np.zeros(0, dtype=int)
     # the last row of every run of equal times (the latest state at that instant)
