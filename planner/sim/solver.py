@@ -204,7 +204,19 @@ class PatternSolver:
             return
         if not A.has_sorted_indices:
             A.sort_indices()
+        try:
+            self._factor_pardiso(A)
+        except np.linalg.LinAlgError as exc:
+            # PARDISO's Cholesky needs a positive definite matrix; a Gauss-Newton matrix
+            # that is only semidefinite (a sheet part held by nothing but its ridge)
+            # factors by SuperLU without pivoting, as before PARDISO
+            log.debug("%s: this factorisation by SuperLU", exc)
+            self._lu = SparseSPDSolver(A, prepermuted=True)
+            self._active = None
+
+    def _factor_pardiso(self, A: sp.csc_matrix) -> None:
         if self._same(A, self.indptr, self.indices):
+            self._active = None
             self._main.factor(A.data)
             self._active = self._main
             return
@@ -215,11 +227,12 @@ class PatternSolver:
             self._other = pardiso.PardisoSPD(A.indptr, A.indices)
             self._other_key = (A.indptr.copy(), A.indices.copy())
             self.analyses += 1
+        self._active = None
         self._other.factor(A.data)
         self._active = self._other
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solutions for ``b`` (n,) or (n, k) with the last factor."""
-        if self._lu is not None and self._main is None:
+        if self._active is None:
             return self._lu.solve(b)
         return self._active.solve(b)
