@@ -1,12 +1,13 @@
 """The target motion: wavy pleats to a 100-degree drive at about 2k, 5k and 20k faces.
 
-    python benchmarks/bench_folding.py [--edge-lengths 4.5 2.4 1.2] [--max-angle 100]
+    python benchmarks/bench_folding.py [--edge-lengths 4.0 2.4 1.2] [--max-angle 100]
                                        [--adaptive] [--pattern PATH]
 
 Pattern: ``../shared/patterns/origamisimulator/Curved_wavy_pleats.svg`` (the built-in curved
 pleat when it is missing). One JSON line per size: the motion's wall and process time
 (``time.process_time``: the host is shared, wall time is noisy), drive steps, Gauss-Newton
-iterations and factorisations, max strain over the poses and the final mean fold.
+iterations and factorisations, max strain over the poses and the final mean fold, and
+the linear solver of the iterations (PARDISO with its thread count, or SuperLU without MKL).
 """
 from __future__ import annotations
 
@@ -18,13 +19,14 @@ from pathlib import Path
 from stringfold.planner import load_pattern
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.motion.folding import FoldSettings, fold_motion
+from stringfold.planner.sim import pardiso
 
 WAVY = Path(__file__).resolve().parents[2] / "shared" / "patterns" / "origamisimulator" / "Curved_wavy_pleats.svg"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--edge-lengths", type=float, nargs="+", default=[4.5, 2.4, 1.2])
+    ap.add_argument("--edge-lengths", type=float, nargs="+", default=[4.0, 2.4, 1.2])
     ap.add_argument("--max-angle", type=float, default=100.0)
     ap.add_argument("--adaptive", action="store_true")
     ap.add_argument("--pattern", default=str(WAVY) if WAVY.exists() else "builtin:curved-pleat")
@@ -43,6 +45,7 @@ def main() -> None:
             "factorisations": motion.factorisations, "stop_reason": motion.stop_reason,
             "max_rel_edge_change": round(max(m["max_rel_edge_change"] for m in motion.metrics), 5),
             "final_mean_fold_deg": motion.metrics[-1]["mean_abs_fold_angle_deg"],
+            "solver": f"pardiso ({pardiso.THREADS} threads)" if pardiso.available() else "superlu",
         }), flush=True)
 
 
