@@ -287,7 +287,8 @@ def test_interrupted_and_killed_sweep_resumes_without_redoing_tasks(tmp_path):
     final = {r["key"]: r for r in rows(out)}
     assert {r["status"] for r in final.values()} == {"done"}
     for key, r in done2.items():
-        assert final[key]["finished"] == r["finished"] and final[key]["attempts"] == 1
+        assert final[key]["finished"] == r["finished"]
+        assert final[key]["attempts"] == r["attempts"]  # not submitted again
         assert (out / r["folder"] / "plan.json").stat().st_mtime_ns == mtimes[key]
     plans = sorted(p.name for p in (out / "plans").iterdir())
     assert plans == sorted(Path(r["folder"]).name for r in final.values())  # no partial folder
