@@ -51,7 +51,8 @@ def test_curvature_of_a_rolled_half_is_one_over_r_across_the_rulings(sheet):
 
 def test_remeshed_sheet_is_fine_where_curved_coarse_where_flat_and_keeps_creases(sheet):
     pattern, mesh = sheet
-    sizing = sizing_from_pose(mesh, rolled(mesh), RemeshSettings(angle_deg=8.0, crease_edge=0))
+    sizing = sizing_from_pose(mesh, rolled(mesh), RemeshSettings(angle_deg=8.0, crease_edge=0,
+                                                                 max_edge=12.0))
     # 8 degrees on R = 30 mm: 4.2 mm across the rulings; 12 mm (the clamp) where flat.
     assert np.median(sizing.iso[mesh.vertices[:, 0] > 100]) == pytest.approx(
         np.radians(8.0) * R, rel=0.1)
@@ -81,7 +82,7 @@ def test_remeshed_sheet_is_fine_where_curved_coarse_where_flat_and_keeps_creases
 def test_anisotropic_remesh_stretches_triangles_along_the_rulings(sheet):
     pattern, mesh = sheet
     iso_s, ani_s = (sizing_from_pose(mesh, rolled(mesh), RemeshSettings(
-        angle_deg=8.0, crease_edge=0, anisotropic=a)) for a in (False, True))
+        angle_deg=8.0, crease_edge=0, max_edge=12.0, anisotropic=a)) for a in (False, True))
     iso = remesh_pattern(pattern, iso_s, mesh.min_angle_deg, mesh.edge_length)
     ani = remesh_pattern(pattern, ani_s, mesh.min_angle_deg, mesh.edge_length, anisotropic=True)
     assert len(ani.faces) < 0.6 * len(iso.faces)
@@ -103,7 +104,7 @@ def test_anisotropic_remesh_stretches_triangles_along_the_rulings(sheet):
 @pytest.mark.parametrize("anisotropic", [False, True])
 def test_remesh_record_makes_the_same_sheet_again(sheet, anisotropic):
     pattern, mesh = sheet
-    r = RemeshSettings(faces=600, crease_edge=0, anisotropic=anisotropic)
+    r = RemeshSettings(faces=600, crease_edge=0, max_edge=12.0, anisotropic=anisotropic)
     sizing = sizing_from_pose(mesh, rolled(mesh), r)
     new = remesh_pattern(pattern, sizing, mesh.min_angle_deg, mesh.edge_length,
                          anisotropic=anisotropic)
@@ -147,8 +148,8 @@ def test_fold_remesh_writes_remesh_json_and_strings_reuse_it(tmp_path, capsys):
     out, uniform = tmp_path / "m", tmp_path / "u"
     base = ["fold", "builtin:curved-crease?angle=30", "--edge-length", "12", "--poses", "3"]
     assert main(base + ["-o", str(uniform)]) == 0
-    rc = main(base + ["--remesh", "--remesh-faces", "300", "--remesh-pilot", str(uniform),
-                      "-o", str(out)])
+    rc = main(base + ["--remesh", "--remesh-faces", "300", "--remesh-max-edge", "24",
+                      "--remesh-pilot", str(uniform), "-o", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     doc = json.loads((out / "remesh.json").read_text())
@@ -173,3 +174,14 @@ def test_bad_remesh_options_fail_before_any_work(tmp_path):
     rc = main(["fold", "builtin:curved-crease", "--remesh", "--remesh-min-edge", "5",
                "--remesh-max-edge", "2", "-o", str(out)])
     assert rc == 2 and not out.exists()
+
+
+def test_default_sizes_refine_the_creases_and_coarsen_nothing(sheet):
+    pattern, mesh = sheet
+    sizing = sizing_from_pose(mesh, rolled(mesh))
+    on_crease = mesh.vertex_crease >= 0
+    on_crease &= np.isin(mesh.vertex_crease, [c.id for c in pattern.creases if c.assignment.folds])
+    assert sizing.iso.max() <= mesh.edge_length + 1e-12
+    assert np.allclose(sizing.iso[on_crease], 0.5 * mesh.edge_length)
+    new = remesh_pattern(pattern, sizing, mesh.min_angle_deg, mesh.edge_length)
+    assert len(new.faces) > len(mesh.faces)

@@ -72,8 +72,10 @@ class RemeshSettings:
     Attributes
     ----------
     min_edge, max_edge : float or None
-        Shortest and longest edge (mm); default half and twice the pilot mesh's target edge
-        length.
+        Shortest and longest edge (mm); default half of and the pilot mesh's target edge
+        length: by default no part of the sheet gets coarser than the uniform mesh
+        (measured on wavy pleats, whose panels all curve a little: letting them coarsen to
+        twice the length cost a degree of fold angle).
     angle_deg : float
         Largest turn of the surface normal along one edge (degrees): the edge length in a
         principal direction is ``radians(angle_deg) / |kappa|``.
@@ -83,7 +85,7 @@ class RemeshSettings:
     crease_edge : float or None
         Edge length at the folding (M, V) creases' vertices (mm), graded away from them:
         the sheet bends most beside the creases, and the fold angles a motion reaches grow
-        with the resolution there. Default 0.6 of the pilot's target edge length; 0:
+        with the resolution there. Default half of the pilot's target edge length; 0:
         curvature only.
     gradation : float
         Largest growth of the edge length per mm of distance (dimensionless).
@@ -317,7 +319,7 @@ def sizing_from_pose(mesh: CreaseMesh, V: np.ndarray, settings: RemeshSettings |
     """
     s = settings or RemeshSettings()
     h_min = s.min_edge if s.min_edge is not None else 0.5 * mesh.edge_length
-    h_max = s.max_edge if s.max_edge is not None else 2.0 * mesh.edge_length
+    h_max = s.max_edge if s.max_edge is not None else mesh.edge_length
     S = curvature_tensors(mesh, V, s.smoothing)
     kappa, vec = np.linalg.eigh(S)  # ascending eigenvalues; columns are vectors
     order = np.argsort(-np.abs(kappa), axis=1)  # largest |kappa| first: the short size
@@ -326,7 +328,7 @@ def sizing_from_pose(mesh: CreaseMesh, V: np.ndarray, settings: RemeshSettings |
     lengths = mesh.edge_lengths()
     folding = [c.id for c in mesh.pattern.creases if c.assignment.folds]
     on_fold = np.isin(mesh.vertex_crease, folding) & (mesh.vertex_crease >= 0)
-    crease_edge = 0.6 * mesh.edge_length if s.crease_edge is None else s.crease_edge
+    crease_edge = 0.5 * mesh.edge_length if s.crease_edge is None else s.crease_edge
 
     def sizes_for(angle: float) -> np.ndarray:
         h = angle / np.maximum(k_sorted, 1e-300)

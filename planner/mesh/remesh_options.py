@@ -34,11 +34,12 @@ def add_remesh_arguments(p: argparse.ArgumentParser, pilot: bool = False) -> Non
                         "faces")
     g.add_argument("--remesh-crease-edge", type=float, metavar="MM",
                    help="edge length at the mountain and valley creases, graded away from "
-                        "them (default 0.6 of --edge-length; 0: from curvature only)")
+                        "them (default half of --edge-length; 0: from curvature only)")
     g.add_argument("--remesh-min-edge", type=float, metavar="MM",
                    help="shortest edge (default half of --edge-length)")
     g.add_argument("--remesh-max-edge", type=float, metavar="MM",
-                   help="longest edge, on flat panels (default twice --edge-length)")
+                   help="longest edge, on flat panels (default --edge-length: nothing coarser "
+                        "than the uniform mesh; longer lets flat panels coarsen)")
     g.add_argument("--remesh-anisotropic", action="store_true",
                    help="stretch triangles along the rulings (metric splits and flips after "
                         "Triangle; the --min-angle bound no longer holds)")
