@@ -147,10 +147,10 @@ def test_fold_cli_writes_documented_files(tmp_path):
     assert arrays["fold_angle_deg"].shape == (5, len(arrays["edges"]))
     assert np.allclose(arrays["t"], [p["t"] for p in doc["poses"]])
     scene = trimesh.load(out / "motion.glb")
-    assert len(scene.geometry) == 5
+    assert len(scene.geometry) == 1  # one mesh, its morph targets the poses
     fold = json.loads((out / "motion.fold").read_text())
     assert len(fold["file_frames"]) == 5 and fold["frame_unit"] == "mm"
-    assert all(fr["frame_classes"] == ["foldedForm"] for fr in fold["file_frames"])
+    assert all(fr["frame_classes"] == ["foldedForm", "stringfold:target"] for fr in fold["file_frames"])
     assert load_pattern(out / "motion.fold").counts_by_assignment()["V"] == 1
 
 

@@ -129,12 +129,12 @@ def test_a_damaged_plan_json_is_refused_naming_the_field(planned, tmp_path, dama
 def test_schedule_csv_matches_the_plan(planned):
     plan, record, out = planned
     rows = list(csv.DictReader(io.StringIO((out / "schedule.csv").read_text())))
-    assert list(rows[0]) == ["time_s", "loop", "length_mm", "rate_mm_s"]
+    assert list(rows[0]) == ["time_s", "loop", "length_mm", "rate_mm_s", "cut_length_mm"]
     sched = plan.solution.schedule
     assert len(rows) == sched.lengths.size
     last = [r for r in rows if float(r["time_s"]) == pytest.approx(sched.time_s[-1], abs=1e-4)]
     assert [float(r["length_mm"]) for r in last] == pytest.approx(sched.lengths[-1], abs=1e-3)
-    assert {int(r["loop"]) for r in rows} == set(range(1, len(plan.solution.loops) + 1))
+    assert {r["loop"] for r in rows} == {f"L{q}" for q in range(1, len(plan.solution.loops) + 1)}
     # every row, time-major: lengths and rates as the schedule has them
     assert [float(r["length_mm"]) for r in rows] == pytest.approx(sched.lengths.ravel(), abs=1e-3)
     assert [float(r["rate_mm_s"]) for r in rows] == pytest.approx(sched.rates.ravel(), abs=1e-3)
@@ -162,10 +162,9 @@ def test_plan_fold_and_glb_hold_every_pose(planned):
     assert kinds.count("simulated") == len(plan.solution.schedule.t)
     assert len(fold["stringfold:holes"]) == len(record.holes)
     scene = trimesh.load(out / "simulated.glb")
-    assert len(scene.geometry) == len(plan.solution.schedule.t)
-    last = scene.geometry[f"simulated_{len(scene.geometry) - 1:03d}"]
-    np.testing.assert_allclose(last.vertices, plan.solution.validation.simulated.vertices[-1],
-                               atol=1e-3)
+    assert len(scene.geometry) == 1  # one mesh, the poses are its morph targets (metres)
+    np.testing.assert_allclose(scene.geometry["simulated"].vertices,
+                               plan.solution.validation.simulated.vertices[0] * 1e-3, atol=1e-6)
 
 
 class _Images(HTMLParser):

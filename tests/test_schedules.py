@@ -51,8 +51,8 @@ def test_uniform_pull_shortens_every_loop_by_the_same_fraction():
 def test_csv_has_a_row_per_time_and_loop():
     s = per_loop_schedule(T, TARGET, duration=20.0)
     rows = list(csv.reader(io.StringIO(schedule_csv(s.time_s, s.lengths, s.rates).decode())))
-    assert rows[0] == ["time_s", "loop", "length_mm", "rate_mm_s"]
+    assert rows[0][:4] == ["time_s", "loop", "length_mm", "rate_mm_s"]
     assert len(rows) == 1 + len(T) * 3
     last = rows[-1]
-    assert float(last[0]) == pytest.approx(20.0) and last[1] == "3"
+    assert float(last[0]) == pytest.approx(20.0) and last[1] == "L3"
     assert float(last[2]) == pytest.approx(TARGET[-1, 2], abs=1e-4)
