@@ -42,10 +42,6 @@ CASES = {
                            r"p\.svg:3: <path id='bad'>: coordinates are not finite"),
     "NaN in FOLD": (lambda w, t: fold_file(t, vertices_coords=[[0, 0], [100, 0], [100, float("nan")], [0, 100]]),
                     r"p\.fold:\d+: vertices_coords\[2\]: coordinates are not finite"),
-    "zero-length SVG element": (lambda w, t: w('<line id="z" x1="10" y1="10" x2="10" y2="10" stroke="blue"/>'),
-                                r"p\.svg:3: <line id='z'>: zero-length element"),
-    "zero-length FOLD edge": (lambda w, t: fold_file(t, edges_vertices=[[0, 1], [1, 2], [2, 3], [3, 0], [2, 2]]),
-                              r"edges_vertices\[4\]: zero-length element"),
     "crease outside the sheet": (lambda w, t: w('<line id="far" x1="50" y1="50" x2="150" y2="50" stroke="red"/>'),
                                  r"<line id='far'>: crease lies outside the sheet"),
     "overlapping collinear creases": (
@@ -67,6 +63,34 @@ CASES = {
     "malformed path data": (lambda w, t: w('<path id="p" d="M 0 0 L 10 oops" stroke="red"/>'),
                             r"<path id='p'>: malformed geometry"),
 }
+
+
+#: Refused only with --strict (otherwise read with a warning: tests/test_import_leniency.py).
+STRICT_CASES = {
+    "zero-length SVG element": (lambda w, t: w('<line id="z" x1="10" y1="10" x2="10" y2="10" stroke="blue"/>'),
+                                r"p\.svg:3: <line id='z'>: zero-length element"),
+    "moveto-only SVG path": (lambda w, t: w('<path id="m" d="M 10,10" stroke="red"/>'),
+                             r"p\.svg:3: <path id='m'>: the element draws nothing"),
+    "zero-length FOLD edge": (lambda w, t: fold_file(t, edges_vertices=[[0, 1], [1, 2], [2, 3], [3, 0], [2, 2]]),
+                              r"edges_vertices\[4\]: the element draws nothing"),
+    "no boundary": (lambda w, t: w('<polygon points="0,0 100,0 100,100 0,100" stroke="red"/>', square=False),
+                    r"p\.svg: no sheet boundary \(--strict\)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(STRICT_CASES))
+def test_strict_refuses_what_is_otherwise_a_warning(case, write_svg, tmp_path, capsys):
+    make, pattern = STRICT_CASES[case]
+    path = make(write_svg, tmp_path)
+    with pytest.raises(PatternError, match=pattern):
+        load_pattern(path, strict=True)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    assert main(["mesh", str(path), "--strict", "-o", str(out_dir / "m.ply")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error:" in err and str(path) in err
+    assert list(out_dir.iterdir()) == []
+    assert load_pattern(path).warnings  # lenient: read, with a warning
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

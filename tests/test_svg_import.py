@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from stringfold.planner import PatternError, load_pattern
-from stringfold.planner.patterns.svg import classify_colour
+from stringfold.planner.patterns.svg import classify_colour, parse_colour
 
 
 @pytest.mark.parametrize("text, letter", [
@@ -15,14 +15,43 @@ from stringfold.planner.patterns.svg import classify_colour
     ("#F00", "M"), ("#ff0000", "M"), ("red", "M"), ("rgb(255,0,0)", "M"),
     ("#00f", "V"), ("Blue", "V"), ("#0f0", "C"), ("green", "C"), ("#ff0", "F"),
     ("#f0f", "U"), ("magenta", "U"),
+    # svgelements' colour model: HSL, alpha, CSS 4 forms, percentages, other names
+    ("hsl(0,100%,50%)", "M"), ("hsl(240deg 100% 50%)", "V"), ("#ff0000ff", "M"),
+    ("#f00f", "M"), ("rgba(0,0,255,0.5)", "V"), ("rgb(0 0 255 / 50%)", "V"),
+    ("rgb(100%,0%,0%)", "M"), ("lime", "C"), ("#ff00", "F"), ("Fuchsia", "U"),
 ])
 def test_colours(text, letter):
     assert classify_colour(text).value == letter
 
 
-@pytest.mark.parametrize("text", ["#123456", "orange", "rgb(1,2,3)", "url(#g)", "#ff00"])
+@pytest.mark.parametrize("text", ["#123456", "orange", "rgb(1,2,3)", "url(#g)", "#ff000",
+                                  "darkred", "bogus", "rgb(10%,0,0)", "rgb(255,0,0",
+                                  "none", "transparent"])
 def test_unknown_colours(text):
+    # svgelements reads unknown text as black: it must not become a boundary here.
     assert classify_colour(text) is None
+
+
+def test_parse_colour_alpha_as_written():
+    assert parse_colour("rgba(255,0,0,0.5)") == (255, 0, 0, 0.5)
+    assert parse_colour("#ff000080") == (255, 0, 0, pytest.approx(128 / 255))
+    assert parse_colour("darkred") == (139, 0, 0, 1.0)
+    assert parse_colour("green") == (0, 255, 0, 1.0)  # Origami Simulator's green
+
+
+def test_colour_alpha_scales_the_fold_angle(write_svg):
+    p = load_pattern(write_svg(
+        '<line x1="0" y1="30" x2="100" y2="30" stroke="rgba(0,0,255,0.5)"/>'
+        '<line x1="0" y1="60" x2="100" y2="60" stroke="hsla(0,100%,50%,0.25)" '
+        'stroke-opacity="0.5"/>'))
+    angles = sorted(round(math.degrees(c.fold_angle), 6) for c in p.creases if c.assignment.folds)
+    assert angles == [-22.5, 90.0]
+
+
+def test_unknown_colour_names_its_rgb_and_the_nearest(write_svg):
+    p = load_pattern(write_svg('<line id="d" x1="0" y1="50" x2="100" y2="50" stroke="darkred"/>'))
+    (w,) = p.warnings
+    assert "'darkred' (rgb(139,0,0); nearest: red = mountain, 1x" in w and "<line id='d'>" in w
 
 
 def test_y_axis_flipped_so_the_pattern_reads_as_drawn(write_svg):

@@ -11,6 +11,13 @@ segments (lines, Beziers, arcs) in the file's units. :func:`build_pattern` then
 3. nodes the segments into a planar graph (merge near vertices, split crossings);
 4. groups edges into creases and polygonises the boundary into the sheet outline;
 5. checks that every crease lies on the sheet.
+
+Leniency, each with a warning naming the elements (an error with ``strict``): an element
+that draws nothing (no segments, or zero length) is skipped; a pattern with creases but no
+boundary gets the outline of its creases' outer face, or else their convex hull, as its
+boundary, and the creases lying on that outline become boundary edges. Files larger than
+the :class:`~.limits.ImportLimits` are refused, with the count, before the work that
+would take long.
 """
 from __future__ import annotations
 
@@ -22,9 +29,11 @@ import numpy as np
 import shapely
 import svgelements as se
 
+from .limits import DEFAULT_LIMITS, ImportLimits, LimitError
 from .model import Assignment, Crease, CreasePattern, SourceRef
 from ..errors import PatternError
-from .noding import OverlapError, chain_edges, node_segments, polygonize_outline
+from .noding import (COLLAPSE_MAX_TOLS, OverlapError, PairLimitError, chain_edges,
+                     node_segments, polygonize_outline)
 
 log = logging.getLogger(__name__)
 
@@ -38,8 +47,11 @@ DEFAULT_EPSILON_REL = 0.025
 #: Default vertex merge tolerance, as a fraction of the sheet diagonal, where the file
 #: format has no convention of its own (SVG has Origami Simulator's 3 px).
 DEFAULT_MERGE_REL = 1e-4
-#: Elements shorter than this fraction of the sheet diagonal are zero-length (an error).
+#: Elements shorter than this fraction of the sheet diagonal are zero-length: they draw
+#: nothing (skipped with a warning; an error with ``strict``).
 ZERO_LENGTH_REL = 1e-9
+#: Elements named in one warning; the rest are counted.
+LIST_AT_MOST = 5
 #: Sheet width assumed when a file has no physical unit and the user gave none (mm).
 DEFAULT_SHEET_WIDTH_MM = 200.0
 
@@ -52,7 +64,8 @@ class Stroke:
     ----------
     segments : list of svgelements segments
         ``Line``, ``Close``, ``CubicBezier``, ``QuadraticBezier`` or ``Arc`` in file units,
-        transforms already applied.
+        transforms already applied; empty for an element that draws nothing (skipped with
+        a warning).
     assignment : Assignment
     fold_angle : float or None
         Target angle in radians, valley positive.
@@ -83,12 +96,29 @@ class PhysicalScale:
     merge_tol_units: float | None = None
 
 
-def _segment_points(seg, step: float) -> np.ndarray:
+class _Budget:
+    """Segments left before the import limit ``max_segments``."""
+
+    def __init__(self, limit: int):
+        self.used, self.limit = 0, limit
+
+    def take(self, n: int, where) -> None:
+        self.used += n
+        if self.used > self.limit:
+            raise LimitError("segments after sampling curves at epsilon (counted so far)",
+                             self.used, self.limit, "max_segments", where)
+
+
+def _segment_points(seg, step: float, budget: _Budget | None = None, where=None) -> np.ndarray:
     """(k, 2) float: points along one segment, ends included, spaced about ``step``."""
     if isinstance(seg, (se.Line, se.Close)):
+        if budget is not None:
+            budget.take(1, where)
         return np.array([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]], dtype=float)
     length = float(seg.length(error=1e-6))
     n = max(1, int(math.ceil(length / step - 1e-9))) if step > 0 else 1
+    if budget is not None:
+        budget.take(n, where)  # before anything is allocated
     dense = np.linspace(0.0, 1.0, 16 * n + 1)
     pts = np.asarray(seg.npoint(dense), dtype=float)
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
@@ -101,8 +131,8 @@ def _segment_points(seg, step: float) -> np.ndarray:
     return out
 
 
-def _stroke_polyline(stroke: Stroke, step: float) -> np.ndarray:
-    parts = [_segment_points(s, step) for s in stroke.segments]
+def _stroke_polyline(stroke: Stroke, step: float, budget: _Budget | None = None) -> np.ndarray:
+    parts = [_segment_points(s, step, budget, stroke.source) for s in stroke.segments]
     pts = np.concatenate([parts[0]] + [p[1:] for p in parts[1:]])
     return pts
 
@@ -120,7 +150,101 @@ def _coarse(stroke: Stroke) -> np.ndarray:
             out.append([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]])
         else:
             out.append(np.asarray(seg.npoint(np.linspace(0, 1, 65)), dtype=float))
+    if not out:
+        return np.zeros((0, 2))
     return np.concatenate([np.asarray(o, dtype=float) for o in out])
+
+
+def _listing(refs: list) -> str:
+    """The first few of ``refs``, then how many more."""
+    shown = "; ".join(str(r) for r in refs[:LIST_AT_MOST])
+    return shown + (f"; and {len(refs) - LIST_AT_MOST} more" if len(refs) > LIST_AT_MOST else "")
+
+
+def _skip_empty(strokes: list[Stroke], zero: float, strict: bool, warnings: list[str]):
+    """Strokes that draw something; the others named in a warning (an error if strict)."""
+    keep, skipped = [], []
+    for s in strokes:
+        if not s.segments:
+            reason = "the element draws nothing (no segments: path data of movetos only, or a shape of no size)"
+        elif np.linalg.norm(np.diff(_coarse(s), axis=0), axis=1).sum() <= zero:
+            reason = "zero-length element (it draws nothing)"
+        else:
+            keep.append(s)
+            continue
+        if strict:
+            raise PatternError(f"{reason} (--strict)", s.source)
+        skipped.append(s.source)
+    if skipped:
+        n = len(skipped)
+        msg = (f"skipped {n} element{'s that draw' if n != 1 else ' that draws'} nothing: "
+               + _listing(skipped))
+        warnings.append(msg)
+        log.warning("%s", msg)
+    return keep
+
+
+def _crease_outline(vertices: np.ndarray, edges: np.ndarray, tol: float):
+    """The outline of a pattern drawn without a boundary.
+
+    The outer face of the creases (the exterior of the union of the faces they enclose)
+    when it holds every crease, else their convex hull. Returns ``(ring, how)`` with the
+    ring counter-clockwise and not closed, or ``(None, reason)`` when the creases span no
+    area.
+    """
+    used = np.unique(edges)
+    pts = vertices[used]
+    lines = shapely.linestrings(vertices[edges])
+    faces = shapely.get_parts(shapely.polygonize(lines))
+    if len(faces):
+        parts = shapely.get_parts(shapely.union_all(faces))
+        if len(parts) == 1:
+            face = shapely.Polygon(parts[0].exterior)
+            grown = shapely.buffer(face, tol)
+            shapely.prepare(grown)
+            if shapely.contains_xy(grown, pts[:, 0], pts[:, 1]).all():
+                ring = np.asarray(shapely.geometry.polygon.orient(face, 1.0).exterior.coords)[:-1]
+                return ring, "the outline of the creases' outer face"
+    hull = shapely.convex_hull(shapely.multipoints(pts))
+    if not isinstance(hull, shapely.Polygon) or hull.area <= tol * tol:
+        return None, "the creases span no area"
+    ring = np.asarray(shapely.geometry.polygon.orient(hull, 1.0).exterior.coords)[:-1]
+    return ring, "the convex hull of the creases"
+
+
+def _outline_edges(vertices: np.ndarray, edges: np.ndarray, ring: np.ndarray, snap: float):
+    """Edges along a ring whose corners are graph vertices, and the sides to add.
+
+    Returns ``(on_ring, new_edges)``: a mask of the existing edges that lie on the ring,
+    and (k, 2) vertex pairs for the stretches of the ring no edge covers (between
+    consecutive graph vertices along each side, so nothing needs noding again).
+    """
+    from scipy.spatial import cKDTree
+
+    corner = cKDTree(vertices).query(ring)[1]
+    key_of = {}
+    lo, hi = np.minimum(edges[:, 0], edges[:, 1]), np.maximum(edges[:, 0], edges[:, 1])
+    for i, k in enumerate((lo.astype(np.int64) * len(vertices) + hi).tolist()):
+        key_of[k] = i
+    sides = shapely.linestrings(np.stack([ring, np.roll(ring, -1, axis=0)], axis=1))
+    tree = shapely.STRtree(sides)
+    vi, si = tree.query(shapely.points(vertices), predicate="dwithin", distance=snap)
+    on_ring = np.zeros(len(edges), bool)
+    new = []
+    a, b = ring, np.roll(ring, -1, axis=0)
+    for s in range(len(ring)):
+        u, w = corner[s], corner[(s + 1) % len(ring)]
+        on = vi[si == s]
+        d = b[s] - a[s]
+        t = (vertices[on] - a[s]) @ d / max(float(d @ d), 1e-300)
+        chain = [u] + [int(x) for x in on[np.argsort(t)] if x != u and x != w] + [w]
+        for p, q in zip(chain[:-1], chain[1:]):
+            e = key_of.get(min(p, q) * len(vertices) + max(p, q))
+            if e is None:
+                new.append((p, q))
+            else:
+                on_ring[e] = True
+    return on_ring, np.array(new, dtype=int).reshape(-1, 2)
 
 
 def build_pattern(
@@ -135,6 +259,8 @@ def build_pattern(
     merge_tol: float | None = None,
     corner_angle_deg: float = DEFAULT_CORNER_ANGLE_DEG,
     warnings: list[str] | None = None,
+    strict: bool = False,
+    limits: ImportLimits | None = None,
 ) -> CreasePattern:
     """Turn strokes into a crease pattern in millimetres.
 
@@ -156,12 +282,18 @@ def build_pattern(
         Simulator), else 0.01% of the sheet diagonal, at most epsilon / 3.
     corner_angle_deg : float
         Turn above which a polyline vertex ends a crease.
+    strict : bool
+        Elements that draw nothing and a missing boundary are errors, not warnings.
+    limits : ImportLimits, optional
+        Largest pattern accepted (default :data:`~.limits.DEFAULT_LIMITS`).
 
     Raises
     ------
     PatternError
+        Also :class:`~.limits.LimitError` for a pattern over the limits.
     """
     warnings = list(warnings or [])
+    limits = DEFAULT_LIMITS if limits is None else limits
     if width is not None and scale is not None:
         raise PatternError("give either --width or --scale, not both", source)
     for value, name in ((width, "--width"), (scale, "--scale"), (epsilon, "--epsilon"),
@@ -175,17 +307,31 @@ def build_pattern(
         pts = _coarse(s)
         if not np.isfinite(pts).all():
             raise PatternError("coordinates are not finite (NaN or infinity)", s.source)
+    drawn = [s for s in strokes if s.segments]
+    if not drawn:
+        strokes = _skip_empty(strokes, 0.0, strict, warnings)  # names them (or raises)
+        raise PatternError("no crease or boundary element draws anything", source)
+    # Zero length relative to the drawing's size (the scale is not known yet).
+    lo_hi = _extent(drawn)
+    strokes = _skip_empty(strokes, ZERO_LENGTH_REL * math.hypot(*(lo_hi[2:] - lo_hi[:2])),
+                          strict, warnings)
+    if not strokes:
+        raise PatternError("no crease or boundary element draws anything", source)
     boundary = [s for s in strokes if s.assignment is Assignment.BOUNDARY]
-    if not boundary:
+    if not boundary and strict:
         raise PatternError(
-            "no sheet boundary: no element is drawn as boundary "
-            "(black stroke in SVG, assignment 'B' in FOLD)",
-            source,
-        )
-    xmin, ymin, xmax, ymax = _extent(boundary)
+            "no sheet boundary (--strict): no element is drawn as boundary "
+            "(black stroke in SVG, assignment 'B' in FOLD)", source)
+    xmin, ymin, xmax, ymax = _extent(boundary or strokes)
     w_units = xmax - xmin
     if not w_units > 0 or not (ymax - ymin) > 0:
-        raise PatternError("the sheet boundary encloses no area", boundary[0].source)
+        if boundary:
+            raise PatternError("the sheet boundary encloses no area", boundary[0].source)
+        raise PatternError(
+            "no sheet boundary: no element is drawn as boundary (black stroke in SVG, "
+            "assignment 'B' in FOLD), and the creases span no area to take an outline from",
+            source,
+        )
 
     if scale is not None:
         mm_per_unit, scale_note = scale, f"--scale {scale} mm per unit"
@@ -220,14 +366,13 @@ def build_pattern(
     # Sample every stroke in millimetres.
     p0, p1, seg_stroke = [], [], []
     step_units = eps / mm_per_unit
+    budget = _Budget(limits.max_segments)
     for k, s in enumerate(strokes):
-        pts = _stroke_polyline(s, step_units)
+        pts = _stroke_polyline(s, step_units, budget)
         pts = (pts - [xmin, ymax if flip_y else ymin]) * mm_per_unit
         if flip_y:
             pts[:, 1] = -pts[:, 1]
         d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        if d.sum() <= ZERO_LENGTH_REL * diag_mm:
-            raise PatternError("zero-length element (it has no extent)", s.source)
         keep = d > 0
         p0.append(pts[:-1][keep])
         p1.append(pts[1:][keep])
@@ -241,16 +386,36 @@ def build_pattern(
     uniq = {k: i for i, k in enumerate(dict.fromkeys(cls_keys))}
     stroke_class = np.array([uniq[k] for k in cls_keys])
     try:
-        g = node_segments(p0, p1, tol, stroke_class[seg_stroke])
+        # A stretch shared by two crossing creases shorter than half the sampling
+        # distance is below what the mesh resolves: kept once, with a warning.
+        g = node_segments(p0, p1, tol, stroke_class[seg_stroke],
+                          max_pairs=limits.max_segment_pairs,
+                          collapse_len=max(COLLAPSE_MAX_TOLS * tol, 0.5 * eps))
+    except PairLimitError as exc:
+        raise LimitError(
+            f"pairs of segments with overlapping bounding boxes ({len(p0):,} segments)",
+            exc.count, exc.limit, "max_segment_pairs", source, estimated=exc.estimated,
+        ) from None
     except OverlapError as exc:
         a, b = (strokes[seg_stroke[i]] for i in exc.segments)
         x, y = exc.point
         where = a.source if a.source == b.source else f"{a.source} and {b.source}"
+        if exc.sin_angle > 1e-3:
+            angle = math.degrees(math.asin(min(exc.sin_angle, 1.0)))
+            raise PatternError(
+                f"nearly overlapping creases ({a.assignment.value} and {b.assignment.value}): "
+                f"they cross at {angle:.2g} degrees and run closer than the merge tolerance "
+                f"({tol:.3g} mm) for about {2 * tol / exc.sin_angle:.3g} mm near "
+                f"({x:.3f}, {y:.3f}) mm, where other creases cross them (set a smaller "
+                "--merge-tol)",
+                where,
+            ) from None
         raise PatternError(
             f"overlapping collinear creases ({a.assignment.value} and {b.assignment.value}) "
             f"near ({x:.3f}, {y:.3f}) mm",
             where,
         ) from None
+    vertices, edges = g.vertices, g.edges
     edge_stroke = seg_stroke[g.edge_segment]
     if g.duplicates:
         pairs = {(seg_stroke[a], seg_stroke[b]) for a, b in g.duplicates}
@@ -259,11 +424,50 @@ def build_pattern(
             f"{len(g.duplicates)} segments drawn twice were kept once (first: {dropped} "
             f"repeats {kept})"
         )
+    if g.collapsed:
+        pairs = {(seg_stroke[a], seg_stroke[b]) for a, b in g.collapsed}
+        kept, dropped = (strokes[i].source for i in min(pairs))
+        n = len(g.collapsed)
+        msg = (f"{n} short stretch{'es' if n != 1 else ''} where crossings closer than the "
+               f"merge tolerance ({tol:.3g} mm) merged {'were' if n != 1 else 'was'} kept on "
+               f"one crease (first: {dropped} on {kept})")
+        warnings.append(msg)
+        log.warning("%s: %s", source, msg)
+
+    is_b_stroke = np.array([s.assignment is Assignment.BOUNDARY for s in strokes])
+    edge_bnd = np.zeros(len(edges), bool)  # crease edges read as boundary
+    if not boundary:
+        ring, how = _crease_outline(vertices, edges, tol)
+        if ring is None:
+            raise PatternError(
+                "no sheet boundary: no element is drawn as boundary (black stroke in SVG, "
+                f"assignment 'B' in FOLD), and {how} to take an outline from", source)
+        on_ring, new = _outline_edges(vertices, edges, ring, tol / 8)
+        strokes = list(strokes) + [Stroke(
+            [], Assignment.BOUNDARY, None,
+            SourceRef(source, f"sheet boundary added on import ({how})"))]
+        b_key = (Assignment.BOUNDARY.value, None)
+        uniq.setdefault(b_key, len(uniq))
+        stroke_class = np.r_[stroke_class, uniq[b_key]]
+        is_b_stroke = np.r_[is_b_stroke, True]
+        edges = np.concatenate([edges, new])
+        edge_stroke = np.concatenate([edge_stroke, np.full(len(new), len(strokes) - 1)])
+        edge_bnd = np.r_[on_ring, np.zeros(len(new), bool)]
+        turned = list(dict.fromkeys(strokes[i].source for i in edge_stroke[np.flatnonzero(on_ring)]))
+        msg = f"no sheet boundary in the file: its boundary is {how}"
+        if turned:
+            n = len(turned)
+            msg += (f"; {n} element{'s' if n != 1 else ''} lying on it became boundary: "
+                    + _listing(turned))
+        if len(new):
+            msg += f"; {len(new)} boundary edge{'s' if len(new) != 1 else ''} added"
+        warnings.append(msg)
+        log.warning("%s: %s", source, msg)
 
     # The sheet: faces enclosed by the boundary edges.
-    is_b = np.array([s.assignment is Assignment.BOUNDARY for s in strokes])[edge_stroke]
+    is_b = is_b_stroke[edge_stroke] | edge_bnd
     b_idx = np.flatnonzero(is_b)
-    outer, holes, status, pieces = polygonize_outline(g.vertices, g.edges[b_idx], tol)
+    outer, holes, status, pieces = polygonize_outline(vertices, edges[b_idx], tol)
     if outer is None:
         raise PatternError(
             "the sheet boundary is not closed: boundary elements do not form a loop "
@@ -272,7 +476,7 @@ def build_pattern(
         )
     if (status == 2).any():
         e = b_idx[np.flatnonzero(status == 2)[0]]
-        x, y = g.vertices[g.edges[e]].mean(axis=0)
+        x, y = vertices[edges[e]].mean(axis=0)
         raise PatternError(
             f"boundary element lies outside the sheet or does not close its outline near "
             f"({x:.3f}, {y:.3f}) mm (gap larger than the merge tolerance {tol:.3g} mm? "
@@ -283,8 +487,11 @@ def build_pattern(
         raise PatternError(f"the boundary encloses {pieces} separate sheets; one is expected",
                            source)
     edge_class = stroke_class[edge_stroke]
+    if edge_bnd.any():
+        edge_class = edge_class.copy()
+        edge_class[edge_bnd] = uniq[(Assignment.BOUNDARY.value, None)]
     inner_b = b_idx[status == 1]
-    edge_flat = np.zeros(len(g.edges), bool)
+    edge_flat = np.zeros(len(edges), bool)
     if len(inner_b):
         # Boundary-coloured lines inside the sheet hold it flat there, as in Origami
         # Simulator, where they are plain edges with no fold.
@@ -299,19 +506,22 @@ def build_pattern(
 
     keys = np.array([-1 if s.crease_key is None else s.crease_key for s in strokes])
     force = keys[edge_stroke] if (keys >= 0).any() else None
-    chains = chain_edges(g.vertices, g.edges, edge_class,
+    chains = chain_edges(vertices, edges, edge_class,
                          math.radians(corner_angle_deg), edge_stroke, force)
     # Deterministic order: by the first input stroke, then position along it.
     chains.sort(key=lambda c: (int(edge_stroke[c[2]].min()), int(c[2].min())))
     creases: list[Crease] = []
-    edge_crease = np.empty(len(g.edges), dtype=int)
-    edges_out = np.empty_like(g.edges)
+    edge_crease = np.empty(len(edges), dtype=int)
+    edges_out = np.empty_like(edges)
     pos = 0
     for cid, (vchain, closed, eids) in enumerate(chains):
-        s_ids = list(dict.fromkeys(int(i) for i in edge_stroke[eids]))
+        ids, first_at = np.unique(edge_stroke[eids], return_index=True)
+        s_ids = [int(i) for i in ids[np.argsort(first_at)]]  # in order along the crease
         first = strokes[s_ids[0]]
         if edge_flat[eids[0]]:
             assignment, angle = Assignment.FLAT, 0.0
+        elif edge_bnd[eids[0]]:
+            assignment, angle = Assignment.BOUNDARY, None
         else:
             assignment, angle = first.assignment, first.fold_angle
         creases.append(Crease(cid, assignment, angle, vchain, closed,
@@ -324,18 +534,19 @@ def build_pattern(
     # Every crease on the sheet.
     sheet = shapely.Polygon(outer, holes)
     inside = shapely.buffer(sheet, tol)
+    shapely.prepare(inside)
     used = np.unique(edges_out)
-    ok = shapely.contains_xy(inside, g.vertices[used, 0], g.vertices[used, 1])
+    ok = shapely.contains_xy(inside, vertices[used, 0], vertices[used, 1])
     if not ok.all():
         v = used[np.flatnonzero(~ok)[0]]
         e = np.flatnonzero((edges_out == v).any(axis=1))[0]
         c = creases[edge_crease[e]]
-        x, y = g.vertices[v]
+        x, y = vertices[v]
         raise PatternError(
             f"crease lies outside the sheet at ({x:.3f}, {y:.3f}) mm", c.sources[0]
         )
     # Crease edges must not cross the boundary (both ends inside but passing a hole).
-    mids = 0.5 * (g.vertices[edges_out[:, 0]] + g.vertices[edges_out[:, 1]])
+    mids = 0.5 * (vertices[edges_out[:, 0]] + vertices[edges_out[:, 1]])
     ok = shapely.contains_xy(inside, mids[:, 0], mids[:, 1])
     if not ok.all():
         c = creases[edge_crease[np.flatnonzero(~ok)[0]]]
@@ -346,7 +557,7 @@ def build_pattern(
     flat_v = edges_out.ravel()
     _, first_at = np.unique(flat_v, return_index=True)
     used = flat_v[np.sort(first_at)]
-    remap = np.full(len(g.vertices), -1)
+    remap = np.full(len(vertices), -1)
     remap[used] = np.arange(len(used))
     creases = [Crease(c.id, c.assignment, c.fold_angle, remap[c.vertices], c.closed, c.sources)
                for c in creases]
@@ -354,7 +565,7 @@ def build_pattern(
              scale_note)
     shift = outer.min(axis=0)  # the sheet's lower-left corner at the origin
     return CreasePattern(
-        vertices=g.vertices[used] - shift,
+        vertices=vertices[used] - shift,
         edges=remap[edges_out],
         edge_crease=edge_crease,
         creases=creases,

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import svgelements as se
 
+from .limits import DEFAULT_LIMITS, ImportLimits, LimitError
 from .model import Assignment, SourceRef
 from ..errors import PatternError
 from .builder import PhysicalScale, Stroke
@@ -162,8 +163,13 @@ def _unfold(coords: np.ndarray, faces: list[list[int]], name: str, tol: float) -
     return flat
 
 
-def read_fold_strokes(path: str | Path, *, frame: int | None = None):
+def read_fold_strokes(path: str | Path, *, frame: int | None = None,
+                      limits: ImportLimits | None = None):
     """Read a FOLD file into strokes (one straight stroke per edge).
+
+    An edge joining a vertex to itself draws nothing: it is passed on with no segments,
+    and the builder skips it with a warning (an error with ``strict``). More edges than
+    ``limits.max_elements`` are refused with the count.
 
     Returns
     -------
@@ -220,6 +226,9 @@ def read_fold_strokes(path: str | Path, *, frame: int | None = None):
                         "(sides of one face B, others U)")
     if not isinstance(edges_raw, list) or not edges_raw:
         raise PatternError("no edges_vertices: not a crease pattern", name)
+    limits = DEFAULT_LIMITS if limits is None else limits
+    if len(edges_raw) > limits.max_elements:
+        raise LimitError("edges", len(edges_raw), limits.max_elements, "max_elements", name)
     dim = 0
     for i, c in enumerate(coords_raw):
         if (not isinstance(c, list) or len(c) not in (2, 3)
@@ -237,9 +246,6 @@ def read_fold_strokes(path: str | Path, *, frame: int | None = None):
             if not 0 <= x < n:
                 raise PatternError(f"edge refers to vertex {x}, but there are {n} vertices "
                                    f"(0 to {n - 1})", ref("edges_vertices", i))
-        if e[0] == e[1]:
-            raise PatternError("zero-length element: the edge joins a vertex to itself",
-                               ref("edges_vertices", i))
     edges = np.array(edges_raw, dtype=int)
     assign_raw = fr.get("edges_assignment")
     if assign_raw is None:
@@ -302,7 +308,8 @@ def read_fold_strokes(path: str | Path, *, frame: int | None = None):
             angle = 0.0
         elif not a.folds:
             angle = None
-        seg = se.Line(tuple(xy[u]), tuple(xy[v]))
         key = crease_key[i] if crease_key is not None else None
-        strokes.append(Stroke([seg], a, angle, ref("edges_vertices", i), key))
+        # An edge from a vertex to itself draws nothing: no segments.
+        segs = [se.Line(tuple(xy[u]), tuple(xy[v]))] if u != v else []
+        strokes.append(Stroke(segs, a, angle, ref("edges_vertices", i), key))
     return strokes, physical, warnings

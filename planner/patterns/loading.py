@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .builtins import PREFIX as BUILTIN_PREFIX, read_builtin_strokes
+from .limits import DEFAULT_LIMITS, ImportLimits
 from .model import CreasePattern
 from ..errors import PatternError
 from ..formats.atomic import write_json_atomic
@@ -20,8 +21,10 @@ __all__ = ["READERS", "load_pattern", "save_pattern_fold"]
 
 #: suffix -> (reader, y axis points down in the file)
 READERS = {
-    ".svg": (lambda path, **kw: read_svg_strokes(path, strict=kw.get("strict", False)), True),
-    ".fold": (lambda path, **kw: read_fold_strokes(path, frame=kw.get("frame")), False),
+    ".svg": (lambda path, **kw: read_svg_strokes(path, strict=kw.get("strict", False),
+                                                 limits=kw.get("limits")), True),
+    ".fold": (lambda path, **kw: read_fold_strokes(path, frame=kw.get("frame"),
+                                                   limits=kw.get("limits")), False),
 }
 
 
@@ -34,6 +37,7 @@ def load_pattern(
     merge_tol: float | None = None,
     strict: bool = False,
     frame: int | None = None,
+    limits: ImportLimits | None = None,
 ) -> CreasePattern:
     """Load a crease pattern.
 
@@ -48,14 +52,19 @@ def load_pattern(
     merge_tol : float, optional
         Vertex merge distance in mm.
     strict : bool
-        Unknown SVG stroke colours are an error.
+        Refuse instead of warn: unknown SVG stroke colours, elements that draw nothing and
+        a pattern without a boundary are errors.
     frame : int, optional
         FOLD frame to read.
+    limits : ImportLimits, optional
+        Largest pattern accepted (default :data:`~.limits.DEFAULT_LIMITS`).
 
     Raises
     ------
     PatternError
+        Also :class:`~.limits.LimitError` for a pattern over the limits.
     """
+    limits = DEFAULT_LIMITS if limits is None else limits
     spec_s = str(spec)
     if spec_s.startswith(BUILTIN_PREFIX):
         strokes, physical, warnings = read_builtin_strokes(spec_s)
@@ -75,10 +84,10 @@ def load_pattern(
             if suffix is None:
                 raise PatternError("unknown file type: expected .svg or .fold", spec_s)
         reader, flip = READERS[suffix]
-        strokes, physical, warnings = reader(path, strict=strict, frame=frame)
+        strokes, physical, warnings = reader(path, strict=strict, frame=frame, limits=limits)
     return build_pattern(
         strokes, source=spec_s, physical=physical, flip_y=flip, width=width, scale=scale,
-        epsilon=epsilon, merge_tol=merge_tol, warnings=warnings,
+        epsilon=epsilon, merge_tol=merge_tol, warnings=warnings, strict=strict, limits=limits,
     )
 
 

@@ -3,22 +3,30 @@
 * Assignment by stroke colour (after the CSS cascade: presentation attribute, then
   ``<style>`` rules by specificity, then the ``style`` attribute; stroke inherits):
   black boundary, red mountain, blue valley, green cut, yellow facet (flat, angle 0),
-  magenta passive hinge (no target angle). Colours are compared as RGB values, so
-  ``#F00``, ``#ff0000``, ``red`` and ``rgb(255,0,0)`` are one colour; like Origami
-  Simulator, the name ``green`` means cut.
-* Target fold angle = opacity x stroke-opacity x 180 degrees (ancestor opacities
-  multiply), mountain negative, valley positive.
+  magenta passive hinge (no target angle). Colours are read by svgelements' colour model
+  and compared as RGB values, so ``#F00``, ``#ff0000ff``, ``red``, ``rgb(255,0,0)`` and
+  ``hsl(0,100%,50%)`` are one colour; like Origami Simulator, the name ``green`` means
+  cut. Other colours (``darkred``, ``orange``) are reported, with the nearest one.
+* Target fold angle = opacity x stroke-opacity x the stroke colour's alpha x 180 degrees
+  (ancestor opacities multiply), mountain negative, valley positive.
 * Elements: path (every command, curves and arcs sampled at epsilon), line, rect, circle,
   ellipse, polygon, polyline, and ``use``; ancestor transforms applied; ``defs``, hidden
   and non-geometric elements skipped.
 * Units: the root ``width``/``height`` over the ``viewBox`` give millimetres per user unit
   (CSS: 96 px per inch).
+* An element that draws nothing (``<path d="M 10,10"/>``, a zero-size shape) is passed on
+  with no segments: the builder skips it with a warning naming it (an error with
+  ``strict``).
+* Limits (:class:`~.limits.ImportLimits`): more shape elements (``<use>`` instances
+  included) than ``max_elements``, or more coordinate pairs in path and point data than
+  ``max_segments``, is refused with the count before any geometry is parsed.
 
 Parsing is lxml's (line numbers for every message); path data, shapes and transforms are
 svgelements'.
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import re
@@ -30,13 +38,14 @@ import tinycss2
 from cssselect import GenericTranslator, SelectorError, parse as css_parse
 from lxml import etree
 
+from .limits import DEFAULT_LIMITS, ImportLimits, LimitError
 from .model import Assignment, SourceRef
 from ..errors import PatternError
 from .builder import PhysicalScale, Stroke
 
 log = logging.getLogger(__name__)
 
-__all__ = ["read_svg_strokes", "classify_colour"]
+__all__ = ["read_svg_strokes", "classify_colour", "parse_colour"]
 
 MM_PER_PX = 25.4 / 96.0
 #: Origami Simulator merges vertices closer than 3 px (user units).
@@ -62,44 +71,108 @@ _RGB_TO_ASSIGNMENT = {
     (255, 255, 0): Assignment.FLAT,
     (255, 0, 255): Assignment.UNASSIGNED,
 }
-_NAMED = {
-    "black": (0, 0, 0), "red": (255, 0, 0), "blue": (0, 0, 255), "lime": (0, 255, 0),
-    "green": (0, 255, 0),  # Origami Simulator's reading, not CSS's #008000
-    "yellow": (255, 255, 0), "magenta": (255, 0, 255), "fuchsia": (255, 0, 255),
-    "white": (255, 255, 255), "gray": (128, 128, 128), "grey": (128, 128, 128),
+_ASSIGNMENT_COLOUR = {
+    Assignment.BOUNDARY: "black", Assignment.MOUNTAIN: "red", Assignment.VALLEY: "blue",
+    Assignment.CUT: "green", Assignment.FLAT: "yellow", Assignment.UNASSIGNED: "magenta",
 }
+_HEX_RE = re.compile(r"#(?:[0-9a-f]{3,4}|[0-9a-f]{6}|[0-9a-f]{8})")
+_FUNC_RE = re.compile(r"(rgba?|hsla?)\((.*)\)", re.S)
+_SHAPE_TAG_RE = re.compile(rb"<(?:[\w.-]+:)?(?:path|line|rect|circle|ellipse|polygon|polyline)[\s/>]")
+_NUMBER_RE = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+_HUE_UNITS = {"deg": 1.0, "grad": 0.9, "rad": 180.0 / math.pi, "turn": 360.0}
 
 
-def _parse_rgb(text: str) -> tuple[int, int, int] | None:
-    """RGB of a CSS colour, or None when it is not one we can read exactly."""
-    t = re.sub(r"\s+", "", text.lower())
-    if t in _NAMED:
-        return _NAMED[t]
-    m = re.fullmatch(r"#([0-9a-f]{3}|[0-9a-f]{6})", t)
-    if m:
-        h = m.group(1)
-        if len(h) == 3:
-            h = "".join(c * 2 for c in h)
-        return tuple(int(h[i : i + 2], 16) for i in (0, 2, 4))  # type: ignore[return-value]
-    m = re.fullmatch(r"rgba?\(([^)]*)\)", t)
-    if m:
-        parts = m.group(1).split(",")
-        if len(parts) in (3, 4):
-            try:
-                vals = [
-                    round(float(p[:-1]) * 2.55) if p.endswith("%") else round(float(p))
-                    for p in parts[:3]
-                ]
-            except ValueError:
-                return None
-            return tuple(vals)  # type: ignore[return-value]
-    return None
+def _function_colour(name: str, inner: str) -> tuple[str, float | None] | None:
+    """``rgb()``/``hsl()`` in the comma form svgelements reads (CSS 4's space and slash
+    forms, hue units and fractional channels rewritten) and the alpha as written (None
+    when absent; svgelements keeps it in 8 bits), or None when malformed."""
+    parts = [x for x in re.split(r"\s*[,/]\s*|\s+", inner.strip()) if x]
+    if len(parts) not in (3, 4):
+        return None
+    out, alpha = [], None
+    for i, x in enumerate(parts):
+        pct = x.endswith("%")
+        num = x[:-1] if pct else x
+        unit = ""
+        if i == 0 and name.startswith("hsl"):
+            m = re.fullmatch(r"(.*?)(deg|grad|rad|turn)?", num)
+            num, unit = m.group(1), m.group(2) or ""
+        if not _NUMBER_RE.fullmatch(num):
+            return None
+        v = float(num)
+        if not math.isfinite(v):
+            return None
+        if unit:
+            v *= _HUE_UNITS[unit]
+        if i == 3:
+            alpha = min(max(v / 100 if pct else v, 0.0), 1.0)
+            out.append(f"{alpha:.6g}")
+        elif name.startswith("rgb") and not pct:
+            out.append(str(int(round(min(max(v, 0.0), 255.0)))))
+        else:
+            out.append(f"{v:.6g}%" if pct else f"{v:.6g}")
+    if name.startswith("rgb") and len({p.endswith("%") for p in out[:3]}) != 1:
+        return None  # CSS does not mix numbers and percentages
+    return f"{name}({','.join(out)})", alpha
+
+
+@functools.lru_cache(maxsize=1024)
+def parse_colour(text: str) -> tuple[int, int, int, float] | None:
+    """``(r, g, b, alpha)`` of a CSS colour by svgelements' colour model, or None.
+
+    Every CSS form is read: names (``darkred``), ``#rgb``, ``#rgba``, ``#rrggbb``,
+    ``#rrggbbaa``, ``rgb()``/``rgba()`` in numbers or percentages, ``hsl()``/``hsla()``,
+    with commas or CSS 4 spaces and slashes. As in Origami Simulator, the name ``green``
+    is pure green (the cut colour), not CSS's ``#008000``. ``none``, ``transparent`` and
+    anything malformed give None (svgelements itself reads unknown text as black).
+    """
+    t = text.strip().lower()
+    if not t or t in ("none", "transparent"):
+        return None
+    if t == "green":
+        return (0, 255, 0, 1.0)
+    alpha = None
+    if t.startswith("#"):
+        if not _HEX_RE.fullmatch(t):
+            return None
+        spec = t
+    elif (m := _FUNC_RE.fullmatch(t)) is not None:
+        parsed = _function_colour(m.group(1), m.group(2))
+        if parsed is None:
+            return None
+        spec, alpha = parsed
+    elif re.fullmatch(r"[a-z]+", t):
+        spec = t
+        # svgelements' lookup answers black for a name it does not know.
+        if t != "black" and se.Color.parse_color_lookup(t) == se.Color.rgb_to_int(0, 0, 0):
+            return None
+    else:
+        return None
+    try:
+        c = se.Color(spec)
+    except (ValueError, TypeError):
+        return None
+    if c.value is None:
+        return None
+    return (c.red, c.green, c.blue, c.alpha / 255.0 if alpha is None else alpha)
 
 
 def classify_colour(text: str) -> Assignment | None:
-    """Assignment for a stroke colour, None for colours Origami Simulator rejects."""
-    rgb = _parse_rgb(text)
-    return None if rgb is None else _RGB_TO_ASSIGNMENT.get(rgb)
+    """Assignment for a stroke colour (its RGB, whatever the alpha), None for colours
+    Origami Simulator rejects."""
+    rgba = parse_colour(text)
+    return None if rgba is None else _RGB_TO_ASSIGNMENT.get(rgba[:3])
+
+
+def _colour_note(text: str) -> str:
+    """What an unknown stroke colour is, for the warning."""
+    rgba = parse_colour(text)
+    if rgba is None:
+        return "not a colour" if text.strip().lower() not in ("none", "transparent") else ""
+    r, g, b, _ = rgba
+    near = min(_RGB_TO_ASSIGNMENT, key=lambda c: sum((x - y) ** 2 for x, y in zip(c, (r, g, b))))
+    a = _RGB_TO_ASSIGNMENT[near]
+    return f"rgb({r},{g},{b}); nearest: {_ASSIGNMENT_COLOUR[a]} = {a.name.lower()}"
 
 
 def _local(tag) -> str:
@@ -281,7 +354,8 @@ def _physical_scale(root) -> tuple[PhysicalScale, list[str]]:
     return PhysicalScale(MM_PER_PX, "SVG user units as CSS px (96 per inch)", MERGE_TOL_UNITS), notes
 
 
-def read_svg_strokes(path: str | Path, *, strict: bool = False):
+def read_svg_strokes(path: str | Path, *, strict: bool = False,
+                     limits: ImportLimits | None = None):
     """Read an SVG file into strokes.
 
     Parameters
@@ -289,6 +363,8 @@ def read_svg_strokes(path: str | Path, *, strict: bool = False):
     path : str or Path
     strict : bool
         Unknown stroke colours are an error instead of a warning.
+    limits : ImportLimits, optional
+        Default :data:`~.limits.DEFAULT_LIMITS`.
 
     Returns
     -------
@@ -307,6 +383,12 @@ def read_svg_strokes(path: str | Path, *, strict: bool = False):
         raise PatternError(f"cannot read file: {exc.strerror}", name) from None
     if not data.strip():
         raise PatternError("the file is empty", name)
+    limits = DEFAULT_LIMITS if limits is None else limits
+    # Shape tags counted in the bytes, before a tree (which takes ~20x the file) is built.
+    n_tags = len(_SHAPE_TAG_RE.findall(data))
+    if n_tags > limits.max_elements:
+        raise LimitError("shape elements (<path>, <line>, <rect>, ... tags)", n_tags,
+                         limits.max_elements, "max_elements", name)
     parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=True,
                              remove_comments=True)
     try:
@@ -322,12 +404,26 @@ def read_svg_strokes(path: str | Path, *, strict: bool = False):
     if root.tag != "svg":
         raise PatternError(f"not an SVG file: the root element is <{root.tag}>", f"{name}:{root.sourceline}")
 
+    n_shapes = sum(1 for _ in root.iter(*_SHAPES))
+    if n_shapes > limits.max_elements:
+        raise LimitError("shape elements", n_shapes, limits.max_elements, "max_elements", name)
+    # Path and point data: an upper bound of the segments, counted before parsing.
+    n_pairs = 0
+    for el in root.iter("path", "polyline", "polygon"):
+        text = el.get("d" if el.tag == "path" else "points")
+        if text:
+            n_pairs += _NUMBER_RE.subn("", text)[1] // 2
+    if n_pairs > limits.max_segments:
+        raise LimitError("coordinate pairs in path and point data", n_pairs,
+                         limits.max_segments, "max_segments", name)
+
     physical, warnings = _physical_scale(root)
     cascade = _Cascade(root, name)
     ids = {el.get("id"): el for el in root.iter() if isinstance(el.tag, str) and el.get("id")}
     strokes: list[Stroke] = []
     unknown: dict[str, SourceRef] = {}
     unknown_count: dict[str, int] = {}
+    drawn = [0]  # shape elements reached, <use> instances included
 
     def walk(el, matrix: se.Matrix, inherited: dict[str, str], opacity: float, depth: int):
         if not isinstance(el.tag, str):
@@ -367,6 +463,10 @@ def read_svg_strokes(path: str | Path, *, strict: bool = False):
             return
         if tag not in _SHAPES:
             return
+        drawn[0] += 1
+        if drawn[0] > limits.max_elements:
+            raise LimitError("shape elements drawn (<use> instances included; counted so far)",
+                             drawn[0], limits.max_elements, "max_elements", ref)
         if props.get("visibility", "visible") in ("hidden", "collapse"):
             return
         stroke_text = props.get("stroke")
@@ -383,23 +483,28 @@ def read_svg_strokes(path: str | Path, *, strict: bool = False):
         path = _shape_path(el, tag, ref) * total
         path.reify()
         subpaths = _subpath_segments(path)
-        if not subpaths:
-            raise PatternError("zero-length element (it draws nothing)", ref)
         angle = None
         if assignment is Assignment.FLAT:
             angle = 0.0
         elif assignment.folds:
             stroke_op = _opacity(props.get("stroke-opacity"), ref, "stroke-opacity")
-            angle = math.pi * op * stroke_op
+            alpha = parse_colour(stroke_text)[3]
+            angle = math.pi * op * stroke_op * alpha
             if assignment is Assignment.MOUNTAIN:
                 angle = -angle
+        if not subpaths:  # draws nothing: the builder names it in a warning
+            strokes.append(Stroke([], assignment, angle, ref))
         for segs in subpaths:
             strokes.append(Stroke(segs, assignment, angle, ref))
 
     walk(root, se.Matrix(), {}, 1.0, 0)
 
     if unknown:
-        listing = ", ".join(f"{c!r} ({unknown_count[c]}x, first {unknown[c]})" for c in unknown)
+        def note(c):
+            extra = _colour_note(c)
+            return f"{c!r} ({extra + ', ' if extra else ''}{unknown_count[c]}x, first {unknown[c]})"
+
+        listing = ", ".join(note(c) for c in unknown)
         if strict:
             first = next(iter(unknown.values()))
             raise PatternError(f"unknown stroke colours (--strict): {listing}", first)
