@@ -255,10 +255,15 @@ def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
     state = RigidState.identity(ctx.model.n_faces)
     out = DriveOutcome([(0.0, state)])
     refused, best = 0, (0.0, 0)
+    previous, prev_drive, drive_now, n_pairs = None, 0.0, 0.0, 0
+    use_predictor = getattr(ctx.settings, "fixed_predictor", False)
     for k in range(1, n_steps + 1):
         drive = min(k * step, top)
         ctx.set_drive(drive)
-        res, n_pairs = contact_step(ctx.model, state, ctx.pin, ctx.contact, newton=ctx.newton)
+        start = state
+        if use_predictor and previous is not None and n_pairs == 0:
+            start = _start(ctx, state, previous, (drive - drive_now) / (drive_now - prev_drive))
+        res, n_pairs = contact_step(ctx.model, start, ctx.pin, ctx.contact, newton=ctx.newton)
         if not res.accepted:
             refused += 1
             if refused >= 3:
@@ -268,7 +273,8 @@ def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
         refused = 0
         if _refuse(ctx, out, res.state, drive):
             return out
-        state = res.state
+        previous, prev_drive = state, drive_now
+        state, drive_now = res.state, drive
         out.history.append((drive, state))
         best, stalled, folded = _track_stall(ctx, out, state, drive, step, n_pairs > 0, best)
         if stalled:

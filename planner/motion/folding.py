@@ -139,6 +139,11 @@ class FoldSettings:
         :class:`~stringfold.planner.sim.newton.ModifiedNewton`). Off by default: on wavy
         pleats the stale factors' directions needed so many more iterations (halvings)
         that the motion took 2-3x longer than factoring at every iteration.
+    fixed_predictor : bool
+        Start every uniform drive step from the secant predictor (as adaptive steps do).
+        Off by default: on wavy pleats at 1462 faces it saved 1 of 106 iterations (max
+        strain 0.25% instead of 0.28%), and 2-degree steps with it still stopped on the
+        strain limit at 88 degrees.
     extrapolate : float
         Longest step along a Gauss-Newton direction in the final iterations and with
         adaptive steps (see :class:`~stringfold.planner.sim.newton.ModifiedNewton`); 1 or
@@ -174,6 +179,7 @@ class FoldSettings:
     reuse_factor: bool = False
     extrapolate: float = 8.0
     predictor: bool = True
+    fixed_predictor: bool = False
 
 
 @dataclass
