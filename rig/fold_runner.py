@@ -409,10 +409,11 @@ class FoldRunner:
             event = (f"fault: {verdict.fault.value}" if not verdict.ok else
                      "pause" if clock.command_s == last_s and clock.ended_s is None else None)
             last_s = clock.command_s
-            self._emit("cycle", CycleRow.of(len(record) - 1, clock.elapsed_s,
-                                            to_plan(clock.command_s), ids, cmd, goals,
-                                            read.monitors, verdict.present_mm,
-                                            verdict.current_ma, event))
+            if self._sinks:  # a row only for someone to take it (hundreds a second)
+                self._emit("cycle", CycleRow.of(len(record) - 1, clock.elapsed_s,
+                                                to_plan(clock.command_s), ids, cmd, goals,
+                                                read.monitors, verdict.present_mm,
+                                                verdict.current_ma, event))
             if read.comm_error is not None:
                 log.warning("cycle %d: %s (%d consecutive)", clock.cycle, read.comm_error,
                             verdict.watch.comm_failures)
