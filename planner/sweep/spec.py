@@ -426,7 +426,11 @@ def parse_spec(text: str, path: str | Path = "sweep.toml") -> SweepSpec:
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10: the sweep extra brings tomli
-        import tomli as tomllib
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError:
+            raise SpecError("reading a spec on Python 3.10 needs tomli: pip install "
+                            "'stringfold[sweep]'", str(path)) from None
 
     from ..commands.plan_commands import plan_options_from_args
 
