@@ -155,7 +155,12 @@ def test_anchor_and_strain_wording(page, record):
 def test_curves_hidden_under_another_are_named():
     t = np.linspace(0, 1, 5)
     curves = [("chosen", t, t), ("uniform", t, t ** 2), ("props", t, t ** 2 + 1e-4)]
-    assert report.hidden_curves(curves) == [("uniform", "props")]
+    assert report.hidden_curves(curves) == [("uniform", "props", "")]
+    x = np.linspace(0, 1, 21)  # coincide up to t = 0.6 on other sample times, then part
+    a = ("uniform", x, np.where(x <= 0.6, x, 0.6 + 2 * (x - 0.6)))
+    b = ("props", x[::2], np.where(x[::2] <= 0.6, x[::2], 0.6 - (x[::2] - 0.6)))
+    assert report.hidden_curves([a, b]) == [("uniform", "props", "t 0.00-0.60")]
+    assert report.hidden_curves([a, ("far", x, x + 1)]) == []
 
 
 def test_many_threads_get_distinct_colours_and_one_schedule_panel_each():

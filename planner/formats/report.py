@@ -481,19 +481,47 @@ def fig_lengths(record) -> str:
     return _png(fig)
 
 
-def hidden_curves(curves: list[tuple[str, np.ndarray, np.ndarray]],
-                  tol: float = 0.004) -> list[tuple[str, str]]:
-    """Pairs ``(hidden, over)`` of curves ``(label, x, y)`` drawn in order that coincide
-    (same x, y within ``tol`` of the y range), the later one drawn over the earlier."""
+def hidden_curves(curves: list[tuple[str, np.ndarray, np.ndarray]], tol: float = 0.004,
+                  least: float = 0.15) -> list[tuple[str, str, str]]:
+    """Curves ``(label, x, y)``, drawn in this order, that a later one covers.
+
+    Two curves coincide where they are within ``tol`` of the largest y range (both taken
+    on the union of their x over the x range they share). Returns ``(hidden, over, where)``
+    for every pair that coincides everywhere (``where`` empty) or over at least ``least``
+    of that range (``where`` the stretches, e.g. ``"t 0.00-0.77"``).
+    """
     ys = [np.asarray(y, float) for _, _, y in curves]
     span = max((float(np.ptp(y)) for y in ys if len(y)), default=0.0) or 1.0
     out = []
     for j in range(len(curves)):
         for i in range(j):
             (li, xi, yi), (lj, xj, yj) = curves[i], curves[j]
-            if len(xi) == len(xj) and np.allclose(xi, xj) and \
-                    np.max(np.abs(np.asarray(yi) - np.asarray(yj)), initial=0.0) <= tol * span:
-                out.append((li, lj))
+            xi, xj = np.asarray(xi, float), np.asarray(xj, float)
+            if len(xi) < 2 or len(xj) < 2:
+                continue
+            lo, hi = max(xi.min(), xj.min()), min(xi.max(), xj.max())
+            if not hi > lo:
+                continue
+            x = np.union1d(xi, xj)
+            x = x[(x >= lo) & (x <= hi)]
+            close = np.abs(np.interp(x, xi, yi) - np.interp(x, xj, yj)) <= tol * span
+            if close.all():
+                out.append((li, lj, ""))
+                continue
+            runs, k = [], 0
+            while k < len(x):
+                if close[k]:
+                    m = k
+                    while m + 1 < len(x) and close[m + 1]:
+                        m += 1
+                    if m > k:
+                        runs.append((x[k], x[m]))
+                    k = m + 1
+                else:
+                    k += 1
+            if sum(b - a for a, b in runs) >= least * (hi - lo):
+                out.append((li, lj, ", ".join(f"t {a:.2f}-{b:.2f}" for a, b in runs
+                                              if b - a > 0.02 * (hi - lo))))
     return out
 
 
@@ -518,15 +546,15 @@ def fig_validation(record) -> str:
     sol = record.solution
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     curves = _validation_curves(record)
-    hidden = hidden_curves(curves)
-    under = {a: b for a, b in hidden}
+    under = {a: (b, where) for a, b, where in hidden_curves(curves)}
     styles = [dict(ls="-", marker="o", ms=3, lw=2), dict(ls="--", marker="s", ms=3, lw=1.3),
               dict(ls="-.", marker="^", ms=3, lw=1.3), dict(ls=":", marker="v", ms=3, lw=1.6)]
     for n, (label, x, y) in enumerate(curves):
         st = dict(styles[n % len(styles)])
         if label in under:  # wider and paler, so it shows round the curve drawn on it
             st.update(lw=st["lw"] + 3.5, alpha=0.45, marker=None)
-            label = f"{label} (hidden under {under[label]}: the same values)"
+            over, where = under[label]
+            label = f"{label} (under {over}{' for ' + where if where else ''})"
         ax.plot(x, y, label=label, **st)
     ax.axhline(100 * sol["validation"]["threshold"], color="k", lw=0.8, ls=":",
                label="threshold")
@@ -752,8 +780,9 @@ def report_html(record, extra_sections: list[tuple[str, str]] = (), *,
     hidden = hidden_curves(_validation_curves(record))
     hidden_note = "".join(
         f"<p class='note'>In the validation figure the curve <b>{e(a)}</b> is hidden under "
-        f"<b>{e(b)}</b>: they have the same values (it is drawn wider and paler beneath).</p>"
-        for a, b in hidden)
+        f"<b>{e(b)}</b> {('for ' + e(where)) if where else 'everywhere'}: the two have the "
+        "same values there (the hidden one is drawn wider and paler beneath).</p>"
+        for a, b, where in hidden)
     figs = {key: _figure(key, title, pngs[key]) for key, (title, _) in FIGURES.items()}
     sim_strain = "max strain, simulated sheet"
     sols = _table(["solution", "round", "omega", "strings", "threads", "objective", "gap",
