@@ -85,6 +85,9 @@ def cmd_sweep(args) -> int:
         from ..errors import InputError
 
         raise InputError(f"--workers must be at least 1, got {args.workers}", "stringfold sweep")
+    if args.workers is not None and args.scheduler:
+        log.warning("--workers sizes a LocalCluster; with --scheduler the cluster's own "
+                    "workers run the tasks")
     progress = _Progress(args.quiet)
     by_key = {t.key: t for t in spec.tasks}
     with SweepStore(out) as store:
