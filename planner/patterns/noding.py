@@ -278,6 +278,8 @@ def node_segments(
 
     dirty_v = None  # round 1 tests everything
     for round_no in range(max_rounds):
+        if dirty_v is not None and not dirty_v.any():
+            break  # nothing moved: the last round's splits are exact
         a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
         lines = shapely.linestrings(np.stack([a, b], axis=1))
         tree = shapely.STRtree(lines)
