@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 import svgelements as se
+from scipy.spatial import cKDTree
 
 from .limits import DEFAULT_LIMITS, ImportLimits, LimitError
 from .model import Assignment, Crease, CreasePattern, SourceRef
@@ -219,32 +220,32 @@ def _outline_edges(vertices: np.ndarray, edges: np.ndarray, ring: np.ndarray, sn
     and (k, 2) vertex pairs for the stretches of the ring no edge covers (between
     consecutive graph vertices along each side, so nothing needs noding again).
     """
-    from scipy.spatial import cKDTree
-
+    n = len(vertices)
     corner = cKDTree(vertices).query(ring)[1]
-    key_of = {}
-    lo, hi = np.minimum(edges[:, 0], edges[:, 1]), np.maximum(edges[:, 0], edges[:, 1])
-    for i, k in enumerate((lo.astype(np.int64) * len(vertices) + hi).tolist()):
-        key_of[k] = i
-    sides = shapely.linestrings(np.stack([ring, np.roll(ring, -1, axis=0)], axis=1))
-    tree = shapely.STRtree(sides)
-    vi, si = tree.query(shapely.points(vertices), predicate="dwithin", distance=snap)
-    on_ring = np.zeros(len(edges), bool)
-    new = []
+    key = np.minimum(edges[:, 0], edges[:, 1]).astype(np.int64) * n + np.maximum(edges[:, 0], edges[:, 1])
+    by_key = np.argsort(key)
+    sorted_key = key[by_key]
     a, b = ring, np.roll(ring, -1, axis=0)
-    for s in range(len(ring)):
-        u, w = corner[s], corner[(s + 1) % len(ring)]
-        on = vi[si == s]
-        d = b[s] - a[s]
-        t = (vertices[on] - a[s]) @ d / max(float(d @ d), 1e-300)
-        chain = [u] + [int(x) for x in on[np.argsort(t)] if x != u and x != w] + [w]
-        for p, q in zip(chain[:-1], chain[1:]):
-            e = key_of.get(min(p, q) * len(vertices) + max(p, q))
-            if e is None:
-                new.append((p, q))
-            else:
-                on_ring[e] = True
-    return on_ring, np.array(new, dtype=int).reshape(-1, 2)
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
+    vi, si = tree.query(shapely.points(vertices), predicate="dwithin", distance=snap)
+    # Graph vertices along each side, in order (the side's corners at its ends).
+    d = b[si] - a[si]
+    t = np.einsum("ij,ij->i", vertices[vi] - a[si], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    inner = (vi != corner[si]) & (vi != corner[(si + 1) % len(ring)])
+    vi, si, t = vi[inner], si[inner], t[inner]
+    side = np.r_[np.arange(len(ring)), si, np.arange(len(ring))]
+    along = np.r_[np.full(len(ring), -np.inf), t, np.full(len(ring), np.inf)]
+    vert = np.r_[corner, vi, np.roll(corner, -1)]
+    o = np.lexsort((along, side))
+    side, vert = side[o], vert[o]
+    same = side[1:] == side[:-1]
+    p, q = vert[:-1][same], vert[1:][same]
+    k = np.minimum(p, q).astype(np.int64) * n + np.maximum(p, q)
+    at = np.minimum(np.searchsorted(sorted_key, k), len(sorted_key) - 1)
+    found = sorted_key[at] == k
+    on_ring = np.zeros(len(edges), bool)
+    on_ring[by_key[at[found]]] = True
+    return on_ring, np.stack([p[~found], q[~found]], axis=1).astype(int)
 
 
 def build_pattern(

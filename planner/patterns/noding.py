@@ -6,11 +6,16 @@ segments into a clean planar graph:
 
 * vertices closer than a tolerance are merged;
 * segments are split where they cross, and where a vertex lies on them;
-* collinear overlaps are reported (two creases drawn on top of each other);
+* collinear overlaps are reported (two creases drawn on top of each other); a short
+  stretch two crossing creases share because crossings closer than the tolerance merged
+  is kept once (reported);
 * edges are grouped into creases (maximal smooth chains of one class);
 * the boundary edges are polygonised into the sheet outline.
 
-Spatial queries use shapely's STRtree and scipy's cKDTree; the per-pair geometry is numpy.
+Spatial queries use shapely's STRtree and scipy's cKDTree; the per-pair geometry is numpy,
+in blocks of bounded size, and the number of candidate pairs can be capped (a file over the
+cap is refused before the pairs are tested). Noding n segments with k candidate pairs is
+O((n + k) log n); chains are walked by pointer jumping, O(m log m) for m edges.
 """
 from __future__ import annotations
 
