@@ -26,7 +26,7 @@ def test_colours(text, letter):
 
 @pytest.mark.parametrize("text", ["#123456", "orange", "rgb(1,2,3)", "url(#g)", "#ff000",
                                   "darkred", "bogus", "rgb(10%,0,0)", "rgb(255,0,0",
-                                  "none", "transparent"])
+                                  "hsl(0,100,50)", "none", "transparent"])
 def test_unknown_colours(text):
     # svgelements reads unknown text as black: it must not become a boundary here.
     assert classify_colour(text) is None

@@ -111,9 +111,13 @@ def _function_colour(name: str, inner: str) -> tuple[str, float | None] | None:
             out.append(str(int(round(min(max(v, 0.0), 255.0)))))
         else:
             out.append(f"{v:.6g}%" if pct else f"{v:.6g}")
-    if name.startswith("rgb") and len({p.endswith("%") for p in out[:3]}) != 1:
-        return None  # CSS does not mix numbers and percentages
-    return f"{name}({','.join(out)})", alpha
+    spec = f"{name}({','.join(out)})"
+    # Only what svgelements' patterns read whole (its parser falls back to black): rgb()
+    # all numbers or all percentages, hsl() with percentages for saturation and lightness.
+    if not any(r.fullmatch(spec) for r in (se.REGEX_COLOR_RGB, se.REGEX_COLOR_RGB_PERCENT,
+                                           se.REGEX_COLOR_HSL)):
+        return None
+    return spec, alpha
 
 
 @functools.lru_cache(maxsize=1024)
