@@ -152,3 +152,36 @@ def test_the_bus_crc_is_the_sdks_from_a_table_built_once():
         assert table_update_crc(crc, data, n) == ph.updateCRC(crc, data, n)
     ping = [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]
     assert table_update_crc(0, ping, len(ping)) == 0x4E19
+
+
+def test_the_waiting_port_reads_what_arrived_and_does_not_wait_past_the_packet_timeout():
+    """MotorsBus's PortHandler on a device path waits in select for a byte, at most until
+    the SDK's packet timeout: bytes already there come back at once, and with the timeout
+    spent it returns nothing rather than block (no wall clock asserted)."""
+    import os
+    import tty
+
+    import dynamixel_sdk as sdk
+
+    from stringfold.rig.motors_bus import waiting_port_handler
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    try:
+        port = waiting_port_handler(sdk, os.ttyname(slave))
+        assert isinstance(port, sdk.PortHandler)
+        assert port.openPort()
+        try:
+            os.write(master, b"\xff\xff\xfd")
+            port.setPacketTimeoutMillis(1000)
+            got = b""
+            while len(got) < 3:
+                got += bytes(port.readPort(3 - len(got)))
+            assert got == b"\xff\xff\xfd"
+            port.setPacketTimeoutMillis(0)  # nothing coming and no time left: no wait
+            assert bytes(port.readPort(4)) == b""
+        finally:
+            port.closePort()
+    finally:
+        os.close(master)
+        os.close(slave)
