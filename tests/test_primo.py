@@ -82,7 +82,9 @@ def test_straight_crease_folds_to_90_degrees(letter, up):
     crease_v = np.unique(m.edges[m.edge_crease == next(c.id for c in p.creases if c.assignment.value == "V")])
     rel = V[:, 2] - V[crease_v, 2].mean()
     far = np.abs(m.vertices[:, 0] - 50) > 20
-    assert (rel[far] > 0).all() if up else (rel[far] < 0).all()
+    # (the half with the pinned face stays in its plane, up to rounding: 1e-14 either way)
+    sign_up = 1.0 if up else -1.0
+    assert (sign_up * rel[far] > -1e-9).all() and (sign_up * rel[far]).max() > 10
 
 
 def test_result_does_not_depend_on_the_pinned_face():

@@ -110,13 +110,16 @@ class FoldSettings:
     translation_ridge : float
         The Tikhonov term on the Gauss-Newton matrix's diagonal relative to its largest
         translation entry (:meth:`~stringfold.planner.sim.sparse_pattern.BlockPattern.assemble`);
-        0: 1e-12 of the largest entry, as the string modes and the string-driven
-        simulation use. That one damps the soft modes so much that Gauss-Newton converges
-        only linearly (about 0.85 per iteration on wavy pleats); 1e-10 (default) converges
-        quadratically: wavy pleats at 5146 faces to 100 deg, 112 instead of 125
-        iterations, max strain 0.39% instead of 0.98% (the 1-degree steps lag less),
-        final mean fold 95.8 instead of 95.0 deg. The built-in plan still validates
-        (tests/test_plan.py).
+        0: 1e-12 of the largest entry (before issue 13). That one damps the soft modes so
+        much that Gauss-Newton converges only linearly (about 0.85 per iteration on wavy
+        pleats); 1e-10 (default) converges quadratically: wavy pleats at 5146 faces to
+        100 deg, 112 instead of 125 iterations, max strain 0.39% instead of 0.98% (the
+        1-degree steps lag less), final mean fold 95.8 instead of 95.0 deg. The
+        string-driven simulation steps with the same ridge (the default of
+        :class:`~stringfold.planner.sim.newton.ModifiedNewton`): with the ridge in the
+        target motion alone, the three-pleat plan of tests/test_plan_validation.py
+        tracked its target within 8.2% of the diagonal (refused), with it in both 2.2%
+        (2.5% with neither).
     polish_ridge : float
         ``translation_ridge`` of the final iterations only (0: as the drive's). 1e-10 makes
         them converge quadratically (wavy pleats at 1462 faces: 6 instead of 57

@@ -30,10 +30,10 @@ log = logging.getLogger(__name__)
 
 __all__ = ["ModifiedNewton"]
 
-#: Relative Tikhonov term on the diagonal (keeps free hinges definite): of the largest
-#: diagonal entry (plain Gauss-Newton's, as it always was), or of the largest translation
-#: entry (``translation_ridge``, see :meth:`BlockPattern.assemble
-#: <stringfold.planner.sim.sparse_pattern.BlockPattern.assemble>`).
+#: Relative Tikhonov term on the diagonal (keeps free hinges definite) of the largest
+#: diagonal entry, used when ``translation_ridge`` is 0 (the ridge before issue 13); by
+#: default the ridge is relative to the largest translation entry (see
+#: :meth:`BlockPattern.assemble <stringfold.planner.sim.sparse_pattern.BlockPattern.assemble>`).
 RIDGE = 1e-12
 
 
@@ -56,8 +56,11 @@ class ModifiedNewton:
         Longest step along a direction (1 = none): a full step that the energy's
         parabola says falls short is extended up to this (:meth:`_extrapolate`).
     translation_ridge : float
-        Tikhonov term relative to the largest translation entry of the diagonal instead of
-        ``RIDGE`` of the largest entry (0: the latter, plain Gauss-Newton's).
+        Tikhonov term relative to the largest translation entry of the diagonal (default
+        1e-10: Gauss-Newton converges quadratically, and the target motion and the
+        string-driven simulation, which steps with the default, follow the same
+        dynamics); 0: ``RIDGE`` of the largest entry, which damps the sheet's soft modes
+        so much that the iterations converge only linearly.
 
     Attributes
     ----------
@@ -66,7 +69,7 @@ class ModifiedNewton:
     """
 
     def __init__(self, model: PrismModel, pinned: int, reuse: bool = True, max_age: int = 40,
-                 stall: float = 0.5, extrapolate: float = 0.0, translation_ridge: float = 0.0):
+                 stall: float = 0.5, extrapolate: float = 0.0, translation_ridge: float = 1e-10):
         self.model, self.pinned = model, int(pinned)
         self.pattern = model.block_pattern(pinned)
         self.reuse, self.max_age, self.stall = reuse, int(max_age), float(stall)
