@@ -118,3 +118,22 @@ def test_fold_no_unit_gets_default_width_and_warning(shared_patterns):
     assert q.bbox[2] == pytest.approx(80.0)
     r = load_pattern(shared_patterns / "fold" / "diagonal-cp.fold", scale=30)
     assert r.bbox[2] == pytest.approx(30.0)
+
+
+def _unnoded_crossings(p) -> int:
+    import shapely
+
+    lines = shapely.linestrings(p.vertices[p.edges])
+    i, j = shapely.STRtree(lines).query(lines, predicate="intersects")
+    i, j = i[i < j], j[i < j]
+    shared = (p.edges[i][:, :, None] == p.edges[j][:, None, :]).any(axis=(1, 2))
+    return int((~shared).sum())
+
+
+@pytest.mark.parametrize("name, epsilon", [(n, None) for n in sorted(SVG_EXPECTED)]
+                         + [("Curved_huffmanTower.svg", 0.5)])
+def test_svg_imports_as_a_planar_graph(shared_patterns, name, epsilon):
+    """Edges meet only at shared vertices. (At epsilon 0.5 mm the Huffman tower had two
+    crossings left unnoded, within the merge distance of a crease's end.)"""
+    p = load_pattern(shared_patterns / "origamisimulator" / name, epsilon=epsilon)
+    assert _unnoded_crossings(p) == 0
