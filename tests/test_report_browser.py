@@ -176,3 +176,21 @@ def test_many_threads_get_distinct_colours_and_one_schedule_panel_each():
 
 def test_scale_bar_lengths():
     assert [report.nice_length(x) for x in (67.5, 9.9, 250.0, 1.0)] == [50.0, 5.0, 200.0, 1.0]
+
+
+def test_crowded_labels_move_apart_with_leader_lines():
+    plt = report._plt()
+    fig, ax = plt.subplots(figsize=(4, 4))
+    try:
+        ax.set_xlim(0, 100)
+        ax.set_ylim(0, 100)
+        placer = report.LabelPlacer(fig, ax)
+        placer.block([50, 50], 6.0)
+        for q in range(12):  # twelve labels that all want the same spot
+            placer.place(f"L{q + 1}", [[50, 50]], owner=f"L{q + 1}", fontsize=8)
+        assert len(placer.boxes) == 12 and placer.leaders >= 11
+        for a, b in itertools.combinations(placer.boxes, 2):
+            assert not report.LabelPlacer._hits(a, [b]), (a, b)
+        assert not any(report.LabelPlacer._hits(b, placer.obstacles) for b in placer.boxes)
+    finally:
+        plt.close(fig)
