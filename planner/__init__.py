@@ -57,7 +57,7 @@ _API: dict[str, str] = {
     "strings_document": ".formats.strings_files", "strings_json": ".formats.strings_files",
     "strings_svg": ".formats.strings_files",
     "report_html": ".formats.report", "draw_sheet": ".formats.report",
-    "png_data_uri": ".formats.report",
+    "png_data_uri": ".formats.report", "rehearsal_glb": ".formats.gltf",
     "write_bytes_atomic": ".formats.atomic", "write_files": ".formats.atomic",
     "write_json_atomic": ".formats.atomic", "write_text_atomic": ".formats.atomic",
     # the command line (for the other packages' commands)

@@ -103,8 +103,8 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
     from .winch import Winch, winch_reels
 
     sched = record.schedule
-    q = sched.lengths.shape[1]
-    ids = list(range(1, q + 1))
+    # one servo per winch of the schedule: servo k reels winch k's threads
+    ids = list(range(1, int(np.max(sched.winch)) + 2))
     if plant_period_s is None and not realtime:
         plant_period_s = LOCKSTEP_PLANT_PERIOD_S
     plant = plant_from_plan(plan_dir, ids, None if plant_period_s is None else
@@ -117,6 +117,7 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
                               max_payout_mm=float(max(0.0, -reel.min()) + 1.0),
                               max_speed_mm_s=float(1.2 * speed.max() + 0.1))
     t0 = time.perf_counter()
+    frames = {"steps": -1, "time_s": [], "vertices": []}
     with ExitStack() as stack:
         bus = _emulated_bus(stack, ids, plant, realtime)
         clock = bus.time_source  # the wall's, or the lockstep bus's virtual one
@@ -140,7 +141,17 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
                                         "reel_in_positive": w.reel_in_positive,
                                         "home_ticks": w.home_ticks} for w in winches],
                               models={str(k): v for k, v in runner.models.items()})
-            run_log = runner.run(sched, progress=progress,
+            def record_sheet(elapsed, total):
+                # every new plant step's sheet, at the schedule's time: rehearsal.glb
+                snap = plant.snapshot()
+                if snap["steps"] != frames["steps"]:
+                    frames["steps"] = snap["steps"]
+                    frames["time_s"].append(float(elapsed))
+                    frames["vertices"].append(snap["vertices"])
+                if progress is not None:
+                    progress(elapsed, total)
+
+            run_log = runner.run(sched, progress=record_sheet,
                                  loop_names=record.doc["schedule"]["loops"],
                                  sinks=[writer] if writer is not None else ())
         except RunStopped as exc:  # the servos are safe; the rehearsal reports the fault
@@ -179,6 +190,7 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         "seconds": round(time.perf_counter() - t0, 2),
         **({"journal_run": writer.run_id} if writer is not None else {}),
         "log": run_log, "vertices": snap["vertices"],
+        "frames": (np.array(frames["time_s"]), np.array(frames["vertices"])),
     }
 
 
@@ -256,6 +268,8 @@ def cmd_demo(args) -> int:
         strings_document,
         strings_json,
         strings_svg,
+        rehearsal_glb,
+        write_bytes_atomic,
         write_files,
         write_json_atomic,
         write_text_atomic,
@@ -303,6 +317,13 @@ def cmd_demo(args) -> int:
     write_text_atomic(out / "rig_log.csv", run_log.to_csv())
     section = _rehearsal_section(record, {**rehearsal, "log": run_log})
     rehearsal.pop("vertices")
+    times, poses = rehearsal.pop("frames")
+    files = {}
+    if len(times) >= 2:
+        write_bytes_atomic(out / "rehearsal.glb", rehearsal_glb(
+            times, poses, record.arrays["faces"], extras={"stringfold:source": record.doc["source"]}))
+        files["rehearsal.glb"] = ("the rehearsed sheet as one animated mesh (glTF 2.0, metres, "
+                                  "keyframes at the schedule's seconds)")
     write_json_atomic(out / "rehearsal.json", rehearsal)
     write_text_atomic(out / "report.html",
                       report_html(record, [("Rehearsal on the emulated rig", section)]))
@@ -322,7 +343,7 @@ def cmd_demo(args) -> int:
                         "rehearsal.json": "the rehearsal's figures",
                         "stringfold-runs.sqlite": "the run journal of the rehearsal (every "
                                                   "control cycle; stringfold runs --journal)",
-                        **record.doc["files"]}}
+                        **files, **record.doc["files"]}}
     write_json_atomic(out / "report.json", report)
     state = "completed" if rehearsal["completed"] else f"STOPPED: {rehearsal['stop_reason']}"
     print(f"rehearsal      {len(rehearsal['servos'])} emulated winches, {state}; the sheet "

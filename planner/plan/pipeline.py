@@ -47,7 +47,7 @@ from ..mesh.meshing import CreaseMesh, mesh_pattern
 from ..motion.folding import FoldingMotion, FoldSettings, fold_motion
 from ..strings.planning import StringPlan
 from .options import PlanOptions
-from .rounds import SolutionResult, plan_rounds, stage_progress
+from .rounds import SolutionResult, plan_rounds, stage_progress, worker_pool
 from .schedules import Schedule, shared_winch_schedule, uniform_schedule
 from .simulation import schedule_tensions
 from .diagnosis import Diagnosis, diagnose
@@ -217,15 +217,13 @@ def _fewer_winches(mesh, motion, sp: StringPlan, res: SolutionResult, o: PlanOpt
                    diagonal: float, progress):
     """Search the winches (``o.winches``) and make the chosen grouping the solution's
     schedule; returns the search and the per-thread schedule it replaced (or None)."""
-    from .rounds import _worker_pool
-
     asked = o.asked_winches
     q = len(res.loops)
     if o.winches == "per-thread" or q < 2 or (asked is None and not res.validation.accepted):
         return None, None
     if asked is not None and asked >= q:
         return None, None
-    with _worker_pool(o, tasks=q - 1) as pool:
+    with worker_pool(o, tasks=q - 1) as pool:
         batch = getattr(pool, "_max_workers", 1) if pool is not None else 1
         search = search_winches(mesh, motion, res.loops, sp.point_vertex, res.target_lengths,
                                 asked=asked, threshold=o.threshold, sim=o.sim, timing=o.timing,

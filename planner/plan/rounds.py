@@ -22,7 +22,7 @@ from .validation import (Validation, find_props, per_string_loops, target_thread
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SolutionResult", "plan_rounds", "stage_progress"]
+__all__ = ["SolutionResult", "plan_rounds", "stage_progress", "worker_pool"]
 
 
 @dataclass
@@ -171,11 +171,11 @@ def plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor=None, progress=Non
         one, else the closest to the target over all rounds.
     anchor : (3,) float
     """
-    with _worker_pool(o) as pool:
+    with worker_pool(o) as pool:
         return _plan_rounds(pattern, mesh, motion, o, anchor, progress, pool)
 
 
-def _worker_pool(o: PlanOptions, tasks: int | None = None):
+def worker_pool(o: PlanOptions, tasks: int | None = None):
     """Processes for the validations of a round (``o.jobs``; 0 = one per core), at most
     ``tasks`` (default: the solutions per round)."""
     import contextlib

@@ -6,8 +6,8 @@ while reeling in):
 * ``per-loop`` (beyond the paper): one winch per loop, each loop follows its own thread
   length along the target motion, so no props are needed;
 * ``shared-winch``: loops are grouped onto fewer winches by how alike their reel-in
-  profiles are (normalised shortening over time, farthest-point seeded k-means); a winch
-  reels all its loops in by the same length, their group's mean;
+  profiles are (shortening over time in mm, Ward's clustering); a winch reels all its
+  loops in by the same length, their group's mean;
 * ``uniform`` (the paper's pull): every loop is shortened by the same fraction of its
   initial length per step until the mean fraction the target needs is reached.
 
@@ -79,38 +79,39 @@ def per_loop_schedule(t, target_lengths, *, duration=None, max_speed=None) -> Sc
                     np.arange(L.shape[1]))
 
 
-def shared_winch_schedule(t, target_lengths, winches: int, *, duration=None, max_speed=None,
-                          iterations: int = 50) -> Schedule:
-    """Loops grouped onto ``winches`` winches by matching reel-in profiles."""
+def shared_winch_schedule(t, target_lengths, winches: int, *, duration=None, max_speed=None) -> Schedule:
+    """Loops grouped onto ``winches`` winches by matching reel-in profiles.
+
+    One spool reels all its threads in by the same length, so threads share a winch when
+    their shortening over time (mm, not its shape: two threads of one shape but different
+    depth cannot share a spool) is alike: Ward's agglomerative clustering of the
+    shortening profiles (deterministic), cut at ``winches`` groups; each winch reels its
+    group's mean.
+    """
+    from scipy.cluster.hierarchy import fcluster, linkage
+
     t = np.asarray(t, dtype=float)
     L = np.asarray(target_lengths, dtype=float)
     q = L.shape[1]
     k = max(1, min(int(winches), q))
-    shortening = L[0] - L  # (k, q) reeled in so far
-    scale = np.maximum(np.abs(shortening).max(axis=0), 1e-12)
-    profile = (shortening / scale).T  # (q, k) normalised profiles
-    # Farthest-point seeds, then Lloyd iterations: deterministic.
-    centres = [profile[int(np.argmax(np.abs(shortening).max(axis=0)))]]
-    while len(centres) < k:
-        d = np.min([np.linalg.norm(profile - c, axis=1) for c in centres], axis=0)
-        centres.append(profile[int(np.argmax(d))])
-    centres = np.array(centres)
-    label = np.zeros(q, dtype=int)
-    for it in range(iterations):
-        d = np.linalg.norm(profile[:, None] - centres[None], axis=2)
-        new = d.argmin(axis=1)
-        if it > 0 and np.array_equal(new, label):
-            break
-        label = new
-        for g in range(k):
-            if (label == g).any():
-                centres[g] = profile[label == g].mean(axis=0)
+    shortening = L[0] - L  # (k, q) reeled in so far, mm
+    if k == q or q == 1:
+        label = np.arange(q)
+    elif k == 1:
+        label = np.zeros(q, dtype=int)
+    else:
+        tree = linkage(shortening.T, method="ward")
+        _, raw = np.unique(fcluster(tree, k, criterion="maxclust"), return_inverse=True)
+        raw = raw.ravel()
+        # winches numbered by their first thread, so the grouping reads L1's winch first
+        _, first = np.unique(raw, return_index=True)
+        order = np.argsort(first)
+        label = np.argsort(order)[raw]
     lengths = np.empty_like(L)
-    for g in range(k):
+    for g in range(int(label.max()) + 1):
         members = label == g
-        if members.any():
-            reel = shortening[:, members].mean(axis=1)
-            lengths[:, members] = L[0, members] - reel[:, None]
+        reel = shortening[:, members].mean(axis=1)
+        lengths[:, members] = L[0, members] - reel[:, None]
     return Schedule("shared-winch", t, _timing(t, lengths, duration, max_speed), lengths, label)
 
 
