@@ -12,9 +12,8 @@ load average before and after (other work on the machine moves both), and whethe
 sweep plan.json equals its single run's (timing fields aside). With ``--skip-single`` it
 only times the sweep and compares it with the single runs already in ``DIR/single``.
 
-The default spec (written to ``DIR/spec.toml``): ``builtin:curved-crease`` and
-``builtin:curved-pleat?pleats=2`` x omega 0.01, 0.003 x edge length 18, 22 mm, 80 degrees,
-7 poses.
+The default spec (written to ``DIR/spec.toml``): ``builtin:curved-crease`` with bulge 0.1
+and 0.2 x omega 0.01, 0.003 x edge length 18, 22 mm, 80 degrees, 7 poses.
 """
 from __future__ import annotations
 
@@ -30,7 +29,7 @@ from pathlib import Path
 from stringfold.planner.sweep.spec import load_spec
 
 SPEC = """\
-patterns = ["builtin:curved-crease", "builtin:curved-pleat?pleats=2"]
+patterns = ["builtin:curved-crease?bulge=0.1,0.2"]
 
 [options]
 max-angle = 80
