@@ -473,7 +473,7 @@ def build_pattern(
         raise PatternError(
             "the sheet boundary is not closed: boundary elements do not form a loop "
             f"(gaps larger than the merge tolerance {tol:.3g} mm? set --merge-tol)",
-            boundary[0].source,
+            boundary[0].source if boundary else source,
         )
     if (status == 2).any():
         e = b_idx[np.flatnonzero(status == 2)[0]]
