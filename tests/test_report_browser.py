@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stringfold.planner.formats import report
+from stringfold.planner.formats import report, report_figures as figures, report_layout as layout
 from stringfold.planner.formats.plan_files import read_plan
 
 from headless_chromium import Chromium, DevToolsError, find_chromium
@@ -98,7 +98,7 @@ def test_report_loads_in_chromium_without_errors_and_shows_every_figure(browser,
 
 def test_holes_are_numbered_consecutively_and_name_their_plan_json_point(page, record):
     _, text = page
-    rows = report.hole_rows(record)
+    rows = layout.hole_rows(record)
     assert [r["label"] for r in rows] == [f"P{k}" for k in range(1, len(rows) + 1)]
     ids = [h["id"] for h in record.holes]
     assert [r["id"] for r in rows] == ids and ids != list(range(len(ids)))  # plan.json skips
@@ -110,33 +110,33 @@ def test_holes_are_numbered_consecutively_and_name_their_plan_json_point(page, r
 
 def test_holes_nearer_the_edge_than_the_margin_are_flagged(page, record):
     _, text = page
-    rows = report.hole_rows(record)
+    rows = layout.hole_rows(record)
     # the crease ends on the sheet's outline are on the edge; the two inner points 37.5 mm in
     assert [round(r["edge_mm"], 1) for r in rows] == [0.0, 0.0, 0.0, 0.0, 37.5, 37.5]
     assert [r["near_edge"] for r in rows] == [True] * 4 + [False] * 2
     assert "4 of 6 holes lie closer than 2 mm to the sheet's edge</b> (P1, P2, P3, P4)" in text
-    wide = report.hole_rows(record, margin_mm=40.0)  # the margin is configurable
+    wide = layout.hole_rows(record, margin_mm=40.0)  # the margin is configurable
     assert all(r["near_edge"] for r in wide)
 
 
 def test_edge_distance_reaches_inner_boundaries():
     a = np.array([[0.0, 0.0], [10.0, 0.0]])
     b = np.array([[10.0, 0.0], [10.0, 10.0]])
-    d = report.edge_distance(np.array([[5.0, 2.0], [12.0, 5.0], [-3.0, -4.0]]), a, b)
+    d = layout.edge_distance(np.array([[5.0, 2.0], [12.0, 5.0], [-3.0, -4.0]]), a, b)
     np.testing.assert_allclose(d, [2.0, 2.0, 5.0])
 
 
 def test_pattern_labels_do_not_overlap(record):
-    fig, placer = report._pattern_figure(record)
+    fig, placer = figures.pattern_figure(record)
     try:
         n = len(record.holes) + len(record.solution["loops"])
         assert len(placer.boxes) == n
         for a, b in itertools.combinations(placer.boxes, 2):
-            assert not report.LabelPlacer._hits(a, [b]), (a, b)
+            assert not layout.LabelPlacer.overlaps(a, [b]), (a, b)
         for box in placer.boxes:
-            assert not report.LabelPlacer._hits(box, placer.obstacles)
+            assert not layout.LabelPlacer.overlaps(box, placer.obstacles)
     finally:
-        report._plt().close(fig)
+        layout.mpl_pyplot().close(fig)
 
 
 def test_anchor_and_strain_wording(page, record):
@@ -155,42 +155,42 @@ def test_anchor_and_strain_wording(page, record):
 def test_curves_hidden_under_another_are_named():
     t = np.linspace(0, 1, 5)
     curves = [("chosen", t, t), ("uniform", t, t ** 2), ("props", t, t ** 2 + 1e-4)]
-    assert report.hidden_curves(curves) == [("uniform", "props", "")]
+    assert figures.hidden_curves(curves) == [("uniform", "props", "")]
     x = np.linspace(0, 1, 21)  # coincide up to t = 0.6 on other sample times, then part
     a = ("uniform", x, np.where(x <= 0.6, x, 0.6 + 2 * (x - 0.6)))
     b = ("props", x[::2], np.where(x[::2] <= 0.6, x[::2], 0.6 - (x[::2] - 0.6)))
-    assert report.hidden_curves([a, b]) == [("uniform", "props", "t 0.00-0.60")]
-    assert report.hidden_curves([a, ("far", x, x + 1)]) == []
+    assert figures.hidden_curves([a, b]) == [("uniform", "props", "t 0.00-0.60")]
+    assert figures.hidden_curves([a, ("far", x, x + 1)]) == []
 
 
 def test_many_threads_get_distinct_colours_and_one_schedule_panel_each():
     for n in (5, 10, 12, 25):
-        assert len(set(report.thread_colours(n))) == n
-    fig, axes, panels = report._panels(12, "time (s)", "length (mm)")
+        assert len(set(layout.thread_colours(n))) == n
+    fig, axes, panels = figures.thread_panels(12, "time (s)", "length (mm)")
     try:
         assert len(panels) == 12 and sum(a.get_visible() for a in axes.ravel()) == 12
         assert all(a.get_xlabel() for a in panels[-5:])  # under the lowest panel of each column
     finally:
-        report._plt().close(fig)
+        layout.mpl_pyplot().close(fig)
 
 
 def test_scale_bar_lengths():
-    assert [report.nice_length(x) for x in (67.5, 9.9, 250.0, 1.0)] == [50.0, 5.0, 200.0, 1.0]
+    assert [figures.nice_length(x) for x in (67.5, 9.9, 250.0, 1.0)] == [50.0, 5.0, 200.0, 1.0]
 
 
 def test_crowded_labels_move_apart_with_leader_lines():
-    plt = report._plt()
+    plt = layout.mpl_pyplot()
     fig, ax = plt.subplots(figsize=(4, 4))
     try:
         ax.set_xlim(0, 100)
         ax.set_ylim(0, 100)
-        placer = report.LabelPlacer(fig, ax)
+        placer = layout.LabelPlacer(fig, ax)
         placer.block([50, 50], 6.0)
         for q in range(12):  # twelve labels that all want the same spot
             placer.place(f"L{q + 1}", [[50, 50]], owner=f"L{q + 1}", fontsize=8)
         assert len(placer.boxes) == 12 and placer.leaders >= 11
         for a, b in itertools.combinations(placer.boxes, 2):
-            assert not report.LabelPlacer._hits(a, [b]), (a, b)
-        assert not any(report.LabelPlacer._hits(b, placer.obstacles) for b in placer.boxes)
+            assert not layout.LabelPlacer.overlaps(a, [b]), (a, b)
+        assert not any(layout.LabelPlacer.overlaps(b, placer.obstacles) for b in placer.boxes)
     finally:
         plt.close(fig)
