@@ -4,13 +4,16 @@ The page, made from the small plan in ``tests/data/plan_small``, must load witho
 errors, uncaught exceptions or failed loads, fetch nothing but its own data URIs, and show
 every figure (each ``<img id="fig-KEY">`` of ``report.FIGURES`` decoded, with a size on
 the page) and its tables. Chromium is the Debian package ``chromium`` (``.ci/run`` installs
-it when absent); where it is not installed, the browser tests skip and say so. The page's
+it when absent); where it is not installed, the browser tests skip and say so (one that is
+installed but does not start fails in CI, skips elsewhere). The DevTools client is
+``tests/headless_chromium.py`` (standard library only). The page's
 content (consecutive hole numbers, holes near the edge flagged, labels clear of each other,
 anchor wording, strain labels, hidden curves) is checked without the browser.
 """
 from __future__ import annotations
 
 import itertools
+import os
 import re
 from pathlib import Path
 
@@ -59,7 +62,9 @@ def browser():
     try:
         with Chromium(exe) as b:
             yield b
-    except DevToolsError as exc:  # installed but cannot start here (no display libraries ...)
+    except DevToolsError as exc:  # installed but does not start (missing libraries ...)
+        if os.environ.get("CI"):
+            pytest.fail(f"headless Chromium at {exe} does not start: {exc}")
         pytest.skip(f"headless Chromium at {exe} does not start here: {exc}")
 
 
@@ -71,7 +76,7 @@ def test_the_harness_sees_console_errors_exceptions_and_failed_loads(browser, tm
     text = "\n".join(seen.errors)
     assert "console.error: boom" in text
     assert "undefinedFunction" in text
-    assert any("missing.png" in e for e in seen.errors + seen.requests)
+    assert "ERR_FILE_NOT_FOUND" in text and "missing.png" in text
 
 
 def test_report_loads_in_chromium_without_errors_and_shows_every_figure(browser, page, record):
