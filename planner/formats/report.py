@@ -296,8 +296,9 @@ poses; the simulated sheet's is in the validation tables).{near_words}</p>
 <h2>Target and simulated motion</h2>
 <p>Top row: the target motion; bottom row: the string-driven simulation of the chosen
 schedule at the same fold progress, rigidly aligned to the target. The threads' strings
-are drawn on the sheet in their colours, the holes as circles (red: near the edge);
-orthographic views with a scale bar.</p>{figs['motion']}
+are drawn on the sheet in their colours, dashed where they leave it towards the anchor or a
+base-plate hole, the holes as circles (red: near the edge); orthographic views with a
+scale bar.</p>{figs['motion']}
 <h2>String lengths</h2>{figs['lengths']}
 <h2>Validation</h2>
 <p>At each scheduled time the simulated sheet is aligned rigidly to the target pose of the

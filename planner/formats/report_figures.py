@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..sim.alignment import align_rigidly
+from ..sim.alignment import rigid_fit
 from .report_layout import (WARN, LabelPlacer, figure_png, hole_margin_mm, hole_rows,
                             mpl_pyplot, point_labels, thread_colours)
 
@@ -148,14 +148,44 @@ def _thread_points(record, V) -> list[np.ndarray]:
                      float).reshape(-1, 3) for lp in record.solution["loops"]]
 
 
-def _draw_threads(ax, record, V, colours, near):
-    """The threads (coloured polylines a hair off the sheet) and holes on a 3D pose."""
+def _thread_legs(record) -> list[list[tuple[int, np.ndarray]]]:
+    """Per thread, its legs off the sheet: (point id, the fixed end in the sheet's frame, mm):
+    an anchor string to its base-plate hole, an open thread's two ends to the anchor."""
+    d = record.doc
+    pts = {p["id"]: p for p in d["actuation_points"]}
+    anchor = np.asarray(d["anchor_mm"], float)
+    out = []
+    for lp in record.solution["loops"]:
+        ids = lp["points"]
+        plate = [pts[p] for p in ids if pts[p]["kind"] == "anchor"]
+        surface = [p for p in ids if pts[p]["kind"] != "anchor"]
+        if plate:
+            out.append([(p, np.asarray(plate[0]["xyz_mm"], float)) for p in surface[:1]])
+        elif not lp["closed"] and surface:
+            out.append([(surface[0], anchor), (surface[-1], anchor)])
+        else:
+            out.append([])
+    return out
+
+
+def _draw_threads(ax, record, V, colours, near, move=None, stub: float = 20.0):
+    """The threads on a 3D pose: their strings (coloured lines), the first ``stub`` mm of
+    their legs to the anchor or base-plate hole (dashed; ``move`` (R, t) takes the sheet's
+    frame to the pose's), and the holes."""
     pv = np.asarray(record.arrays["point_vertex"])
-    for q, P in enumerate(_thread_points(record, V)):
+    R, t = move if move is not None else (np.eye(3), np.zeros(3))
+    for q, (P, legs) in enumerate(zip(_thread_points(record, V), _thread_legs(record))):
         if len(P) > 1:
             ax.plot(*P.T, color=colours[q], lw=1.8, zorder=8)
         elif len(P):
             ax.plot(*P.T, "s", ms=4, color=colours[q], zorder=8)
+        for p, end in legs:
+            a, b = V[pv[p]], R @ end + t
+            n = float(np.linalg.norm(b - a))
+            if n > 1e-9:
+                b = a + (b - a) * min(1.0, stub / n)
+                ax.plot(*np.array([a, b]).T, color=colours[q], lw=1.1, ls=(0, (2, 1.5)),
+                        zorder=8)
     for r in near:
         x = V[pv[r["id"]]]
         ax.plot([x[0]], [x[1]], [x[2]], "o", ms=3.2, mfc="white",
@@ -180,19 +210,22 @@ def fig_motion(record, columns: int = 4, margin_mm: float | None = None) -> str:
         i = int(np.abs(tt - t).argmin())
         k = int(np.abs(st - t).argmin())
         target = z["target_vertices"][i]
-        sim = align_rigidly(z["simulated_vertices"][k], target)
-        for row, (V, colour, title) in enumerate((
-                (target, (0.92, 0.86, 0.72), f"target t = {tt[i]:.2f}"),
-                (sim, (0.70, 0.80, 0.95),
+        R, shift = rigid_fit(z["simulated_vertices"][k], target)
+        sim = np.asarray(z["simulated_vertices"][k], float) @ R.T + shift
+        for row, (V, colour, move, title) in enumerate((
+                (target, (0.92, 0.86, 0.72), None, f"target t = {tt[i]:.2f}"),
+                (sim, (0.70, 0.80, 0.95), (R, shift),
                  f"simulated t = {st[k]:.2f}\nHausdorff {100 * h[k]:.1f}% of diagonal"))):
             ax = fig.add_subplot(2, columns, row * columns + c + 1, projection="3d")
             draw_sheet(ax, V, F, lim, colour)
             ax.set_proj_type("ortho")
-            _draw_threads(ax, record, V, colours, rows)
+            _draw_threads(ax, record, V, colours, rows, move, stub=0.25 * lim)
             _scale_bar(ax, V.mean(axis=0), lim, bar)
             ax.set_title(title, fontsize=9)
-    fig.suptitle("Threads in their colours (table under the crease pattern), holes as "
-                 f"circles (red: near the edge); scale bar {bar:g} mm", fontsize=9)
+    fig.suptitle("Threads in their colours (table under the crease pattern), dashed: their "
+                 "first stretch off the sheet towards the anchor or base-plate hole;\nholes as "
+                 f"circles (red: near the edge); scale bar {bar:g} mm (orthographic views)",
+                 fontsize=9)
     fig.tight_layout()
     return figure_png(fig)
 
