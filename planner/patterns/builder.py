@@ -162,17 +162,40 @@ def _listing(refs: list) -> str:
     return shown + (f"; and {len(refs) - LIST_AT_MOST} more" if len(refs) > LIST_AT_MOST else "")
 
 
-def _skip_empty(strokes: list[Stroke], zero: float, strict: bool, warnings: list[str]):
-    """Strokes that draw something; the others named in a warning (an error if strict)."""
-    keep, skipped = [], []
-    for s in strokes:
+class _Coarse:
+    """Every stroke's coarse points (:func:`_coarse`) in one array, computed once."""
+
+    def __init__(self, strokes: list[Stroke]):
+        parts = [_coarse(s) for s in strokes]
+        self.sizes = np.array([len(p) for p in parts])
+        self.owner = np.repeat(np.arange(len(parts)), self.sizes)
+        self.points = np.concatenate(parts) if parts else np.zeros((0, 2))
+        self.parts = parts
+
+    def lengths(self) -> np.ndarray:
+        """(len(strokes),) drawn length of each stroke."""
+        d = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        same = self.owner[1:] == self.owner[:-1]
+        return np.bincount(self.owner[:-1][same], weights=d[same], minlength=len(self.sizes))
+
+    def extent(self, which: np.ndarray) -> np.ndarray:
+        """[xmin, ymin, xmax, ymax] of the strokes selected by a boolean mask."""
+        pts = self.points[which[self.owner]]
+        return np.concatenate([pts.min(axis=0), pts.max(axis=0)])
+
+
+def _skip_empty(strokes: list[Stroke], length: np.ndarray, zero: float, strict: bool,
+                warnings: list[str]) -> np.ndarray:
+    """Mask of the strokes that draw something; the others named in a warning (an error
+    if strict)."""
+    keep, skipped = np.ones(len(strokes), bool), []
+    for k in np.flatnonzero(length <= zero):
+        s = strokes[k]
         if not s.segments:
             reason = "the element draws nothing (no segments: path data of movetos only, or a shape of no size)"
-        elif np.linalg.norm(np.diff(_coarse(s), axis=0), axis=1).sum() <= zero:
-            reason = "zero-length element (it draws nothing)"
         else:
-            keep.append(s)
-            continue
+            reason = "zero-length element (it draws nothing)"
+        keep[k] = False
         if strict:
             raise PatternError(f"{reason} (--strict)", s.source)
         skipped.append(s.source)
@@ -304,26 +327,31 @@ def build_pattern(
     if not strokes:
         raise PatternError("no crease or boundary elements found", source)
 
-    for s in strokes:
-        pts = _coarse(s)
-        if not np.isfinite(pts).all():
-            raise PatternError("coordinates are not finite (NaN or infinity)", s.source)
-    drawn = [s for s in strokes if s.segments]
-    if not drawn:
-        strokes = _skip_empty(strokes, 0.0, strict, warnings)  # names them (or raises)
-        raise PatternError("no crease or boundary element draws anything", source)
+    coarse = _Coarse(strokes)
+    finite = np.isfinite(coarse.points).all(axis=1)
+    if not finite.all():
+        raise PatternError("coordinates are not finite (NaN or infinity)",
+                           strokes[coarse.owner[np.flatnonzero(~finite)[0]]].source)
     # Zero length relative to the drawing's size (the scale is not known yet).
-    lo_hi = _extent(drawn)
-    strokes = _skip_empty(strokes, ZERO_LENGTH_REL * math.hypot(*(lo_hi[2:] - lo_hi[:2])),
-                          strict, warnings)
-    if not strokes:
+    length = coarse.lengths()
+    if len(coarse.points):
+        lo_hi = coarse.extent(np.ones(len(strokes), bool))
+        zero = ZERO_LENGTH_REL * math.hypot(*(lo_hi[2:] - lo_hi[:2]))
+    else:
+        zero = 0.0
+    keep = _skip_empty(strokes, length, zero, strict, warnings)
+    if not keep.any():
         raise PatternError("no crease or boundary element draws anything", source)
-    boundary = [s for s in strokes if s.assignment is Assignment.BOUNDARY]
+    if not keep.all():
+        strokes = [s for s, k in zip(strokes, keep) if k]
+        coarse = _Coarse(strokes)
+    is_b_stroke = np.array([s.assignment is Assignment.BOUNDARY for s in strokes])
+    boundary = [s for s, b in zip(strokes, is_b_stroke) if b]
     if not boundary and strict:
         raise PatternError(
             "no sheet boundary (--strict): no element is drawn as boundary "
             "(black stroke in SVG, assignment 'B' in FOLD)", source)
-    xmin, ymin, xmax, ymax = _extent(boundary or strokes)
+    xmin, ymin, xmax, ymax = coarse.extent(is_b_stroke if boundary else np.ones(len(strokes), bool))
     w_units = xmax - xmin
     if not w_units > 0 or not (ymax - ymin) > 0:
         if boundary:
@@ -364,22 +392,25 @@ def build_pattern(
     log.debug("scale %.6g mm/unit (%s), epsilon %.4g mm, merge %.4g mm",
               mm_per_unit, scale_note, eps, tol)
 
-    # Sample every stroke in millimetres.
-    p0, p1, seg_stroke = [], [], []
+    # Sample every stroke in millimetres: straight strokes are their coarse points (each
+    # segment's two ends), curves are sampled at epsilon.
     step_units = eps / mm_per_unit
     budget = _Budget(limits.max_segments)
+    polylines = []
     for k, s in enumerate(strokes):
-        pts = _stroke_polyline(s, step_units, budget)
-        pts = (pts - [xmin, ymax if flip_y else ymin]) * mm_per_unit
-        if flip_y:
-            pts[:, 1] = -pts[:, 1]
-        d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        keep = d > 0
-        p0.append(pts[:-1][keep])
-        p1.append(pts[1:][keep])
-        seg_stroke.append(np.full(int(keep.sum()), k))
-    p0, p1 = np.concatenate(p0), np.concatenate(p1)
-    seg_stroke = np.concatenate(seg_stroke)
+        if all(isinstance(seg, (se.Line, se.Close)) for seg in s.segments):
+            budget.take(len(s.segments), s.source)
+            c = coarse.parts[k]
+            polylines.append(np.concatenate([c[:1], c[1::2]]))
+        else:
+            polylines.append(_stroke_polyline(s, step_units, budget))
+    owner = np.repeat(np.arange(len(polylines)), [len(q) for q in polylines])
+    pts = (np.concatenate(polylines) - [xmin, ymax if flip_y else ymin]) * mm_per_unit
+    if flip_y:
+        pts[:, 1] = -pts[:, 1]
+    d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    keep = (owner[1:] == owner[:-1]) & (d > 0)
+    p0, p1, seg_stroke = pts[:-1][keep], pts[1:][keep], owner[:-1][keep]
 
     # Creases are chains of one (assignment, angle) class.
     cls_keys = [(s.assignment.value, None if s.fold_angle is None else round(s.fold_angle, 9))
@@ -435,7 +466,6 @@ def build_pattern(
         warnings.append(msg)
         log.warning("%s: %s", source, msg)
 
-    is_b_stroke = np.array([s.assignment is Assignment.BOUNDARY for s in strokes])
     edge_bnd = np.zeros(len(edges), bool)  # crease edges read as boundary
     if not boundary:
         ring, how = _crease_outline(vertices, edges, tol)

@@ -484,9 +484,14 @@ def read_svg_strokes(path: str | Path, *, strict: bool = False,
             unknown.setdefault(key, ref)
             unknown_count[key] = unknown_count.get(key, 0) + 1
             return
-        path = _shape_path(el, tag, ref) * total
-        path.reify()
-        subpaths = _subpath_segments(path)
+        if tag == "line":  # the common case, without building a path
+            ends = [total.point_in_matrix_space(tuple(_length(el, a, ref, 0.0) for a in pair))
+                    for pair in (("x1", "y1"), ("x2", "y2"))]
+            subpaths = [[se.Line(*ends)]]
+        else:
+            path = _shape_path(el, tag, ref) * total
+            path.reify()
+            subpaths = _subpath_segments(path)
         angle = None
         if assignment is Assignment.FLAT:
             angle = 0.0
