@@ -105,7 +105,8 @@ class TensionKeyframe:
     excess_mm : (q,) float
         Their stretch beyond the cap (mm; 0 elsewhere).
     thread_of : dict
-        Servo ID -> thread index.
+        Servo ID -> the indices of the threads its spool reels (a list: a winch may reel
+        several threads by one length).
     angle0 : dict
         Servo ID -> its shaft angle when the bus started (rad).
     radius_mm, sense, stall_stiffness_n_mm : float
@@ -129,9 +130,13 @@ class TensionKeyframe:
     def tension_at(self, servo_id: int, shaft_angle_rad: float, t: float,
                    faults=None) -> float:
         """Thread tension of ``servo_id``'s winch at bus time ``t`` (N)."""
-        k = self.thread_of.get(servo_id)
-        if k is None or servo_id not in self.angle0:
+        ks = self.thread_of.get(servo_id)
+        if not ks or servo_id not in self.angle0:
             return 0.0
+        return sum(self._thread_tension(k, servo_id, shaft_angle_rad, t, faults) for k in ks)
+
+    def _thread_tension(self, k: int, servo_id: int, shaft_angle_rad: float, t: float,
+                        faults) -> float:
         active = faults.plant_faults(servo_id, t) if faults is not None else ()
         if PlantFault.BROKEN_THREAD in active:
             return 0.0

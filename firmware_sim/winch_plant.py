@@ -128,10 +128,14 @@ class WinchPlant(Plant):
     sheet : StringDrivenSheet
         Its material gives the tensions in N.
     servo_ids : sequence of int
-        ``servo_ids[k]`` reels thread k.
+        ``servo_ids[w]`` is winch w's servo; its spool reels every thread of that winch
+        by one length (the threads' tensions add on its shaft).
     rigged_lengths : (q,) float
         Each thread's pulled length when rigged (mm).
     settings : WinchSettings, optional
+    winch_of_thread : (q,) int, optional
+        The winch of every thread (a plan's ``schedule.winch``, from 0); by default one
+        winch per thread.
 
     Attributes
     ----------
@@ -148,7 +152,8 @@ class WinchPlant(Plant):
         ``rigged_lengths`` not one per thread, a servo ID given twice, or a negative slack.
     """
 
-    def __init__(self, sheet, servo_ids: Sequence[int], rigged_lengths, settings: WinchSettings | None = None):
+    def __init__(self, sheet, servo_ids: Sequence[int], rigged_lengths, settings: WinchSettings | None = None,
+                 winch_of_thread=None):
         super().__init__()
         self.record = None
         self.settings = s = settings or WinchSettings()
@@ -170,11 +175,18 @@ class WinchPlant(Plant):
         ids = [int(i) for i in servo_ids]
         if len(set(ids)) != len(ids):
             raise InputError(f"servo IDs repeat: {ids}")
-        self.thread_of = {sid: k for k, sid in enumerate(ids[:q])}
-        if len(ids) < q:
-            log.warning("%d winches for %d threads: threads %s stay slack", len(ids), q,
-                        ", ".join(f"L{k + 1}" for k in range(len(ids), q)))
-            sheet.slack[len(ids):] = True
+        winch = np.arange(q) if winch_of_thread is None else np.asarray(winch_of_thread, dtype=int)
+        if winch.shape != (q,) or (q and (winch.min() < 0)):
+            raise InputError(f"winch_of_thread: expected {q} winch indices >= 0, got {winch_of_thread!r}")
+        self.winch_of_thread = winch
+        n_winches = int(winch.max()) + 1 if q else 0
+        #: servo ID -> the threads its spool reels
+        self.thread_of = {sid: np.flatnonzero(winch == w).tolist() for w, sid in enumerate(ids[:n_winches])}
+        if len(ids) < n_winches:
+            idle = np.flatnonzero(winch >= len(ids))
+            log.warning("%d servos for %d winches: threads %s stay slack", len(ids), n_winches,
+                        ", ".join(f"L{k + 1}" for k in idle))
+            sheet.slack[idle] = True
         self.angle0: dict[int, float] = {}
         self.angle: dict[int, float] = {}
         self.tension = np.zeros(q)
@@ -193,14 +205,14 @@ class WinchPlant(Plant):
     # ---------------------------------------------------------------- the contract
     def load_torque(self, servo_id: int, shaft_angle_rad: float,
                     shaft_velocity_rad_s: float, t: float) -> float:
-        k = self.thread_of.get(servo_id)
-        if k is None:
+        ks = self.thread_of.get(servo_id)
+        if not ks:
             return 0.0
         self.angle0.setdefault(servo_id, shaft_angle_rad)
         self.angle[servo_id] = shaft_angle_rad
         r = self.settings.spool_radius_mm / 1000.0
         sense = 1.0 if self.settings.reel_in_positive else -1.0
-        return -sense * float(self.tension[k]) * r
+        return -sense * float(self.tension[ks].sum()) * r
 
     @property
     def answers_after_step(self) -> bool:
@@ -216,10 +228,11 @@ class WinchPlant(Plant):
         """Mark the threads broken by ``t`` slack; whether a snag holds the sheet."""
         faults = {sid: self.faults.plant_faults(sid, t) if self.faults is not None else ()
                   for sid in self.thread_of}
-        for sid, k in self.thread_of.items():
-            if PlantFault.BROKEN_THREAD in faults[sid] and not self.sheet.slack[k]:
-                log.info("plant: thread L%d of servo %d broke at %.2f s", k + 1, sid, t)
-                self.sheet.slack[k] = True
+        for sid, ks in self.thread_of.items():
+            for k in ks:
+                if PlantFault.BROKEN_THREAD in faults[sid] and not self.sheet.slack[k]:
+                    log.info("plant: thread L%d of servo %d broke at %.2f s", k + 1, sid, t)
+                    self.sheet.slack[k] = True
         return any(PlantFault.SNAG in f for f in faults.values())
 
     def step(self, t: float) -> None:
@@ -295,7 +308,7 @@ class WinchPlant(Plant):
         self._keyframe = TensionKeyframe(
             t_solved=t, ramp_s=time.monotonic() - started, tension_n=pull.copy(),
             previous_n=previous, reeled_mm=reeled, stalled=over > 0, excess_mm=over,
-            thread_of=dict(self.thread_of), angle0=dict(self.angle0),
+            thread_of={sid: list(ks) for sid, ks in self.thread_of.items()}, angle0=dict(self.angle0),
             radius_mm=s.spool_radius_mm, sense=1.0 if s.reel_in_positive else -1.0,
             stall_stiffness_n_mm=s.stall_stiffness_n_mm)
         self._rest = (key, lengths) if at_rest else None
@@ -308,9 +321,9 @@ class WinchPlant(Plant):
         taken up included."""
         out = np.zeros(self.sheet.threads.n)
         sense = 1.0 if self.settings.reel_in_positive else -1.0
-        for sid, k in self.thread_of.items():
+        for sid, ks in self.thread_of.items():
             if sid in self.angle:
-                out[k] = sense * (self.angle[sid] - self.angle0[sid]) * self.settings.spool_radius_mm
+                out[ks] = sense * (self.angle[sid] - self.angle0[sid]) * self.settings.spool_radius_mm
         return out
 
     def _make_snapshot(self, reeled) -> dict:
@@ -363,14 +376,16 @@ def dry_run_summary(plant: WinchPlant | ProcessPlant) -> dict:
     out = {"units": {"length": "mm", "tension": "N", "time": "s"},
            "t": round(snap["t"], 3), "plant_steps": snap["steps"],
            "material": snap["material"],
-           "winches": [{"servo": sid, "loop": f"L{k + 1}",
-                        "reeled_mm": mm("reeled_mm", k),
-                        "slack_mm": mm("slack_mm", k),
-                        "slack_taken_up_mm": mm("slack_taken_up_mm", k),
-                        "tension_n": mm("tension_n", k),
-                        "peak_tension_n": mm("peak_tension_n", k),
-                        "slack": bool(snap["slack"][k])}
-                       for sid, k in sorted(plant.thread_of.items(), key=lambda x: x[1])],
+           # per winch (servo): its threads share one reel; their tensions add on its shaft
+           "winches": [{"servo": sid, "loop": "+".join(f"L{k + 1}" for k in ks),
+                        "loops": [f"L{k + 1}" for k in ks],
+                        "reeled_mm": mm("reeled_mm", ks[0]),
+                        "slack_mm": mm("slack_mm", ks[0]),
+                        "slack_taken_up_mm": mm("slack_taken_up_mm", ks[0]),
+                        "tension_n": round(float(np.sum(snap["tension_n"][ks])), 4),
+                        "peak_tension_n": round(float(np.sum(snap["peak_tension_n"][ks])), 4),
+                        "slack": bool(np.all(snap["slack"][ks]))}
+                       for sid, ks in sorted(plant.thread_of.items(), key=lambda x: x[1][0])],
            "max_strain": round(snap["max_strain"], 6)}
     if "iterations" in snap:
         out["plant_iterations"] = snap["iterations"]
@@ -382,7 +397,8 @@ def dry_run_summary(plant: WinchPlant | ProcessPlant) -> dict:
         out["source"] = record.doc["source"]
         out["hausdorff_rel_to_final_target"] = round(hausdorff_rel(target, snap["vertices"], diag), 6)
         sched = record.doc["schedule"]["length_mm"]
-        out["schedule_reel_mm"] = [round(a - b, 4) for a, b in zip(sched[0], sched[-1])]
+        first = [ks[0] for _, ks in sorted(plant.thread_of.items(), key=lambda x: x[1][0])]
+        out["schedule_reel_mm"] = [round(sched[0][k] - sched[-1][k], 4) for k in first]
     return out
 
 
@@ -411,9 +427,10 @@ def plant_from_plan(plan_dir: str | Path, servo_ids: Sequence[int],
     sim = SimSettings(**{**record.doc["options"]["sim"], "material": record.material.name})
     if settings.material is not None:
         sim = replace(sim, material=settings.material)
-    sheet = StringDrivenSheet(mesh, record.thread_segments(), record.doc["anchor_mm"], sim)
+    sheet = StringDrivenSheet(mesh, record.thread_segments(), record.fixed_points, sim)
     rigged = np.asarray(record.doc["schedule"]["length_mm"][0], dtype=float)
-    plant = WinchPlant(sheet, servo_ids, rigged, settings)
+    plant = WinchPlant(sheet, servo_ids, rigged, settings,
+                       winch_of_thread=np.asarray(record.doc["schedule"]["winch"]) - 1)
     plant.record = record
     log.info("winch plant: %d threads of %s (%s) on servos %s, spool radius %.1f mm, slack "
              "%s mm", len(rigged), record.doc["source"], sheet.material.name,

@@ -2,8 +2,10 @@
 
 1. ``stringfold plan`` on :data:`DEMO_PATTERN` with its defaults (mesh, target motion,
    strings, one thread per string, a per-thread schedule validated by simulation, the
-   paper's uniform pull with props for comparison);
-2. a rehearsal: an emulated bus (:mod:`firmware_sim`, one XM430-W350 winch per thread at
+   fewest winches whose shared schedule still validates, the paper's uniform pull with
+   props for comparison);
+2. a rehearsal: an emulated bus (:mod:`firmware_sim`, one XM430-W350 winch per winch of the
+   schedule, reeling all its threads, at
    1 Mbaud, 10 mm spools) whose winches pull the plan's simulated sheet, driven by the
    rig's :class:`~rig.fold_runner.FoldRunner` exactly as a real rig would be (prepare,
    home, one sync write and one sync read per control cycle, the safety envelope, safe
@@ -181,6 +183,7 @@ def rehearse(plan_dir: Path, record, *, progress=None, settle_steps: int = 20,
         "completed": bool(run_log.completed), "stop_reason": run_log.stop_reason,
         "cycles": int(len(run_log.time_s)),
         "max_tracking_error_mm": np.round(run_log.max_tracking_error_mm, 4).tolist(),
+        "winch_threads": [w["loop"] for w in dry["winches"]],
         "reeled_mm": [w["reeled_mm"] for w in dry["winches"]],
         "planned_reel_mm": dry["schedule_reel_mm"],
         "tension_n": [w["tension_n"] for w in dry["winches"]],
@@ -204,7 +207,7 @@ def _rehearsal_section(record, r: dict) -> str:
     from stringfold.planner import align_rigidly, draw_sheet, png_data_uri
 
     run_log = r["log"]
-    names = record.doc["schedule"]["loops"]
+    names = r.get("winch_threads") or record.doc["schedule"]["loops"]  # per winch
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     cmap = plt.get_cmap("tab10")
     for k in range(run_log.commanded_mm.shape[1]):
@@ -245,7 +248,7 @@ def _rehearsal_section(record, r: dict) -> str:
         f"(the plan's simulation: "
         f"{100 * r['hausdorff_rel_planned']:.2f}%).</p>"
         f"<img alt='winch positions' src='{plot}'><img alt='folded sheet' src='{sheets}'>"
-        "<table><tr><th class='l'>thread</th><th>servo</th><th>planned reel (mm)</th>"
+        "<table><tr><th class='l'>threads</th><th>servo</th><th>planned reel (mm)</th>"
         "<th>reeled (mm)</th><th>max tracking error (mm)</th><th>tension at the end (N)</th>"
         f"</tr>{rows}</table>"
     )

@@ -307,7 +307,7 @@ def _drive_plan(plan_dir, record, ids):
         for row, ts in zip(sched.lengths, sched.time_s):
             goal.clearParam()
             for sid in ids:
-                k = plant.thread_of[sid]
+                k = plant.thread_of[sid][0]
                 g = start[sid] + round((sched.lengths[0, k] - row[k]) * ticks_per_mm)
                 goal.addParam(sid, list((g & 0xFFFFFFFF).to_bytes(4, "little")))
             assert goal.txPacket() == sdk.COMM_SUCCESS

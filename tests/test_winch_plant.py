@@ -14,14 +14,14 @@ def _reel(plant, record, rows=None, t0=0.0, dt=0.1, angle0=None):
     """Turn every winch along the plan's schedule, stepping the plant at each row."""
     L = np.array(record.doc["schedule"]["length_mm"])
     s = plant.settings
-    ids = sorted(plant.thread_of, key=plant.thread_of.get)
+    ids = sorted(plant.thread_of, key=lambda sid: plant.thread_of[sid][0])
     angle0 = angle0 or {sid: 0.3 * sid for sid in ids}  # arbitrary start angles
     torques = []
     for i in (range(len(L)) if rows is None else rows):
         t = t0 + i * dt
         row = []
         for sid in ids:
-            k = plant.thread_of[sid]
+            k = plant.thread_of[sid][0]  # the spool reels all its threads by one length
             theta = angle0[sid] + shaft_angle_for(L[0, k] - L[i, k], s)
             row.append(plant.load_torque(sid, theta, 0.0, t))
         torques.append(row)
@@ -73,7 +73,7 @@ def test_a_snag_stalls_the_sheet_and_a_broken_thread_goes_slack(small_plan):
 def test_fewer_winches_than_threads_leave_the_rest_slack(small_plan, caplog):
     plan, record, out = small_plan
     plant = plant_from_plan(out, [7])
-    assert plant.thread_of == {7: 0}
+    assert plant.thread_of == {7: [0]}
     assert plant.snapshot()["slack"][1:].all() and "stay slack" in caplog.text
     assert plant.load_torque(8, 1.0, 0.0, 0.0) == 0.0  # a servo without a thread: no load
 
@@ -112,7 +112,7 @@ def _drive_schedule(device, ids, thread_of, sched, ticks_per_mm):
     for row, ts in zip(sched.lengths, sched.time_s):
         goal.clearParam()
         for sid in ids:
-            k = thread_of[sid]
+            k = thread_of[sid][0]
             g = start[sid] + round((sched.lengths[0, k] - row[k]) * ticks_per_mm)
             goal.addParam(sid, list((g & 0xFFFFFFFF).to_bytes(4, "little")))
         assert goal.txPacket() == sdk.COMM_SUCCESS
@@ -186,7 +186,7 @@ def test_sim_bus_cli_with_a_plan_is_a_dry_run_of_the_fold(small_plan, tmp_path):
         device = proc.stdout.readline().strip()
         assert device.startswith("/dev/"), proc.stderr.read()
         ticks_per_mm = 4096 / (2 * math.pi * 10.0)
-        port, ph, txrx = _drive_schedule(device, ids, {sid: k for k, sid in enumerate(ids)},
+        port, ph, txrx = _drive_schedule(device, ids, {sid: [k] for k, sid in enumerate(ids)},
                                          record.schedule, ticks_per_mm)
         time.sleep(2.0)  # the sheet settles
         port.closePort()
@@ -199,3 +199,27 @@ def test_sim_bus_cli_with_a_plan_is_a_dry_run_of_the_fold(small_plan, tmp_path):
     assert [w["reeled_mm"] for w in summary["winches"]] == pytest.approx(
         summary["schedule_reel_mm"], abs=8 / ticks_per_mm)
     assert "from the plan's final target" in err
+
+
+def test_one_servo_reels_every_thread_of_its_winch_and_feels_their_tensions(small_plan):
+    """A shared winch: one spool reels all its threads by the same length, and the
+    servo's shaft carries the sum of their tensions."""
+    from stringfold.firmware_sim.winch_plant import WinchPlant
+
+    plan, record, out = small_plan
+    base = plant_from_plan(out, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12][: len(record.loops)])
+    q = base.sheet.threads.n
+    assert q >= 2
+    plant = WinchPlant(base.sheet, [5], base.rigged, base.settings,
+                       winch_of_thread=np.zeros(q, dtype=int))
+    assert plant.thread_of == {5: list(range(q))}
+    theta = shaft_angle_for(2.0, plant.settings)
+    plant.load_torque(5, 0.0, 0.0, 0.0)  # the shaft's start
+    plant.load_torque(5, theta, 0.0, 0.1)
+    plant.step(0.1)
+    snap = plant.snapshot()
+    assert snap["reeled_total_mm"] == pytest.approx(np.full(q, 2.0))
+    r = plant.settings.spool_radius_mm / 1000.0
+    sense = 1.0 if plant.settings.reel_in_positive else -1.0
+    assert plant.load_torque(5, theta, 0.0, 0.2) == pytest.approx(-sense * snap["tension_n"].sum() * r)
+    assert snap["tension_n"].sum() > 0

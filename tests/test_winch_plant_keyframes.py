@@ -20,7 +20,7 @@ def _keyframe(**kw) -> TensionKeyframe:
     base = dict(t_solved=1.0, ramp_s=0.5, tension_n=np.array([4.0, 2.0]),
                 previous_n=np.array([2.0, 2.0]), reeled_mm=np.array([1.0, 1.0]),
                 stalled=np.array([False, False]), excess_mm=np.zeros(2),
-                thread_of={1: 0, 2: 1}, angle0={1: 0.0, 2: 0.0}, radius_mm=10.0, sense=1.0,
+                thread_of={1: [0], 2: [1]}, angle0={1: 0.0, 2: 0.0}, radius_mm=10.0, sense=1.0,
                 stall_stiffness_n_mm=50.0)
     base.update(kw)
     return TensionKeyframe(**base)
@@ -124,8 +124,8 @@ def test_the_equilibrium_plant_folds_the_schedule_and_keeps_the_sheet_at_rest(sm
     rows = np.linspace(0, len(lengths) - 1, 6).round().astype(int)
     for k, row in enumerate(rows):
         reel = lengths[0] - lengths[row]
-        for sid, j in plant.thread_of.items():
-            plant.load_torque(sid, shaft_angle_for(float(reel[j]), plant.settings), 0.0, k)
+        for sid, js in plant.thread_of.items():
+            plant.load_torque(sid, shaft_angle_for(float(reel[js[0]]), plant.settings), 0.0, k)
         plant.step(float(k))
         model = plant.torque_model()
         assert model is not None and np.isfinite(model.tension_n).all()
