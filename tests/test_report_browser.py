@@ -199,3 +199,14 @@ def test_crowded_labels_move_apart_with_leader_lines():
         assert not any(layout.LabelPlacer.overlaps(b, placer.obstacles) for b in placer.boxes)
     finally:
         plt.close(fig)
+
+
+def test_open_threads_leave_the_sheet_at_both_ends_towards_the_anchor(record):
+    legs = figures.thread_legs(record)
+    anchor = np.asarray(record.doc["anchor_mm"], float)
+    assert len(legs) == len(record.solution["loops"])
+    for lp, ends in zip(record.solution["loops"], legs):
+        assert not lp["closed"]
+        assert [p for p, _ in ends] == [lp["points"][0], lp["points"][-1]]
+        for _, end in ends:
+            np.testing.assert_array_equal(end, anchor)

@@ -17,8 +17,8 @@ from .report_layout import (WARN, LabelPlacer, figure_png, hole_margin_mm, hole_
                             mpl_pyplot, point_labels, thread_colours)
 
 __all__ = ["FIGURES", "COLOURS", "pattern_figure", "fig_pattern", "draw_sheet", "nice_length",
-           "fig_motion", "target_lengths", "thread_panels", "fig_lengths", "hidden_curves",
-           "validation_curves", "fig_validation", "fig_schedule"]
+           "fig_motion", "thread_legs", "target_lengths", "thread_panels", "fig_lengths",
+           "hidden_curves", "validation_curves", "fig_validation", "fig_schedule"]
 
 COLOURS = {"M": "#d62728", "V": "#1f77b4", "B": "black", "F": "#c8c850", "U": "#cc00cc",
            "C": "#2ca02c", "J": "#c8c850"}
@@ -148,7 +148,7 @@ def _thread_points(record, V) -> list[np.ndarray]:
                      float).reshape(-1, 3) for lp in record.solution["loops"]]
 
 
-def _thread_legs(record) -> list[list[tuple[int, np.ndarray]]]:
+def thread_legs(record) -> list[list[tuple[int, np.ndarray]]]:
     """Per thread, its legs off the sheet: (point id, the fixed end in the sheet's frame, mm):
     an anchor string to its base-plate hole, an open thread's two ends to the anchor."""
     d = record.doc
@@ -174,7 +174,7 @@ def _draw_threads(ax, record, V, colours, near, move=None, stub: float = 20.0):
     frame to the pose's), and the holes."""
     pv = np.asarray(record.arrays["point_vertex"])
     R, t = move if move is not None else (np.eye(3), np.zeros(3))
-    for q, (P, legs) in enumerate(zip(_thread_points(record, V), _thread_legs(record))):
+    for q, (P, legs) in enumerate(zip(_thread_points(record, V), thread_legs(record))):
         if len(P) > 1:
             ax.plot(*P.T, color=colours[q], lw=1.8, zorder=8)
         elif len(P):
