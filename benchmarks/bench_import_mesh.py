@@ -20,6 +20,8 @@ includes the interpreter and its imports, ``baseline_rss_mb``), and what happene
   tolerance: imported;
 * ``grid-690``: 690 mountain lines across and 690 valley lines down (476,100 pairs and
   crossings, just under the limit), 0.01 mm merge tolerance: imported;
+* ``random-49k-tiny``: 49,000 random lines 2 px long (just under the element limit),
+  0.0001 mm merge tolerance: imported;
 * ``random-650k``: 650,000 random lines (a 47 MB file): refused by the element count.
 """
 from __future__ import annotations
@@ -75,6 +77,15 @@ def random_short(path: Path, n: int) -> Path:
     return write_lines(path, c - d, c + d)
 
 
+def random_tiny(path: Path, n: int) -> Path:
+    """n random lines 2 px long (a file near the element limit)."""
+    rng = np.random.default_rng(5)
+    c = rng.uniform(3, 397, (n, 2))
+    ang = rng.uniform(0, math.pi, n)
+    d = np.stack([np.cos(ang), np.sin(ang)], 1)
+    return write_lines(path, c - d, c + d)
+
+
 def grid(path: Path, n: int) -> Path:
     """n mountain lines across, n valley lines down, jittered."""
     rng = np.random.default_rng(3)
@@ -118,6 +129,7 @@ LARGE = [  # name, writer, size, merge tolerance (mm), pair limit
     ("random-2000-long-unlimited", random_long, 2000, "0.001", "2000000"),
     ("random-2000-short", random_short, 2000, "0.001", "-"),
     ("grid-690", grid, 690, "0.01", "-"),
+    ("random-49k-tiny", random_tiny, 49_000, "0.0001", "-"),
     ("random-650k", random_long, 650_000, "-", "-"),
 ]
 

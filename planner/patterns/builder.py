@@ -542,12 +542,13 @@ def build_pattern(
     # Deterministic order: by the first input stroke, then position along it.
     chains.sort(key=lambda c: (int(edge_stroke[c[2]].min()), int(c[2].min())))
     creases: list[Crease] = []
-    edge_crease = np.empty(len(edges), dtype=int)
-    edges_out = np.empty_like(edges)
-    pos = 0
     for cid, (vchain, closed, eids) in enumerate(chains):
-        ids, first_at = np.unique(edge_stroke[eids], return_index=True)
-        s_ids = [int(i) for i in ids[np.argsort(first_at)]]  # in order along the crease
+        es = edge_stroke[eids]
+        if (es == es[0]).all():
+            s_ids = [int(es[0])]
+        else:
+            ids, first_at = np.unique(es, return_index=True)
+            s_ids = [int(i) for i in ids[np.argsort(first_at)]]  # in order along the crease
         first = strokes[s_ids[0]]
         if edge_flat[eids[0]]:
             assignment, angle = Assignment.FLAT, 0.0
@@ -557,10 +558,13 @@ def build_pattern(
             assignment, angle = first.assignment, first.fold_angle
         creases.append(Crease(cid, assignment, angle, vchain, closed,
                               tuple(strokes[i].source for i in s_ids)))
-        k = len(eids)
-        edges_out[pos : pos + k] = np.stack([vchain[:-1], vchain[1:]], axis=1)
-        edge_crease[pos : pos + k] = cid
-        pos += k
+    # Edges in crease order, each from one chain vertex to the next.
+    all_v = np.concatenate([c[0] for c in chains])
+    n_v = np.array([len(c[0]) for c in chains])
+    inner = np.ones(len(all_v) - 1, bool)
+    inner[np.cumsum(n_v)[:-1] - 1] = False  # the step from one chain to the next
+    edges_out = np.stack([all_v[:-1][inner], all_v[1:][inner]], axis=1)
+    edge_crease = np.repeat(np.arange(len(chains)), n_v - 1)
 
     # Every crease on the sheet.
     sheet = shapely.Polygon(outer, holes)

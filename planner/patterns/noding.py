@@ -551,7 +551,7 @@ def _walk_chains(end_v, end_e, partner, chain_of, n_chains, m):
     chains = []
     for c, (hs_e, vf, vt) in enumerate(zip(np.split(e_all, cuts), np.split(v_from, cuts),
                                           np.split(v_to, cuts))):
-        chains.append((np.r_[vf[:1], vt], bool(closed[c]), hs_e))
+        chains.append((np.concatenate((vf[:1], vt)), bool(closed[c]), hs_e))
     return chains
 
 
