@@ -156,6 +156,7 @@ def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: floa
     for _ in range(max_iterations):
         res, n_pairs = contact_step(model, state, ctx.pin, ctx.contact, newton=ctx.newton)
         if not res.accepted:
+            log.debug("converge: step refused after %d iterations", done)
             return state, done, False, n_pairs
         state = res.state
         done += 1
@@ -165,6 +166,7 @@ def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: floa
         turned = float(np.abs(a1 - a0).max())
         # (a stale factor's short step proves nothing: only a fresh one may end it)
         if turned < tol_rad and moved < tol_mm and ctx.newton.last_fresh:
+            log.debug("converge: converged after %d iterations", done)
             return state, done, True, n_pairs
         # Stagnation: in contact the barrier's pairs change from iteration to iteration
         # and the changes cycle instead of falling; ``patience`` iterations without a
@@ -175,6 +177,8 @@ def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: floa
         else:
             since += 1
             if since >= patience:
+                log.debug("converge: stagnated after %d iterations (change %.3g of the tolerance)",
+                          done, size)
                 return state, done, False, n_pairs
         a0, V0 = a1, V1
     return state, done, False, n_pairs
