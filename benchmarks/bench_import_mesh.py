@@ -20,8 +20,9 @@ includes the interpreter and its imports, ``baseline_rss_mb``), and what happene
   tolerance: imported;
 * ``grid-690``: 690 mountain lines across and 690 valley lines down (476,100 pairs and
   crossings, just under the limit), 0.01 mm merge tolerance: imported;
-* ``random-49k-tiny``: 49,000 random lines 2 px long (just under the element limit),
+* ``random-19k-tiny``: 19,000 random lines 2 px long (just under the element limit),
   0.0001 mm merge tolerance: imported;
+* ``curves-19k``: 19,000 cubic Bezier paths on a grid (curves cost most per element);
 * ``random-650k``: 650,000 random lines (a 47 MB file): refused by the element count.
 """
 from __future__ import annotations
@@ -86,6 +87,20 @@ def random_tiny(path: Path, n: int) -> Path:
     return write_lines(path, c - d, c + d)
 
 
+def curves(path: Path, n: int) -> Path:
+    """n small cubic Bezier paths, one per cell of a grid (they do not touch)."""
+    side = int(math.ceil(math.sqrt(n)))
+    cell = 396 / side
+    rows = [HEAD, RECT]
+    for i in range(n):
+        x, y = 2 + cell * (i % side), 2 + cell * (i // side)
+        rows.append(f'<path d="M {x:.3f},{y + cell / 2:.3f} c {cell / 4:.3f},{-cell / 3:.3f} '
+                    f'{cell / 2:.3f},{cell / 3:.3f} {0.8 * cell:.3f},0" fill="none" '
+                    f'stroke="{"red" if i % 2 else "blue"}"/>')
+    path.write_text("\n".join(rows + ["</svg>"]))
+    return path
+
+
 def grid(path: Path, n: int) -> Path:
     """n mountain lines across, n valley lines down, jittered."""
     rng = np.random.default_rng(3)
@@ -129,7 +144,8 @@ LARGE = [  # name, writer, size, merge tolerance (mm), pair limit
     ("random-2000-long-unlimited", random_long, 2000, "0.001", "2000000"),
     ("random-2000-short", random_short, 2000, "0.001", "-"),
     ("grid-690", grid, 690, "0.01", "-"),
-    ("random-49k-tiny", random_tiny, 49_000, "0.0001", "-"),
+    ("random-19k-tiny", random_tiny, 19_000, "0.0001", "-"),
+    ("curves-19k", curves, 19_000, "0.0001", "-"),
     ("random-650k", random_long, 650_000, "-", "-"),
 ]
 

@@ -116,12 +116,18 @@ def _segment_points(seg, step: float, budget: _Budget | None = None, where=None)
         if budget is not None:
             budget.take(1, where)
         return np.array([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]], dtype=float)
-    length = float(seg.length(error=1e-6))
+    # Length from a 64-chord polyline (within about 1e-4 of the arc length for the curves
+    # of a drawing; svgelements' adaptive quadrature costs 0.5 ms a curve).
+    coarse = np.asarray(seg.npoint(np.linspace(0.0, 1.0, 65)), dtype=float)
+    length = float(np.linalg.norm(np.diff(coarse, axis=0), axis=1).sum())
     n = max(1, int(math.ceil(length / step - 1e-9))) if step > 0 else 1
     if budget is not None:
         budget.take(n, where)  # before anything is allocated
-    dense = np.linspace(0.0, 1.0, 16 * n + 1)
-    pts = np.asarray(seg.npoint(dense), dtype=float)
+    if 16 * n + 1 <= len(coarse):  # short curves: the 64 chords are the arc-length table
+        dense, pts = np.linspace(0.0, 1.0, len(coarse)), coarse
+    else:
+        dense = np.linspace(0.0, 1.0, 16 * n + 1)
+        pts = np.asarray(seg.npoint(dense), dtype=float)
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
     if arc[-1] <= 0:
         return pts[[0, -1]]

@@ -5,8 +5,10 @@ after curve sampling, or more candidate segment pairs (pairs of segments whose b
 boxes overlap, which noding has to test for crossings) than the limits allow. The default
 limits are far above every real crease pattern we know of (the largest third-party one,
 Origami Simulator's Huffman tower, has 352 elements, 1,113 segments and 3,814 segment
-pairs) and low enough that a file at the limits imports within a few seconds and a few
-hundred MB.
+pairs) and low enough that a file at the limits imports, or is refused for what it holds,
+within about 10 s and 600 MB (``benchmarks/bench_import_mesh.py``: 19,000 curved paths
+7 s / 206 MB; a 690 x 690 grid with 476,100 crossings 3.1 s / 495 MB; 2,000 random lines
+across the sheet, 860,000 pairs, refused in 0.35 s / 127 MB).
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ class ImportLimits:
         Pairs of segments whose bounding boxes overlap (the crossing tests of noding).
     """
 
-    max_elements: int = 50_000
+    max_elements: int = 20_000
     max_segments: int = 500_000
     max_segment_pairs: int = 500_000
 
