@@ -44,12 +44,13 @@ def write_svg(tmp_path):
 
 @pytest.fixture(scope="session")
 def small_plan(tmp_path_factory):
-    """A small validated plan (built-in pleat, 3 pleats, 12 mm edges; about 10 s), written to
-    a folder: ``(plan, record, folder)``."""
+    """A small validated plan (built-in pleat, 3 pleats, 12 mm edges; about 10 s), one winch
+    per thread, written to a folder: ``(plan, record, folder)``."""
     from stringfold.planner import PlanOptions, StringOptions, load_pattern, make_plan, save_plan
 
     pattern = load_pattern("builtin:curved-pleat?pleats=3", epsilon=12.0)
-    plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1),
+    plan = make_plan(pattern, PlanOptions(strings=StringOptions(omega=0.01, solutions=1), rounds=1,
+                                          winches="per-thread"),
                      edge_length=12.0, compare=False)
     out = tmp_path_factory.mktemp("small_plan")
     record, _ = save_plan(plan, out)

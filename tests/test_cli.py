@@ -71,14 +71,18 @@ def test_demo_plans_folds_on_the_emulated_rig_and_reports(tmp_path):
     assert report["mesh"]["faces"] > 300
     assert report["motion"]["poses"][-1]["mean_abs_fold_angle_deg"] > 80
     assert report["plan"]["validated"]
+    plan = json.loads((d / "plan.json").read_text())
+    winches = max(plan["schedule"]["winch"])
+    assert winches == plan["winches"]["chosen"] <= len(plan["schedule"]["loops"])
     # the rehearsal: the rig software folded the emulated sheet into the target
     rehearsal = report["rehearsal"]
+    assert len(rehearsal["servos"]) == winches  # one emulated servo per winch
     assert rehearsal["completed"] and rehearsal["hausdorff_rel_to_final_target"] < 0.05
     assert max(rehearsal["max_tracking_error_mm"]) < 2.0
     assert rehearsal["reeled_mm"] == pytest.approx(rehearsal["planned_reel_mm"], abs=0.2)
     for name in ("mesh.ply", "pattern.fold", "motion.npz", "motion.glb", "motion.fold",
                  "strings.json", "strings.svg", "plan.json", "schedule.csv", "plan.fold",
-                 "target.glb", "simulated.glb", "rig_log.csv", "rehearsal.json"):
+                 "target.glb", "simulated.glb", "rig_log.csv", "rehearsal.json", "rehearsal.glb"):
         assert (d / name).stat().st_size > 0, name
     page = (d / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 7 and "Rehearsal on the emulated rig" in page

@@ -89,7 +89,7 @@ def test_plan_json_validates_and_loads_back_into_the_same_plan(planned):
     back = read_plan(out)
     assert back.document() == doc == record.doc  # what was written is what the plan said
     s, orig = back.schedule, plan.solution.schedule
-    assert s.kind == "per-loop"
+    assert s.kind == orig.kind and s.kind in ("per-loop", "shared-winch")
     np.testing.assert_allclose(s.time_s, orig.time_s, atol=1e-4)
     np.testing.assert_allclose(s.lengths, orig.lengths, atol=1e-4)
     np.testing.assert_array_equal(s.winch, orig.winch)
@@ -194,7 +194,7 @@ def test_report_is_one_self_contained_page_with_every_figure(planned):
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
     assert "<span class='ok'>validated</span>" in text and "Precrease the sheet" in text
     for hole in record.holes:  # rigging: every hole to punch, in mm
-        assert f"P{hole['id']}" in text and f"{hole['u'][0]:.2f}" in text
+        assert f"actuation_points[{hole['id']}]" in text and f"{hole['u'][0]:.2f}" in text
     for lp in record.solution["loops"]:
         assert lp["name"] in text
 
@@ -257,3 +257,33 @@ def test_points_beyond_the_creases_fold_what_crease_points_cannot(tmp_path, caps
     assert used & {"panel", "boundary"}
     assert d["rounds"][sol["round"] - 1]["sampling"].startswith("midpoints,panels:")
     assert "round 2" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_plan_drives_the_fewest_winches_that_still_validate(planned):
+    """``--winches auto`` (the default): every grouping tried is in plan.json with its
+    Hausdorff; the chosen one validates, every smaller one tried did not, and it is the
+    schedule (one winch per thread kept as the reference)."""
+    plan, record, out = planned
+    d = json.loads((out / "plan.json").read_text())
+    w = d["winches"]
+    q = len(d["schedule"]["loops"])
+    assert w["asked"] == "auto" and w["threads"] == q
+    rows = {r["winches"]: r for r in w["tried"]}
+    assert rows[q]["validated"]  # one winch per thread validated first
+    chosen = w["chosen"]
+    assert rows[chosen]["validated"] and d["validated"]
+    assert all(not r["validated"] for k, r in rows.items() if k < chosen)
+    assert max(d["schedule"]["winch"]) == chosen
+    assert d["schedule"]["winch"] == rows[chosen]["winch"]
+    sol = d["solutions"][d["chosen"]]
+    assert sol["validation"]["hausdorff_rel_max"] == pytest.approx(rows[chosen]["hausdorff_rel_max"])
+    if chosen < q:
+        assert d["schedule"]["kind"] == "shared-winch"
+        assert d["schedule_per_thread"]["kind"] == "per-loop"
+        # threads of one winch reel in by one length
+        L = np.array(d["schedule"]["length_mm"])
+        reel = L[0] - L
+        for g in set(d["schedule"]["winch"]):
+            cols = [k for k, x in enumerate(d["schedule"]["winch"]) if x == g]
+            assert np.allclose(reel[:, cols], reel[:, cols[:1]], atol=1e-3)

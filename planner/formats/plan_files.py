@@ -407,6 +407,10 @@ def _rebuild_mesh(record: "PlanRecord"):
     keys = ("width", "scale", "epsilon", "merge_tol", "strict", "frame")
     pattern = load_pattern(spec, **{k: inp[k] for k in keys if inp.get(k) is not None})
     mesh = mesh_pattern(pattern, edge_length, min_angle)
+    if inp.get("remesh"):  # a --remesh plan: the remeshed sheet, from its record
+        from ..mesh.adaptive import remesh_from_record
+
+        mesh = remesh_from_record(pattern, mesh, inp["remesh"])
     z = record.arrays
     same = (mesh.faces.shape == z["faces"].shape and np.array_equal(mesh.faces, z["faces"])
             and np.allclose(mesh.vertices, z["rest_vertices"], atol=1e-6))

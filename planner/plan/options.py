@@ -70,7 +70,7 @@ class PlanOptions:
     omega_factor: float = 0.25
     max_speed: float | None = 5.0
     duration: float | None = None
-    winches: int | str = "per-thread"
+    winches: int | str = "auto"
     anchor: tuple | None = None
     uniform_step: float = 0.01
     prop_tolerance: float | None = None
