@@ -10,6 +10,10 @@ is a ``failed`` row with the message; the sweep goes on. Ctrl-C (``KeyboardInter
 cancels what is left, puts ``running`` rows back to ``pending``, closes the cluster and
 raises again: the store then holds exactly the tasks that finished.
 
+Every task carries the client's :func:`.task.code_fingerprint`: a worker that imported other
+planner code (its files were edited since it started) fails the task, saying so, rather than
+plan with other code than the task key promises.
+
 Workers announce a task's start with a Dask event (topic :data:`EVENT_TOPIC`), which marks
 its row ``running`` and counts it as running in the progress.
 """
@@ -77,7 +81,8 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _dask_task(key: str, pattern: str, argv: list, pattern_bytes: bytes | None) -> dict:
+def _dask_task(key: str, pattern: str, argv: list, pattern_bytes: bytes | None,
+               code: str | None = None) -> dict:
     """The function a worker runs: announce the start, then :func:`.task.run_plan_task`."""
     from .task import run_plan_task
 
@@ -88,7 +93,7 @@ def _dask_task(key: str, pattern: str, argv: list, pattern_bytes: bytes | None) 
         w.log_event(EVENT_TOPIC, {"key": key, "started": time.time(), "worker": str(w.address)})
     except Exception:  # not on a worker (or an old scheduler): no start event, no harm
         pass
-    return run_plan_task(key, pattern, argv, pattern_bytes)
+    return run_plan_task(key, pattern, argv, pattern_bytes, code)
 
 
 def _connect(scheduler: str | None, workers: int | None, log_level: int):
@@ -177,9 +182,13 @@ def run_sweep(spec, store, *, scheduler: str | None = None, workers: int | None 
         started = queue.SimpleQueue()
         client.subscribe_topic(EVENT_TOPIC, lambda event: started.put(event[1]))
         by_key = {t.key: t for t in todo}
+        from .task import code_fingerprint
+
+        code = code_fingerprint()
+        store.set_meta(code_fingerprint=code)
         for t in todo:
             data = None if t.is_builtin else Path(t.pattern).read_bytes()
-            fut = client.submit(_dask_task, t.key, t.pattern, list(t.argv), data,
+            fut = client.submit(_dask_task, t.key, t.pattern, list(t.argv), data, code,
                                 key=f"stringfold-plan-{t.key}", retries=0)
             by_future[fut] = t
         store.mark_submitted(by_key)

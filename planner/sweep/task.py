@@ -13,6 +13,8 @@ other machines need no shared file system (a pattern file is sent as bytes too).
 """
 from __future__ import annotations
 
+import functools
+import hashlib
 import logging
 import os
 import platform
@@ -23,7 +25,23 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["plan_figures", "run_plan_task"]
+__all__ = ["code_fingerprint", "plan_figures", "run_plan_task"]
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """SHA-256 (16 hex digits) of the planner's source files as this process first saw them.
+
+    Cached per process, so a long-lived Dask worker keeps the fingerprint of the code it
+    imported: a client whose files differ (the tree was edited, another install) finds out
+    before the worker plans with other code than the task key's version promises.
+    """
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.suffix in (".py", ".json") and "__pycache__" not in p.parts and p.is_file():
+            h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
 
 
 def plan_figures(doc: dict) -> dict:
@@ -78,7 +96,7 @@ def _load(ns, pattern_bytes: bytes | None):
 
 
 def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
-                  pattern_bytes: bytes | None = None) -> dict:
+                  pattern_bytes: bytes | None = None, code: str | None = None) -> dict:
     """Plan one task (on a worker) and return its files and figures; never raises.
 
     Parameters
@@ -92,6 +110,9 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     pattern_bytes : bytes, optional
         The pattern file's bytes as the client read them (used where the path does not hold
         them, e.g. on another machine).
+    code : str, optional
+        The client's :func:`code_fingerprint`; a worker whose own differs fails the task
+        (it would plan with other code) and says to restart the workers.
 
     Returns
     -------
@@ -106,6 +127,12 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     t0 = time.perf_counter()
     out = {"key": key, "worker": f"{platform.node()}:{os.getpid()}", "started": started}
     try:
+        mine = code_fingerprint()
+        if code is not None and code != mine:
+            raise RuntimeError(
+                f"this worker runs other stringfold planner code (fingerprint {mine}) than the "
+                f"sweep's client ({code}): its files changed since the worker started, or it "
+                "is another install; restart the Dask workers")
         from ..commands.plan_commands import plan_options_from_args
         from ..formats.plan_folder import save_plan
         from ..plan.pipeline import make_plan
