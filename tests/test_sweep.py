@@ -293,3 +293,12 @@ def test_interrupted_and_killed_sweep_resumes_without_redoing_tasks(tmp_path):
     plans = sorted(p.name for p in (out / "plans").iterdir())
     assert plans == sorted(Path(r["folder"]).name for r in final.values())  # no partial folder
     assert all((out / r["folder"] / "plan.json").is_file() for r in final.values())
+
+
+def test_a_worker_with_other_planner_code_fails_the_task():
+    from stringfold.planner.sweep.task import code_fingerprint, run_plan_task
+
+    res = run_plan_task("k" * 64, "builtin:straight-crease", ["--jobs", "1"], None,
+                        code="0" * 16)
+    assert not res["ok"] and "restart the Dask workers" in res["error"]
+    assert code_fingerprint() != "0" * 16 and res["seconds"] >= 0
