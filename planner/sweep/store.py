@@ -24,6 +24,7 @@ worker                 ``host:pid`` that ran it
 attempts               times it was submitted
 started, finished      UTC, ISO 8601
 stringfold_version     of the worker
+code_fingerprint       of the planner code the worker ran (:func:`~.task.code_fingerprint`)
 spec_order             position in the last spec that named it
 =====================  ==================================================================
 
@@ -84,6 +85,7 @@ CREATE TABLE IF NOT EXISTS tasks (
     started TEXT,
     finished TEXT,
     stringfold_version TEXT,
+    code_fingerprint TEXT,
     spec_order INTEGER
 );
 """
@@ -134,6 +136,9 @@ class SweepStore:
             for stmt in _SCHEMA.split(";"):
                 if stmt.strip():
                     self.db.execute(stmt)
+            have = {r["name"] for r in self.db.execute("PRAGMA table_info(tasks)")}
+            if "code_fingerprint" not in have:  # a store of an earlier stringfold
+                self.db.execute("ALTER TABLE tasks ADD COLUMN code_fingerprint TEXT")
         self._clean_partial()
 
     # ------------------------------------------------------------------ housekeeping
@@ -295,6 +300,7 @@ class SweepStore:
             "started": _utc(result["started"]) if result.get("started") else None,
             "finished": _utc(result["finished"]) if result.get("finished") else _utc(),
             "stringfold_version": result.get("version", __version__),
+            "code_fingerprint": result.get("code"),
         }
         if values["validated"] is not None:
             values["validated"] = int(values["validated"])

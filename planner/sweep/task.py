@@ -118,7 +118,8 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     -------
     dict
         ``key``, ``ok``, ``seconds`` (wall time on the worker), ``worker`` (host and pid),
-        ``started``/``finished`` (Unix times); when ``ok``: ``files`` (name -> bytes of the
+        ``started``/``finished`` (Unix times), ``code`` (this worker's
+        :func:`code_fingerprint`); when ``ok``: ``files`` (name -> bytes of the
         plan folder) and ``figures`` (:func:`plan_figures`); else ``error`` (one line) and
         ``traceback``.
     """
@@ -126,8 +127,9 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     started = time.time()
     t0 = time.perf_counter()
     out = {"key": key, "worker": f"{platform.node()}:{os.getpid()}", "started": started}
+    mine = code_fingerprint()
+    out["code"] = mine
     try:
-        mine = code_fingerprint()
         if code is not None and code != mine:
             raise RuntimeError(
                 f"this worker runs other stringfold planner code (fingerprint {mine}) than the "
