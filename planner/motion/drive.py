@@ -136,8 +136,10 @@ def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: floa
              max_iterations: int, patience: int = 8):
     """Iterate at the current drive until an iteration moves no fold angle by more than
     ``tol_deg`` (degrees) and no vertex by more than ``tol_pos`` of the diagonal, or until
-    ``patience`` iterations in a row did not shrink the change by a tenth (stagnation,
-    which contact causes).
+    ``patience`` iterations in a row with barrier pairs in force did not shrink the change
+    by a tenth (stagnation, which contact causes; without contact a slowly shrinking change
+    goes on to ``max_iterations``: wavy pleats at 20k faces stagnated after 9 final
+    iterations 59 times the tolerance away, at a mean fold of 81.5 deg).
 
     Returns
     -------
@@ -175,7 +177,7 @@ def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: floa
         size = max(turned / tol_rad, moved / tol_mm)
         if size < 0.9 * best:
             best, since = size, 0
-        else:
+        elif n_pairs > 0:  # only contact cycles: slow progress without it is progress
             since += 1
             if since >= patience:
                 log.debug("converge: stagnated after %d iterations (change %.3g of the tolerance)",
