@@ -287,3 +287,19 @@ def test_the_plan_drives_the_fewest_winches_that_still_validate(planned):
         for g in set(d["schedule"]["winch"]):
             cols = [k for k, x in enumerate(d["schedule"]["winch"]) if x == g]
             assert np.allclose(reel[:, cols], reel[:, cols[:1]], atol=1e-3)
+
+
+def test_a_plan_that_misses_says_why_in_plan_json(tmp_path, capsys):
+    """Not validated (a threshold no string meets): plan.json carries the diagnosis, the
+    summary prints it, and the files are written all the same."""
+    out = tmp_path / "p"
+    assert main(["plan", "builtin:straight-crease", "--edge-length", "25", "--max-angle", "60",
+                 "--motion-poses", "5", "--threshold", "0.5", "--rounds", "2", "-o", str(out)]) == 0
+    d = json.loads((out / "plan.json").read_text())
+    jsonschema.Draft202012Validator(plan_schema()).validate(d)
+    assert not d["validated"]
+    diag = d["diagnosis"]
+    assert diag["words"] in capsys.readouterr().out
+    assert diag["suggestions"] and "Try:" in diag["words"]
+    assert isinstance(diag["needs_compression"], bool)
+    assert "lower --omega" in diag["words"]

@@ -53,6 +53,7 @@ class Diagnosis:
 
     def document(self) -> dict:
         d = asdict(self)
+        d["needs_compression"] = bool(d["needs_compression"])
         for k in ("worst_t", "hausdorff_rel_max", "pull_residual", "free_residual"):
             if d[k] is not None:
                 d[k] = round(float(d[k]), 6)
@@ -171,12 +172,16 @@ def diagnose(mesh, motion, string_plan, solution, options) -> Diagnosis:
     needs = False
     if modes is not None and modes.G.shape[1] > 0:
         pull, free = tension_only_fit(modes.G, modes.bvec, modes.c)
-        needs = pull > 0.05 and free < COMPRESSION_RATIO * pull
-    spec = parse_sampling_spec(options.strings.sampling)
+        needs = bool(pull > 0.05 and free < COMPRESSION_RATIO * pull)
+    sampling = getattr(string_plan, "sampling", "") or options.strings.sampling
+    spec = parse_sampling_spec(sampling)
     tips = []
     if not spec.panels:
-        tips.append(f"points on the panels (--sampling {options.strings.sampling},panels:"
+        tips.append(f"points on the panels (--sampling {sampling},panels:"
                     f"{max(round(0.1 * mesh.pattern.diagonal), 5)})")
+    elif spec.panels > 0.05 * mesh.pattern.diagonal:
+        tips.append(f"denser points on the panels (panels:{max(round(0.5 * spec.panels), 3)} "
+                    "in --sampling or --extra-points)")
     if unspanned and not spec.boundary:
         tips.append("points on the boundary (add ,boundary:MM to --sampling)")
     tips.append(f"a lower --omega than {options.strings.omega * options.omega_factor ** (options.rounds - 1):.3g} "
