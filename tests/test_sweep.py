@@ -295,10 +295,9 @@ def test_interrupted_and_killed_sweep_resumes_without_redoing_tasks(tmp_path):
     assert all((out / r["folder"] / "plan.json").is_file() for r in final.values())
 
 
-def test_a_worker_with_other_planner_code_fails_the_task():
+def test_a_task_result_names_the_planner_code_it_ran():
     from stringfold.planner.sweep.task import code_fingerprint, run_plan_task
 
-    res = run_plan_task("k" * 64, "builtin:straight-crease", ["--jobs", "1"], None,
-                        code="0" * 16)
-    assert not res["ok"] and "restart the Dask workers" in res["error"]
-    assert code_fingerprint() != "0" * 16 and res["seconds"] >= 0
+    res = run_plan_task("k" * 64, "builtin:no-such-pattern", ["--jobs", "1"])
+    assert not res["ok"] and "no-such-pattern" in res["error"]
+    assert res["code"] == code_fingerprint() and len(res["code"]) == 16

@@ -10,9 +10,10 @@ is a ``failed`` row with the message; the sweep goes on. Ctrl-C (``KeyboardInter
 cancels what is left, puts ``running`` rows back to ``pending``, closes the cluster and
 raises again: the store then holds exactly the tasks that finished.
 
-Every task carries the client's :func:`.task.code_fingerprint`: a worker that imported other
-planner code (its files were edited since it started) fails the task, saying so, rather than
-plan with other code than the task key promises.
+Every row records the :func:`.task.code_fingerprint` of the worker that planned it; a worker
+whose code differs from the planner files beside the client (it started before they were
+edited, or is another install) is named in a warning, once, since the task key holds only
+the stringfold version.
 
 Workers announce a task's start with a Dask event (topic :data:`EVENT_TOPIC`), which marks
 its row ``running`` and counts it as running in the progress.
@@ -81,8 +82,7 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _dask_task(key: str, pattern: str, argv: list, pattern_bytes: bytes | None,
-               code: str | None = None) -> dict:
+def _dask_task(key: str, pattern: str, argv: list, pattern_bytes: bytes | None) -> dict:
     """The function a worker runs: announce the start, then :func:`.task.run_plan_task`."""
     from .task import run_plan_task
 
@@ -93,7 +93,7 @@ def _dask_task(key: str, pattern: str, argv: list, pattern_bytes: bytes | None,
         w.log_event(EVENT_TOPIC, {"key": key, "started": time.time(), "worker": str(w.address)})
     except Exception:  # not on a worker (or an old scheduler): no start event, no harm
         pass
-    return run_plan_task(key, pattern, argv, pattern_bytes, code)
+    return run_plan_task(key, pattern, argv, pattern_bytes)
 
 
 def _connect(scheduler: str | None, workers: int | None, log_level: int):
@@ -182,13 +182,14 @@ def run_sweep(spec, store, *, scheduler: str | None = None, workers: int | None 
         started = queue.SimpleQueue()
         client.subscribe_topic(EVENT_TOPIC, lambda event: started.put(event[1]))
         by_key = {t.key: t for t in todo}
-        from .task import code_fingerprint
+        from .task import current_code_fingerprint
 
-        code = code_fingerprint()
+        code = current_code_fingerprint()
         store.set_meta(code_fingerprint=code)
+        warned = set()
         for t in todo:
             data = None if t.is_builtin else Path(t.pattern).read_bytes()
-            fut = client.submit(_dask_task, t.key, t.pattern, list(t.argv), data, code,
+            fut = client.submit(_dask_task, t.key, t.pattern, list(t.argv), data,
                                 key=f"stringfold-plan-{t.key}", retries=0)
             by_future[fut] = t
         store.mark_submitted(by_key)
@@ -222,6 +223,14 @@ def run_sweep(spec, store, *, scheduler: str | None = None, workers: int | None 
                 else:
                     res = {"ok": False, "error": f"the cluster dropped the task ({fut.status})",
                            "finished": time.time()}
+                worker_code = res.get("code")
+                if worker_code and worker_code != code and res.get("worker") not in warned:
+                    warned.add(res.get("worker"))
+                    log.warning("worker %s planned with other planner code (fingerprint %s) "
+                                "than the files here (%s): it started before they were edited, "
+                                "or is another install; restart the workers for plans of this "
+                                "code (each row records its code_fingerprint)",
+                                res.get("worker"), worker_code, code)
                 status = store.record(t, res)
                 fut.release()
                 if status == "done":

@@ -25,23 +25,26 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["code_fingerprint", "plan_figures", "run_plan_task"]
+__all__ = ["code_fingerprint", "current_code_fingerprint", "plan_figures", "run_plan_task"]
 
 
-@functools.lru_cache(maxsize=1)
-def code_fingerprint() -> str:
-    """SHA-256 (16 hex digits) of the planner's source files as this process first saw them.
-
-    Cached per process, so a long-lived Dask worker keeps the fingerprint of the code it
-    imported: a client whose files differ (the tree was edited, another install) finds out
-    before the worker plans with other code than the task key's version promises.
-    """
+def current_code_fingerprint() -> str:
+    """SHA-256 (16 hex digits) of the planner's source files (``.py``, ``.json``) as they are
+    on disk now."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for p in sorted(root.rglob("*")):
         if p.suffix in (".py", ".json") and "__pycache__" not in p.parts and p.is_file():
             h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """:func:`current_code_fingerprint` as this process first saw it (cached), which for a
+    worker is about the code it imported: a long-lived Dask worker keeps the fingerprint of
+    the code it runs even when the files are edited later."""
+    return current_code_fingerprint()
 
 
 def plan_figures(doc: dict) -> dict:
@@ -96,7 +99,7 @@ def _load(ns, pattern_bytes: bytes | None):
 
 
 def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
-                  pattern_bytes: bytes | None = None, code: str | None = None) -> dict:
+                  pattern_bytes: bytes | None = None) -> dict:
     """Plan one task (on a worker) and return its files and figures; never raises.
 
     Parameters
@@ -110,9 +113,6 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     pattern_bytes : bytes, optional
         The pattern file's bytes as the client read them (used where the path does not hold
         them, e.g. on another machine).
-    code : str, optional
-        The client's :func:`code_fingerprint`; a worker whose own differs fails the task
-        (it would plan with other code) and says to restart the workers.
 
     Returns
     -------
@@ -127,14 +127,8 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     started = time.time()
     t0 = time.perf_counter()
     out = {"key": key, "worker": f"{platform.node()}:{os.getpid()}", "started": started}
-    mine = code_fingerprint()
-    out["code"] = mine
+    out["code"] = code_fingerprint()
     try:
-        if code is not None and code != mine:
-            raise RuntimeError(
-                f"this worker runs other stringfold planner code (fingerprint {mine}) than the "
-                f"sweep's client ({code}): its files changed since the worker started, or it "
-                "is another install; restart the Dask workers")
         from ..commands.plan_commands import plan_options_from_args
         from ..formats.plan_folder import save_plan
         from ..plan.pipeline import make_plan
