@@ -176,7 +176,7 @@ class Winch:
 
 
 def winch_reels(schedule, winches: Sequence[Winch], loop_names: Sequence[str] | None = None,
-                *, tol_mm: float = 1e-6) -> np.ndarray:
+                *, tol_mm: float = 1e-3) -> np.ndarray:
     """Thread each winch has reeled in at each schedule row.
 
     Parameters
@@ -187,6 +187,10 @@ def winch_reels(schedule, winches: Sequence[Winch], loop_names: Sequence[str] | 
         One per winch index of the schedule.
     loop_names : sequence of str, optional
         Loop names for messages (default ``L1``, ``L2``, ...).
+    tol_mm : float
+        How far the reels of one winch's loops may differ (mm): plan.json keeps lengths to
+        1e-4 mm, each loop rounded on its own, so a shared winch's reels differ by up to
+        2e-4 mm there.
 
     Returns
     -------

@@ -83,8 +83,10 @@ def test_the_demo_rehearsal_on_the_lockstep_bus_gives_the_same_figures_twice(sma
         assert r["completed"] and r["stop_reason"] == "completed"
         assert r["hausdorff_rel_to_final_target"] < 0.05
         assert r["reeled_mm"] == pytest.approx(r["planned_reel_mm"], abs=0.2)
-    a, b = ({k: v for k, v in r.items() if k not in ("seconds", "log", "vertices")}
+    a, b = ({k: v for k, v in r.items() if k not in ("seconds", "log", "vertices", "frames")}
             for r in runs)
     assert a == b  # cycles, stop reason, reel, tension, distance to the target ...
     assert runs[0]["log"].to_csv() == runs[1]["log"].to_csv()
     np.testing.assert_array_equal(runs[0]["vertices"], runs[1]["vertices"])
+    for x, y in zip(runs[0]["frames"], runs[1]["frames"]):  # the rehearsal.glb poses
+        np.testing.assert_array_equal(x, y)

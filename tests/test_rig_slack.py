@@ -189,7 +189,8 @@ def test_take_up_removes_the_emulated_rig_s_slack_and_the_fold_reaches_the_targe
     # the schedule reeled from there: its reel on top of the take-up, the sheet folded
     reel = sched.lengths[0] - sched.lengths[-1]
     assert log.completed
-    np.testing.assert_allclose(snap["reeled_mm"], reel, atol=0.2)
+    into_sheet = np.array([result[i].taken_up_mm for i in ids]) - np.array(slack)
+    np.testing.assert_allclose(snap["reeled_mm"], reel + into_sheet, atol=0.2)
     assert hausdorff_rel(plan.motion.vertices[-1], snap["vertices"], plan.pattern.diagonal) < 0.05
 
 

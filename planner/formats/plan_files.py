@@ -71,6 +71,7 @@ from ..plan.loops import Loop
 from ..sim.material import DEFAULT_MATERIAL, Material, get_material
 from .fold import mesh_to_fold
 from ..plan.schedules import Schedule
+from ..plan.winch_search import winch_table
 from .strings_files import string_name
 from ..strings.anchors import anchor_name
 
@@ -155,22 +156,6 @@ def _solution_doc(plan, k: int) -> dict:
             "validation": _validation(res.validation), "props": _props(res.props, names)}
 
 
-def _winches_doc(plan, names: list[str]) -> dict:
-    """The winch search's table (see the module docstring)."""
-    o, res = plan.options, plan.solution
-    search = getattr(plan, "winch_search", None)
-    per = getattr(plan, "per_thread", None)
-    ref = per.validation if per is not None else res.validation
-    q = len(names)
-    rows = [] if search is None else [t.row() for t in search.trials]
-    rows.append({"winches": q, "winch": list(range(1, q + 1)),
-                 "hausdorff_rel_max": round(float(ref.hausdorff_rel_max), 6),
-                 "validated": bool(ref.accepted)})
-    rows.sort(key=lambda r: r["winches"])
-    return {"asked": o.winches, "threads": q, "chosen": int(np.max(res.schedule.winch)) + 1,
-            "tried": rows}
-
-
 def _version() -> str:
     try:
         return version("stringfold")
@@ -239,7 +224,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "validated": bool(plan.validated),
         "material": get_material(o.sim.material).document(),
         "schedule": _schedule(res.schedule, names, plan.tension_n),
-        "winches": _winches_doc(plan, names),
+        "winches": winch_table(plan),
         "schedule_per_thread": (None if getattr(plan, "per_thread", None) is None
                                 else _schedule(plan.per_thread.schedule, names)),
         "diagnosis": (None if getattr(plan, "diagnosis", None) is None

@@ -26,7 +26,7 @@ from .validation import Validation, find_props, validate_schedule
 
 log = logging.getLogger(__name__)
 
-__all__ = ["WinchTrial", "WinchSearch", "search_winches", "winch_counts"]
+__all__ = ["WinchTrial", "WinchSearch", "search_winches", "winch_counts", "winch_table"]
 
 
 @dataclass
@@ -162,3 +162,24 @@ def search_winches(mesh, motion, loops: list[Loop], point_vertex: np.ndarray,
     else:
         chosen = ok[0] if ok else None
     return WinchSearch(q, trials, chosen, asked)
+
+
+def winch_table(plan) -> dict:
+    """plan.json's ``winches``: the search's table with the per-thread row.
+
+    ``asked`` (``auto``, ``per-thread`` or N), ``threads``, ``chosen`` (winches the
+    schedule uses) and ``tried``: per grouping ``winches``, ``winch`` (per thread, from 1),
+    ``hausdorff_rel_max`` and ``validated``, in the order of their winch counts.
+    """
+    res = plan.solution
+    search = getattr(plan, "winch_search", None)
+    per = getattr(plan, "per_thread", None)
+    ref = per.validation if per is not None else res.validation
+    q = len(res.loops)
+    rows = [] if search is None else [t.row() for t in search.trials]
+    rows.append({"winches": q, "winch": list(range(1, q + 1)),
+                 "hausdorff_rel_max": round(float(ref.hausdorff_rel_max), 6),
+                 "validated": bool(ref.accepted)})
+    rows.sort(key=lambda r: r["winches"])
+    return {"asked": plan.options.winches, "threads": q,
+            "chosen": int(np.max(res.schedule.winch)) + 1, "tried": rows}
