@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 PATTERN_HELP = (
     "crease pattern: an .svg (Origami Simulator colours), a .fold file, or "
     "builtin:NAME[?key=value&...] with NAME one of curved-pleat, curved-crease, "
-    "straight-crease"
+    "straight-crease, apricot, sphere-strip (keys: see the README)"
 )
 
 
