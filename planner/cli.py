@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
             "mesh it, plan strings and drive Dynamixel winches. Lengths are millimetres, "
             "angles degrees on the command line."
         ),
-        epilog=("Run 'stringfold COMMAND --help' for the options of a command. Exit codes: 0 done, "
+        epilog=("Run 'stringfold COMMAND --help' for the options of a command; -v and -q may "
+                "also follow the command. Exit codes: 0 done, "
                 "2 bad input, 3 a negative verdict (plan not validated with --require-valid, "
                 "sheet deviating), 4 a hardware or run fault, 130 interrupted."),
     )
@@ -91,11 +92,39 @@ def run_command(prog: str, func, args) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # the reader went away (``stringfold inspect P | head``)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+_GLOBAL_FLAGS = {"-v", "--verbose", "-q", "--quiet"}
+
+
+def hoist_global_flags(argv: list[str]) -> list[str]:
+    """``-v``/``-vv``/``--verbose`` and ``-q``/``--quiet`` anywhere on the line (before a
+    ``--``), moved in front of the command, so ``stringfold plan P -o D -v`` works as
+    ``stringfold -v plan P -o D``."""
+    front, rest = [], []
+    for i, token in enumerate(argv):
+        if token == "--":
+            rest.extend(argv[i:])
+            break
+        if token in _GLOBAL_FLAGS or (token.startswith("-v") and set(token[1:]) == {"v"}):
+            front.append(token)
+        else:
+            rest.append(token)
+    return front + rest
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv == ["--version"]:  # without loading every command's plug-in
+        print(version_text())
+        return 0
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(hoist_global_flags(argv))
     configure_logging(args.verbose, args.quiet)
     return run_command(args.command_prog, args.func, args)
 

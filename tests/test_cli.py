@@ -95,3 +95,16 @@ def test_strict_flag(write_svg):
     assert r.returncode == 0 and "orange" in r.stdout
     r = run("inspect", "--strict", str(path))
     assert r.returncode == 2 and "orange" in r.stderr
+
+
+def test_verbosity_flags_work_after_the_command_and_version_is_quick():
+    from stringfold.planner.cli import hoist_global_flags
+
+    assert hoist_global_flags(["plan", "P", "-o", "D", "-vv", "-q"]) == ["-vv", "-q", "plan", "P", "-o", "D"]
+    assert hoist_global_flags(["inspect", "--", "-v"]) == ["inspect", "--", "-v"]
+    r = run("inspect", "builtin:curved-crease", "-v")
+    assert r.returncode == 0 and "INFO" in r.stderr
+    r = run("inspect", "builtin:curved-crease", "-q")
+    assert r.returncode == 0 and "INFO" not in r.stderr
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.startswith("stringfold ")
