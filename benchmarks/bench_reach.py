@@ -7,8 +7,9 @@ Patterns: every file of ``../shared/patterns`` (SVG and FOLD) and every ``builti
 Each plan runs as its own ``stringfold plan PATTERN -o DIR/NAME`` process (what a user
 runs; a crash or a refusal is a row, not the end of the table). Prints a Markdown table:
 faces, candidates kept, strings, threads, winches, worst Hausdorff (% of the diagonal),
-validated, seconds (wall, the process), and the first words of why not, then one JSON line
-per pattern.
+validated, seconds (wall, the process), the target motion's final mean fold (a plan
+validates against the target motion it has: one that stopped early is a partial fold), and
+the first words of why not, then one JSON line per pattern.
 """
 from __future__ import annotations
 
@@ -46,6 +47,8 @@ def row(spec: str, out: Path, timeout: float) -> dict:
         d = json.loads(plan.read_text())
         sol = d["solutions"][d["chosen"]]
         r.update(faces=d["mesh"]["faces"],
+                 fold_deg=d["motion"]["mean_fold_deg_final"],
+                 motion_stop=d["motion"]["stop_reason"].split(":")[0][:60],
                  candidates=d["rounds"][sol["round"] - 1]["candidates"]["after_pruning"],
                  strings=len(sol["strings"]), threads=len(sol["loops"]),
                  winches=max(d["schedule"]["winch"]),
@@ -72,10 +75,10 @@ def main() -> None:
             continue
         rows.append(row(spec, out, args.timeout))
         print(json.dumps(rows[-1]), flush=True)
-    print(f"\n| pattern | faces | candidates | strings | threads | winches | Hausdorff | validated | s | why not |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print(f"\n| pattern | faces | target fold | candidates | strings | threads | winches | Hausdorff | validated | s | why not |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['pattern']} | {r.get('faces', '')} | {r.get('candidates', '')} | "
+        print(f"| {r['pattern']} | {r.get('faces', '')} | {r.get('fold_deg', '')} | {r.get('candidates', '')} | "
               f"{r.get('strings', '')} | {r.get('threads', '')} | {r.get('winches', '')} | "
               f"{str(r.get('hausdorff_pct', '')) + '%' if 'hausdorff_pct' in r else ''} | "
               f"{'yes' if r['validated'] else 'no'} | {r['seconds']:.0f} | {r['why'][:90]} |")
