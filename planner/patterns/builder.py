@@ -28,13 +28,15 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 import svgelements as se
-from scipy.spatial import cKDTree
 
 from .limits import DEFAULT_LIMITS, ImportLimits, LimitError
 from .model import Assignment, Crease, CreasePattern, SourceRef
 from ..errors import PatternError
-from .noding import (COLLAPSE_MAX_TOLS, OverlapError, PairLimitError, chain_edges,
-                     node_segments, polygonize_outline)
+from .edge_chains import chain_edges
+from .noding import COLLAPSE_MAX_TOLS, OverlapError, PairLimitError, node_segments
+from .sheet_outline import crease_outline, outline_edges, polygonize_outline
+from .skipped_elements import LIST_AT_MOST, listing, skip_empty  # noqa: F401 (LIST_AT_MOST: re-exported)
+from .stroke_sampling import CoarseStrokes, SegmentBudget, stroke_polyline
 
 log = logging.getLogger(__name__)
 
@@ -51,8 +53,6 @@ DEFAULT_MERGE_REL = 1e-4
 #: Elements shorter than this fraction of the sheet diagonal are zero-length: they draw
 #: nothing (skipped with a warning; an error with ``strict``).
 ZERO_LENGTH_REL = 1e-9
-#: Elements named in one warning; the rest are counted.
-LIST_AT_MOST = 5
 #: Sheet width assumed when a file has no physical unit and the user gave none (mm).
 DEFAULT_SHEET_WIDTH_MM = 200.0
 
@@ -96,185 +96,6 @@ class PhysicalScale:
     note: str
     merge_tol_units: float | None = None
 
-
-class _Budget:
-    """Segments left before the import limit ``max_segments``."""
-
-    def __init__(self, limit: int):
-        self.used, self.limit = 0, limit
-
-    def take(self, n: int, where) -> None:
-        self.used += n
-        if self.used > self.limit:
-            raise LimitError("segments after sampling curves at epsilon (counted so far)",
-                             self.used, self.limit, "max_segments", where)
-
-
-def _segment_points(seg, step: float, budget: _Budget | None = None, where=None) -> np.ndarray:
-    """(k, 2) float: points along one segment, ends included, spaced about ``step``."""
-    if isinstance(seg, (se.Line, se.Close)):
-        if budget is not None:
-            budget.take(1, where)
-        return np.array([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]], dtype=float)
-    # Length from a 64-chord polyline (within about 1e-4 of the arc length for the curves
-    # of a drawing; svgelements' adaptive quadrature costs 0.5 ms a curve).
-    coarse = np.asarray(seg.npoint(np.linspace(0.0, 1.0, 65)), dtype=float)
-    length = float(np.linalg.norm(np.diff(coarse, axis=0), axis=1).sum())
-    n = max(1, int(math.ceil(length / step - 1e-9))) if step > 0 else 1
-    if budget is not None:
-        budget.take(n, where)  # before anything is allocated
-    if 16 * n + 1 <= len(coarse):  # short curves: the 64 chords are the arc-length table
-        dense, pts = np.linspace(0.0, 1.0, len(coarse)), coarse
-    else:
-        dense = np.linspace(0.0, 1.0, 16 * n + 1)
-        pts = np.asarray(seg.npoint(dense), dtype=float)
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
-    if arc[-1] <= 0:
-        return pts[[0, -1]]
-    t = np.interp(np.linspace(0.0, arc[-1], n + 1), arc, dense)
-    out = np.asarray(seg.npoint(t), dtype=float)
-    out[0] = pts[0]
-    out[-1] = pts[-1]
-    return out
-
-
-def _stroke_polyline(stroke: Stroke, step: float, budget: _Budget | None = None) -> np.ndarray:
-    parts = [_segment_points(s, step, budget, stroke.source) for s in stroke.segments]
-    pts = np.concatenate([parts[0]] + [p[1:] for p in parts[1:]])
-    return pts
-
-
-def _extent(strokes: list[Stroke]) -> np.ndarray:
-    """[xmin, ymin, xmax, ymax] of strokes, curves sampled coarsely."""
-    pts = np.concatenate([_coarse(s) for s in strokes])
-    return np.concatenate([pts.min(axis=0), pts.max(axis=0)])
-
-
-def _coarse(stroke: Stroke) -> np.ndarray:
-    out = []
-    for seg in stroke.segments:
-        if isinstance(seg, (se.Line, se.Close)):
-            out.append([[seg.start.x, seg.start.y], [seg.end.x, seg.end.y]])
-        else:
-            out.append(np.asarray(seg.npoint(np.linspace(0, 1, 65)), dtype=float))
-    if not out:
-        return np.zeros((0, 2))
-    return np.concatenate([np.asarray(o, dtype=float) for o in out])
-
-
-def _listing(refs: list) -> str:
-    """The first few of ``refs``, then how many more."""
-    shown = "; ".join(str(r) for r in refs[:LIST_AT_MOST])
-    return shown + (f"; and {len(refs) - LIST_AT_MOST} more" if len(refs) > LIST_AT_MOST else "")
-
-
-class _Coarse:
-    """Every stroke's coarse points (:func:`_coarse`) in one array, computed once."""
-
-    def __init__(self, strokes: list[Stroke]):
-        parts = [_coarse(s) for s in strokes]
-        self.sizes = np.array([len(p) for p in parts])
-        self.owner = np.repeat(np.arange(len(parts)), self.sizes)
-        self.points = np.concatenate(parts) if parts else np.zeros((0, 2))
-        self.parts = parts
-
-    def lengths(self) -> np.ndarray:
-        """(len(strokes),) drawn length of each stroke."""
-        d = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
-        same = self.owner[1:] == self.owner[:-1]
-        return np.bincount(self.owner[:-1][same], weights=d[same], minlength=len(self.sizes))
-
-    def extent(self, which: np.ndarray) -> np.ndarray:
-        """[xmin, ymin, xmax, ymax] of the strokes selected by a boolean mask."""
-        pts = self.points[which[self.owner]]
-        return np.concatenate([pts.min(axis=0), pts.max(axis=0)])
-
-
-def _skip_empty(strokes: list[Stroke], length: np.ndarray, zero: float, strict: bool,
-                warnings: list[str]) -> np.ndarray:
-    """Mask of the strokes that draw something; the others named in a warning (an error
-    if strict)."""
-    keep, skipped = np.ones(len(strokes), bool), []
-    for k in np.flatnonzero(length <= zero):
-        s = strokes[k]
-        if not s.segments:
-            reason = "the element draws nothing (no segments: path data of movetos only, or a shape of no size)"
-        else:
-            reason = "zero-length element (it draws nothing)"
-        keep[k] = False
-        if strict:
-            raise PatternError(f"{reason} (--strict)", s.source)
-        skipped.append(s.source)
-    if skipped:
-        n = len(skipped)
-        msg = (f"skipped {n} element{'s that draw' if n != 1 else ' that draws'} nothing: "
-               + _listing(skipped))
-        warnings.append(msg)
-        log.warning("%s", msg)
-    return keep
-
-
-def _crease_outline(vertices: np.ndarray, edges: np.ndarray, tol: float):
-    """The outline of a pattern drawn without a boundary.
-
-    The outer face of the creases (the exterior of the union of the faces they enclose)
-    when it holds every crease, else their convex hull. Returns ``(ring, how)`` with the
-    ring counter-clockwise and not closed, or ``(None, reason)`` when the creases span no
-    area.
-    """
-    used = np.unique(edges)
-    pts = vertices[used]
-    lines = shapely.linestrings(vertices[edges])
-    faces = shapely.get_parts(shapely.polygonize(lines))
-    if len(faces):
-        parts = shapely.get_parts(shapely.union_all(faces))
-        if len(parts) == 1:
-            face = shapely.Polygon(parts[0].exterior)
-            grown = shapely.buffer(face, tol)
-            shapely.prepare(grown)
-            if shapely.contains_xy(grown, pts[:, 0], pts[:, 1]).all():
-                ring = np.asarray(shapely.geometry.polygon.orient(face, 1.0).exterior.coords)[:-1]
-                return ring, "the outline of the creases' outer face"
-    hull = shapely.convex_hull(shapely.multipoints(pts))
-    if not isinstance(hull, shapely.Polygon) or hull.area <= tol * tol:
-        return None, "the creases span no area"
-    ring = np.asarray(shapely.geometry.polygon.orient(hull, 1.0).exterior.coords)[:-1]
-    return ring, "the convex hull of the creases"
-
-
-def _outline_edges(vertices: np.ndarray, edges: np.ndarray, ring: np.ndarray, snap: float):
-    """Edges along a ring whose corners are graph vertices, and the sides to add.
-
-    Returns ``(on_ring, new_edges)``: a mask of the existing edges that lie on the ring,
-    and (k, 2) vertex pairs for the stretches of the ring no edge covers (between
-    consecutive graph vertices along each side, so nothing needs noding again).
-    """
-    n = len(vertices)
-    corner = cKDTree(vertices).query(ring)[1]
-    key = np.minimum(edges[:, 0], edges[:, 1]).astype(np.int64) * n + np.maximum(edges[:, 0], edges[:, 1])
-    by_key = np.argsort(key)
-    sorted_key = key[by_key]
-    a, b = ring, np.roll(ring, -1, axis=0)
-    tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
-    vi, si = tree.query(shapely.points(vertices), predicate="dwithin", distance=snap)
-    # Graph vertices along each side, in order (the side's corners at its ends).
-    d = b[si] - a[si]
-    t = np.einsum("ij,ij->i", vertices[vi] - a[si], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-    inner = (vi != corner[si]) & (vi != corner[(si + 1) % len(ring)])
-    vi, si, t = vi[inner], si[inner], t[inner]
-    side = np.r_[np.arange(len(ring)), si, np.arange(len(ring))]
-    along = np.r_[np.full(len(ring), -np.inf), t, np.full(len(ring), np.inf)]
-    vert = np.r_[corner, vi, np.roll(corner, -1)]
-    o = np.lexsort((along, side))
-    side, vert = side[o], vert[o]
-    same = side[1:] == side[:-1]
-    p, q = vert[:-1][same], vert[1:][same]
-    k = np.minimum(p, q).astype(np.int64) * n + np.maximum(p, q)
-    at = np.minimum(np.searchsorted(sorted_key, k), len(sorted_key) - 1)
-    found = sorted_key[at] == k
-    on_ring = np.zeros(len(edges), bool)
-    on_ring[by_key[at[found]]] = True
-    return on_ring, np.stack([p[~found], q[~found]], axis=1).astype(int)
 
 
 def build_pattern(
@@ -333,7 +154,7 @@ def build_pattern(
     if not strokes:
         raise PatternError("no crease or boundary elements found", source)
 
-    coarse = _Coarse(strokes)
+    coarse = CoarseStrokes(strokes)
     finite = np.isfinite(coarse.points).all(axis=1)
     if not finite.all():
         raise PatternError("coordinates are not finite (NaN or infinity)",
@@ -345,12 +166,12 @@ def build_pattern(
         zero = ZERO_LENGTH_REL * math.hypot(*(lo_hi[2:] - lo_hi[:2]))
     else:
         zero = 0.0
-    keep = _skip_empty(strokes, length, zero, strict, warnings)
+    keep = skip_empty(strokes, length, zero, strict, warnings)
     if not keep.any():
         raise PatternError("no crease or boundary element draws anything", source)
     if not keep.all():
         strokes = [s for s, k in zip(strokes, keep) if k]
-        coarse = _Coarse(strokes)
+        coarse = CoarseStrokes(strokes)
     is_b_stroke = np.array([s.assignment is Assignment.BOUNDARY for s in strokes])
     boundary = [s for s, b in zip(strokes, is_b_stroke) if b]
     if not boundary and strict:
@@ -401,7 +222,7 @@ def build_pattern(
     # Sample every stroke in millimetres: straight strokes are their coarse points (each
     # segment's two ends), curves are sampled at epsilon.
     step_units = eps / mm_per_unit
-    budget = _Budget(limits.max_segments)
+    budget = SegmentBudget(limits.max_segments)
     polylines = []
     for k, s in enumerate(strokes):
         if all(isinstance(seg, (se.Line, se.Close)) for seg in s.segments):
@@ -409,7 +230,7 @@ def build_pattern(
             c = coarse.parts[k]
             polylines.append(np.concatenate([c[:1], c[1::2]]))
         else:
-            polylines.append(_stroke_polyline(s, step_units, budget))
+            polylines.append(stroke_polyline(s, step_units, budget))
     owner = np.repeat(np.arange(len(polylines)), [len(q) for q in polylines])
     pts = (np.concatenate(polylines) - [xmin, ymax if flip_y else ymin]) * mm_per_unit
     if flip_y:
@@ -474,12 +295,12 @@ def build_pattern(
 
     edge_bnd = np.zeros(len(edges), bool)  # crease edges read as boundary
     if not boundary:
-        ring, how = _crease_outline(vertices, edges, tol)
+        ring, how = crease_outline(vertices, edges, tol)
         if ring is None:
             raise PatternError(
                 "no sheet boundary: no element is drawn as boundary (black stroke in SVG, "
                 f"assignment 'B' in FOLD), and {how} to take an outline from", source)
-        on_ring, new = _outline_edges(vertices, edges, ring, tol / 8)
+        on_ring, new = outline_edges(vertices, edges, ring, tol / 8)
         strokes = list(strokes) + [Stroke(
             [], Assignment.BOUNDARY, None,
             SourceRef(source, f"sheet boundary added on import ({how})"))]
@@ -495,7 +316,7 @@ def build_pattern(
         if turned:
             n = len(turned)
             msg += (f"; {n} element{'s' if n != 1 else ''} lying on it became boundary: "
-                    + _listing(turned))
+                    + listing(turned))
         if len(new):
             msg += f"; {len(new)} boundary edge{'s' if len(new) != 1 else ''} added"
         warnings.append(msg)

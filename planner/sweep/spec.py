@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import glob
 import hashlib
 import itertools
 import json
@@ -49,6 +48,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+from .spec_lines import line_of
+# MAX_RANGE and expand_builtin re-exported (the tests import expand_builtin from here)
+from .spec_patterns import BUILTIN, MAX_RANGE, expand_builtin, expand_patterns  # noqa: F401
 
 log = logging.getLogger(__name__)
 
@@ -67,18 +69,15 @@ TOP_KEYS = ("patterns", "options", "grid", "cases")
 #: ``Namespace`` entries that do not change a plan (left out of the task key)
 NOT_IN_KEY = ("pattern", "output", "jobs", "require_valid", "func", "command_prog", "verbose",
               "quiet")
-BUILTIN = "builtin:"
-_NUM = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
-_RANGE = re.compile(rf"\s*({_NUM})\.\.({_NUM})(?::({_NUM}))?\s*")
-MAX_RANGE = 10000
 
 
 class SpecError(InputError):
     """A sweep spec that cannot be used: ``FILE:LINE: [table] key: why`` (exit status 2)."""
 
 
-class _ArgError(Exception):
-    pass
+class _ArgError(InputError):
+    """Options ``stringfold plan`` would refuse (argparse's message); :func:`plan_namespace`
+    turns it into a ValueError."""
 
 
 class _RaisingParser(argparse.ArgumentParser):
@@ -183,44 +182,6 @@ class SweepSpec:
     duplicates: int = 0  # tasks the expansion made twice (same key), planned once
 
 
-# ----------------------------------------------------------------------------- locating
-
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\"' -]+?)\s*\]\]?\s*(#.*)?$")
-_KEYLINE = re.compile(r"^\s*[\"']?([A-Za-z0-9_-]+)[\"']?\s*=")
-
-
-def _line_of(text: str, table: str | None, key: str, index: int | None = None) -> int | None:
-    """Line (from 1) where ``key`` is set in ``[table]`` (``index``-th ``[[table]]``), or of
-    the header when ``key`` is None; None when not found."""
-    current, seen = None, {}
-    for n, line in enumerate(text.splitlines(), 1):
-        m = _HEADER.match(line)
-        if m:
-            name = m.group(2).strip().strip("\"'")
-            if m.group(1) == "[[":
-                seen[name] = seen.get(name, -1) + 1
-                current = (name, seen[name])
-            else:
-                current = (name, None)
-            if key is None and name == table and (index is None or current[1] == index):
-                return n
-            continue
-        k = _KEYLINE.match(line)
-        if k and key is not None and k.group(1) == key:
-            if table is None and current is None:
-                return n
-            if current is not None and current[0] == table and (index is None or current[1] == index):
-                return n
-    return None
-
-
-def _line_of_text(text: str, needle: str) -> int | None:
-    for n, line in enumerate(text.splitlines(), 1):
-        if f'"{needle}"' in line or f"'{needle}'" in line:
-            return n
-    return None
-
-
 class _Where:
     """Builds :class:`SpecError` s that name the spec file and line."""
 
@@ -230,106 +191,11 @@ class _Where:
     def error(self, message: str, table: str | None = None, key: str | None = None,
               index: int | None = None, line: int | None = None) -> SpecError:
         if line is None:
-            line = _line_of(self.text, table, key, index) if (key or table) else None
+            line = line_of(self.text, table, key, index) if (key or table) else None
         where = f"{self.path}:{line}" if line else str(self.path)
         label = f"[{table}]" if index is None else f"[[{table}]] #{index + 1}"
         what = (f"{label} {key}" if table and key else label if table else key)
         return SpecError(f"{what}: {message}" if what else message, where)
-
-
-# ----------------------------------------------------------------------------- patterns
-
-def _format_range(values: list[float], texts: tuple[str, ...]) -> list[str]:
-    integral = all("." not in t and "e" not in t.lower() for t in texts if t)
-    if integral:
-        return [str(int(round(v))) for v in values]
-    return [repr(round(v, 12)) for v in values]
-
-
-def _values(text: str) -> list[str]:
-    """``2..4`` -> 2, 3, 4; ``0.1..0.3:0.1``; ``2,3,5``; ``x`` -> [x]."""
-    if ".." in text:
-        m = _RANGE.fullmatch(text)
-        if not m:
-            raise ValueError(f"{text!r} is not a range A..B or A..B:STEP")
-        a, b = float(m.group(1)), float(m.group(2))
-        step = float(m.group(3)) if m.group(3) else 1.0
-        if not step > 0 or b < a:
-            raise ValueError(f"range {text!r}: needs A <= B and a positive step")
-        n = int(math.floor((b - a) / step + 1e-9)) + 1
-        if n > MAX_RANGE:
-            raise ValueError(f"range {text!r} has {n} values (at most {MAX_RANGE})")
-        return _format_range([a + i * step for i in range(n)], m.groups(""))
-    parts = [p.strip() for p in text.split(",")]
-    if any(not p for p in parts):
-        raise ValueError(f"{text!r}: an empty value in the list")
-    return parts
-
-
-def expand_builtin(entry: str) -> list[str]:
-    """The ``builtin:`` specs of one entry whose values may be lists or ranges, in order.
-
-    Raises
-    ------
-    ValueError
-        A key without ``=``, an empty value, a malformed range.
-    """
-    name, _, query = entry[len(BUILTIN):].partition("?")
-    if not query:
-        return [BUILTIN + name]
-    choices = []
-    for part in query.split("&"):
-        if not part:
-            continue
-        k, eq, v = part.partition("=")
-        if not eq or not k:
-            raise ValueError(f"{part!r}: expected key=value")
-        choices.append([(k, x) for x in _values(v)])
-    return [BUILTIN + name + "?" + "&".join(f"{k}={x}" for k, x in combo)
-            for combo in itertools.product(*choices)]
-
-
-def _expand_patterns(raw, where: _Where, base: Path) -> list[tuple[str, str, bytes | None]]:
-    """``[(pattern, sha256, bytes or None)]``: files resolved, globs and ranges expanded."""
-    from ..patterns.builtins import read_builtin_strokes
-
-    if isinstance(raw, str):
-        raw = [raw]
-    if not isinstance(raw, list) or not raw or not all(isinstance(p, str) for p in raw):
-        raise where.error("expected a non-empty list of strings (files, globs, builtin:...)",
-                          key="patterns")
-    out = []
-    for entry in raw:
-        line = _line_of_text(where.text, entry) or _line_of(where.text, None, "patterns")
-        if entry.startswith(BUILTIN):
-            try:
-                specs = expand_builtin(entry)
-            except ValueError as exc:
-                raise where.error(f"{entry!r}: {exc}", key="patterns", line=line) from None
-            for s in specs:
-                try:
-                    read_builtin_strokes(s)
-                except InputError as exc:
-                    raise where.error(f"{s!r}: {exc.reason}", key="patterns", line=line) from None
-                out.append((s, hashlib.sha256(s.encode()).hexdigest(), None))
-            continue
-        pattern = Path(entry).expanduser()
-        full = pattern if pattern.is_absolute() else base / pattern
-        if glob.has_magic(entry):
-            files = sorted(Path(p) for p in glob.glob(str(full), recursive=True))
-            files = [p for p in files if p.is_file()]
-            if not files:
-                raise where.error(f"{entry!r} (relative to {base}) matches no file",
-                                  key="patterns", line=line)
-        else:
-            if not full.is_file():
-                what = "is a folder (use a glob such as DIR/*.svg)" if full.is_dir() else "no such file"
-                raise where.error(f"{entry!r}: {what} ({full})", key="patterns", line=line)
-            files = [full]
-        for p in files:
-            data = p.read_bytes()
-            out.append((str(p.resolve()), hashlib.sha256(data).hexdigest(), data))
-    return out
 
 
 # ----------------------------------------------------------------------------- options
@@ -445,7 +311,7 @@ def parse_spec(text: str, path: str | Path = "sweep.toml") -> SweepSpec:
             raise where.error(f"unknown key; a spec has {', '.join(TOP_KEYS)}", key=k)
     if "patterns" not in doc:
         raise SpecError("no 'patterns' list: name at least one pattern", str(path))
-    patterns = _expand_patterns(doc["patterns"], where, path.parent.resolve())
+    patterns = expand_patterns(doc["patterns"], where, path.parent.resolve())
     fixed = _check_table(doc.get("options", {}), "options", where)
     grid = _check_table(doc.get("grid", {}), "grid", where, lists=True)
     cases_raw = doc.get("cases", [{}])
