@@ -28,7 +28,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import StringfoldError
+from ..errors import EXIT_BAD_INPUT, StringfoldError
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +38,9 @@ EVENT_TOPIC = "stringfold-sweep"
 
 
 class DaskUnavailable(StringfoldError):
-    """``dask.distributed`` is not installed (the ``sweep`` extra)."""
+    """``dask.distributed`` is not installed (the ``sweep`` extra): a setup problem, exit 2."""
+
+    exit_code = EXIT_BAD_INPUT
 
 
 @dataclass
