@@ -116,3 +116,34 @@ def test_unspanned_creases_are_the_ones_no_string_crosses(mesh):
     i, j = np.unravel_index(d.argmin(), d.shape)
     near = np.array([[panel[i], panel[j]]])
     assert sorted(unspanned_creases(mesh, pts.position, near, pts.vertex)) == sorted(folding)
+
+
+def test_many_points_are_pruned_in_bounded_batches_and_pre_capped(mesh, monkeypatch):
+    """Hundreds of points (a pattern of many creases): the pairs the motion shortens least
+    are cut by the cap before the costly pruning, and the cut test runs in batches; the
+    kept strings are the same as without batches."""
+    import stringfold.planner.strings.candidates as cand
+
+    pts = actuation_points(mesh, "midpoints,panels:12,boundary:10")
+    V0 = mesh.vertices
+    cx = V0[:, 0].mean()
+    poses = []
+    for ang in np.radians([0, 40]):
+        V = V0.copy()
+        right = V0[:, 0] > cx
+        r = V0[right, 0] - cx
+        V[right, 0] = cx + r * np.cos(ang)
+        V[right, 2] = r * np.sin(ang)
+        poses.append(V)
+    poses = np.array(poses)
+    whole = candidate_strings(pts, mesh, poses, 10.0, "front", max_count=30)
+    monkeypatch.setattr(cand, "SAMPLES_PER_BATCH", 500)
+    batched = candidate_strings(pts, mesh, poses, 10.0, "front", max_count=30)
+    assert np.array_equal(whole.kept, batched.kept)
+    c = whole.counts()
+    live = c["before_pruning"] - c["too_short"] - c["too_long"]
+    assert live > cand.PRE_CAP_FACTOR * 30  # the pre-cap acted
+    # only PRE_CAP_FACTOR x the cap went through the side and cut tests
+    assert c["wrong_side"] + c["cuts_sheet"] + c["after_pruning"] <= cand.PRE_CAP_FACTOR * 30
+    assert c["over_cap"] >= live - cand.PRE_CAP_FACTOR * 30
+    assert c["after_pruning"] == 30

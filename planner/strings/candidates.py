@@ -15,6 +15,7 @@ valleys rise), ``back`` is -z.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,12 @@ from ..mesh.meshing import CreaseMesh
 
 __all__ = ["Candidates", "candidate_strings", "segment_distances", "string_crossings"]
 
+log = logging.getLogger(__name__)
+
 SIDES = {"front": 1.0, "back": -1.0}
+#: Pairs pruned along the motion at most this many times the count cap (the rest, those
+#: the motion shortens least, are cut by the cap first).
+PRE_CAP_FACTOR = 10
 
 
 @dataclass
@@ -96,13 +102,31 @@ def _leaves_on_side(V, faces, ring, v, d, sgn, delta):
     return sgn * np.einsum("ij,ij->i", n, x - p[:, 0]) > 0
 
 
+#: Most sample points along segments tested at once (bounds the memory of the cut test:
+#: about 1 kB per sample with its neighbouring faces).
+SAMPLES_PER_BATCH = 200_000
+
+
 def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
-    """(m,) bool: segment A-B passes through a face farther than ``tol`` from its ends."""
+    """(m,) bool: segment A-B passes through a face farther than ``tol`` from its ends.
+
+    In batches of at most :data:`SAMPLES_PER_BATCH` samples, so memory stays bounded
+    however many segments there are.
+    """
     m = len(A)
     if m == 0:
         return np.zeros(0, bool)
     length = np.linalg.norm(B - A, axis=1)
     n_samp = np.maximum(2, np.ceil(length / step).astype(int) + 1)
+    if n_samp.sum() > SAMPLES_PER_BATCH:
+        out = np.zeros(m, bool)
+        bounds = np.searchsorted(np.cumsum(n_samp), np.arange(SAMPLES_PER_BATCH, n_samp.sum(),
+                                                                SAMPLES_PER_BATCH))
+        for lo, hi in zip(np.r_[0, bounds], np.r_[bounds, m]):
+            if hi > lo:
+                out[lo:hi] = _segments_hit_faces(A[lo:hi], B[lo:hi], V, faces, exclude_a[lo:hi],
+                                                 exclude_b[lo:hi], tol, step)
+        return out
     seg = np.repeat(np.arange(m), n_samp)
     # sample k of segment j at k / (n_j - 1), vectorised
     local = np.arange(len(seg)) - np.repeat(np.cumsum(n_samp) - n_samp, n_samp)
@@ -201,6 +225,21 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
     mean_edge = float(mesh.edge_lengths().mean())
     tol = mean_edge if tol is None else tol
     moving = [V for V in poses if np.abs(V[:, 2] - V[0, 2]).max() > 1e-9 * mesh.pattern.diagonal]
+    pre_cut = np.zeros(len(ia), bool)
+    if max_count is not None and (~too_short_or_long).sum() > PRE_CAP_FACTOR * max_count:
+        # many points (a pattern with hundreds of creases): before the costly pruning along
+        # the motion, keep the pairs the motion shortens most (a thread only pulls), so time
+        # and memory stay bounded; they count as cut by the cap
+        live = np.flatnonzero(~too_short_or_long)
+        shortening = np.zeros(len(live))
+        for V in moving:
+            L = np.linalg.norm(V[va[live]] - V[vb[live]], axis=1)
+            shortening = np.maximum(shortening, 1 - L / flat_len[live])
+        order = np.lexsort((live, -shortening))
+        pre_cut[live[order[PRE_CAP_FACTOR * max_count:]]] = True
+        too_short_or_long = too_short_or_long | pre_cut
+        log.info("candidate strings: %d pairs; the %d the motion shortens most are pruned "
+                 "along it", len(live), PRE_CAP_FACTOR * max_count)
     f = mesh.faces
     ring = csr_matrix((np.ones(f.size), (f.ravel(), np.repeat(np.arange(len(f)), 3))),
                       shape=(len(mesh.vertices), len(f)))
@@ -231,7 +270,7 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
         result[name] = Candidates(
             np.r_[ia, hp], np.r_[ib, k + hole_of], np.r_[kept, ~(h_wrong | h_cuts)],
             np.r_[too_short, no], np.r_[wrong, h_wrong], np.r_[cuts, h_cuts], name,
-            np.r_[too_long, no], np.zeros(len(ia) + m_h, bool),
+            np.r_[too_long, no], np.r_[pre_cut & ~too_short & ~too_long, no],
             np.r_[np.zeros(len(ia), bool), np.ones(m_h, bool)], holes)
     best = max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
     if max_count is not None and best.kept.sum() > max_count:
