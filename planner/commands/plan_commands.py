@@ -106,6 +106,11 @@ def print_plan_summary(record, out: Path) -> None:
     print(f"chosen #{d['chosen']}: {len(sol['strings'])} strings on {len(sol['loops'])} threads, "
           f"{state}: Hausdorff at most {100 * v['hausdorff_rel_max']:.2f}% of the diagonal "
           f"(threshold {100 * v['threshold']:.1f}%), max strain {100 * v['max_strain']:.2f}%")
+    mo = d["motion"]
+    if not mo["stop_reason"].startswith("reached"):
+        # the plan follows the target motion it has: one that stopped early is a partial fold
+        print(f"warning: the target motion stopped early ({mo['stop_reason']}); the plan folds "
+              f"the sheet only that far, to a mean of {mo['mean_fold_deg_final']:.1f} deg")
     w = d.get("winches")
     if w and len(w["tried"]) > 1:
         rows = ", ".join(f"{r['winches']}: {100 * r['hausdorff_rel_max']:.1f}%"

@@ -203,6 +203,10 @@ def report_html(record, extra_sections: list[tuple[str, str]] = (), *,
                f"<span class='bad'>not validated</span>: the closest solution reaches "
                f"{_pct(v['hausdorff_rel_max'])} of the diagonal (threshold "
                f"{_pct(v['threshold'])}); do not rig it as is")
+    if not d["motion"]["stop_reason"].startswith("reached"):
+        verdict += (" <span class='bad'>of a partial fold</span>: the target motion stopped "
+                    f"early ({html.escape(d['motion']['stop_reason'])}), at a mean fold of "
+                    f"{d['motion']['mean_fold_deg_final']:.1f}&deg;")
     pngs = {"pattern": fig_pattern(record, margin), "motion": fig_motion(record, margin_mm=margin),
             "lengths": fig_lengths(record), "validation": fig_validation(record),
             "schedule": fig_schedule(record)}
