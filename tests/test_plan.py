@@ -303,3 +303,16 @@ def test_a_plan_that_misses_says_why_in_plan_json(tmp_path, capsys):
     assert diag["suggestions"] and "Try:" in diag["words"]
     assert isinstance(diag["needs_compression"], bool)
     assert "lower --omega" in diag["words"]
+
+
+def test_plan_and_export_speak_json(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert main(["plan", "builtin:straight-crease", "--edge-length", "25", "--max-angle", "60",
+                 "--motion-poses", "5", "--json", "-o", str(out)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    d = json.loads((out / "plan.json").read_text())
+    assert s["validated"] == d["validated"] and s["winches"] == max(d["schedule"]["winch"])
+    assert s["strings"] == len(d["solutions"][d["chosen"]]["strings"]) and "report.html" in s["files"]
+    assert main(["export", str(out), "--format", "csv", "--json", "-o", str(tmp_path / "x")]) == 0
+    e = json.loads(capsys.readouterr().out)
+    assert [p.endswith("schedule.csv") for p in e["written"]] == [True]

@@ -172,8 +172,33 @@ def cmd_plan(args) -> int:
     t0 = time.perf_counter()
     record, _ = save_plan(plan, out)
     log.info("files written in %.1f s", time.perf_counter() - t0)
-    print_plan_summary(record, out)
+    if args.json:
+        import json
+
+        print(json.dumps(plan_summary(record, out), indent=1))
+    else:
+        print_plan_summary(record, out)
     return 0 if plan.validated or not args.require_valid else 3
+
+
+def plan_summary(record, out: Path) -> dict:
+    """``stringfold plan --json``: what the text summary says, as one JSON object (lengths
+    in mm, hausdorff_rel over the sheet diagonal, tensions in N)."""
+    d, sol = record.doc, record.solution
+    v = sol["validation"]
+    return {"folder": str(out), "source": d["source"], "validated": d["validated"],
+            "chosen": d["chosen"], "strings": len(sol["strings"]), "threads": len(sol["loops"]),
+            "winches": max(d["schedule"]["winch"]),
+            "hausdorff_rel_max": v["hausdorff_rel_max"], "threshold": v["threshold"],
+            "max_strain_simulated": v["max_strain"],
+            "motion": {k: d["motion"][k] for k in ("stop_reason", "mean_fold_deg_final",
+                                                     "max_strain")},
+            "rounds": [{"round": r["round"], "omega": r["omega"], "accepted": r["accepted"]}
+                       for r in d["rounds"]],
+            "winch_search": d.get("winches"), "diagnosis": d.get("diagnosis"),
+            "schedule_s": d["schedule"]["time_s"][-1],
+            "peak_tension_n": d["schedule"].get("peak_tension_n"),
+            "files": sorted(d["files"])}
 
 
 def register_plan(sub) -> None:
@@ -257,6 +282,8 @@ def register_plan(sub) -> None:
                         "initial length (default %(default)s)")
     s.add_argument("--no-compare", action="store_true",
                    help="skip the uniform pull, props and shared-winch comparisons")
+    s.add_argument("--json", action="store_true",
+                   help="print the summary as one JSON object instead of text")
     s.add_argument("--require-valid", action="store_true",
                    help="exit with status 3 when no solution passes validation")
     p.set_defaults(func=cmd_plan)
@@ -274,7 +301,12 @@ def cmd_export(args) -> int:
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
     paths = export_plan(record, out, names)
-    print("wrote " + ", ".join(str(p) for p in paths))
+    if args.json:
+        import json
+
+        print(json.dumps({"folder": str(out), "written": [str(p) for p in paths]}))
+    else:
+        print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
@@ -285,11 +317,12 @@ def register_export(sub) -> None:
         "export", help="write a plan's files again (schedule, plan, FOLD, glTF, report)",
         description="Read DIR/plan.json (checked against its schema) and DIR/plan.npz and "
                     "write the requested files: csv = schedule.csv (time_s,loop,length_mm,"
-                    "rate_mm_s), json = plan.json, fold = plan.fold, glb = target.glb and "
+                    "rate_mm_s,cut_length_mm), json = plan.json, fold = plan.fold, glb = target.glb and "
                     "simulated.glb, html = report.html.",
     )
     p.add_argument("plan", metavar="DIR", help="a folder written by 'stringfold plan'")
     p.add_argument("--format", action="append", choices=sorted(EXPORT_FORMATS), required=True,
                    help="what to write (repeat for several)")
     p.add_argument("-o", "--output", metavar="OUTDIR", help="where (default: DIR itself)")
+    p.add_argument("--json", action="store_true", help="say what was written as JSON")
     p.set_defaults(func=cmd_export)
