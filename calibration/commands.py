@@ -16,6 +16,7 @@ the plan.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import logging
 import sys
@@ -23,7 +24,7 @@ from pathlib import Path
 
 from stringfold.planner import EXIT_OK, EXIT_VERDICT, StringfoldError, write_json_atomic
 
-from .errors import CalibrationError
+from .errors import CalibrationError, CalibrationInterrupted
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +45,8 @@ def _floats(text: str) -> list[float]:
 def _ask_number(question: str) -> float:
     while True:
         answer = input(question).strip()
+        if not answer:
+            continue
         try:
             return float(answer)
         except ValueError:
@@ -78,17 +81,42 @@ def user_errors_as_calibration_errors(run):
     return wrapped
 
 
+@contextlib.contextmanager
+def _prompts_end_cleanly(servo_id: int, output):
+    """End of input or Ctrl-C at a prompt of a winch procedure: one line, no traceback.
+
+    The procedure's own ``finally`` has turned the servo's torque off by the time this
+    sees the exception; nothing was written.
+    """
+    try:
+        yield
+    except EOFError:
+        print(file=sys.stdout, flush=True)  # end the prompt's line
+        raise CalibrationError(
+            f"end of input at a prompt (standard input closed): servo {servo_id} is "
+            f"torque-off and {output} was not written; run it again on a terminal, or give "
+            "one answer per prompt") from None
+    except KeyboardInterrupt:
+        print(file=sys.stdout, flush=True)
+        raise CalibrationInterrupted(
+            f"interrupted: servo {servo_id} is torque-off and {output} was not written; run "
+            "it again to calibrate") from None
+
+
 def cmd_spool(args) -> int:
     from .winch_calibration import calibrate_spool
 
     print(f"Mark the thread where it leaves the spool of servo {args.servo}. The winch reels "
-          f"in to {', '.join(f'{n:g}' for n in args.turns)} turns; after each, measure how "
+          f"in to {', '.join(f'{n:g}' for n in args.turns)} "
+          f"turn{'' if args.turns == [1.0] else 's'}; after each, measure how "
           "far the mark moved (mm).", file=sys.stderr)
     bus = _bus(args)
     try:
-        fit = calibrate_spool(bus, args.servo, args.turns,
-                              lambda n: _ask_number(f"  reeled in after {n:g} turns (mm): "),
-                              reel_in_positive=not args.reverse)
+        with _prompts_end_cleanly(args.servo, args.output):
+            fit = calibrate_spool(bus, args.servo, args.turns,
+                                  lambda n: _ask_number(f"  reeled in after {n:g} "
+                                                        f"turn{'' if n == 1 else 's'} (mm): "),
+                                  reel_in_positive=not args.reverse)
     finally:
         bus.disconnect()
     doc = {"servo": args.servo, **fit.to_dict()}
@@ -104,11 +132,12 @@ def cmd_tension(args) -> int:
 
     bus = _bus(args)
     try:
-        fit = calibrate_tension(
-            bus, args.servo, args.masses, args.radius,
-            lambda m: input(f"  hang {m:g} kg on the thread of servo {args.servo}, let it "
-                            "settle, press Enter "),
-            reel_in_positive=not args.reverse)
+        with _prompts_end_cleanly(args.servo, args.output):
+            fit = calibrate_tension(
+                bus, args.servo, args.masses, args.radius,
+                lambda m: input(f"  hang {m:g} kg ({1000 * m:g} g) on the thread of servo "
+                                f"{args.servo}, let it settle, press Enter "),
+                reel_in_positive=not args.reverse)
     finally:
         bus.disconnect()
     doc = {"servo": args.servo, **fit.to_dict()}
@@ -205,8 +234,12 @@ def _add_winch_arguments(p) -> None:
 def register_calibrate(sub) -> None:
     """Add ``stringfold calibrate`` (entry point of ``stringfold.commands``)."""
     p = sub.add_parser("calibrate", help="calibrate spools, thread tension, camera and markers",
-                       description="Calibration of the rig: each sub-command writes a JSON "
-                                   "file the rig and the tracker read.")
+                       description="Calibration of the rig: each sub-command writes one JSON "
+                                   "file. 'stringfold rig run --calibration DIR' (and 'track "
+                                   "run') read the spool and tension fits (spool.json, "
+                                   "tension.json: one per winch, any names) in DIR; 'calibrate "
+                                   "track' and 'track run' read camera.json and markers.json. "
+                                   "The board PNG is for printing.")
     cs = p.add_subparsers(dest="what", metavar="WHAT", required=True)
     s = cs.add_parser("spool", help="spool radius and thread build-up of one winch",
                       description="Reel in whole turns and type how much thread each reeled "
@@ -233,7 +266,7 @@ def register_calibrate(sub) -> None:
     t.set_defaults(func=user_errors_as_calibration_errors(cmd_tension))
     b = cs.add_parser("board", help="a printable ChArUco board for camera calibration",
                       description="Write a PNG of a ChArUco board with its dpi, to print at "
-                                  "100%% and photograph from 10-20 angles for 'calibrate "
+                                  "100% and photograph from 10-20 angles for 'calibrate "
                                   "camera'.")
     _add_board_arguments(b)
     b.add_argument("--dpi", type=float, default=300.0, help="print resolution (default 300)")

@@ -7,13 +7,15 @@ line on stderr; calibration's commands do not catch them.
 
 - :class:`CalibrationError`: a calibration file, option or measurement that cannot be used
   (a damaged ``camera.json``, too few board views, a fit the measurements contradict);
-- :class:`TrackingError`: an image that cannot be matched to the plan (too few markers).
+- :class:`TrackingError`: an image that cannot be matched to the plan (too few markers);
+- :class:`CalibrationInterrupted`: Ctrl-C during a winch procedure (exit code 130, the
+  project's code for an interrupt), saying the servo is torque-off and nothing was written.
 """
 from __future__ import annotations
 
-from stringfold.planner import InputError
+from stringfold.planner import EXIT_INTERRUPTED, InputError
 
-__all__ = ["CalibrationError", "TrackingError"]
+__all__ = ["CalibrationError", "CalibrationInterrupted", "TrackingError"]
 
 
 class CalibrationError(InputError):
@@ -23,3 +25,9 @@ class CalibrationError(InputError):
 
 class TrackingError(CalibrationError):
     """The image cannot be matched to the plan (too few markers, ...)."""
+
+
+class CalibrationInterrupted(CalibrationError):
+    """Ctrl-C during a calibration: one line, exit code 130 (not a traceback)."""
+
+    exit_code = EXIT_INTERRUPTED

@@ -75,7 +75,9 @@ def fit_spool(turns, reeled_mm) -> SpoolFit:
     Raises
     ------
     CalibrationError
-        For no measurement, non-positive turns or lengths, or a fit that gives a
+        For no measurement, non-positive turns or lengths, lengths that do not grow with
+        the turns (the spool did not turn, or a measurement is not cumulative), or a fit
+        that gives a
         non-positive radius (measurements that contradict each other).
     """
     n = np.asarray(turns, dtype=float).ravel()
@@ -84,6 +86,14 @@ def fit_spool(turns, reeled_mm) -> SpoolFit:
         raise CalibrationError("give as many reeled lengths as turn counts, at least one")
     if not (np.isfinite(n).all() and np.isfinite(L).all()) or (n <= 0).any() or (L <= 0).any():
         raise CalibrationError("turns and reeled lengths must be positive numbers")
+    order = np.argsort(n)
+    if np.any((np.diff(n[order]) > 0) & (np.diff(L[order]) <= 0)):
+        raise CalibrationError(
+            "the reeled lengths do not grow with the turns ("
+            + ", ".join(f"{a:g} turn{'' if a == 1 else 's'}: {b:g} mm"
+                        for a, b in zip(n[order], L[order]))
+            + "): measure each time from the same starting mark, in mm, the thread reeled "
+            "in since the start")
     theta = 2 * math.pi * n
     if len(n) >= 2 and np.ptp(n) > 1e-9 * n.max():
         A = np.stack([theta, theta**2 / (4 * math.pi)], axis=1)

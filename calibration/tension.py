@@ -16,10 +16,13 @@ import numpy as np
 
 from .errors import CalibrationError
 
-__all__ = ["G", "TensionFit", "fit_tension"]
+__all__ = ["FLAT_CURRENT_A", "G", "TensionFit", "fit_tension"]
 
 #: Standard gravity (m/s^2).
 G = 9.80665
+#: Currents spread less than this over the masses (A) are flat: the load does not reach
+#: the motor (a fit would divide by nothing); a fifth of the XM430's 2.69 mA unit.
+FLAT_CURRENT_A = 0.0005
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,8 @@ def fit_tension(masses_kg, currents_a, radius_mm: float) -> TensionFit:
     Raises
     ------
     CalibrationError
-        Fewer than two different masses, or currents that do not grow with the load.
+        Fewer than two different masses, currents that do not change with the load
+        (spread under :data:`FLAT_CURRENT_A`) or that fall as it grows.
     """
     m = np.asarray(masses_kg, dtype=float).ravel()
     i = np.asarray(currents_a, dtype=float).ravel()
@@ -83,6 +87,12 @@ def fit_tension(masses_kg, currents_a, radius_mm: float) -> TensionFit:
         raise CalibrationError("the spool radius must be positive")
     if not (np.isfinite(m).all() and np.isfinite(i).all()) or (m < 0).any():
         raise CalibrationError("masses must be non-negative numbers and currents finite")
+    if np.ptp(i) < FLAT_CURRENT_A:
+        raise CalibrationError(
+            f"the current stayed at {1000 * np.mean(i):.1f} mA from {m.min():g} to "
+            f"{m.max():g} kg: the load does not reach the motor. Check that the thread is "
+            "wound on the spool and the mass hangs free from it (on 'stringfold sim-bus', "
+            "whose shafts turn freely, rehearse with --load hanging:GRAMS)")
     torque = m * G * radius_mm / 1000
     # torque = kt * i - kt * i0: a line in i
     slope, intercept = np.polyfit(i, torque, 1)

@@ -129,7 +129,7 @@ def calibrate_spool(bus, servo_id: int, turns: Sequence[float],
             log.info("spool of servo %d: %.3g turns reeled %.2f mm", servo_id, n, lengths[-1])
     finally:
         release(bus, servo_id)
-    return fit_spool(turns, lengths)
+    return _fitted(servo_id, fit_spool, turns, lengths)
 
 
 def calibrate_tension(bus, servo_id: int, masses_kg: Sequence[float], radius_mm: float,
@@ -155,4 +155,13 @@ def calibrate_tension(bus, servo_id: int, masses_kg: Sequence[float], radius_mm:
             log.info("servo %d holding %.3g kg: %.1f mA", servo_id, m, 1000 * currents[-1])
     finally:
         release(bus, servo_id)
-    return fit_tension(masses_kg, currents, radius_mm)
+    return _fitted(servo_id, fit_tension, masses_kg, currents, radius_mm)
+
+
+def _fitted(servo_id: int, fit, *measurements):
+    """``fit(*measurements)``; a measurement it refuses names the servo, now torque-off."""
+    try:
+        return fit(*measurements)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{exc.reason} (the servo is torque-off)",
+                               f"servo {servo_id}") from None

@@ -27,6 +27,7 @@ from stringfold.planner import InputError, StringfoldError, configure_logging, r
 from .bus import SimBus
 from .control_table import BAUD_RATES, Model, baud_value_of, parse_model
 from .faults import FaultSchedule
+from .hanging_load import LOAD_HELP, HangingMassPlant, parse_hanging_load, serve_mass_changes
 from .motor_model import OVERLOAD_TRIP_S
 from .plant import NoLoadPlant, Plant
 from .plant_process import PlantProcessError
@@ -43,7 +44,10 @@ then the bus serves until interrupted (Ctrl-C, SIGTERM), and removes its --link.
 The servos keep their control tables (EEPROM writable with torque off only, limits,
 errors), move on a clock with velocity-based profiles, answer after their Return Delay
 Time and at the wire speed of the baud rate; a servo whose Baud Rate register differs from
-the client's line speed does not answer. Without --plan the shafts turn freely (no load).
+the client's line speed does not answer. Without --plan or --load the shafts turn freely
+(no load: Present Current reads 0 mA whatever hangs on the thread). With --load
+hanging:GRAMS a mass hangs from every spool (a tension calibration rehearsal); sim-bus
+then reads new masses from its standard input.
 """
 
 EPILOG = f"""\
@@ -68,6 +72,9 @@ examples:
   python -m stringfold.firmware_sim --servos 1,2 --faults faults.json
   stringfold sim-bus --servos 1-7 --baud 1000000 --plan plan-dir --record dry-run.json
   stringfold sim-bus --servos 1-5 --baud 1000000 --plan plan-dir --slack-mm 3 --material aluminium-0.3mm
+  stringfold sim-bus --servos 1 --load hanging:0 --spool-radius 10 --link /tmp/ttyDXL
+    (then 'stringfold calibrate tension --port /tmp/ttyDXL --servo 1 --radius 10' in
+    another terminal; at each of its prompts type the grams it asks for here, e.g. 100)
 """
 
 
@@ -136,9 +143,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a plan directory (stringfold plan): servo k (in --servos order) "
                    "becomes the winch of thread Lk, reeling it against the plan's simulated "
                    "sheet (a dry run of the fold); threads without a servo stay slack")
+    p.add_argument("--load", metavar="hanging:GRAMS",
+                   help=LOAD_HELP.replace("%", "%%"))
     p.add_argument("--spool-radius", type=float, default=10.0, metavar="MM",
-                   help="with --plan: spool radius of every winch (default %(default)s mm; "
-                   "positive shaft angles reel in)")
+                   help="with --plan or --load: spool radius of every winch (default "
+                   "%(default)s mm; positive shaft angles reel in)")
     p.add_argument("--slack-mm", type=float, default=0.0, metavar="MM",
                    help="with --plan: every thread hangs this much slack at the start and "
                    "pulls nothing until its winch has reeled it in (default 0: rigged taut)")
@@ -171,7 +180,20 @@ def register_sim_bus(subparsers) -> argparse.ArgumentParser:
 
 
 def _plant(args: argparse.Namespace) -> Plant:
-    """The plant of ``--plan`` (winches), or no load."""
+    """The plant of ``--plan`` (winches), of ``--load`` (hanging masses), or no load."""
+    if args.load is not None:
+        if args.plan is not None:
+            raise InputError("--load and --plan exclude each other (the plan's threads are "
+                             "the load)")
+        if args.record is not None or args.slack_mm or args.material is not None:
+            raise InputError("--record, --slack-mm and --material need --plan, not --load")
+        if not args.spool_radius > 0:
+            raise InputError(f"--spool-radius must be positive, got {args.spool_radius}")
+        try:
+            grams = parse_hanging_load(args.load, args.servos)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        return HangingMassPlant(grams, args.spool_radius)
     if args.plan is None:
         if args.record is not None:
             raise InputError("--record needs --plan (it records the simulated sheet)")
@@ -233,6 +255,12 @@ def run_sim_bus(args: argparse.Namespace) -> int:
         print(bus.device_path, flush=True)
         if args.link is not None:
             print(f"linked {args.link} -> {bus.device_path}", file=sys.stderr, flush=True)
+        if isinstance(plant, HangingMassPlant):
+            print("sim-bus: hanging " + ", ".join(
+                f"servo {i} {g:g} g" for i, g in sorted(plant.grams.items()))
+                + f" on {plant.spool_radius_mm:g} mm spools; type GRAMS or ID=GRAMS and "
+                "Enter to hang another mass", file=sys.stderr, flush=True)
+            serve_mass_changes(plant, args.servos)
         while not stop.wait(0.5):
             pass
     finally:

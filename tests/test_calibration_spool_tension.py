@@ -34,7 +34,8 @@ def test_one_measurement_fits_the_radius_only():
     ([], [], "at least one"),
     ([1, 2], [10.0], "as many"),
     ([1, -2], [10.0, 20.0], "positive"),
-    ([1, 2], [100.0, 10.0], "radius"),
+    ([1, 2], [100.0, 101.0], "radius"),
+    ([1, 2], [100.0, 10.0], "do not grow with the turns"),
 ])
 def test_spool_fit_refuses_bad_measurements(turns, lengths, message):
     with pytest.raises(ValueError, match=message):
