@@ -5,16 +5,22 @@ unique name in the destination's folder (so concurrent runs writing the same fol
 share one), are flushed and fsynced, and the file is renamed over the destination
 (``os.replace``, atomic on POSIX and Windows); the folder is fsynced afterwards where the
 platform allows. An interrupted write leaves the old file (or none) and no temporary file.
+A folder of files is written as one by :func:`write_files` (staged beside it, then renamed).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
+import signal
 import tempfile
+import threading
+import uuid
 from pathlib import Path
 
-__all__ = ["json_bytes", "write_bytes_atomic", "write_files", "write_json_atomic",
-           "write_text_atomic"]
+__all__ = ["interrupt_deferred", "json_bytes", "write_bytes_atomic", "write_files",
+           "write_json_atomic", "write_text_atomic"]
 
 
 def _fsync_folder(folder: Path) -> None:
@@ -70,8 +76,64 @@ def write_json_atomic(path: str | Path, obj) -> Path:
 
 
 def write_files(folder: str | Path, blobs: dict[str, bytes]) -> list[Path]:
-    """Write ``{name: bytes}`` into ``folder`` (created if needed), each file atomically;
-    returns the paths in order."""
+    """Write ``{name: bytes}`` into ``folder`` as one: all of them or none.
+
+    The files are written into a hidden staging folder beside ``folder``
+    (``.NAME.XXXXXXXX.part``) and fsynced; then a new ``folder`` is that staging folder
+    renamed (it appears whole), and in an existing one each file replaces its namesake
+    (``os.replace``; its other files are left alone). Ctrl-C is held back for those
+    renames and acted on after them. An exception or Ctrl-C before them leaves no
+    ``folder`` that did not exist, an existing one as it was, and no staging folder.
+    The parent folders are created if needed. Returns the paths in order.
+    """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    return [write_bytes_atomic(folder / name, blob) for name, blob in blobs.items()]
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    stage = folder.parent / f".{folder.name}.{uuid.uuid4().hex[:8]}.part"
+    stage.mkdir()  # the umask's mode (not mkdtemp's 0700): it may become ``folder``
+    try:
+        for name, blob in blobs.items():
+            path = stage / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "xb") as f:
+                f.write(blob)
+                f.flush()
+                os.fsync(f.fileno())
+        with interrupt_deferred():
+            _install(stage, folder, list(blobs))
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return [folder / name for name in blobs]
+
+
+def _install(stage: Path, folder: Path, names: list[str]) -> None:
+    """Move the staged files into ``folder``: the whole staging folder when ``folder`` does
+    not exist (or is empty), else file by file."""
+    try:
+        os.rename(stage, folder)
+    except OSError:
+        if not folder.is_dir():
+            raise
+        for name in names:
+            (folder / name).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(stage / name, folder / name)
+        shutil.rmtree(stage, ignore_errors=True)
+    _fsync_folder(folder)
+    _fsync_folder(folder.parent)
+
+
+@contextlib.contextmanager
+def interrupt_deferred():
+    """Hold Ctrl-C (SIGINT) back for the block; one that came is acted on after it (the
+    handler that was in place is called). Only in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+        if caught and callable(previous):
+            previous(signal.SIGINT, None)

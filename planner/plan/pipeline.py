@@ -51,6 +51,7 @@ from .rounds import SolutionResult, plan_rounds, stage_progress, worker_pool
 from .schedules import Schedule, shared_winch_schedule, uniform_schedule
 from .simulation import schedule_tensions
 from .diagnosis import Diagnosis, diagnose
+from .interrupts import workers_stopped_on_interrupt
 from .validation import Validation, find_props, thread_segments, validate_schedule
 from .winch_search import WinchSearch, search_winches
 
@@ -145,6 +146,9 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     progress : callable, optional
         ``progress(stage, done, total, info)``.
 
+    Ctrl-C (in the main thread) stops the worker processes at once and raises
+    ``KeyboardInterrupt`` (:func:`~.interrupts.workers_stopped_on_interrupt`).
+
     Raises
     ------
     PatternError
@@ -152,6 +156,13 @@ def make_plan(pattern, options: PlanOptions | None = None, *, edge_length: float
     """
     o = options or PlanOptions()
     o.check(pattern.source)
+    with workers_stopped_on_interrupt():  # Ctrl-C: the validation workers end at once
+        return _make_plan(pattern, o, edge_length, min_angle_deg, motion, compare, inputs,
+                          progress)
+
+
+def _make_plan(pattern, o: PlanOptions, edge_length, min_angle_deg, motion, compare, inputs,
+               progress) -> Plan:
     seconds = {}
     t0 = time.perf_counter()
     if motion is None:
