@@ -37,7 +37,7 @@ from .run_command import cmd_run
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DESCRIPTION", "add_rig_actions", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
+__all__ = ["DESCRIPTION", "add_rig_actions", "check_servos", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
 
 BAUDS = tuple(sorted(BAUD_VALUES.values()))
 #: Retries of every transaction of ``rig check`` and ``rig stop``.
@@ -178,6 +178,9 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
                            "otherwise, 2 when the port cannot be opened."))
     _port_args(c)
     _journal_arg(c)
+    c.add_argument("--json", action="store_true",
+                   help="print one JSON object (port, baud, ok, every servo's state, the "
+                        "journal's notes) instead of the table")
     c.set_defaults(func=cmd_check)
 
     r = sub.add_parser("run", help="fold a plan on the winches (asks first)", formatter_class=fmt,
@@ -247,28 +250,44 @@ CHECK_HEAD = ["servo", "model", "firmware", "mode", "torque", "hardware error", 
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    """Print a table of the servos' state; exit 4 when one is silent or has a hardware error.
+    """Print a table of the servos' state (``--json``: one object, :func:`check_servos`);
+    exit 4 when one is silent or has a hardware error.
 
     Raises
     ------
     PortError
         The port cannot be opened (exit 2).
     """
+    report = check_servos(args)
+    if getattr(args, "json", False):
+        import json
+
+        print(json.dumps(report, indent=1))
+    else:
+        rows = [_check_text(s) for s in report["servos"]]
+        widths = [max(len(r[i]) for r in rows + [CHECK_HEAD]) for i in range(len(CHECK_HEAD))]
+        for r in [CHECK_HEAD] + rows:
+            print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+        for line in report["journal"]:
+            print(line)
+    return EXIT_OK if report["ok"] else EXIT_FAULT
+
+
+def check_servos(args: argparse.Namespace) -> dict:
+    """What ``rig check`` finds, JSON-ready: ``port``, ``baud``, ``ok`` (every servo
+    answered without a hardware error), ``servos`` (one object per ID: ``id``, ``reply``,
+    ``error`` (why it did not), ``model``, ``model_number``, ``firmware``, ``mode``,
+    ``torque``, ``hardware_error`` (the status byte), ``hardware_errors`` (their names),
+    ``voltage_v``, ``temperature_c``) and ``journal`` (what the run journal says about
+    this rig, lines of text)."""
     from .motors_bus import MotorsBus
 
-    rows = []
-    bad = False
-    with MotorsBus(args.port, args.servos, baud=args.baud or FACTORY_BAUD) as bus:
-        for sid in args.servos:
-            row, fault = _check_row(bus, sid)
-            rows.append(row)
-            bad |= fault
-    widths = [max(len(r[i]) for r in rows + [CHECK_HEAD]) for i in range(len(CHECK_HEAD))]
-    for r in [CHECK_HEAD] + rows:
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
-    for line in _journal_notes(args):
-        print(line)
-    return EXIT_FAULT if bad else EXIT_OK
+    baud = args.baud or FACTORY_BAUD
+    with MotorsBus(args.port, args.servos, baud=baud) as bus:
+        servos = [_check_servo(bus, sid) for sid in args.servos]
+    ok = all(s["reply"] and not s["hardware_error"] for s in servos)
+    return {"port": args.port, "baud": baud, "ok": ok, "servos": servos,
+            "journal": _journal_notes(args)}
 
 
 def _journal_notes(args: argparse.Namespace) -> list[str]:
@@ -289,8 +308,8 @@ def _journal_notes(args: argparse.Namespace) -> list[str]:
         return [f"journal: {exc}"]
 
 
-def _check_row(bus, sid: int) -> tuple[list[str], bool]:
-    """One servo's row of the table, and whether it is at fault."""
+def _check_servo(bus, sid: int) -> dict:
+    """One servo's state, or why it did not answer."""
     def read(reg):
         return bus.read(reg, sid, num_retry=CHECK_RETRIES, allow_alert=True)
 
@@ -300,14 +319,30 @@ def _check_row(bus, sid: int) -> tuple[list[str], bool]:
             Reg.FIRMWARE_VERSION, Reg.OPERATING_MODE, Reg.TORQUE_ENABLE,
             Reg.HARDWARE_ERROR_STATUS, Reg.PRESENT_INPUT_VOLTAGE, Reg.PRESENT_TEMPERATURE))
     except RigError as exc:
-        return [str(sid), "no reply", "", "", "", str(exc), "", ""], True
+        return {"id": sid, "reply": False, "error": str(exc), "model": None,
+                "model_number": None, "firmware": None, "mode": None, "torque": None,
+                "hardware_error": None, "hardware_errors": [], "voltage_v": None,
+                "temperature_c": None}
     try:
         mode_name = OperatingMode(mode).name.lower().replace("_", "-")
     except ValueError:
         mode_name = str(mode)
-    hw_text = "none" if not hw else f"0x{hw:02x} " + ",".join(hardware_error_names(hw))
-    return [str(sid), MODEL_NAMES.get(model, str(model)), str(fw), mode_name,
-            "on" if torque else "off", hw_text, f"{volts * VOLTAGE_UNIT_V:.1f}", str(temp)], bool(hw)
+    return {"id": sid, "reply": True, "error": None,
+            "model": MODEL_NAMES.get(model, str(model)), "model_number": int(model),
+            "firmware": int(fw), "mode": mode_name, "torque": bool(torque),
+            "hardware_error": int(hw), "hardware_errors": list(hardware_error_names(hw)),
+            "voltage_v": round(volts * VOLTAGE_UNIT_V, 1), "temperature_c": int(temp)}
+
+
+def _check_text(s: dict) -> list[str]:
+    """A servo's row of the ``rig check`` table."""
+    if not s["reply"]:
+        return [str(s["id"]), "no reply", "", "", "", s["error"], "", ""]
+    hw = s["hardware_error"]
+    hw_text = "none" if not hw else f"0x{hw:02x} " + ",".join(s["hardware_errors"])
+    return [str(s["id"]), s["model"], str(s["firmware"]), s["mode"],
+            "on" if s["torque"] else "off", hw_text, f"{s['voltage_v']:.1f}",
+            str(s["temperature_c"])]
 
 
 # ---------------------------------------------------------------------------- stop
