@@ -30,7 +30,7 @@ parent changes (``os.getppid``, polled while idle). It ignores SIGINT: a Ctrl-C 
 terminal reaches the whole process group, and the bus process ends the child itself once
 it has the last snapshot.
 
-The child runs at nice +:data:`PLANT_NICE`. A plant that models its loads between steps (``answers_after_step`` true, e.g. the
+The child runs at nice +:data:`PLANT_NICE` in a session of its own (:func:`_lower_priority`). A plant that models its loads between steps (``answers_after_step`` true, e.g. the
 real-time winch plant, :mod:`firmware_sim.winch_keyframes`) answers each step only once it
 is done, with its ``torque_model()``: a small picklable object whose ``load_torque(servo_id,
 angle, velocity, t, faults)`` the proxy then evaluates for every servo each period, in the
@@ -89,6 +89,30 @@ def _die_with_parent() -> None:
         log.debug("prctl not available; the plant process polls its parent")
 
 
+def _lower_priority() -> None:
+    """Nice +:data:`PLANT_NICE`, in a session (and so, on Linux, a CPU autogroup) of its
+    own: with autogroups (``/proc/sys/kernel/sched_autogroup_enabled``, the default of most
+    distributions) the kernel shares the CPU between sessions first and a nice value
+    counts only within its session, so a plant in the session of the bus and of a ``rig
+    run`` started beside it spent that session's share: the rig's cycles waited behind the
+    sheet's solver (10 threads at 100 Hz: 106 to 271 of about 1,000 cycles over their slot
+    on a host whose other sessions kept both cores busy). Its own session's weight is
+    lowered the same way (``/proc/self/autogroup``); each step is best effort."""
+    try:
+        os.setsid()  # the child of a fork is no group leader: allowed
+    except OSError:
+        pass
+    try:
+        os.nice(PLANT_NICE)
+    except OSError:
+        pass
+    try:
+        with open("/proc/self/autogroup", "w") as fh:
+            fh.write(str(PLANT_NICE))
+    except OSError:  # not Linux, or no autogroups
+        pass
+
+
 def serve_plant(plant: Plant, conn, parent_end, parent_pid: int, pdeathsig: bool) -> None:
     """The child's loop: shaft states in, torques out, then the step; calls answered.
 
@@ -109,10 +133,7 @@ def serve_plant(plant: Plant, conn, parent_end, parent_pid: int, pdeathsig: bool
         os._exit(0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    try:
-        os.nice(PLANT_NICE)
-    except OSError:
-        pass
+    _lower_priority()
     parent_end.close()
     failed = False
     while True:

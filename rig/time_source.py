@@ -23,13 +23,16 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEADLINE_SLACK_S", "OVERRUNS_LOGGED", "RunClock", "TimeSource", "WALL_CLOCK",
+__all__ = ["DEADLINE_SLACK_S", "LATE_START_FRACTION", "OVERRUNS_LOGGED", "RunClock", "TimeSource", "WALL_CLOCK",
            "WallClock", "check_time_source"]
 
 #: A cycle ending this little after its deadline (s) is on time (rounding of the clocks).
 DEADLINE_SLACK_S = 1e-9
 #: Overruns logged one by one (warnings); later ones are counted and logged at debug level.
 OVERRUNS_LOGGED = 10
+#: After an overrun the next cycle may start late in the slot under way while that slot
+#: is at most this fraction of a period old; a later one waits for the next slot.
+LATE_START_FRACTION = 0.25
 
 
 @runtime_checkable
@@ -85,9 +88,12 @@ class RunClock:
     ABSOLUTE deadline, so ``N`` cycles take ``N * period_s`` however long each one's
     traffic takes); a cycle's deadline is the start of the next slot. A cycle that ends
     after its deadline is an overrun: counted (:attr:`overruns`, :attr:`max_late_s`) and
-    logged, and the slots it ran into are skipped (:attr:`skipped_slots`): the next cycle
-    waits for the first slot that has not begun, so the grid is kept and cycles never
-    bunch up to catch up. :attr:`elapsed_s` is the slot's time on the grid.
+    logged. The next cycle then runs in the slot under way if that slot is at most
+    :data:`LATE_START_FRACTION` of a period old (it starts late, at once), else it waits
+    for the next slot; the slots no cycle ran in are skipped (:attr:`skipped_slots`). So
+    the grid is kept, at most one cycle runs per slot (cycles never bunch up to catch up),
+    and a cycle a few hundred microseconds late does not cost a whole slot.
+    :attr:`elapsed_s` is the slot's time on the grid.
 
     The schedule's clock runs at the grid's rate times the pace's (clipped to [0, 1]); it
     stops at ``duration_s``.
@@ -132,14 +138,18 @@ class RunClock:
         late = now - nxt * self.period_s
         if late <= DEADLINE_SLACK_S:
             return nxt
-        first_free = max(nxt, math.ceil((now - DEADLINE_SLACK_S) / self.period_s))
+        under_way = max(nxt, math.floor(now / self.period_s))
+        late_start = now - under_way * self.period_s <= LATE_START_FRACTION * self.period_s
+        first_free = under_way if late_start else under_way + 1
         self.overruns += 1
         self.skipped_slots += first_free - nxt
         self.max_late_s = max(self.max_late_s, late)
         level = logging.WARNING if self.overruns <= OVERRUNS_LOGGED else logging.DEBUG
         log.log(level, "control cycle %d (slot %d) overran its deadline by %.2f ms: %d slot(s) "
-                "skipped, the next at %.4f s%s", self.cycle, self.slot, late * 1e3,
+                "skipped, the next at %.4f s%s%s", self.cycle, self.slot, late * 1e3,
                 first_free - nxt, first_free * self.period_s,
+                f" (starting {(now - first_free * self.period_s) * 1e3:.2f} ms late)"
+                if late_start else "",
                 " (further overruns are counted, not logged)"
                 if self.overruns == OVERRUNS_LOGGED else "")
         return first_free

@@ -182,3 +182,34 @@ def test_the_usb_latency_timer_above_1_ms_is_warned_with_the_fix(tmp_path, caplo
                       usb_serial_sysfs=sysfs) as bus:
         assert bus.latency_timer_ms is None
     assert "latency" not in caplog.text
+
+
+class _SteppedTime:
+    """A time source that moves only when slept on (s)."""
+
+    def __init__(self):
+        self.t = 50.0
+
+    def now(self):
+        return self.t
+
+    def sleep(self, seconds):
+        self.t += max(0.0, seconds)
+
+
+def test_a_cycle_slightly_late_costs_no_slot_and_a_much_later_one_skips():
+    from stringfold.rig.time_source import LATE_START_FRACTION, RunClock
+
+    src = _SteppedTime()
+    clock = RunClock(duration_s=10.0, period_s=0.01, time_source=src)
+    clock.tick()
+    src.t += 0.0105  # ends 0.5 ms after its deadline
+    clock.tick()
+    # the next cycle runs at once, late, in its own slot: an overrun, no slot skipped
+    assert (clock.overruns, clock.skipped_slots, clock.slot) == (1, 0, 1)
+    assert clock.elapsed_s == pytest.approx(0.01) and src.t == pytest.approx(50.0105)
+    src.t += 0.01 * (1 + LATE_START_FRACTION) + 0.001  # well into the slot after its deadline
+    clock.tick()
+    # that slot is skipped: the cycle after waits for the next one, on the grid
+    assert (clock.overruns, clock.skipped_slots, clock.slot) == (2, 1, 3)
+    assert src.t == pytest.approx(50.03) and clock.elapsed_s == pytest.approx(0.03)
