@@ -108,3 +108,41 @@ def test_verbosity_flags_work_after_the_command_and_version_is_quick():
     assert r.returncode == 0 and "INFO" not in r.stderr
     r = run("--version")
     assert r.returncode == 0 and r.stdout.startswith("stringfold ")
+
+
+def test_import_limit_flags_refuse_with_the_count(write_svg):
+    path = write_svg("".join(f'<line x1="{x}" y1="0" x2="{x}" y2="100" stroke="red"/>'
+                             for x in (20, 40, 60)))
+    r = run("inspect", str(path), "--max-elements", "3")
+    assert r.returncode == 2 and "more than the limit of 3" in r.stderr
+    assert "max_elements" in r.stderr and r.stdout == ""
+    r = run("inspect", str(path), "--max-segment-pairs", "0")
+    assert r.returncode == 2 and "max_segment_pairs must be a positive integer" in r.stderr
+    assert run("inspect", str(path), "--max-elements", "7").returncode == 0
+
+
+def test_plan_records_its_import_limits_and_hole_margin(small_plan, tmp_path):
+    from stringfold.planner.cli import build_parser
+    from stringfold.planner.commands.pattern_commands import pattern_inputs
+    from stringfold.planner.formats.plan_files import read_plan
+    from stringfold.planner.patterns.limits import DEFAULT_LIMITS
+
+    ns = build_parser("plan").parse_args(["plan", "builtin:curved-pleat", "-o", "x",
+                                          "--max-segment-pairs", "1000", "--hole-margin", "4"])
+    inputs = pattern_inputs(ns)
+    assert inputs["import_limits"] == {"max_elements": DEFAULT_LIMITS.max_elements,
+                                       "max_segments": DEFAULT_LIMITS.max_segments,
+                                       "max_segment_pairs": 1000}
+    assert ns.hole_margin == 4
+    # the report's near-edge flag follows --hole-margin; plan.json keeps it (schema-valid)
+    _, record, folder = small_plan
+    out = tmp_path / "again"
+    r = run("export", str(folder), "--format", "json", "--format", "html", "-o", str(out),
+            "--hole-margin", "1000")
+    assert r.returncode == 0, r.stderr
+    again = read_plan(out)
+    assert again.doc["inputs"]["hole_margin_mm"] == 1000
+    page = (out / "report.html").read_text()
+    assert f"{len(record.holes)} hole(s) closer than 1000 mm" in page
+    r = run("export", str(folder), "--format", "html", "-o", str(out), "--hole-margin", "-1")
+    assert r.returncode == 2 and "--hole-margin" in r.stderr

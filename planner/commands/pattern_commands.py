@@ -6,56 +6,23 @@ nothing behind.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
 from pathlib import Path
 
-from ..patterns.model import ASSIGNMENT_ORDER
 from ..errors import PatternError
-from ..formats.mesh_files import MESH_EXPORTERS, export_mesh
-from ..mesh.meshing import DEFAULT_MIN_ANGLE_DEG, mesh_pattern
-from ..mesh.remesh_options import add_remesh_arguments, remesh_settings_from_args
-from ..patterns.loading import load_pattern
+from .pattern_options import (PATTERN_HELP, add_mesh_arguments, add_pattern_arguments,
+                              add_string_arguments, import_limits_from_args, load_from_args,
+                              pattern_inputs, string_options_from_args)
 
 log = logging.getLogger(__name__)
 
-PATTERN_HELP = (
-    "crease pattern: an .svg (Origami Simulator colours), a .fold file, or "
-    "builtin:NAME[?key=value&...] with NAME one of curved-pleat, curved-crease, "
-    "straight-crease, apricot, sphere-strip (keys: see the README)"
-)
-
-
-def add_pattern_arguments(p: argparse.ArgumentParser) -> None:
-    """Options shared by every command that reads a crease pattern."""
-    p.add_argument("pattern", metavar="PATTERN", help=PATTERN_HELP)
-    g = p.add_argument_group("pattern import")
-    size = g.add_mutually_exclusive_group()
-    size.add_argument("--width", type=float, metavar="MM",
-                      help="physical sheet width in mm (scales the file)")
-    size.add_argument("--scale", type=float, metavar="MM_PER_UNIT",
-                      help="millimetres per file unit")
-    g.add_argument("--epsilon", type=float, metavar="MM",
-                   help="curve sampling distance in mm (default: the mesh edge length when "
-                        "one is given, else 2.5%% of the sheet diagonal)")
-    g.add_argument("--merge-tol", type=float, metavar="MM",
-                   help="merge vertices closer than this (default: SVG 3 px as in Origami "
-                        "Simulator, FOLD 0.01%% of the diagonal)")
-    g.add_argument("--strict", action="store_true",
-                   help="unknown SVG stroke colours are an error, not a warning")
-    g.add_argument("--frame", type=int, metavar="N",
-                   help="FOLD frame to read (default: the first crease-pattern frame)")
-
-
-def load_from_args(args: argparse.Namespace):
-    epsilon = args.epsilon
-    if epsilon is None:  # the paper samples creases at the mesh's edge length
-        epsilon = getattr(args, "edge_length", None)
-    return load_pattern(args.pattern, width=args.width, scale=args.scale,
-                        epsilon=epsilon, merge_tol=args.merge_tol,
-                        strict=args.strict, frame=args.frame)
+# the shared options live in .pattern_options; their names stay importable from here
+__all__ = ["PATTERN_HELP", "add_mesh_arguments", "add_pattern_arguments", "add_string_arguments",
+           "cmd_fold", "cmd_inspect", "cmd_mesh", "cmd_strings", "format_inspect",
+           "import_limits_from_args", "load_from_args", "pattern_inputs", "register_fold",
+           "register_inspect", "register_mesh", "register_strings", "string_options_from_args"]
 
 
 def format_inspect(s: dict) -> str:
@@ -90,6 +57,8 @@ def cmd_inspect(args) -> int:
 
 
 def register_inspect(sub) -> None:
+    from ..patterns.model import ASSIGNMENT_ORDER
+
     p = sub.add_parser(
         "inspect", help="describe a crease pattern",
         description="Read a crease pattern and report its sheet size, creases by assignment "
@@ -101,17 +70,10 @@ def register_inspect(sub) -> None:
     p.set_defaults(func=cmd_inspect)
 
 
-def add_mesh_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("meshing")
-    g.add_argument("--edge-length", type=float, metavar="MM",
-                   help="target mean edge length in mm (default: epsilon, 2.5%% of the "
-                        "sheet diagonal)")
-    g.add_argument("--min-angle", type=float, default=DEFAULT_MIN_ANGLE_DEG, metavar="DEG",
-                   help="minimum triangle angle, except where creases meet at smaller "
-                        "angles (default %(default)s)")
-
-
 def cmd_mesh(args) -> int:
+    from ..formats.mesh_files import MESH_EXPORTERS, export_mesh
+    from ..mesh.meshing import mesh_pattern
+
     out = Path(args.output)
     if out.suffix.lower() not in MESH_EXPORTERS:
         raise PatternError(f"unknown mesh format {out.suffix!r}; use "
@@ -130,6 +92,8 @@ def cmd_mesh(args) -> int:
 
 
 def register_mesh(sub) -> None:
+    from ..formats.mesh_files import MESH_EXPORTERS
+
     p = sub.add_parser(
         "mesh", help="triangulate a pattern with every crease as mesh edges",
         description="Constrained Delaunay mesh (Triangle) of the sheet whose edges follow "
@@ -144,6 +108,8 @@ def register_mesh(sub) -> None:
 
 
 def cmd_fold(args) -> int:
+    from ..mesh.meshing import mesh_pattern
+    from ..mesh.remesh_options import remesh_settings_from_args
     from ..motion.folding import FoldSettings, fold_motion
     from ..formats.atomic import write_files
     from ..formats.motion_files import MOTION_EXPORTERS
@@ -206,6 +172,7 @@ def cmd_fold(args) -> int:
 
 
 def register_fold(sub) -> None:
+    from ..mesh.remesh_options import add_remesh_arguments
     from ..motion.folding import FoldSettings
 
     d = FoldSettings()
@@ -272,6 +239,7 @@ def _print_strings(doc: dict, out: Path) -> None:
 def cmd_strings(args) -> int:
     import time
 
+    from ..mesh.meshing import mesh_pattern
     from ..motion.folding import FoldSettings, fold_motion
     from ..formats.motion_files import load_motion
     from ..strings.planning import plan_strings
@@ -311,69 +279,6 @@ def cmd_strings(args) -> int:
     _print_strings(doc, out)
     print(f"wrote {out / 'strings.json'}, {out / 'strings.svg'}")
     return 0
-
-
-def add_string_arguments(p: argparse.ArgumentParser, omega: float = 0.1):
-    """The selection options shared by ``strings`` and ``plan``; returns the group."""
-    g = p.add_argument_group("strings")
-    g.add_argument("--poses", type=int, default=3, metavar="N",
-                   help="time samples t_j = j / (N + 1) (default %(default)s)")
-    g.add_argument("--omega", type=float, default=omega, metavar="W",
-                   help="cost of one string against the fit (default %(default)s)")
-    g.add_argument("--solutions", type=int, default=3, metavar="K",
-                   help="solutions, each without the strings of the earlier ones (default "
-                        "%(default)s)")
-    g.add_argument("--sampling", default="midpoints", metavar="SPEC",
-                   help="actuation points besides crease ends and intersections: endpoints, "
-                        "midpoints[:K] (iterative midpoints, K levels) or spacing:MM, then "
-                        "optionally ,panels:MM (a hexagonal grid of points on the panels), "
-                        ",boundary:MM (points along the sheet's edge) and ,margin:MM (least "
-                        "distance of a panel hole from creases and the edge; default a quarter "
-                        "of the panel spacing, at least 2 mm), e.g. midpoints,panels:25 "
-                        "(default %(default)s)")
-    g.add_argument("--anchors", default="none", metavar="SPEC",
-                   help="anchor strings, each tying one point to a fixed hole the winch pulls "
-                        "it towards: none, below (the anchor below the folded model) or "
-                        "grid:MM (a base plate with holes MM apart; each point's candidate is "
-                        "the hole nearest below it) (default %(default)s)")
-    g.add_argument("--max-candidates", type=int, default=400, metavar="N",
-                   help="most candidate strings kept after pruning, those the target motion "
-                        "shortens most (default %(default)s)")
-    g.add_argument("--max-string-length", type=float, metavar="MM",
-                   help="longest candidate string on the flat sheet (default: the sheet "
-                        "diagonal)")
-    g.add_argument("--solver", choices=("ours", "paper"), default="ours",
-                   help="ours: local search with a certified gap; paper: the relaxation of "
-                        "eq. 6 (default %(default)s)")
-    g.add_argument("--side", choices=("auto", "front", "back"), default="auto",
-                   help="side of the sheet the threads run on (front = +z, the printed side; "
-                        "default: the side that keeps more strings)")
-    g.add_argument("--min-length", type=float, metavar="MM",
-                   help="shortest string (default 5%% of the sheet diagonal)")
-    g.add_argument("--mode-crease-height", type=float, default=0.1, metavar="F",
-                   help="crease prism height (over the panels') of the sheet the modes are "
-                        "computed on: the precreased sheet strings will pull, weak creases "
-                        "(default %(default)s; measured: 0.1 tracks the target better than "
-                        "full-height creases)")
-    g.add_argument("--symmetry", action="store_true",
-                   help="tie strings related by the pattern's symmetries (rotations about the "
-                        "centre, mirrors) to one selection variable")
-    g.add_argument("--crossing-clearance", type=float, default=1.0, metavar="MM",
-                   help="report strings of a solution closer than this (default %(default)s)")
-    return g
-
-
-def string_options_from_args(args, **overrides):
-    from ..strings.planning import StringOptions
-
-    kw = dict(sampling=args.sampling, poses=args.poses, omega=args.omega,
-              solutions=args.solutions, solver=args.solver, side=args.side,
-              min_length=args.min_length, mode_crease_height=args.mode_crease_height,
-              symmetry=args.symmetry, crossing_clearance=args.crossing_clearance,
-              anchors=args.anchors, max_candidates=args.max_candidates,
-              max_length=args.max_string_length)
-    kw.update(overrides)
-    return StringOptions(**kw)
 
 
 def register_strings(sub) -> None:

@@ -2,15 +2,13 @@
 from __future__ import annotations
 
 import logging
+import math
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from .pattern_commands import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
-                               load_from_args, string_options_from_args)
-from ..mesh.remesh_options import add_remesh_arguments, remesh_settings_from_args
+from .pattern_options import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
+                              load_from_args, pattern_inputs, string_options_from_args)
 from ..errors import PatternError
 
 log = logging.getLogger(__name__)
@@ -75,6 +73,7 @@ def _winches_arg(text: str):
 
 
 def plan_options_from_args(args):
+    from ..mesh.remesh_options import remesh_settings_from_args
     from ..plan.options import PlanOptions
     from ..plan.simulation import SimSettings
 
@@ -132,7 +131,7 @@ def print_plan_summary(record, out: Path) -> None:
         material = d.get("material", {}).get("name", "?")
         print(f"thread tension ({material}): peak " + ", ".join(
             f"{n} {f:.2f} N" for n, f in zip(d["schedule"]["loops"], peak)))
-    diag = float(np.hypot(*d["pattern"]["sheet_size_mm"]))
+    diag = math.hypot(*d["pattern"]["sheet_size_mm"])
     print(f"schedule: {d['schedule']['time_s'][-1]:.1f} s, {max(d['schedule']['winch'])} winches, "
           f"each reels in {min(reel):.1f} to {max(reel):.1f} mm")
     if max(reel) < 0.005 * diag:
@@ -155,13 +154,12 @@ def cmd_plan(args) -> int:
         raise PatternError("exists and is not a folder", str(out))
     options = plan_options_from_args(args)
     options.check(args.pattern)  # before any work
+    if args.hole_margin is not None and not args.hole_margin >= 0:
+        raise PatternError(f"--hole-margin must be >= 0 mm, got {args.hole_margin}", args.pattern)
     pattern = load_from_args(args)
-    spec = args.pattern
-    if not spec.startswith("builtin:") and Path(spec).is_file():
-        spec = str(Path(spec).resolve())  # so the plan's sheet can be rebuilt from anywhere
-    inputs = {"pattern": spec, "width": args.width, "scale": args.scale,
-              "epsilon": args.epsilon if args.epsilon is not None else args.edge_length,
-              "merge_tol": args.merge_tol, "strict": args.strict, "frame": args.frame}
+    inputs = pattern_inputs(args)
+    if args.hole_margin is not None:
+        inputs["hole_margin_mm"] = args.hole_margin
     progress = StageProgress(args.quiet)
     try:
         plan = make_plan(pattern, options, edge_length=args.edge_length,
@@ -202,6 +200,7 @@ def plan_summary(record, out: Path) -> dict:
 
 
 def register_plan(sub) -> None:
+    from ..mesh.remesh_options import add_remesh_arguments
     from ..plan.simulation import SimSettings
     from ..sim.material import MATERIALS
 
@@ -282,6 +281,10 @@ def register_plan(sub) -> None:
                         "initial length (default %(default)s)")
     s.add_argument("--no-compare", action="store_true",
                    help="skip the uniform pull, props and shared-winch comparisons")
+    s.add_argument("--hole-margin", type=float, metavar="MM",
+                   help="the report flags holes closer than this to the sheet's edge (a punched "
+                        "hole there tears; default the plan's own hole margin, --sampling "
+                        "...,margin:MM); recorded in plan.json's inputs")
     s.add_argument("--json", action="store_true",
                    help="print the summary as one JSON object instead of text")
     s.add_argument("--require-valid", action="store_true",
@@ -300,6 +303,10 @@ def cmd_export(args) -> int:
     out = Path(args.output) if args.output else Path(args.plan)
     if out.exists() and not out.is_dir():
         raise PatternError("exists and is not a folder", str(out))
+    if args.hole_margin is not None:
+        if not args.hole_margin >= 0:
+            raise PatternError(f"--hole-margin must be >= 0 mm, got {args.hole_margin}", args.plan)
+        record.doc.setdefault("inputs", {})["hole_margin_mm"] = args.hole_margin
     paths = export_plan(record, out, names)
     if args.json:
         import json
@@ -311,7 +318,7 @@ def cmd_export(args) -> int:
 
 
 def register_export(sub) -> None:
-    from ..formats.plan_folder import EXPORT_FORMATS
+    from ..formats.plan_formats import EXPORT_FORMATS
 
     p = sub.add_parser(
         "export", help="write a plan's files again (schedule, plan, FOLD, glTF, report)",
@@ -324,5 +331,9 @@ def register_export(sub) -> None:
     p.add_argument("--format", action="append", choices=sorted(EXPORT_FORMATS), required=True,
                    help="what to write (repeat for several)")
     p.add_argument("-o", "--output", metavar="OUTDIR", help="where (default: DIR itself)")
+    p.add_argument("--hole-margin", type=float, metavar="MM",
+                   help="the report flags holes closer than this to the sheet's edge (default: "
+                        "plan.json's inputs.hole_margin_mm, else the plan's own hole margin); "
+                        "a --format json plan.json records it")
     p.add_argument("--json", action="store_true", help="say what was written as JSON")
     p.set_defaults(func=cmd_export)

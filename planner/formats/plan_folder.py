@@ -47,6 +47,7 @@ from .fold import plan_fold
 from .gltf import PROGRESS_SECONDS, SHEET_COLOUR, SIMULATED_COLOUR, motion_glb, poses_glb, \
     progress_times
 from .plan_checks import check_plan
+from .plan_formats import EXPORT_FORMATS
 from .plan_files import NPZ_KEYS, PlanRecord, npz_bytes, plan_arrays, plan_document
 from .schedule_csv import plan_schedule_csv
 
@@ -104,9 +105,12 @@ def _poses_glb(record: PlanRecord, kind: str) -> bytes:
 
 
 def _report(record: PlanRecord) -> bytes:
+    """report.html, its near-edge hole flag at plan.json's ``inputs.hole_margin_mm`` (``plan
+    --hole-margin``) when there is one, else at the plan's own hole margin."""
     from .report import report_html
 
-    return report_html(record).encode()
+    margin = (record.doc.get("inputs") or {}).get("hole_margin_mm")
+    return report_html(record, hole_margin=margin).encode()
 
 
 #: file name -> (writer(record) -> bytes, description)
@@ -136,10 +140,6 @@ OPTIONAL_EXPORTERS = {
                             "simulated motion, a static node per row, in place (glTF binary, m)"),
 }
 
-#: ``stringfold export --format`` -> files it writes
-EXPORT_FORMATS = {"csv": ["schedule.csv"], "json": ["plan.json"], "fold": ["plan.fold"],
-                  "glb": ["target.glb", "simulated.glb"], "html": ["report.html"],
-                  "glb-poses": ["target_poses.glb", "simulated_poses.glb"]}
 
 
 def export_plan(record: PlanRecord, folder: str | Path, names: list[str],
