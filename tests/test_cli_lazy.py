@@ -71,3 +71,22 @@ def test_the_help_table_matches_what_each_plug_in_registers():
     registered = {a.dest: a.help for a in sub._choices_actions}
     for name in command_entry_points():
         assert registered[name] == COMMAND_HELP[name], name
+
+
+def test_an_unknown_plug_in_is_listed_and_a_broken_one_named(monkeypatch, capsys):
+    from importlib.metadata import EntryPoint
+
+    import stringfold.planner.cli as cli
+
+    real = cli.entry_points
+    fake = EntryPoint("frob", "stringfold_no_such_plugin.cmds:register", cli.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(cli, "entry_points",
+                        lambda group: [*real(group=group), fake])
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    out = capsys.readouterr().out
+    assert "frob" in out and "(plug-in stringfold_no_such_plugin.cmds:register)" in out
+    assert cli.main(["frob", "-v"]) == 2
+    err = capsys.readouterr().err
+    assert "command 'frob' failed to load (stringfold_no_such_plugin.cmds:register)" in err
+    assert "ModuleNotFoundError" in err
