@@ -191,22 +191,56 @@ def cmd_markers(args) -> int:
     return EXIT_OK
 
 
+def _ids_text(ids) -> str:
+    ids = [int(i) for i in ids]
+    return ("marker " if len(ids) == 1 else "markers ") + ", ".join(map(str, ids[:12])) + (
+        f" and {len(ids) - 12} more" if len(ids) > 12 else "")
+
+
+def verdict_line(result) -> str:
+    """One line: where the sheet is, and which check found a deviation, with its markers."""
+    where = f"t = {result.t_est:.3f}"
+    if result.mode == "compare":
+        where += " (asked" + ("" if result.t_fitted is None
+                              else f"; it fits best at t = {result.t_fitted:.3f}") + ")"
+    else:
+        where += " (fitted)"
+    measure = "max" if result.measure == "max" else "rms"
+    value = result.max_rel if measure == "max" else result.rms_rel
+    position = (f"{measure} {100 * value:.2f}% of the diagonal "
+                f"{'>' if result.by_position else '<='} {100 * result.position_threshold_rel:.2f}%")
+    tilt = (f"markers tilted up to {result.normal_deg_max:.1f} deg "
+            f"{'>' if result.by_tilt else '<='} {result.angle_threshold_deg:g} deg")
+    if not result.deviation:
+        return (f"{result.matched} markers; the sheet follows the plan at {where}: by position "
+                f"{position}, rms {100 * result.rms_rel:.2f}%; {tilt}")
+    why = []
+    if result.by_position:
+        why.append(f"by position ({position}: {_ids_text(result.ids_position)})")
+    if result.by_tilt:
+        why.append(f"by tilt ({tilt}: {_ids_text(result.ids_tilt)})")
+    return (f"{result.matched} markers; the sheet DEVIATES from the plan at {where}: "
+            + " and ".join(why))
+
+
 def cmd_track(args) -> int:
+    import dataclasses
+
     from .images import load_images
     from .sheet_tracking import SheetTracker
 
     tracker = SheetTracker(args.camera, args.markers, args.plan, threshold_rel=args.threshold / 100,
-                           angle_threshold_deg=args.angle_threshold)
+                           angle_threshold_deg=args.angle_threshold,
+                           progress_tolerance=args.progress_tolerance or None)
     (image,) = load_images([args.image])
     obs = tracker.observe(image)
-    result = tracker.match(obs) if args.t is None else tracker.compare_to(args.t, obs)
+    result = tracker.match(obs)
+    if args.t is not None:
+        result = dataclasses.replace(tracker.compare_to(args.t, obs), t_fitted=result.t_est)
     doc = {"image": str(args.image), **result.to_dict()}
     if args.output:
         write_json_atomic(Path(args.output), doc)
-    state = "DEVIATES from" if result.deviation else "follows"
-    print(f"{len(result.ids_matched)} markers; the sheet {state} the plan at t = "
-          f"{result.t_est:.3f}: max {100 * result.max_rel:.2f}%, rms {100 * result.rms_rel:.2f}% "
-          f"of the diagonal, markers tilted up to {result.normal_deg_max:.1f} deg")
+    print(verdict_line(result))
     return EXIT_VERDICT if result.deviation else EXIT_OK
 
 
@@ -297,15 +331,27 @@ def register_calibrate(sub) -> None:
                       description="Detect the sheet's markers in an image, fit the plan's "
                                   "poses and say the fold progress t the sheet is at and how "
                                   "far it is from that pose (over the sheet diagonal); with "
-                                  "--t, compare against the pose at that t instead. Exit "
-                                  "status 3 when the sheet deviates beyond --threshold.")
+                                  "--t, compare against the pose at that t instead (and say "
+                                  "the t it fits best too). A deviation is by position (a "
+                                  "marker's residual beyond --threshold of the diagonal; with "
+                                  "--t, beyond half the residual the plan's own pose "
+                                  "--progress-tolerance away would show from this camera, "
+                                  "0.5% to --threshold) or by tilt (a marker turned beyond "
+                                  "--angle-threshold); the verdict names the check and the "
+                                  "markers. Exit status 3 when the sheet deviates, 2 for a "
+                                  "setup error (e.g. a camera file for another image size).")
     k.add_argument("plan", type=Path, metavar="PLAN_DIR")
     k.add_argument("image", type=Path, metavar="IMAGE")
     k.add_argument("--camera", required=True, type=Path, metavar="FILE", help="camera.json")
     k.add_argument("--markers", required=True, type=Path, metavar="FILE", help="markers.json")
     k.add_argument("--t", type=float, help="fold progress the sheet should be at")
     k.add_argument("--threshold", type=float, default=3.0, metavar="PCT",
-                   help="deviation threshold, %% of the sheet diagonal (default %(default)s)")
+                   help="position threshold, %% of the sheet diagonal; with --t its upper "
+                        "bound (default %(default)s)")
+    k.add_argument("--progress-tolerance", type=float, default=0.25, metavar="DT",
+                   help="with --t: fold progress away from t whose plan pose must read as "
+                        "a deviation by position (default %(default)s; 0: the position "
+                        "threshold is --threshold)")
     k.add_argument("--angle-threshold", type=float, default=10.0, metavar="DEG",
                    help="deviation when a marker is tilted more than this from the fitted "
                         "pose (default %(default)s)")

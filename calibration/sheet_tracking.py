@@ -11,9 +11,14 @@ interpolated linearly. :meth:`SheetTracker.compare_to` gives the residual agains
 at a given fold progress (is the sheet where the schedule says it should be now?).
 
 Residuals are in mm and over the flat sheet's diagonal (the plan's validation measures in
-the same unit). A result is flagged ``deviation`` when the chosen measure (default the
-largest residual, like the plan's Hausdorff check) exceeds ``threshold_rel`` (default 3% of
-the diagonal), or when a marker's plane as seen (its own PnP pose, well determined even
+the same unit). A result is flagged ``deviation`` by position when the chosen measure
+(default the largest residual, like the plan's Hausdorff check) exceeds the position
+threshold: for :meth:`SheetTracker.compare_to` (is the sheet where it should be at t?)
+calibrated on the plan's own motion around t (:mod:`calibration.motion_threshold`: half
+the residual the plan's pose ``progress_tolerance`` away would show from this camera, at
+most ``threshold_rel``), for :meth:`SheetTracker.match` (is the sheet on the plan's path at
+all?) ``threshold_rel`` (default 3% of the diagonal: a sheet the threads fold follows its
+target within the plan's validation tolerance, not exactly); and by tilt when a marker's plane as seen (its own PnP pose, well determined even
 where its depth is not) is turned more than ``angle_threshold_deg`` (default 10 degrees)
 from where the fitted pose puts it (:func:`~calibration.pose_fitting.tilt_angles`). The
 angle covers the positional residual's blind spot: measured on rendered sheets (camera
@@ -31,6 +36,7 @@ from .camera_model import CameraModel
 from .errors import CalibrationError, TrackingError
 from .marker_detection import MarkerDetector, Observation
 from .marker_layout import MarkerLayout, marker_points
+from .motion_threshold import PROGRESS_TOLERANCE, motion_residual_mm, position_threshold_mm
 from .pose_fitting import FITS, fit_pose, rms, tilt_angles, viewing_rays
 
 __all__ = ["SheetTracker", "TrackResult"]
@@ -83,6 +89,19 @@ class TrackResult:
         at a pose 0.2 of fold progress away, 13-50 against the flat sheet).
     angle_threshold_deg : float
         ``deviation`` is also set when the largest ``normal_deg`` exceeds this.
+    position_threshold_mm : float
+        The position threshold, mm: for ``"compare"`` calibrated on the plan's motion at
+        ``t_est`` (:mod:`calibration.motion_threshold`), at most ``threshold_rel`` of the
+        diagonal; for ``"match"`` that.
+    by_position, by_tilt : bool
+        Which checks found the deviation (``deviation`` is either).
+    ids_position, ids_tilt : ndarray, shape (j,)
+        The markers beyond each threshold (residual above the position threshold, tilt
+        above ``angle_threshold_deg``).
+    t_fitted : float or None
+        For ``"compare"``, the fold progress the sheet fits best when the caller also ran
+        :meth:`SheetTracker.match` (``t_est`` is the progress asked about); for ``"match"``
+        ``t_est`` itself.
     """
 
     t_est: float
@@ -105,6 +124,16 @@ class TrackResult:
     fit: str = "reprojection"
     normal_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     angle_threshold_deg: float = 10.0
+    position_threshold_mm: float = float("nan")
+    by_position: bool = False
+    by_tilt: bool = False
+    ids_position: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    ids_tilt: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    t_fitted: float | None = None
+
+    @property
+    def position_threshold_rel(self) -> float:
+        return self.position_threshold_mm / self.diagonal_mm
 
     @property
     def normal_deg_max(self) -> float:
@@ -131,7 +160,13 @@ class TrackResult:
                 "pose_rms_mm": self.pose_rms_mm.round(4).tolist(),
                 "normal_deg": self.normal_deg.round(3).tolist(),
                 "normal_deg_max": round(self.normal_deg_max, 3),
-                "angle_threshold_deg": float(self.angle_threshold_deg)}
+                "angle_threshold_deg": float(self.angle_threshold_deg),
+                "position_threshold_mm": round(float(self.position_threshold_mm), 4),
+                "position_threshold_rel": round(float(self.position_threshold_rel), 6),
+                "by_position": bool(self.by_position), "by_tilt": bool(self.by_tilt),
+                "ids_position": self.ids_position.tolist(),
+                "ids_tilt": self.ids_tilt.tolist(),
+                "t_fitted": None if self.t_fitted is None else float(self.t_fitted)}
 
 
 class SheetTracker:
@@ -146,7 +181,7 @@ class SheetTracker:
     record : stringfold.planner.PlanRecord or path
         The plan (or its folder).
     threshold_rel : float
-        Deviation threshold over the sheet diagonal (default 0.03).
+        Upper bound of the position threshold over the sheet diagonal (default 0.03).
     measure : {"max", "rms"}
         Residual the threshold applies to.
     min_markers : int
@@ -161,6 +196,10 @@ class SheetTracker:
         With ``fit="reprojection"``, refine the rigid fit with a soft-L1 loss of this scale
         (pixels) so that a few displaced markers do not drag the fit (and their residuals
         show in full); None for plain least squares.
+    progress_tolerance : float or None
+        The plan's pose this much fold progress away from a result's must read as a
+        deviation by position (:mod:`calibration.motion_threshold`); None: the position
+        threshold is ``threshold_rel`` of the diagonal throughout.
 
     Raises
     ------
@@ -171,7 +210,8 @@ class SheetTracker:
     def __init__(self, camera, layout, record, threshold_rel: float = 0.03,
                  measure: str = "max", min_markers: int = 4, angle_threshold_deg: float = 10.0,
                  corner_refinement: str = "subpix", fit: str = "reprojection",
-                 robust_px: float | None = 1.0):
+                 robust_px: float | None = 1.0,
+                 progress_tolerance: float | None = PROGRESS_TOLERANCE):
         if not isinstance(camera, CameraModel):
             camera = CameraModel.load(camera)
         if not isinstance(layout, MarkerLayout):
@@ -187,6 +227,10 @@ class SheetTracker:
                                    "tracker")
         self.fit = fit
         self.robust_px = robust_px
+        if progress_tolerance is not None and not progress_tolerance > 0:
+            raise CalibrationError(f"progress_tolerance must be positive, not "
+                                   f"{progress_tolerance}", "tracker")
+        self.progress_tolerance = progress_tolerance
         if min_markers < 3:
             raise CalibrationError("min_markers must be at least 3 (a rigid fit needs three "
                                    "points)", "tracker")
@@ -216,7 +260,21 @@ class SheetTracker:
 
     def observe(self, image: np.ndarray) -> Observation:
         """The layout's markers in ``image`` (:meth:`MarkerDetector.observe
-        <calibration.marker_detection.MarkerDetector.observe>`)."""
+        <calibration.marker_detection.MarkerDetector.observe>`).
+
+        Raises
+        ------
+        CalibrationError
+            An image of another size than the camera file's (a setup error: the
+            intrinsics would not hold, and the sheet would read as deviating).
+        """
+        h, w = np.asarray(image).shape[:2]
+        cw, ch = self.camera.image_size
+        if (w, h) != (cw, ch):
+            raise CalibrationError(
+                f"the image is {w} x {h} px but the camera file is for {cw} x {ch} px: "
+                "take the image at the calibrated size, or calibrate the camera at this one "
+                "('stringfold calibrate camera')", "camera")
         return self.detector.observe(image)
 
     def _rows(self, obs: Observation) -> np.ndarray:
@@ -263,15 +321,25 @@ class SheetTracker:
         R, tr, res, _ = fitted
         rms_mm, mx = rms(res), float(res.max())
         value = mx if self.measure == "max" else rms_mm
+        rows = self._rows(obs)
         _, corners = self.points_at(t)
-        angles = tilt_angles(corners[self._rows(obs)], R, obs)
-        dev = (value > self.threshold_rel * self.diagonal_mm
-               or (len(angles) and angles.max() > self.angle_threshold_deg))
+        angles = tilt_angles(corners[rows], R, obs)
+        motion = None
+        if mode == "compare" and self.progress_tolerance is not None:
+            motion = motion_residual_mm(self, t, R, tr, rows, obs.ids, self.progress_tolerance,
+                                        self.measure)
+        pos_mm = position_threshold_mm(motion, self.diagonal_mm, self.threshold_rel)
+        by_position = bool(value > pos_mm)
+        by_tilt = bool(len(angles) and angles.max() > self.angle_threshold_deg)
         missing = np.setdiff1d(self.layout.ids, obs.ids)
         return TrackResult(float(t), rms_mm, mx, rms_mm / self.diagonal_mm, mx / self.diagonal_mm,
-                           self.diagonal_mm, self.threshold_rel, self.measure, bool(dev),
-                           obs.ids.copy(), missing, res, R, tr, self.pose_t.copy(), pose_rms,
-                           mode, self.fit, angles, self.angle_threshold_deg)
+                           self.diagonal_mm, self.threshold_rel, self.measure,
+                           by_position or by_tilt, obs.ids.copy(), missing, res, R, tr,
+                           self.pose_t.copy(), pose_rms, mode, self.fit, angles,
+                           self.angle_threshold_deg, pos_mm, by_position, by_tilt,
+                           obs.ids[res > pos_mm].copy(),
+                           obs.ids[angles > self.angle_threshold_deg].copy(),
+                           float(t) if mode == "match" else None)
 
     def match(self, observation: Observation) -> TrackResult:
         """The fold progress that fits the observation best, and how well.
