@@ -11,10 +11,11 @@ schedule of ``--seconds``. The limit is the wire time of the same packets
 
 The loop is paced on absolute deadlines (cycle k at k / control_hz), so asking for more
 than a cycle can do wastes the rest of every slot a cycle overran into. The benchmark
-therefore asks for the wire limit, then for 90 %, 80 %, ... of it, and reports the
-highest rate asked for that the loop kept with at most 1 % of its cycles overrunning
-(``achieved_hz``: cycles / schedule time at that rate), beside the wire limit and the
-ratio. It prints one JSON line per run, then the table.
+therefore asks for the wire limit, then for 90 %, 80 %, ... of it down to the first
+rate the loop keeps with at most 1 % of its cycles overrunning, then bisects between
+that rate and the lowest one it did not keep until they are 2 % of the limit apart. It
+reports the highest rate kept (``achieved_hz``: cycles / schedule time at that rate)
+beside the wire limit and the ratio. It prints one JSON line per run, then the table.
 
 Priority: the emulator serves at real-time round-robin priority (``stringfold sim-bus``
 asks for it); the benchmark's own process, the rig's control loop, asks for the same by
@@ -79,17 +80,48 @@ def measure(baud: int, n: int, seconds: float, hz: float) -> dict:
             "completed": bool(log.completed)}
 
 
-def sustained(baud: int, n: int, seconds: float) -> dict:
-    """The highest rate (a step of 10 % of the wire limit) kept with <= 1 % overruns."""
+def kept(row: dict) -> bool:
+    """The loop kept the rate asked: at most 1 % of its cycles overran."""
+    return row["overruns"] <= 0.01 * row["cycles"]
+
+
+def sustained(baud: int, n: int, seconds: float, resolution: float = 0.02) -> dict:
+    """The highest rate kept with <= 1 % overruns: steps of 10 % of the wire limit down
+    from the limit (or the runner's 1000 Hz cap) to the first rate kept, then bisection
+    between it and the lowest rate not kept until they are ``resolution`` of the limit
+    apart. The row of the highest rate kept (``search``: the rates tried, in order);
+    the last row tried when none was kept."""
     first = measure(baud, n, seconds, 1000.0)  # the most a FoldRunner takes
     limit = first["wire_limit_hz"]
     print(json.dumps(first), flush=True)
-    for frac in np.arange(1.0, 0.05, -0.1):
-        row = measure(baud, n, seconds, round(min(limit * frac, 1000.0), 1))
+    tried = [first]
+
+    def run(hz: float) -> dict:
+        row = measure(baud, n, seconds, round(min(hz, 1000.0), 1))
         print(json.dumps(row), flush=True)
-        if row["overruns"] <= 0.01 * row["cycles"]:
-            return row
-    return row
+        tried.append(row)
+        return row
+
+    best, failed_hz = (first, None) if kept(first) else (None, 1000.0)
+    if best is None:
+        for frac in np.arange(1.0, 0.05, -0.1):
+            if limit * frac >= 1000.0:
+                continue  # asked already
+            row = run(limit * frac)
+            if kept(row):
+                best = row
+                break
+            failed_hz = row["asked_hz"]
+    if best is not None and failed_hz is not None:
+        while failed_hz - best["asked_hz"] > resolution * limit:
+            row = run(0.5 * (failed_hz + best["asked_hz"]))
+            if kept(row):
+                best = row
+            else:
+                failed_hz = row["asked_hz"]
+    out = dict(best if best is not None else tried[-1])
+    out["search"] = [(r["asked_hz"], r["overruns"]) for r in tried]
+    return out
 
 
 def raise_priority(kind: str) -> str:

@@ -19,13 +19,13 @@ import logging
 from collections.abc import Mapping
 from enum import Enum
 
-from .registers import Reg, decode, encode
+from .registers import SIGNED, Reg, decode, encode
 
 log = logging.getLogger(__name__)
 
 __all__ = ["FAST_HEADER_BYTES", "FAST_SEGMENT_OVERHEAD", "ReadKind", "addr_size", "crc16",
            "decode_value", "encode_value", "fast_segments", "group_sync_read",
-           "group_sync_write", "reg_name", "table_update_crc"]
+           "group_sync_write", "reg_name", "table_update_crc", "value_encoder"]
 
 #: A Fast Sync Read reply: header, reserved, ID 0xFE, length (2), instruction 0x55 (bytes).
 FAST_HEADER_BYTES = 8
@@ -73,6 +73,22 @@ def encode_value(reg, value: int) -> bytes:
     return raw.to_bytes(size, "little")
 
 
+def value_encoder(reg):
+    """``encode_value`` for one register, its facts looked up once: ``value -> bytes``
+    (the same bytes, the same ValueError; for the hundreds of values a second a control
+    loop writes)."""
+    size = addr_size(reg)[1]
+    signed = isinstance(reg, Reg) and reg in SIGNED
+
+    def encode_one(value: int) -> bytes:
+        try:
+            return int(value).to_bytes(size, "little", signed=signed)
+        except OverflowError:
+            return encode_value(reg, value)  # raises the ValueError that names it
+
+    return encode_one
+
+
 def group_sync_read(bus, reg, ids: list[int], *, kind: ReadKind, num_retry: int,
                     allow_alert: bool) -> dict[int, bytes]:
     """One Sync Read or Fast Sync Read of ``reg`` from ``ids``: servo ID -> raw bytes.
@@ -116,7 +132,7 @@ def group_sync_read(bus, reg, ids: list[int], *, kind: ReadKind, num_retry: int,
         if result != 0:
             return None, result, {}, ids
         packet, result = ph.rxPacket(port, True)
-        data, errors = fast_segments(ph, packet, ids, size)
+        data, errors = fast_segments(ph, packet, ids, size, checked=result == 0)
         if result != 0 or len(data) < len(ids):
             return data, result if result != 0 else sdk.COMM_RX_CORRUPT, {}, ids[len(data):]
         return data, 0, errors, []
@@ -157,13 +173,16 @@ def table_update_crc(crc_accum: int, data_blk_ptr, data_blk_size: int) -> int:
     return crc16(data_blk_ptr[:data_blk_size], crc_accum)
 
 
-def fast_segments(ph, packet, ids: list[int], size: int
+def fast_segments(ph, packet, ids: list[int], size: int, checked: bool = False
                   ) -> tuple[dict[int, bytes], dict[int, int]]:
     """The servo segments of a Fast Sync Read reply that arrived whole, in request order.
 
     Each segment's CRC is the running CRC of the packet up to it, so a truncated or
     corrupted packet still vouches for the segments before the damage. The running CRC is
-    carried from one segment to the next (one pass over the packet).
+    carried from one segment to the next (one pass over the packet). ``checked``: the
+    whole packet's CRC was found right (``rxPacket``'s ``COMM_SUCCESS``); it covers every
+    byte, the segments' CRCs included, so they are not computed again (only each
+    segment's ID is checked in place): the control loop's case, hundreds a second.
 
     Returns
     -------
@@ -183,10 +202,11 @@ def fast_segments(ph, packet, ids: list[int], size: int
         end = start + step
         if len(packet) < end or packet[start + 1] != sid:
             break
-        crc = crc16(packet[done:end - 2], crc)
-        if crc != packet[end - 2] | (packet[end - 1] << 8):
-            break
-        crc, done = crc16(packet[end - 2:end], crc), end
+        if not checked:
+            crc = crc16(packet[done:end - 2], crc)
+            if crc != packet[end - 2] | (packet[end - 1] << 8):
+                break
+            crc, done = crc16(packet[end - 2:end], crc), end
         errors[sid] = packet[start]
         data[sid] = packet[start + 2:start + 2 + size]
     return data, errors
@@ -202,10 +222,11 @@ def group_sync_write(bus, reg, values: Mapping[int, int], *, num_retry: int) -> 
     if not values:
         return
     address, size = addr_size(reg)
-    param: list[int] = []
+    encode_one = value_encoder(reg)
+    param = bytearray()
     for sid, v in values.items():
         param.append(sid)
-        param.extend(encode_value(reg, v))
+        param += encode_one(v)
 
     def fn():
         return None, ph.syncWriteTxOnly(port, address, size, param, len(param)), {}, \

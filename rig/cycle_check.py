@@ -45,6 +45,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
 
@@ -341,12 +342,10 @@ class CycleCheck:
         step = np.asarray(command.reel_mm, dtype=float) - previous.command_mm  # (w,) mm
         planned = command.planned_tension_n
         found = None
-        for j, x in enumerate(self.winches):
-            t = tension_n[j]
-            if np.isnan(t):
-                continue  # not read, or no current sensing: nothing learnt
-            armed = max(self.loaded_tension_n, 2.5 * x.kt_nm_per_a * CURRENT_UNIT_MA /
-                        x.radius_mm_at(0.0))
+        for j, (x, armed) in enumerate(zip(self.winches, self._armed_n)):
+            t = float(tension_n[j])
+            if t != t:
+                continue  # NaN: not read, or no current sensing: nothing learnt
             if t >= armed:
                 since[j] = time_s if since[j] is None else since[j]
                 if time_s - since[j] >= self.loaded_s - 1e-9:
@@ -379,6 +378,12 @@ class CycleCheck:
                     "towards the winch); check the rigging")))
         return ThreadWatch(tuple(since), tuple(loaded_at), tuple(low_since), tuple(abrupt),
                            tuple(slack), tuple(loaded_n)), found
+
+    @cached_property
+    def _armed_n(self) -> tuple[float, ...]:
+        """(w,) the tension (N) from which each thread reads as under tension."""
+        return tuple(max(self.loaded_tension_n, 2.5 * x.kt_nm_per_a * CURRENT_UNIT_MA /
+                         x.radius_mm_at(0.0)) for x in self.winches)
 
     def _thread_message(self, j: int, tension_n: float, loaded_n: float, what: str) -> str:
         x = self.winches[j]

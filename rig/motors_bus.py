@@ -21,7 +21,8 @@ bus. Errors are decided in one place (:meth:`MotorsBus.transact`):
 Registers are :class:`rig.registers.Reg` members or raw ``(address, size)`` pairs; values
 of signed registers (present position, velocity, current, goals) are decoded as such.
 
-The port is a device path (the bus makes the SDK's ``PortHandler``) or a ``PortHandler``
+The port is a device path (the bus makes the SDK's ``PortHandler``, with the waiting byte
+I/O of :mod:`rig.waiting_port`) or a ``PortHandler``
 already made (any subclass, e.g. an emulated bus's virtual wire); the SDK's
 ``PacketHandler`` and group classes run unmodified on either. The one wait of the bus,
 the drain, is on its :attr:`MotorsBus.time_source` (:mod:`rig.time_source`), the clock a
@@ -31,7 +32,6 @@ from __future__ import annotations
 
 import logging
 import os
-import select
 import threading
 from collections.abc import Callable, Iterable, Mapping
 
@@ -56,11 +56,12 @@ from .bus_groups import (
 from .registers import ALERT_BIT, FACTORY_BAUD, status_error_names
 from .time_source import WALL_CLOCK, TimeSource, check_time_source
 from .usb_latency import USB_SERIAL_SYSFS, check_latency_timer
+from .waiting_port import waiting_port_handler
 
 log = logging.getLogger(__name__)
 
 __all__ = ["CommError", "HardwareAlert", "MotorsBus", "PORT_FAILURES", "PortError",
-           "PortLostError", "ServoStatusError"]
+           "PortLostError", "ServoStatusError", "waiting_port_handler"]
 
 
 def _port_failures() -> tuple[type[BaseException], ...]:
@@ -84,25 +85,6 @@ def _port_failures() -> tuple[type[BaseException], ...]:
 #: The exceptions that mean the port itself failed (:class:`PortLostError`).
 PORT_FAILURES = _port_failures()
 
-
-def waiting_port_handler(sdk, path: str):
-    """The SDK's ``PortHandler`` on ``path``, whose reads wait for bytes instead of
-    returning empty at once: ``rxPacket`` polls ``readPort`` until its packet timeout, and
-    each call now blocks in ``select`` until a byte arrives or that timeout is due. The
-    same bytes and timeouts, without a core spent polling: on a busy host a process that
-    spins is the first the scheduler preempts (round trips of 1.4 ms took 5-12 ms at the
-    90th percentile), one that sleeps is woken when its reply arrives."""
-
-    class WaitingPortHandler(sdk.PortHandler):
-        def readPort(self, length):
-            ser = self.ser
-            left_s = (self.packet_timeout - self.getTimeSinceStart()) / 1000.0
-            fd = getattr(ser, "fd", None)
-            if fd is not None and left_s > 0:
-                select.select([fd], [], [], left_s)
-            return super().readPort(length)
-
-    return WaitingPortHandler(path)
 
 #: After a failed try, wait this long (s) and then discard what arrived: a late reply to
 #: the failed request would otherwise be taken for the reply to the next one (Protocol 2.0
