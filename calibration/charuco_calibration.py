@@ -4,7 +4,10 @@ Units: millimetres for boards and every 3D point, pixels in images, dots per inc
 printing. Calibration uses OpenCV throughout: :class:`cv2.aruco.CharucoDetector` finds the
 board's chessboard corners, :meth:`cv2.aruco.CharucoBoard.matchImagePoints` pairs them with
 board points and :func:`cv2.calibrateCamera` solves for the camera matrix ``K`` (px) and
-the distortion ``dist`` of a :class:`calibration.camera_model.CameraModel`.
+the distortion ``dist`` of a :class:`calibration.camera_model.CameraModel`. How far the
+result can be trusted (coverage of the frame, the distortion terms it supports, a held-out
+check, every view's error and the views dropped with why) is in
+:mod:`calibration.calibration_quality` and on the :class:`CharucoCalibration`.
 """
 from __future__ import annotations
 
@@ -17,6 +20,14 @@ import cv2
 import numpy as np
 
 from .aruco_dictionaries import aruco_dictionary
+from .calibration_quality import (
+    Coverage,
+    coverage_is_low,
+    distortion_terms,
+    frame_coverage,
+    held_out_error,
+    held_out_views,
+)
 from .camera_model import CameraModel
 from .errors import CalibrationError
 from .images import gray_image
@@ -177,6 +188,22 @@ class CharucoCalibration:
         ChArUco corners found per image (0 when none).
     used : ndarray, shape (v,), bool
         Images used in the calibration.
+    names : list of str
+        The images' names.
+    dropped : list of (str, str)
+        Name and why of every image not used.
+    coverage : Coverage or None
+        Of the frame by the used views' corners.
+    distortion : str
+        Radial terms fitted (``"k1,k2,k3"``, ``"k1,k2"``, ``"k1"``; p1, p2 always).
+    held_out_rms_px : float or None
+        Reprojection error of the views left out of a check fit (None: too few views).
+    held_out : list of str
+        Their names.
+    warnings : list of str
+        What limits the result (low coverage for the model), one line each.
+    terms_note : str
+        Why terms were left out of the distortion model (empty for all of them).
     """
 
     camera: CameraModel
@@ -184,6 +211,14 @@ class CharucoCalibration:
     per_image_errors: np.ndarray
     corners_per_image: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     used: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    names: list = field(default_factory=list)
+    dropped: list = field(default_factory=list)
+    coverage: Coverage | None = None
+    distortion: str = "k1,k2,k3"
+    held_out_rms_px: float | None = None
+    held_out: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    terms_note: str = ""
 
     def __iter__(self):
         return iter((self.camera, self.rms_px, self.per_image_errors))
@@ -193,12 +228,22 @@ class CharucoCalibration:
                 "per_image_rms_px": [None if not np.isfinite(e) else float(e)
                                      for e in self.per_image_errors],
                 "corners_per_image": [int(c) for c in self.corners_per_image],
-                "used": [bool(u) for u in self.used]}
+                "used": [bool(u) for u in self.used], "names": list(self.names),
+                "dropped": [{"image": n, "why": w} for n, w in self.dropped],
+                "coverage": None if self.coverage is None else self.coverage.to_dict(),
+                "distortion": self.distortion, "held_out_rms_px": self.held_out_rms_px,
+                "held_out": list(self.held_out), "warnings": list(self.warnings)}
+
+
+DISTORTION_MODELS = {"k1": cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3, "k1,k2": cv2.CALIB_FIX_K3,
+                     "k1,k2,k3": 0}
+_ORDER = ("k1", "k1,k2", "k1,k2,k3")
 
 
 def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoard,
                       min_views: int = 5, min_corners: int = 8, flags: int = 0,
-                      names: Sequence[str] | None = None) -> CharucoCalibration:
+                      names: Sequence[str] | None = None, distortion: str = "auto",
+                      strict: bool = False) -> CharucoCalibration:
     """Calibrate a camera from views of a ChArUco board.
 
     Parameters
@@ -215,6 +260,12 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
         :func:`cv2.calibrateCamera` flags (e.g. ``cv2.CALIB_FIX_K3``).
     names : sequence of str, optional
         Names of the images (file names) for messages and the log.
+    distortion : {"auto", "k1", "k1,k2", "k1,k2,k3"}
+        Radial terms to fit (p1, p2 always): ``"auto"`` those the coverage supports
+        (:func:`~calibration.calibration_quality.distortion_terms`).
+    strict : bool
+        A coverage too low for the terms fitted (or for k3 under ``"auto"``) is an error,
+        not a warning.
 
     Returns
     -------
@@ -225,9 +276,14 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
     Raises
     ------
     CalibrationError
-        Images of different sizes, or fewer than ``min_views`` usable views (saying how many
-        corners each view gave).
+        Images of different sizes, fewer than ``min_views`` usable views (saying how many
+        corners each view gave), an unknown ``distortion``, or with ``strict`` a coverage
+        too low for the model.
     """
+    if distortion != "auto" and distortion not in DISTORTION_MODELS:
+        raise CalibrationError(f"distortion must be auto or one of "
+                               f"{', '.join(DISTORTION_MODELS)}, not {distortion!r}",
+                               "calibration")
     if len(images) == 0:
         raise CalibrationError("no images to calibrate from", "calibration")
     names = list(names) if names is not None else [f"image {i}" for i in range(len(images))]
@@ -241,17 +297,20 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
     detector = cv2.aruco.CharucoDetector(board)
     obj_pts, img_pts, used_idx = [], [], []
     counts = np.zeros(len(grays), dtype=int)
+    dropped: list[tuple[str, str]] = []
     for i, g in enumerate(grays):
         corners, ids, _, _ = detector.detectBoard(g)
         if corners is None or ids is None:
+            dropped.append((names[i], "no board corners found (blurred, too small, or out "
+                                      "of view)"))
             continue
         counts[i] = len(ids)
         if len(ids) < min_corners:
-            log.info("%s: %d ChArUco corners, fewer than %d: skipped", names[i], len(ids),
-                     min_corners)
+            dropped.append((names[i], f"{len(ids)} corners, fewer than {min_corners} (blurred, "
+                                      "partly out of view or hidden)"))
             continue
         if board.checkCharucoCornersCollinear(ids):
-            log.info("%s: ChArUco corners all on one line: skipped", names[i])
+            dropped.append((names[i], "its corners are all on one line"))
             continue
         o, p = board.matchImagePoints(corners, ids)
         obj_pts.append(o.reshape(-1, 1, 3).astype(np.float32))
@@ -264,6 +323,30 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
                                f"line); corners found per image: {per}. Take more views of "
                                "the whole board from different angles and distances.",
                                "calibration")
+    for n, why in dropped:
+        log.info("%s: dropped: %s", n, why)
+    coverage = frame_coverage(img_pts, size)
+    terms, auto_flags, why = distortion_terms(coverage)
+    warnings = []
+    if distortion != "auto":
+        if _ORDER.index(distortion) > _ORDER.index(terms):
+            warnings.append(f"low coverage for distortion {distortion}: "
+                            f"{coverage.describe()}; it supports {terms} ({why}). Add views "
+                            "with the board near every image corner")
+        terms, auto_flags, why = distortion, DISTORTION_MODELS[distortion], ""
+    if coverage_is_low(coverage):
+        warnings.append(f"low coverage: {coverage.describe()}; fitted distortion {terms}"
+                        + (f" ({why})" if why else "") + ": the image beyond the views, its "
+                        "corners, is extrapolated. Add views with the board near every image "
+                        "corner")
+    for w in warnings:
+        if strict:
+            raise CalibrationError(w + " (--strict)", "calibration")
+        log.warning("%s", w)
+    flags = flags | auto_flags
+    held, held_rms = held_out_views(len(used_idx), min_views), None
+    if held:
+        held_rms, _ = held_out_error(obj_pts, img_pts, size, flags, held)
     rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj_pts, img_pts, size, None, None,
                                                      flags=flags)
     per_image = np.full(len(grays), np.nan)
@@ -274,7 +357,9 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
     used = np.zeros(len(grays), dtype=bool)
     used[used_idx] = True
     camera = CameraModel(K, dist.ravel(), size, float(rms), len(used_idx),
-                         f"ChArUco calibration from {len(used_idx)} views")
+                         f"ChArUco calibration from {len(used_idx)} views, distortion {terms}")
     log.info("calibrated from %d/%d views: rms %.3f px, fx %.1f fy %.1f cx %.1f cy %.1f",
              len(used_idx), len(grays), rms, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-    return CharucoCalibration(camera, float(rms), per_image, counts, used)
+    return CharucoCalibration(camera, float(rms), per_image, counts, used, names, dropped,
+                              coverage, terms, held_rms, [names[used_idx[k]] for k in held],
+                              warnings, why)

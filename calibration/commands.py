@@ -164,17 +164,40 @@ def cmd_board(args) -> int:
     return EXIT_OK
 
 
+def camera_report(cal) -> list[str]:
+    """The lines ``calibrate camera`` prints after its summary: distortion, coverage, the
+    held-out check, every view's error and every view dropped with why."""
+    lines = [f"  distortion {cal.distortion}" + (f" ({cal.terms_note})" if cal.terms_note
+                                                 else "")]
+    if cal.coverage is not None:
+        lines.append(f"  coverage: {cal.coverage.describe()}")
+    if cal.held_out_rms_px is None:
+        lines.append("  held-out check: too few views to leave some out")
+    else:
+        lines.append(f"  held-out check: {cal.held_out_rms_px:.3f} px on "
+                     f"{', '.join(cal.held_out)} (left out of a fit on the other views)")
+    why = dict(cal.dropped)
+    for name, err, n in zip(cal.names, cal.per_image_errors, cal.corners_per_image):
+        if name in why:
+            lines.append(f"  {name}: dropped: {why[name]}")
+        else:
+            lines.append(f"  {name}: {err:.3f} px over {n} corners")
+    return lines
+
+
 def cmd_camera(args) -> int:
     from .charuco_calibration import calibrate_charuco
     from .images import load_images
 
     images = load_images(args.images)
-    cal = calibrate_charuco(images, _board(args), names=[str(p) for p in args.images])
+    cal = calibrate_charuco(images, _board(args), names=[str(p) for p in args.images],
+                            distortion=args.distortion, strict=args.strict)
     cal.camera.save(args.output)
     used = int(sum(cal.used))
     print(f"camera: fx {cal.camera.fx:.1f} fy {cal.camera.fy:.1f} cx {cal.camera.cx:.1f} "
           f"cy {cal.camera.cy:.1f} px, reprojection {cal.rms_px:.3f} px over {used} of "
           f"{len(images)} views; wrote {args.output}")
+    print("\n".join(camera_report(cal)))
     return EXIT_OK
 
 
@@ -310,9 +333,21 @@ def register_calibrate(sub) -> None:
     c = cs.add_parser("camera", help="camera intrinsics from photos of the ChArUco board",
                       description="Detect the board in each image and calibrate focal "
                                   "lengths, centre and distortion (OpenCV); writes "
-                                  "camera.json (schema stringfold.camera/1, pixels).")
+                                  "camera.json (schema stringfold.camera/1, pixels). Says how "
+                                  "far to trust it: the coverage of the frame by the corners "
+                                  "(a warning when low: the image corners are extrapolated), "
+                                  "the distortion terms it supports, the error of views left "
+                                  "out of a check fit, every view's error and the views "
+                                  "dropped, with why.")
     c.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="photos of the board")
     _add_board_arguments(c)
+    c.add_argument("--distortion", default="auto", choices=("auto", "k1", "k1,k2", "k1,k2,k3"),
+                   help="radial distortion terms to fit (p1, p2 always); auto: those the "
+                        "coverage of the frame supports, k3 only when the corners reach near "
+                        "every image corner (default auto)")
+    c.add_argument("--strict", action="store_true",
+                   help="a coverage too low for the distortion fitted is an error (exit 2), "
+                        "not a warning")
     c.add_argument("-o", "--output", default="camera.json", metavar="FILE",
                    help="where to write the camera (default %(default)s)")
     c.set_defaults(func=user_errors_as_calibration_errors(cmd_camera))

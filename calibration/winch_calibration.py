@@ -95,7 +95,9 @@ def _wait_still(bus, servo_id: int, goal: int, timeout_s: float, tolerance: int 
             return here
         if time.monotonic() > deadline:
             raise TimeoutError(f"servo {servo_id} did not reach {goal} ticks within "
-                               f"{timeout_s:.0f} s (at {here}): is the spool blocked?")
+                               f"{timeout_s:g} s (stopped at {here}): the spool is blocked or "
+                               "the thread snagged (the current limit stalls the winch); free "
+                               "it and run again (the servo is torque-off)")
         time.sleep(0.02)
 
 

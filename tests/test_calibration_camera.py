@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import cv2
 import numpy as np
@@ -63,11 +64,114 @@ def test_calibration_recovers_known_intrinsics(board, views):
     assert np.all(per_image < 0.5)
     assert result.used.all() and (result.corners_per_image >= 8).all()
     # inside the part of the image the views covered, the recovered lens maps points
-    # where the true one does, within 2 px (cx, cy are each within a pixel; k3 is free, so
-    # the far corners, which no view covered, extrapolate badly)
+    # where the true one does, within 2 px (cx, cy are each within a pixel; the far
+    # corners, which no view covered, are extrapolated: see the coverage tests)
     pts = np.array([[x, y, 400.0] for x in (-100, 0, 100) for y in (-75, 0, 75)])
     assert np.abs(cam.project(pts) - TRUE.project(pts)).max() < 2.0
     json.dumps(result.to_dict())
+
+
+def frame_views(board, n, seed=3):
+    """n seeded views with the board's centre anywhere over the frame (15-85% across and
+    down), 280-420 mm away, tilted 30-55 deg: corners near every image corner."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    sx, sy = board.getChessboardSize()
+    sq = board.getSquareLength()
+    centre = np.array([sx * sq / 2, sy * sq / 2, 0.0])
+    w, h = TRUE.image_size
+    out = []
+    for i in range(n):
+        fu, fv = rng.uniform(0.15, 0.85, 2)
+        dist = rng.uniform(280, 420)
+        th, ph = np.deg2rad(rng.uniform(30, 55)), rng.uniform(0, 2 * np.pi)
+        eye = centre + dist * np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph),
+                                        -np.cos(th)])
+        R, t = look_at(eye, centre, up=(0, -1, 0))
+        # turn the camera so that the board's centre is seen at (fu w, fv h)
+        d = np.array([(fu * w - TRUE.cx) / TRUE.fx, (fv * h - TRUE.cy) / TRUE.fy, 1.0])
+        d /= np.linalg.norm(d)
+        axis = np.cross([0.0, 0.0, 1.0], d)
+        turn = Rotation.from_rotvec(axis / np.linalg.norm(axis)
+                                    * np.arcsin(np.linalg.norm(axis))).as_matrix()
+        out.append(render_board(board, TRUE, turn @ R, turn @ t, noise_sigma=2.0,
+                                blur_sigma=0.7, seed=100 + i))
+    return out
+
+
+def mapping_error_px(cam):
+    """How far the fitted lens maps the true lens's rays over the whole frame (9 x 7 pixels,
+    the image corners included), px."""
+    w, h = TRUE.image_size
+    px = np.array([[u, v] for u in np.linspace(0, w - 1, 9) for v in np.linspace(0, h - 1, 7)])
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+    und = cv2.undistortPoints(px.reshape(-1, 1, 2), TRUE.K, TRUE.dist, criteria=crit)
+    rays = np.c_[und.reshape(-1, 2), np.ones(len(px))] * 400.0
+    return np.linalg.norm(cam.project(rays) - px, axis=1)
+
+
+def test_centre_only_views_draw_the_coverage_warning(board, views, caplog):
+    result = calibrate_charuco(views, board)
+    assert result.coverage.reach < 0.7 and result.coverage.cells <= 0.5
+    assert result.distortion == "k1,k2" and result.camera.dist[4] == 0.0  # k3 not fitted
+    assert len(result.warnings) == 1 and "low coverage" in result.warnings[0]
+    assert "low coverage" in caplog.text
+    assert result.held_out and result.held_out_rms_px < 0.5
+    # forced to fit k3 on them, it extrapolates far off at the image corners, and says so
+    forced = calibrate_charuco(views, board, distortion="k1,k2,k3")
+    assert mapping_error_px(forced.camera).max() > 10
+    assert any("low coverage for distortion k1,k2,k3" in w for w in forced.warnings)
+    assert mapping_error_px(result.camera).max() < mapping_error_px(forced.camera).max() / 3
+    with pytest.raises(CalibrationError, match=r"low coverage.*--strict"):
+        calibrate_charuco(views, board, strict=True)
+
+
+def test_full_frame_views_give_intrinsics_and_corner_mapping(board):
+    big = make_charuco_board(10, 7, 20.0, 15.0, "DICT_5X5_100")
+    result = calibrate_charuco(frame_views(big, 20), big)
+    cam = result.camera
+    assert not result.warnings and result.coverage.cells == 1.0 and result.coverage.reach > 0.7
+    assert cam.fx == pytest.approx(TRUE.fx, rel=1e-3) and cam.fy == pytest.approx(TRUE.fy,
+                                                                                 rel=1e-3)
+    # the principal point to a pixel: 0.1% of it (0.3 px) is below what the rendered
+    # corners hold (0.1 px RMS even without noise)
+    assert abs(cam.cx - TRUE.cx) < 1.0 and abs(cam.cy - TRUE.cy) < 1.0
+    assert mapping_error_px(cam).max() < 2.0
+    assert len(result.held_out) == 4 and result.held_out_rms_px < 0.3
+
+
+def test_dropped_views_are_listed_with_why(board, views):
+    blurred = cv2.GaussianBlur(views[0], (0, 0), 8.0)
+    result = calibrate_charuco(list(views[:6]) + [blurred], board,
+                               names=[f"v{i}" for i in range(6)] + ["blurred.png"])
+    assert result.dropped == [("blurred.png", result.dropped[0][1])]
+    assert "no board corners found" in result.dropped[0][1] or "fewer than" in \
+        result.dropped[0][1]
+    doc = result.to_dict()
+    assert doc["dropped"][0]["image"] == "blurred.png" and doc["coverage"]["cells"] > 0
+
+
+def test_calibrate_camera_cli_lists_views_and_warns(board, views, tmp_path):
+    import subprocess
+
+    paths = []
+    for i, v in enumerate(views):
+        paths.append(tmp_path / f"view{i:02d}.png")
+        cv2.imwrite(str(paths[-1]), v)
+    cv2.imwrite(str(tmp_path / "blurred.png"), cv2.GaussianBlur(views[0], (0, 0), 8.0))
+    files = [str(p) for p in paths] + [str(tmp_path / "blurred.png")]
+    cmd = [sys.executable, "-m", "stringfold", "calibrate", "camera", *files,
+           "-o", str(tmp_path / "camera.json")]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "low coverage" in r.stderr and "Add views with the board near every image corner" \
+        in r.stderr
+    assert "blurred.png: dropped:" in r.stdout and "held-out check:" in r.stdout
+    assert all(f"view{i:02d}.png: " in r.stdout for i in range(len(views)))
+    assert "distortion k1,k2 (k3 fixed at 0" in r.stdout
+    r = subprocess.run(cmd + ["--strict"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "low coverage" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_too_few_views_refused(board, views):

@@ -85,6 +85,23 @@ def test_an_interrupted_calibration_leaves_the_winch_torque_off():
     assert torque == 0
 
 
+def test_a_spool_that_does_not_turn_ends_with_why_torque_off():
+    from stringfold.firmware_sim.hanging_load import HangingMassPlant
+
+    # 12 kg on a 10 mm spool: 1.18 N m, beyond the 0.89 N m the 500 mA limit allows
+    sim, bus = _rig(HangingMassPlant({1: 12000.0}, 10.0))
+    try:
+        with pytest.raises(TimeoutError, match=r"servo 1 did not reach .* within 1 s .*"
+                                               r"blocked .*torque-off"):
+            calibrate_spool(bus, 1, [1, 2], lambda n: 1.0, profile_velocity=200,
+                            timeout_s=1.0)
+        torque = sim.servo(1).get(Item.TORQUE_ENABLE)
+    finally:
+        bus.disconnect()
+        sim.stop()
+    assert torque == 0
+
+
 def _stringfold():
     import shutil
     import sys
