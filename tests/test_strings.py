@@ -157,6 +157,25 @@ def test_successive_solutions_are_disjoint(pleat):
         seen |= set(s.strings.tolist())
 
 
+def test_selection_is_the_same_on_a_slow_host(pleat, monkeypatch):
+    """The search and its certificate count work, not seconds: a host where every clock
+    read is 5 s later (a machine busy with other work) gets the same strings and bound."""
+    import stringfold.planner.strings.selection as selection
+
+    mesh, motion, points, cands, va, vb = pleat
+    modes = compute_modes(mesh, motion, np.array([0.25, 0.5, 0.75]), va, vb)
+
+    def solve():
+        return solve_many(SelectionProblem(modes.G, modes.bvec, modes.c, 0.02), 3)
+
+    quick = solve()
+    clock = iter(range(0, 10**9, 5))
+    monkeypatch.setattr(selection.time, "perf_counter", lambda: float(next(clock)))
+    slow = solve()
+    assert [s.groups for s in slow] == [s.groups for s in quick]
+    assert [s.lower_bound for s in slow] == [s.lower_bound for s in quick]
+
+
 def test_strings_command_writes_json_and_svg(tmp_path):
     out = tmp_path / "s"
     code = main(["strings", "builtin:curved-pleat?pleats=3", "-o", str(out), "--edge-length", "10",

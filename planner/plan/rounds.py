@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import PatternError
 from ..mesh.meshing import CreaseMesh
 from ..motion.folding import FoldingMotion
-from ..strings.planning import StringPlan, plan_strings
+from ..strings.planning import PreparedStrings, StringPlan, plan_strings, prepare_strings
 from .loops import Loop, loop_lengths, place_anchor, trace_loops
 from .options import PlanOptions
 from .schedules import Schedule, per_loop_schedule
@@ -202,18 +202,28 @@ def _widened(o: PlanOptions) -> str:
     return f"{o.strings.sampling},{o.extra_points}"
 
 
+def _strings(pattern, mesh, motion, o: PlanOptions, omega: float, sampling: str,
+             prepared: dict) -> StringPlan:
+    """One round's string plan; the points, candidates and modes of a sampling are computed
+    once and reused by the later rounds on the same points (only omega changes)."""
+    so = dataclasses.replace(o.strings, omega=omega, sampling=sampling)
+    if sampling not in prepared:
+        prepared[sampling] = prepare_strings(pattern, mesh, motion, so)
+    return plan_strings(pattern, mesh, motion, so, prepared=prepared[sampling])
+
+
 def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
     prop_tol = o.prop_tol(pattern.diagonal)
     string_plans, results = [], []
     widen = False
+    prepared: dict[str, PreparedStrings] = {}
     for r in range(o.rounds):
         omega = o.strings.omega * o.omega_factor**r
         if progress:
             progress(f"strings {r + 1}", 0, None, {"omega": omega})
         sampling = o.strings.sampling if r == 0 and not widen else _widened(o)
         try:
-            sp = plan_strings(pattern, mesh, motion,
-                              dataclasses.replace(o.strings, omega=omega, sampling=sampling))
+            sp = _strings(pattern, mesh, motion, o, omega, sampling, prepared)
         except PatternError as exc:
             if sampling == _widened(o) or "no candidate string survives" not in str(exc):
                 raise
@@ -221,8 +231,7 @@ def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
                      r + 1, exc, _widened(o))
             widen = True
             sampling = _widened(o)
-            sp = plan_strings(pattern, mesh, motion,
-                              dataclasses.replace(o.strings, omega=omega, sampling=sampling))
+            sp = _strings(pattern, mesh, motion, o, omega, sampling, prepared)
         sp.sampling = sampling
         string_plans.append(sp)
         if anchor is None:

@@ -252,14 +252,16 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
             live = ~(wrong | cuts | too_short_or_long)
             if not live.any():
                 break
-            d = V[vb] - V[va]
+            # only the pairs still in play (the pre-cap may have left a few thousand of
+            # a hundred thousand)
+            idx = np.flatnonzero(live)
+            d = V[vb[idx]] - V[va[idx]]
             d /= np.linalg.norm(d, axis=1, keepdims=True)
             delta = 0.3 * mean_edge
-            bad = ~(_leaves_on_side(V, f, ring, va, d, sgn, delta)
-                    & _leaves_on_side(V, f, ring, vb, -d, sgn, delta))
-            wrong |= bad & live
-            live &= ~bad
-            idx = np.flatnonzero(live)
+            bad = ~(_leaves_on_side(V, f, ring, va[idx], d, sgn, delta)
+                    & _leaves_on_side(V, f, ring, vb[idx], -d, sgn, delta))
+            wrong[idx[bad]] = True
+            idx = idx[~bad]
             hit = _segments_hit_faces(V[va[idx]], V[vb[idx]], V, mesh.faces, va[idx], vb[idx], tol, mean_edge)
             cuts[idx[hit]] = True
         kept = ~(too_short_or_long | wrong | cuts)

@@ -23,7 +23,7 @@ from .symmetry import detect_symmetries, string_groups
 
 log = logging.getLogger(__name__)
 
-__all__ = ["StringOptions", "StringPlan", "plan_strings"]
+__all__ = ["PreparedStrings", "StringOptions", "StringPlan", "plan_strings", "prepare_strings"]
 
 
 @dataclass(frozen=True)
@@ -90,8 +90,31 @@ class StringPlan:
         return np.zeros((0, 3)) if self.anchors is None else self.anchors.position
 
 
-def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) -> StringPlan:
-    """Run the string planning of paper section 4 on a mesh and its target motion.
+@dataclass
+class PreparedStrings:
+    """What the selection of :func:`plan_strings` needs that does not depend on omega or
+    the number of solutions: points, pruned candidates and their modes. A round of the
+    Fig. 6 loop that lowers omega on the same points reuses it (:func:`prepare_strings`)."""
+
+    key: tuple
+    points: ActuationPoints
+    candidates: Candidates
+    pairs: np.ndarray
+    times: np.ndarray
+    modes: ModeSet
+    symmetries: list
+    groups: list | None
+    holes: np.ndarray
+    point_vertex: np.ndarray
+    seconds: dict
+
+
+def _prepare_key(o: StringOptions) -> tuple:
+    return dataclasses.astuple(dataclasses.replace(o, omega=1.0, solutions=1, solver="ours"))
+
+
+def prepare_strings(pattern, mesh, motion, options: StringOptions | None = None) -> PreparedStrings:
+    """Actuation points, candidate strings pruned along the motion and their modes.
 
     Raises
     ------
@@ -127,7 +150,6 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
     settings = dataclasses.replace(motion.settings, crease_height=o.mode_crease_height)
     modes = compute_modes(mesh, motion, times, va, vb, settings, anchors=holes)
     seconds["modes"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
     symmetries = detect_symmetries(pattern)
     groups = None
     if o.symmetry and symmetries:
@@ -135,14 +157,44 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None) ->
         groups = string_groups(symmetries, points.position, pairs[surface], 0.005 * pattern.diagonal)
         ids = np.flatnonzero(surface)
         groups = [ids[g] for g in groups] + [np.array([i]) for i in np.flatnonzero(~surface)]
-    problem = SelectionProblem(modes.G, modes.bvec, modes.c, o.omega, groups)
+    return PreparedStrings(_prepare_key(o), points, cands, pairs, times, modes, symmetries,
+                           groups, holes, point_vertex, seconds)
+
+
+def plan_strings(pattern, mesh, motion, options: StringOptions | None = None,
+                 prepared: PreparedStrings | None = None) -> StringPlan:
+    """Run the string planning of paper section 4 on a mesh and its target motion.
+
+    ``prepared`` (from :func:`prepare_strings` with the same options but for omega, the
+    number of solutions and the solver) skips the points, candidates and modes.
+
+    Raises
+    ------
+    PatternError
+        For bad options, or when no candidate string survives pruning.
+    """
+    o = options or StringOptions()
+    if prepared is None or prepared.key != _prepare_key(o):
+        prepared = prepare_strings(pattern, mesh, motion, o)
+    else:
+        o.check(pattern.source)
+        log.info("candidate strings and modes of the same points reused (%d candidates)",
+                 len(prepared.pairs))
+        prepared = dataclasses.replace(prepared, seconds={"candidates": 0.0, "modes": 0.0})
+    p = prepared
+    seconds = dict(p.seconds)
+    t0 = time.perf_counter()
+    problem = SelectionProblem(p.modes.G, p.modes.bvec, p.modes.c, o.omega, p.groups)
     solutions = solve_many(problem, o.solutions, o.solver)
     seconds["selection"] = time.perf_counter() - t0
     poses = motion.vertices
+    holes = p.holes
     if len(holes):
         poses = np.concatenate([poses, np.broadcast_to(holes, (len(poses),) + holes.shape)], axis=1)
+    va, vb = p.point_vertex[p.pairs[:, 0]], p.point_vertex[p.pairs[:, 1]]
     crossings = [string_crossings(va[s.strings], vb[s.strings], poses, motion.t,
                                   o.crossing_clearance) for s in solutions]
-    return StringPlan(points, cands, pairs, times, modes, solutions, crossings, symmetries,
-                      bool(groups), seconds, anchors if len(holes) else None,
-                      point_vertex if len(holes) else None, o.sampling)
+    anchors = p.candidates.anchors
+    return StringPlan(p.points, p.candidates, p.pairs, p.times, p.modes, solutions, crossings,
+                      p.symmetries, bool(p.groups), seconds, anchors if len(holes) else None,
+                      p.point_vertex if len(holes) else None, o.sampling)

@@ -87,6 +87,9 @@ class SelectionProblem:
         if self.groups is None:
             self.groups = [np.array([i]) for i in range(self.G.shape[1])]
         self._cache: dict[tuple, tuple[float, np.ndarray]] = {}
+        #: exact refits done so far (cache misses of :meth:`fit`): the work the search's
+        #: budget counts, so the result never depends on the host's speed
+        self.evaluations = 0
 
     @property
     def n_groups(self) -> int:
@@ -103,6 +106,7 @@ class SelectionProblem:
         hit = self._cache.get(key)
         if hit is not None:
             return hit
+        self.evaluations += 1
         idx = self.members(key)
         res = 0.0
         lam = np.zeros((len(self.c), len(idx)))
@@ -192,7 +196,7 @@ def _screen(problem: SelectionProblem, support, top: int) -> list[int]:
     return [int(g) for g in order[:top] if np.isfinite(gains[g])]
 
 
-def _local_search(problem: SelectionProblem, support: set, deadline: float, top: int = 8) -> set:
+def _local_search(problem: SelectionProblem, support: set, deadline: int, top: int = 8) -> set:
     """Add / drop / swap moves with exact refits until none improves (first improvement).
 
     Adds and swap-ins are screened (:func:`_screen`): only the ``top`` most promising are
@@ -200,7 +204,7 @@ def _local_search(problem: SelectionProblem, support: set, deadline: float, top:
     """
     best = problem.objective(support)
     improved = True
-    while improved and time.perf_counter() < deadline:
+    while improved and problem.evaluations < deadline:
         improved = False
         trials = [support - {g} for g in sorted(support)]
         trials += [support | {g} for g in _screen(problem, support, top)]
@@ -212,16 +216,16 @@ def _local_search(problem: SelectionProblem, support: set, deadline: float, top:
             if val < best - 1e-12:
                 support, best, improved = set(trial), val, True
                 break
-            if time.perf_counter() > deadline:
+            if problem.evaluations > deadline:
                 break
     return support
 
 
-def _greedy(problem: SelectionProblem, start: set, deadline: float, top: int = 8) -> set:
+def _greedy(problem: SelectionProblem, start: set, deadline: int, top: int = 8) -> set:
     """Forward selection: add the screened group that lowers the objective most."""
     support = set(start)
     best = problem.objective(support)
-    while time.perf_counter() < deadline:
+    while problem.evaluations < deadline:
         cands = _screen(problem, support, top)
         if not cands:
             break
@@ -233,8 +237,8 @@ def _greedy(problem: SelectionProblem, start: set, deadline: float, top: int = 8
     return support
 
 
-def _lower_bound(problem: SelectionProblem, incumbent: float, best_small: float, deadline: float,
-                 node_limit: int = 400, k_min: int = 3) -> float:
+def _lower_bound(problem: SelectionProblem, incumbent: float, best_small: float,
+                 node_limit: int = 120, k_min: int = 3) -> float:
     """Branch-and-bound lower bound on the objective over all supports.
 
     Supports of fewer than ``k_min`` groups are covered exactly by ``best_small``; a node
@@ -252,7 +256,7 @@ def _lower_bound(problem: SelectionProblem, incumbent: float, best_small: float,
     heap = [(root, 0, frozenset(), frozenset(), rest, lam)]
     counter = 1
     nodes = 0
-    while heap and nodes < node_limit and time.perf_counter() < deadline:
+    while heap and nodes < node_limit:
         bound, _, F, E, rest, lam = heapq.heappop(heap)
         if bound >= incumbent - 1e-12:
             heapq.heappush(heap, (bound, _, F, E, rest, lam))
@@ -277,14 +281,17 @@ def _lower_bound(problem: SelectionProblem, incumbent: float, best_small: float,
     return min(best_small, frontier, incumbent)
 
 
-def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 0,
-               restarts: int = 8, bound_time: float = 1.0) -> Solution:
+def solve_ours(problem: SelectionProblem, max_evaluations: int = 20_000, seed: int = 0,
+               restarts: int = 8, bound_nodes: int = 120) -> Solution:
     """Our default solver (see the module docstring).
 
-    ``time_limit`` caps the search, ``bound_time`` the branch and bound that certifies it.
+    ``max_evaluations`` caps the search (exact NNLS refits of a support), ``bound_nodes``
+    the branch and bound that certifies it. Both are counts of work, not seconds, so the
+    same problem gives the same solution and certificate on any host (at 268 candidates a
+    search takes about 1,000 refits and a bound node about 3-8 ms).
     """
     t0 = time.perf_counter()
-    deadline = t0 + time_limit
+    deadline = problem.evaluations + max_evaluations
     rng = np.random.default_rng(seed)
     m = problem.n_groups
     starts = [set()]
@@ -304,7 +311,7 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
             best_small = min(best_small, problem.objective({g}))
         for g1, g2 in itertools.combinations(range(m), 2):
             best_small = min(best_small, problem.objective({g1, g2}))
-            if time.perf_counter() > deadline:
+            if problem.evaluations > deadline:
                 small_exact = False  # pairs not all seen: certify from one group up
                 break
     best, best_val = set(), problem.objective(set())
@@ -314,7 +321,7 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
             best, best_val = s, problem.objective(s)
     # Perturbation restarts: drop a few, re-grow, polish.
     for _ in range(restarts):
-        if time.perf_counter() > deadline or not best:
+        if problem.evaluations > deadline or not best:
             break
         trial = set(best)
         for g in rng.choice(sorted(trial), size=min(len(trial), 2), replace=False):
@@ -324,10 +331,10 @@ def solve_ours(problem: SelectionProblem, time_limit: float = 10.0, seed: int = 
         if problem.objective(s) < best_val - 1e-12:
             best, best_val = s, problem.objective(s)
     t_search = time.perf_counter() - t0
-    lb = _lower_bound(problem, best_val, best_small, time.perf_counter() + bound_time,
-                      k_min=3 if small_exact else 1)
-    log.info("selection: %d groups, search %.2f s, bound %.2f s", m, t_search,
-             time.perf_counter() - t0 - t_search)
+    evaluations = problem.evaluations
+    lb = _lower_bound(problem, best_val, best_small, bound_nodes, k_min=3 if small_exact else 1)
+    log.info("selection: %d groups, search %.2f s (%d refits), bound %.2f s", m, t_search,
+             evaluations, time.perf_counter() - t0 - t_search)
     return solution_of(problem, best, lb, time.perf_counter() - t0, "ours")
 
 
