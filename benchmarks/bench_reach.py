@@ -2,10 +2,16 @@
 every built-in, one row each (issue 14).
 
     python benchmarks/bench_reach.py [--out DIR] [--only SUBSTRING ...] [--timeout S]
+                                     [--parallel N]
 
 Patterns: every file of ``../shared/patterns`` (SVG and FOLD) and every ``builtin:`` name.
 Each plan runs as its own ``stringfold plan PATTERN -o DIR/NAME`` process (what a user
-runs; a crash or a refusal is a row, not the end of the table). Prints a Markdown table:
+runs; a crash or a refusal is a row, not the end of the table). ``--parallel N`` (default:
+the number of cores) runs N plans at once, each with ``--jobs 1``: a plan's motion and
+string stages use one core, so two plans side by side keep both cores of a 2-core
+machine busy where one plan with a pool of two leaves one idle most of the time. Plans
+are deterministic, so the table's plans are the same either way; the seconds are each
+plan's wall time beside the others (``cpu_s`` its own CPU time). Prints a Markdown table:
 faces, candidates kept, strings, threads, winches, worst Hausdorff (% of the diagonal),
 validated, seconds (wall, the process), the target motion's final mean fold (a plan
 validates against the target motion it has: one that stopped early is a partial fold), and
@@ -15,9 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "patterns"
@@ -30,15 +38,20 @@ def patterns() -> list[str]:
     return files + [f"builtin:{name}" for name in sorted(BUILTINS)]
 
 
-def row(spec: str, out: Path, timeout: float) -> dict:
+def row(spec: str, out: Path, timeout: float, jobs: int | None = None) -> dict:
     name = Path(spec).stem if not spec.startswith("builtin:") else spec.replace(":", "-")
     folder = out / name
+    cmd = [sys.executable, "-m", "stringfold.planner.cli", "plan", spec, "-o", str(folder)]
+    if jobs:
+        cmd += ["--jobs", str(jobs)]
     t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        proc = subprocess.run([sys.executable, "-m", "stringfold.planner.cli", "plan", spec,
-                               "-o", str(folder)], capture_output=True, text=True, timeout=timeout)
-        rc, err = proc.returncode, proc.stderr.strip().splitlines()[-1:] or [""]
+        _, stderr = proc.communicate(timeout=timeout)
+        rc, err = proc.returncode, stderr.strip().splitlines()[-1:] or [""]
     except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
         rc, err = None, [f"timed out after {timeout:g} s"]
     seconds = time.perf_counter() - t0
     r = {"pattern": name, "exit": rc, "seconds": round(seconds, 1)}
@@ -51,7 +64,7 @@ def row(spec: str, out: Path, timeout: float) -> dict:
                  motion_stop=d["motion"]["stop_reason"].split(":")[0][:60],
                  candidates=d["rounds"][sol["round"] - 1]["candidates"]["after_pruning"],
                  strings=len(sol["strings"]), threads=len(sol["loops"]),
-                 winches=max(d["schedule"]["winch"]),
+                 winches=len(set(d["schedule"]["winch"])),
                  hausdorff_pct=round(100 * sol["validation"]["hausdorff_rel_max"], 2),
                  validated=d["validated"],
                  why=(d.get("diagnosis") or {}).get("words", ""))
@@ -65,16 +78,20 @@ def main() -> None:
     ap.add_argument("--out", default="/tmp/bench_reach", help="plan folders (default %(default)s)")
     ap.add_argument("--only", nargs="*", default=None, help="patterns whose name holds one of these")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per plan")
+    ap.add_argument("--parallel", type=int, default=os.cpu_count() or 1,
+                    help="plans at once, each with --jobs 1 (default: the cores, %(default)s)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    specs = [p for p in patterns() if not args.only or any(s in p for s in args.only)]
     t0 = time.perf_counter()
-    for spec in patterns():
-        if args.only and not any(s in spec for s in args.only):
-            continue
-        rows.append(row(spec, out, args.timeout))
-        print(json.dumps(rows[-1]), flush=True)
+    load0 = os.getloadavg()[0]
+    jobs = 1 if args.parallel > 1 else None
+    with ThreadPoolExecutor(max(args.parallel, 1)) as pool:
+        futures = [pool.submit(row, spec, out, args.timeout, jobs) for spec in specs]
+        for f in as_completed(futures):
+            print(json.dumps(f.result()), flush=True)
+    rows = [f.result() for f in futures]
     print(f"\n| pattern | faces | target fold | candidates | strings | threads | winches | Hausdorff | validated | s | why not |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -82,7 +99,9 @@ def main() -> None:
               f"{r.get('strings', '')} | {r.get('threads', '')} | {r.get('winches', '')} | "
               f"{str(r.get('hausdorff_pct', '')) + '%' if 'hausdorff_pct' in r else ''} | "
               f"{'yes' if r['validated'] else 'no'} | {r['seconds']:.0f} | {r['why'][:90]} |")
-    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s for {len(rows)} patterns, {args.parallel} at "
+          f"once; load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
+          f"({os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":
