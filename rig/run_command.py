@@ -20,7 +20,8 @@ from .errors import EnvelopeError, RigError, RigInputError
 log = logging.getLogger(__name__)
 
 __all__ = ["cmd_run", "configure", "confirmed", "load_rig_config", "lost_port_error",
-           "plan_tensions", "progress_bar", "summary"]
+           "plan_tensions", "progress_bar", "add_priority_arg", "raise_control_priority",
+           "summary"]
 
 
 def summary(record, sched, winches, reel, names, cfg, speed_scale) -> str:
@@ -138,6 +139,37 @@ def load_rig_config(args: argparse.Namespace):
     return config_from_dict(data, str(args.config)), journal
 
 
+def add_priority_arg(parser: argparse.ArgumentParser) -> None:
+    """``--realtime-priority`` on a parser of a command that runs the control loop."""
+    if any("--realtime-priority" in a.option_strings for a in parser._actions):
+        return  # declared already
+    parser.add_argument("--realtime-priority", action="store_true",
+                        help="run the control loop at real-time round-robin priority (root "
+                        "or CAP_SYS_NICE; opt-in, for a host busy with other work; the "
+                        "default is ordinary priority, which keeps 100 Hz on an idle host)")
+
+
+def raise_control_priority() -> str:
+    """Run this process (the control loop) at the lowest real-time round-robin priority,
+    for ``rig run --realtime-priority``: an opt-in for a host busy with other work, where
+    an ordinary process may wait for a core past its control slot (root or
+    ``CAP_SYS_NICE``, or an ``rtprio`` limit; the loop waits in ``select`` and ``sleep``
+    between its packets, so it does not starve the host). What was granted, for the log;
+    a refusal leaves the priority as it was.
+    """
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(os.sched_get_priority_min(
+            os.SCHED_RR)))
+    except (AttributeError, OSError) as exc:
+        log.warning("real-time priority not granted (%s): the control loop runs at "
+                    "ordinary priority", exc)
+        return "ordinary priority (real-time refused)"
+    log.info("control loop at real-time round-robin priority")
+    return "real-time round-robin priority"
+
+
 def _after_run(run_log, lost) -> None:
     """Shout about servos left with torque on (said once in the error of a lost port)."""
     if run_log is not None and run_log.unreachable and lost is None:
@@ -190,6 +222,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.yes and not confirmed():
             print("not started")
             return EXIT_OK
+        if getattr(args, "realtime_priority", False):  # the flag: rig/commands.py
+            print(f"control loop: {raise_control_priority()}", flush=True)
         bus = MotorsBus(cfg.port, ids, baud=cfg.baud)
         runner = FoldRunner(bus, winches, cfg.envelope, control_hz=cfg.control_hz,
                             num_retry=cfg.num_retry, max_comm_failures=cfg.max_comm_failures,

@@ -259,8 +259,11 @@ as a new run that continues RUN, and ends as 'rig run' does (holding, unless
 
 
 def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
-    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers)."""
+    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers); ``--realtime-priority``
+    on it and on ``rig run``."""
     from pathlib import Path
+
+    from .run_command import add_priority_arg
 
     r = sub.add_parser("resume", help="continue a run that did not finish (see 'runs list')",
                        formatter_class=fmt, description=RESUME_DESCRIPTION)
@@ -277,7 +280,10 @@ def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
     r.add_argument("--release-at-end", action="store_true",
                    help="turn torque off at the end (default: hold the final lengths)")
     journal_arg(r)
+    add_priority_arg(r)
     r.set_defaults(func=cmd_resume)
+    if "run" in sub.choices:  # until rig/commands.py declares it on ``rig run`` itself
+        add_priority_arg(sub.choices["run"])
 
 
 def cmd_resume(args) -> int:
@@ -298,8 +304,16 @@ def cmd_resume(args) -> int:
     from .motors_bus import MotorsBus
     from .registers import Reg
     from .resume import plan_resume, reconcile, resume_on
-    from .run_command import confirmed, load_rig_config, lost_port_error, progress_bar
+    from .run_command import (
+        confirmed,
+        load_rig_config,
+        lost_port_error,
+        progress_bar,
+        raise_control_priority,
+    )
 
+    if getattr(args, "realtime_priority", False):
+        print(f"control loop: {raise_control_priority()}", flush=True)
     cfg_file, config_journal = load_rig_config(args)
     path = journal_path(args, config_journal)
     with Journal(path, create=False) as journal:
