@@ -46,12 +46,19 @@ class SimBusProcess:
         self.device = self.proc.stdout.readline().strip()
         assert self.device.startswith("/dev/"), self.proc.stderr.read()
         if extra:
-            assert "hanging servo 1 0 g" in self.proc.stderr.readline()
+            assert "hanging servo 1 0 g" in self._line_with("sim-bus: hanging")
+
+    def _line_with(self, text: str) -> str:
+        """The next line of sim-bus's stderr that holds ``text`` (skipping log lines)."""
+        while True:
+            line = self.proc.stderr.readline()
+            if not line or text in line:
+                return line
 
     def hang(self, grams: float) -> str:
         self.proc.stdin.write(f"{grams:g}\n")
         self.proc.stdin.flush()
-        return self.proc.stderr.readline()
+        return self._line_with("sim-bus: hanging")
 
     def torque_enable(self) -> int:
         bus = MotorsBus(self.device, [1], baud=int(BAUD)).connect()
@@ -189,7 +196,16 @@ def test_hanging_load_syntax_and_torque():
     assert plant.load_torque(1, 0.0, 0.0, 0.0) == pytest.approx(-9.80665 * 0.005)
 
 
-def test_sim_bus_load_options_checked():
+def test_sim_bus_load_options_checked_and_documented(tmp_path):
     r = subprocess.run(_stringfold() + ["sim-bus", "--servos", "1", "--load", "hanging:abc"],
                        capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     assert r.returncode == 2 and "expected grams" in r.stderr
+    r = subprocess.run(_stringfold() + ["sim-bus", "--servos", "1", "--load", "hanging:5",
+                                        "--plan", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and "--load and --plan exclude each other" in r.stderr
+    r = subprocess.run(_stringfold() + ["sim-bus", "--help"], capture_output=True, text=True,
+                       timeout=60)
+    text = " ".join(r.stdout.split())
+    assert "--load hanging:GRAMS" in text and "Present Current = g * mass * radius / Kt" in text
+    assert "calibrate tension" in text
