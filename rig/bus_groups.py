@@ -19,6 +19,7 @@ import logging
 from collections.abc import Mapping
 from enum import Enum
 
+from .packet_speed import crc16, table_update_crc
 from .registers import SIGNED, Reg, decode, encode
 
 log = logging.getLogger(__name__)
@@ -140,37 +141,6 @@ def group_sync_read(bus, reg, ids: list[int], *, kind: ReadKind, num_retry: int,
     return bus.transact(fast_read if fast else plain,
                         lambda: f"{kind.value} of {reg_name(reg)}", ids, num_retry,
                         allow_alert=allow_alert)
-
-
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-#: CRC-16 of Protocol 2.0 (polynomial 0x8005, not reflected), one entry per byte value:
-#: the SDK's ``updateCRC`` rebuilds its table on every call.
-_CRC_TABLE = _crc_table()
-
-
-def crc16(data, crc: int = 0) -> int:
-    """Protocol 2.0's CRC-16 of ``data`` (bytes or ints), continuing from ``crc``."""
-    table = _CRC_TABLE
-    for b in data:
-        crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF
-    return crc
-
-
-def table_update_crc(crc_accum: int, data_blk_ptr, data_blk_size: int) -> int:
-    """``PacketHandler.updateCRC`` with the same arguments and result, from a table built
-    once (the SDK's builds its 256-entry table on every call: about a third of the
-    SDK's time per control cycle). :class:`~rig.motors_bus.MotorsBus` puts it on its
-    packet handler; the SDK's framing, stuffing and checks are unchanged."""
-    return crc16(data_blk_ptr[:data_blk_size], crc_accum)
 
 
 def fast_segments(ph, packet, ids: list[int], size: int, checked: bool = False

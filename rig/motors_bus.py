@@ -51,8 +51,8 @@ from .bus_groups import (
     group_sync_read,
     group_sync_write,
     reg_name,
-    table_update_crc,
 )
+from .packet_speed import skip_stuffing, table_update_crc
 from .registers import ALERT_BIT, FACTORY_BAUD, status_error_names
 from .time_source import WALL_CLOCK, TimeSource, check_time_source
 from .usb_latency import USB_SERIAL_SYSFS, check_latency_timer
@@ -211,7 +211,8 @@ class MotorsBus:
         self._port = port
         self._opened = opened
         self._ph = sdk.PacketHandler(2.0)
-        self._ph.updateCRC = table_update_crc  # the same CRC, its table built once
+        self._ph.updateCRC = table_update_crc  # the same CRC, from tables built once
+        self._ph.addStuffing = skip_stuffing(self._ph.addStuffing)  # the same packets
         if self._given is None:
             self.latency_timer_ms = check_latency_timer(self.port, self.usb_serial_sysfs)
         log.info("bus %s open at %d baud, servos %s", self.port, self.baud, self.ids)
