@@ -24,6 +24,8 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
@@ -45,16 +47,22 @@ def row(spec: str, out: Path, timeout: float, jobs: int | None = None) -> dict:
     if jobs:
         cmd += ["--jobs", str(jobs)]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        _, stderr = proc.communicate(timeout=timeout)
-        rc, err = proc.returncode, stderr.strip().splitlines()[-1:] or [""]
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
+    with tempfile.TemporaryFile("w+") as err_file:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file, text=True)
+        timer = threading.Timer(timeout, proc.kill)
+        timer.start()
+        _, status, usage = os.wait4(proc.pid, 0)  # its CPU time, its reaped workers included
+        timed_out = not timer.is_alive()
+        timer.cancel()
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err_file.seek(0)
+        err = err_file.read().strip().splitlines()[-1:] or [""]
+    rc = proc.returncode
+    if timed_out:
         rc, err = None, [f"timed out after {timeout:g} s"]
     seconds = time.perf_counter() - t0
-    r = {"pattern": name, "exit": rc, "seconds": round(seconds, 1)}
+    cpu = usage.ru_utime + usage.ru_stime
+    r = {"pattern": name, "exit": rc, "seconds": round(seconds, 1), "cpu_s": round(cpu, 1)}
     plan = folder / "plan.json"
     if rc == 0 and plan.exists():
         d = json.loads(plan.read_text())
@@ -92,13 +100,13 @@ def main() -> None:
         for f in as_completed(futures):
             print(json.dumps(f.result()), flush=True)
     rows = [f.result() for f in futures]
-    print(f"\n| pattern | faces | target fold | candidates | strings | threads | winches | Hausdorff | validated | s | why not |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print(f"\n| pattern | faces | target fold | candidates | strings | threads | winches | Hausdorff | validated | s | CPU s | why not |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['pattern']} | {r.get('faces', '')} | {r.get('fold_deg', '')} | {r.get('candidates', '')} | "
               f"{r.get('strings', '')} | {r.get('threads', '')} | {r.get('winches', '')} | "
               f"{str(r.get('hausdorff_pct', '')) + '%' if 'hausdorff_pct' in r else ''} | "
-              f"{'yes' if r['validated'] else 'no'} | {r['seconds']:.0f} | {r['why'][:90]} |")
+              f"{'yes' if r['validated'] else 'no'} | {r['seconds']:.0f} | {r['cpu_s']:.0f} | {r['why'][:90]} |")
     print(f"\ntotal {time.perf_counter() - t0:.0f} s for {len(rows)} patterns, {args.parallel} at "
           f"once; load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
           f"({os.cpu_count()} cores)")
