@@ -10,8 +10,12 @@ rig's :class:`~stringfold.rig.RigError`, exit 2 for a port that does not open, 4
 or servo fault) go to the CLI, which prints them and exits with their code. The two other
 exceptions a user causes (a spool that does not turn, a file that cannot be written) become
 a :class:`~calibration.errors.CalibrationError` with the same message, in
-:func:`user_errors_as_calibration_errors`. ``track`` exits 3 when the sheet deviates from
-the plan.
+:func:`user_errors_as_calibration_errors`. End of input at a prompt of ``spool`` or
+``tension`` is a :class:`CalibrationError` (exit 2), Ctrl-C a
+:class:`~calibration.errors.CalibrationInterrupted` (exit 130): one line saying the servo is
+torque-off and nothing was written (:func:`_prompts_end_cleanly`). ``track`` exits 3 when
+the sheet deviates from the plan (:func:`verdict_line` says by which check and which
+markers), 2 for a setup error such as a camera file made for another image size.
 """
 from __future__ import annotations
 
@@ -28,7 +32,8 @@ from .errors import CalibrationError, CalibrationInterrupted
 
 log = logging.getLogger(__name__)
 
-__all__ = ["register_calibrate", "user_errors_as_calibration_errors"]
+__all__ = ["camera_report", "register_calibrate", "user_errors_as_calibration_errors",
+           "verdict_line"]
 
 
 def _floats(text: str) -> list[float]:
