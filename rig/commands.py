@@ -33,8 +33,6 @@ from .registers import (
     hardware_error_names,
 )
 
-from .run_command import cmd_run
-
 log = logging.getLogger(__name__)
 
 __all__ = ["DESCRIPTION", "add_rig_actions", "check_servos", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
@@ -229,6 +227,13 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
                            "4 otherwise."))
     _port_args(s)
     s.set_defaults(func=cmd_stop)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``rig run`` (:func:`rig.run_command.cmd_run`, imported when it runs)."""
+    from .run_command import cmd_run as run
+
+    return run(args)
 
 
 def register_rig(subparsers) -> argparse.ArgumentParser:

@@ -17,9 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 from pathlib import Path
-
-import numpy as np
 
 from stringfold.planner import EXIT_OK
 
@@ -111,6 +110,8 @@ def cmd_list(args) -> int:
 def run_summary(journal, run_id: int) -> dict:
     """A run's summary (JSON-ready): its row, the largest tracking error and current per
     winch (mm, mA), where each thread stands, its events and every cycle."""
+    import numpy as np
+
     run = journal.run(run_id)
     c = journal.cycles(run_id)
     state = next((r["state"] for r in _listing(journal) if r["id"] == run["id"]), "?")
@@ -151,7 +152,7 @@ def run_summary(journal, run_id: int) -> dict:
 
 
 def _list(row) -> list:
-    return [None if np.isnan(x) else round(float(x), 4) for x in row]
+    return [None if math.isnan(x) else round(float(x), 4) for x in row]
 
 
 def _fmt(x, spec=".2f") -> str:
