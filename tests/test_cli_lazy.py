@@ -70,7 +70,8 @@ def test_the_help_table_matches_what_each_plug_in_registers():
     sub = next(a for a in parser._actions if a.dest == "command")
     registered = {a.dest: a.help for a in sub._choices_actions}
     for name in command_entry_points():
-        assert registered[name] == COMMAND_HELP[name], name
+        assert registered[name] == COMMAND_HELP.get(name), (
+            f"{name}: its plug-in's help changed; say it in COMMAND_HELP (planner/cli.py) too")
 
 
 def test_an_unknown_plug_in_is_listed_and_a_broken_one_named(monkeypatch, capsys):
