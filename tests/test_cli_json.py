@@ -40,3 +40,50 @@ def test_rig_check_json_says_what_the_table_says(capsys, tmp_path):
             assert cells[-2:] == [f"{s['voltage_v']:.1f}", str(s["temperature_c"])]
         else:
             assert cells[1:3] == ["no", "reply"]
+
+
+def _journal_with_a_run(path):
+    import numpy as np
+
+    from stringfold.rig.journal import Journal
+    from stringfold.rig.run_log import CycleRow
+
+    with Journal(path) as journal:
+        writer = journal.start_run(kind="run", port="/dev/ttyFAKE", servo_ids=[1, 2],
+                                   rig_config={"final_reel_mm": [5.0, 6.0]})
+        for k in range(5):
+            cmd = np.array([k, 1.2 * k], float)
+            writer.cycle(CycleRow(k, 0.01 * k, 0.5 * k, cmd, np.array([k, k]),
+                                  cmd - 0.25, np.array([k, k]), np.array([100.0 + k, -40.0]),
+                                  np.zeros(2), np.zeros(2), np.ones(2)))
+        writer.event("pause", "operator")
+        writer.finish("completed", "the schedule ended")
+        return writer.run_id
+
+
+def test_runs_json_says_what_the_text_says(tmp_path, capsys):
+    path = tmp_path / "j.sqlite"
+    run_id = _journal_with_a_run(path)
+    assert main(["runs", "list", "--journal", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert main(["runs", "list", "--json", "--journal", str(path)]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert (row["id"], row["cycles"], row["outcome"], row["state"]) == (run_id, 5, "completed",
+                                                                      "finished")
+    assert text.split()[:3] == [str(run_id), "run", row["started"]]
+    assert "5 cycles" in text and "completed" in text and "finished" in text
+    assert main(["runs", "show", str(run_id), "--journal", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert main(["runs", "show", str(run_id), "--json", "--journal", str(path)]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["outcome"] == "completed" and shown["stop_reason"] == "the schedule ended"
+    assert shown["max_tracking_error_mm"] == pytest.approx([0.75, 0.95])  # command k against position k + 1
+    assert shown["max_current_ma"] == [104.0, 40.0] and len(shown["cycle_rows"]) == 5
+    assert [e["kind"] for e in shown["events"]] == ["pause"]
+    for t, tr, cur in zip(shown["threads"], shown["max_tracking_error_mm"],
+                          shown["max_current_ma"]):
+        assert (f"winch {t['winch']} (servo {t['servo']}): stands at {t['present_mm']:.2f} mm "
+                f"of {t['final_reel_mm']:.2f} mm; largest tracking error {tr:.2f} mm, "
+                f"current {cur:.0f} mA") in text
+    assert "outcome: completed (finished): the schedule ended" in text
+    assert "event " in text and "pause: operator" in text
