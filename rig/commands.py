@@ -35,7 +35,8 @@ from .registers import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DESCRIPTION", "add_rig_actions", "check_servos", "cmd_check", "cmd_run", "cmd_stop", "register_rig"]
+__all__ = ["DESCRIPTION", "add_rig_actions", "check_servos", "cmd_check", "cmd_run", "cmd_stop",
+           "register_rig"]
 
 BAUDS = tuple(sorted(BAUD_VALUES.values()))
 #: Retries of every transaction of ``rig check`` and ``rig stop``.

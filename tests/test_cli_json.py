@@ -77,7 +77,8 @@ def test_runs_json_says_what_the_text_says(tmp_path, capsys):
     assert main(["runs", "show", str(run_id), "--json", "--journal", str(path)]) == 0
     shown = json.loads(capsys.readouterr().out)
     assert shown["outcome"] == "completed" and shown["stop_reason"] == "the schedule ended"
-    assert shown["max_tracking_error_mm"] == pytest.approx([0.75, 0.95])  # command k against position k + 1
+    # each command against the next cycle's position
+    assert shown["max_tracking_error_mm"] == pytest.approx([0.75, 0.95])
     assert shown["max_current_ma"] == [104.0, 40.0] and len(shown["cycle_rows"]) == 5
     assert [e["kind"] for e in shown["events"]] == ["pause"]
     for t, tr, cur in zip(shown["threads"], shown["max_tracking_error_mm"],

@@ -76,8 +76,8 @@ def pattern_inputs(args: argparse.Namespace) -> dict:
     spec = args.pattern
     if not spec.startswith("builtin:") and Path(spec).is_file():
         spec = str(Path(spec).resolve())  # so the plan's sheet can be rebuilt from anywhere
-    return {"pattern": spec, "width": args.width, "scale": args.scale,
-            "epsilon": args.epsilon if args.epsilon is not None else getattr(args, "edge_length", None),
+    epsilon = args.epsilon if args.epsilon is not None else getattr(args, "edge_length", None)
+    return {"pattern": spec, "width": args.width, "scale": args.scale, "epsilon": epsilon,
             "merge_tol": args.merge_tol, "strict": args.strict, "frame": args.frame,
             "import_limits": dataclasses.asdict(import_limits_from_args(args))}
 
