@@ -227,7 +227,7 @@ def fig_motion(record, columns: int = 4, margin_mm: float | None = None) -> str:
                  f"circles (red: near the edge); scale bar {bar:g} mm (orthographic views)",
                  fontsize=9)
     fig.tight_layout()
-    return figure_png(fig)
+    return figure_png(fig, crop=False)
 
 
 def target_lengths(record) -> np.ndarray:
@@ -278,7 +278,7 @@ def fig_lengths(record) -> str:
     fig.suptitle("Thread shortening from the flat sheet: target (line) and simulated "
                  "(circles), one panel per thread", fontsize=9)
     fig.tight_layout()
-    return figure_png(fig)
+    return figure_png(fig, crop=False)
 
 
 def hidden_curves(curves: list[tuple[str, np.ndarray, np.ndarray]], tol: float = 0.004,
@@ -393,7 +393,7 @@ def fig_schedule(record) -> str:
                  "rate (dashed, right axis, mm/s, negative reels in), one panel per thread",
                  fontsize=9)
     fig.tight_layout()
-    return figure_png(fig)
+    return figure_png(fig, crop=False)
 
 
 #: figure id -> (title, function)

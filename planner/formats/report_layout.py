@@ -36,10 +36,11 @@ def mpl_pyplot():
     return plt
 
 
-def figure_png(fig) -> str:
-    """A figure as base64 PNG (closes it)."""
+def figure_png(fig, crop: bool = True) -> str:
+    """A figure as base64 PNG (closes it). ``crop=False`` for a figure already laid out by
+    ``tight_layout`` (cropping draws it once more: a quarter of the time)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight" if crop else None)
     mpl_pyplot().close(fig)
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
