@@ -115,7 +115,7 @@ def test_import_limit_flags_refuse_with_the_count(write_svg):
                              for x in (20, 40, 60)))
     r = run("inspect", str(path), "--max-elements", "3")
     assert r.returncode == 2 and "more than the limit of 3" in r.stderr
-    assert "max_elements" in r.stderr and r.stdout == ""
+    assert "--max-elements N raises it" in r.stderr and r.stdout == ""
     r = run("inspect", str(path), "--max-segment-pairs", "0")
     assert r.returncode == 2 and "max_segment_pairs must be a positive integer" in r.stderr
     assert run("inspect", str(path), "--max-elements", "7").returncode == 0

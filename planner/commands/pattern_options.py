@@ -83,11 +83,12 @@ def pattern_inputs(args: argparse.Namespace) -> dict:
 
 
 def load_from_args(args: argparse.Namespace):
+    """The pattern of ``args`` (PATTERN and the pattern import options)."""
+    from ..patterns.loading import load_pattern
+
     epsilon = args.epsilon
     if epsilon is None:  # the paper samples creases at the mesh's edge length
         epsilon = getattr(args, "edge_length", None)
-    from ..patterns.loading import load_pattern
-
     return load_pattern(args.pattern, width=args.width, scale=args.scale,
                         epsilon=epsilon, merge_tol=args.merge_tol,
                         strict=args.strict, frame=args.frame,

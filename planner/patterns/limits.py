@@ -57,6 +57,6 @@ class LimitError(PatternError):
         about = "about " if estimated else ""
         super().__init__(
             f"too large to import: {about}{count:,} {what}, more than the limit of {limit:,} "
-            f"(import limit {name})",
+            f"(import limit {name}); the commands' --{name.replace('_', '-')} N raises it",
             where,
         )
