@@ -303,6 +303,8 @@ def test_a_plan_that_misses_says_why_in_plan_json(tmp_path, capsys):
     assert diag["suggestions"] and "Try:" in diag["words"]
     assert isinstance(diag["needs_compression"], bool)
     assert "lower --omega" in diag["words"]
+    assert "--anchors below" in diag["words"]  # the plan ran without anchor strings
+    assert diag["target_stopped"] is None  # its target motion reached its drive
 
 
 def test_plan_and_export_speak_json(tmp_path, capsys):

@@ -50,6 +50,9 @@ class Diagnosis:
     free_residual: float | None = None
     needs_compression: bool = False
     suggestions: list = field(default_factory=list)
+    #: the target motion's own stop reason when it ended before its drive's end (the plan
+    #: can at most fold that far), else None
+    target_stopped: str | None = None
 
     def document(self) -> dict:
         d = asdict(self)
@@ -75,6 +78,8 @@ class Diagnosis:
                          f"candidates would fit its motion to {100 * self.free_residual:.0f}% "
                          f"residual, with pulls only to {100 * self.pull_residual:.0f}% (threads "
                          "give tension only)")
+        if self.target_stopped:
+            parts.append(f"the target motion itself stops early ({self.target_stopped})")
         out = "; ".join(parts) + "."
         if self.suggestions:
             out += " Try: " + "; ".join(self.suggestions) + "."
@@ -186,9 +191,17 @@ def diagnose(mesh, motion, string_plan, solution, options) -> Diagnosis:
         tips.append("points on the boundary (add ,boundary:MM to --sampling)")
     tips.append(f"a lower --omega than {options.strings.omega * options.omega_factor ** (options.rounds - 1):.3g} "
                 "or more --rounds (more strings)")
+    if getattr(options.strings, "anchors", "none") == "none":
+        tips.append("anchor strings that pull points towards the base plate (--anchors below "
+                    f"or --anchors grid:{max(round(0.1 * mesh.pattern.diagonal), 5)})")
     if needs or solution.props:
         tips.append("props (the uniform pull with props is in the comparisons)")
     if options.threads != "per-string":
         tips.append("--threads per-string")
+    stop = str(getattr(motion, "stop_reason", "") or "")
+    stopped = stop if stop and not stop.startswith("reached") else None
+    if stopped:
+        tips.append("a target motion that folds further (stringfold fold --help: --max-strain, "
+                    "--remesh, a finer --edge-length)")
     return Diagnosis(t, v.hausdorff_rel_max, lagging, [f"C{c}" for c in unspanned], pull, free,
-                     needs, tips)
+                     needs, tips, stopped)
