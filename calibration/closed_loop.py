@@ -218,8 +218,7 @@ class TrackingPace:
                 if self._deviating >= self.deviation_frames:
                     raise RunStopped(
                         f"the camera sees the sheet off the plan in {self._deviating} frames in a "
-                        f"row (at t = {r.t_est:.2f}: {100 * r.max_rel:.1f}% of the diagonal, "
-                        f"markers tilted up to {r.normal_deg_max:.0f} deg)", [])
+                        f"row (at t = {r.t_est:.2f}, {r.reasons()})", [])
                 scale = self.times[-1] / duration_s if duration_s > 0 else 1.0
                 t_plan = float(np.interp(self._schedule_at(frame.wall_s) * scale, self.times,
                                          self.progress))

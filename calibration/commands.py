@@ -219,12 +219,6 @@ def cmd_markers(args) -> int:
     return EXIT_OK
 
 
-def _ids_text(ids) -> str:
-    ids = [int(i) for i in ids]
-    return ("marker " if len(ids) == 1 else "markers ") + ", ".join(map(str, ids[:12])) + (
-        f" and {len(ids) - 12} more" if len(ids) > 12 else "")
-
-
 def verdict_line(result) -> str:
     """One line: where the sheet is, and which check found a deviation, with its markers."""
     where = f"t = {result.t_est:.3f}"
@@ -233,22 +227,12 @@ def verdict_line(result) -> str:
                               else f"; it fits best at t = {result.t_fitted:.3f}") + ")"
     else:
         where += " (fitted)"
-    measure = "max" if result.measure == "max" else "rms"
-    value = result.max_rel if measure == "max" else result.rms_rel
-    position = (f"{measure} {100 * value:.2f}% of the diagonal "
-                f"{'>' if result.by_position else '<='} {100 * result.position_threshold_rel:.2f}%")
-    tilt = (f"markers tilted up to {result.normal_deg_max:.1f} deg "
-            f"{'>' if result.by_tilt else '<='} {result.angle_threshold_deg:g} deg")
-    if not result.deviation:
-        return (f"{result.matched} markers; the sheet follows the plan at {where}: by position "
-                f"{position}, rms {100 * result.rms_rel:.2f}%; {tilt}")
-    why = []
-    if result.by_position:
-        why.append(f"by position ({position}: {_ids_text(result.ids_position)})")
-    if result.by_tilt:
-        why.append(f"by tilt ({tilt}: {_ids_text(result.ids_tilt)})")
-    return (f"{result.matched} markers; the sheet DEVIATES from the plan at {where}: "
-            + " and ".join(why))
+    if result.deviation:
+        return (f"{result.matched} markers; the sheet DEVIATES from the plan at {where}: "
+                + result.reasons())
+    position, tilt = result.checks()
+    return (f"{result.matched} markers; the sheet follows the plan at {where}: by position "
+            f"{position}, rms {100 * result.rms_rel:.2f}%; {tilt}")
 
 
 def cmd_track(args) -> int:

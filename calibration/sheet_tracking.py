@@ -135,6 +135,28 @@ class TrackResult:
     def position_threshold_rel(self) -> float:
         return self.position_threshold_mm / self.diagonal_mm
 
+    def checks(self) -> tuple[str, str]:
+        """The position and the tilt check in words: ``("max 1.50% of the diagonal >
+        0.50%", "markers tilted up to 27.6 deg > 10 deg")`` (``<=`` when passed)."""
+        value = self.max_rel if self.measure == "max" else self.rms_rel
+        position = (f"{self.measure} {100 * value:.2f}% of the diagonal "
+                    f"{'>' if self.by_position else '<='} "
+                    f"{100 * self.position_threshold_rel:.2f}%")
+        tilt = (f"markers tilted up to {self.normal_deg_max:.1f} deg "
+                f"{'>' if self.by_tilt else '<='} {self.angle_threshold_deg:g} deg")
+        return position, tilt
+
+    def reasons(self) -> str:
+        """Which checks found the deviation, with their markers (empty when none):
+        ``"by position (max ...: markers 3, 7) and by tilt (...: marker 3)"``."""
+        position, tilt = self.checks()
+        why = []
+        if self.by_position:
+            why.append(f"by position ({position}: {_ids_text(self.ids_position)})")
+        if self.by_tilt:
+            why.append(f"by tilt ({tilt}: {_ids_text(self.ids_tilt)})")
+        return " and ".join(why)
+
     @property
     def normal_deg_max(self) -> float:
         return float(self.normal_deg.max()) if len(self.normal_deg) else 0.0
@@ -167,6 +189,12 @@ class TrackResult:
                 "ids_position": self.ids_position.tolist(),
                 "ids_tilt": self.ids_tilt.tolist(),
                 "t_fitted": None if self.t_fitted is None else float(self.t_fitted)}
+
+
+def _ids_text(ids, most: int = 12) -> str:
+    ids = [int(i) for i in ids]
+    return ("marker " if len(ids) == 1 else "markers ") + ", ".join(map(str, ids[:most])) + (
+        f" and {len(ids) - most} more" if len(ids) > most else "")
 
 
 class SheetTracker:

@@ -44,8 +44,8 @@ for --max-hold seconds, or the camera has not seen it for --stale seconds (exit 
 every fault of 'rig run'.
 
 Journaled as 'rig run' (--journal; 'stringfold runs show RUN'), with one event 'frame' per
-tracked frame (JSON: t_plan, t_est, lag, rate, deviation, max_rel, rms_rel,
-normal_deg_max, markers). A completed run ends holding the final lengths ('stringfold rig
+tracked frame (JSON: t_plan, t_est, lag, rate, deviation, by (the checks that found it:
+position, tilt), max_rel, rms_rel, normal_deg_max, markers). A completed run ends holding the final lengths ('stringfold rig
 release') unless --release-at-end.
 
 exit codes: 0 done, 2 bad input (nothing moved), 3 the sheet deviates from the plan,

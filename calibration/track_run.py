@@ -289,6 +289,8 @@ class JournaledPace:
                "t_plan": _round(t_plan), "t_est": None if r is None else _round(r.t_est),
                "lag": _round(lag), "rate": _round(rate),
                "deviation": None if r is None else bool(r.deviation),
+               "by": None if r is None else [k for k, on in (("position", r.by_position),
+                                                            ("tilt", r.by_tilt)) if on],
                "max_rel": None if r is None else _round(r.max_rel),
                "rms_rel": None if r is None else _round(r.rms_rel),
                "normal_deg_max": None if r is None else _round(r.normal_deg_max, 2),

@@ -28,7 +28,9 @@ SCHED = SimpleNamespace(time_s=np.array([0.0, 10.0]), t=np.array([0.0, 1.0]))
 
 
 def result(t_est, deviation=False):
-    return SimpleNamespace(t_est=t_est, deviation=deviation, max_rel=0.01, normal_deg_max=2.0)
+    return SimpleNamespace(t_est=t_est, deviation=deviation, max_rel=0.01, normal_deg_max=2.0,
+                           reasons=lambda: "by tilt (markers tilted up to 12.0 deg > 10 deg: "
+                                           "marker 3)" if deviation else "")
 
 
 def step(pace, watch, dt, schedule_s, frame_result=None, duration=10.0):
@@ -53,7 +55,7 @@ def test_a_deviating_sheet_stops_the_run_after_three_frames():
     pace = TrackingPace(watch, SCHED, deviation_frames=3)
     for _ in range(2):
         step(pace, watch, 0.1, 1.0, result(0.1, deviation=True))
-    with pytest.raises(RunStopped, match="off the plan in 3 frames"):
+    with pytest.raises(RunStopped, match=r"off the plan in 3 frames.*by tilt .*marker 3"):
         step(pace, watch, 0.1, 1.0, result(0.1, deviation=True))
 
 

@@ -201,9 +201,12 @@ def test_a_crumpled_sheet_deviates_and_stops_the_run_with_exit_3(small_plan, reh
                                                             tmp_path, sheet=False)
     assert isinstance(result, StringfoldError) and result.exit_code == EXIT_VERDICT
     assert "off the plan in 3 frames in a row" in str(result)
+    # the stop says which check found it, and the markers
+    assert "by position (" in str(result) or "by tilt (" in str(result)
+    assert "marker" in str(result).split(" by ", 1)[1]
     assert run["outcome"] == "stopped" and "off the plan" in run["stop_reason"]
     assert not any(torque)
-    assert len(frames) == 3 and all(f["deviation"] for _, f in frames)
+    assert len(frames) == 3 and all(f["deviation"] and f["by"] for _, f in frames)
 
 
 def test_the_cli_has_track_run_and_a_missing_camera_file_is_bad_input(small_plan, tmp_path,
