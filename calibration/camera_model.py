@@ -44,6 +44,9 @@ class CameraModel(JsonDocument):
         Number of views the calibration used.
     source : str, optional
         Where the model came from (free text).
+    quality : dict, optional
+        How far to trust it, as ``calibrate camera`` found (``coverage``, ``distortion``,
+        ``held_out_rms_px``, ``warnings``); informative, not read back into the model.
 
     ``save(path)`` and ``load(path)`` write and read ``camera.json``
     (:class:`~calibration.schemas.JsonDocument`).
@@ -55,6 +58,7 @@ class CameraModel(JsonDocument):
     rms_px: float | None = None
     views: int | None = None
     source: str | None = None
+    quality: dict | None = None
 
     file_kind = "camera"
 
@@ -116,6 +120,7 @@ class CameraModel(JsonDocument):
             "rms_px": None if self.rms_px is None else float(self.rms_px),
             "views": self.views,
             "source": self.source,
+            **({"quality": self.quality} if self.quality is not None else {}),
         }
 
     @classmethod
@@ -137,5 +142,7 @@ class CameraModel(JsonDocument):
         if len(doc["dist"]) not in (0, 4, 5, 8, 12, 14):
             raise CalibrationError(f"field dist: {len(doc['dist'])} coefficients; OpenCV takes "
                                    "0, 4, 5, 8, 12 or 14", where)
+        quality = doc.get("quality")
         return cls(K, np.asarray(doc["dist"], dtype=float), tuple(doc["image_size"]),
-                   doc.get("rms_px"), doc.get("views"), doc.get("source"))
+                   doc.get("rms_px"), doc.get("views"), doc.get("source"),
+                   quality if isinstance(quality, dict) else None)

@@ -357,7 +357,10 @@ def calibrate_charuco(images: Sequence[np.ndarray], board: cv2.aruco.CharucoBoar
     used = np.zeros(len(grays), dtype=bool)
     used[used_idx] = True
     camera = CameraModel(K, dist.ravel(), size, float(rms), len(used_idx),
-                         f"ChArUco calibration from {len(used_idx)} views, distortion {terms}")
+                         f"ChArUco calibration from {len(used_idx)} views, distortion {terms}",
+                         {"coverage": coverage.to_dict(), "distortion": terms,
+                          "held_out_rms_px": held_rms, "warnings": list(warnings),
+                          "dropped": [{"image": n, "why": w} for n, w in dropped]})
     log.info("calibrated from %d/%d views: rms %.3f px, fx %.1f fy %.1f cx %.1f cy %.1f",
              len(used_idx), len(grays), rms, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
     return CharucoCalibration(camera, float(rms), per_image, counts, used, names, dropped,

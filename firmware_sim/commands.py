@@ -47,7 +47,8 @@ Time and at the wire speed of the baud rate; a servo whose Baud Rate register di
 the client's line speed does not answer. Without --plan or --load the shafts turn freely
 (no load: Present Current reads 0 mA whatever hangs on the thread). With --load
 hanging:GRAMS a mass hangs from every spool (a tension calibration rehearsal); sim-bus
-then reads new masses from its standard input.
+then reads new masses from its standard input (run it in a terminal of its own, or feed it
+a pipe: a background job reading its terminal is stopped by the shell).
 """
 
 EPILOG = f"""\

@@ -170,6 +170,11 @@ def test_calibrate_camera_cli_lists_views_and_warns(board, views, tmp_path):
     assert "blurred.png: dropped:" in r.stdout and "held-out check:" in r.stdout
     assert all(f"view{i:02d}.png: " in r.stdout for i in range(len(views)))
     assert "distortion k1,k2 (k3 fixed at 0" in r.stdout
+    quality = json.loads((tmp_path / "camera.json").read_text())["quality"]
+    assert quality["distortion"] == "k1,k2" and "low coverage" in quality["warnings"][0]
+    assert quality["coverage"]["reach"] < 0.7 and quality["dropped"][0]["image"].endswith(
+        "blurred.png")
+    assert CameraModel.load(tmp_path / "camera.json").quality == quality
     r = subprocess.run(cmd + ["--strict"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "low coverage" in r.stderr and "Traceback" not in r.stderr
 
