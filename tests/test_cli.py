@@ -134,6 +134,8 @@ def test_plan_records_its_import_limits_and_hole_margin(small_plan, tmp_path):
                                        "max_segments": DEFAULT_LIMITS.max_segments,
                                        "max_segment_pairs": 1000}
     assert ns.hole_margin == 4
+    default = build_parser("plan").parse_args(["plan", "builtin:curved-pleat", "-o", "x"])
+    assert "import_limits" not in pattern_inputs(default)  # as a sweep task records it
     # the report's near-edge flag follows --hole-margin; plan.json keeps it (schema-valid)
     _, record, folder = small_plan
     out = tmp_path / "again"

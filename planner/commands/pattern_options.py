@@ -70,16 +70,20 @@ def import_limits_from_args(args: argparse.Namespace) -> ImportLimits:
 
 
 def pattern_inputs(args: argparse.Namespace) -> dict:
-    """How the pattern was loaded, as plan.json's ``inputs`` records it (the ``pattern``
-    spec, a file's absolute path, and the keywords of :func:`load_pattern`; ``import_limits``
-    the limits in force)."""
+    """How the pattern was loaded, as plan.json's ``inputs`` records it: the ``pattern``
+    spec (a file's absolute path), the keywords of :func:`load_pattern` and, when any was
+    given, ``import_limits``: every limit in force (those not given at their defaults).
+    Without one the key is left out, so a plan made with the defaults records what a
+    ``stringfold sweep`` task of it records."""
     spec = args.pattern
     if not spec.startswith("builtin:") and Path(spec).is_file():
         spec = str(Path(spec).resolve())  # so the plan's sheet can be rebuilt from anywhere
     epsilon = args.epsilon if args.epsilon is not None else getattr(args, "edge_length", None)
-    return {"pattern": spec, "width": args.width, "scale": args.scale, "epsilon": epsilon,
-            "merge_tol": args.merge_tol, "strict": args.strict, "frame": args.frame,
-            "import_limits": dataclasses.asdict(import_limits_from_args(args))}
+    inputs = {"pattern": spec, "width": args.width, "scale": args.scale, "epsilon": epsilon,
+              "merge_tol": args.merge_tol, "strict": args.strict, "frame": args.frame}
+    if any(getattr(args, name, None) is not None for name in LIMIT_NAMES):
+        inputs["import_limits"] = dataclasses.asdict(import_limits_from_args(args))
+    return inputs
 
 
 def load_from_args(args: argparse.Namespace):
