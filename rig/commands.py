@@ -212,6 +212,9 @@ def add_rig_actions(p: argparse.ArgumentParser) -> None:
     r.add_argument("--release-at-end", action="store_true",
                    help="turn torque off at the end of a completed run (default: hold the "
                    "final lengths until 'rig release')")
+    from .run_command import add_priority_arg
+
+    add_priority_arg(r)  # --realtime-priority
     r.set_defaults(func=cmd_run)  # rig/run_command.py
 
     from .end_hold import add_release_action
