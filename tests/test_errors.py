@@ -9,8 +9,8 @@ import subprocess
 import sys
 
 import stringfold
-from stringfold.planner import (EXIT_BAD_INPUT, EXIT_FAULT, EXIT_VERDICT, InputError,
-                                PatternError, StringfoldError)
+from stringfold.planner import (EXIT_BAD_INPUT, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_VERDICT,
+                                InputError, PatternError, StringfoldError)
 from stringfold.planner.cli import main
 
 #: exceptions that never reach a user: each is caught where it is raised
@@ -43,7 +43,8 @@ def test_every_error_is_a_stringfold_error_with_an_exit_code():
         if issubclass(cls, InputError):
             assert cls.exit_code == EXIT_BAD_INPUT, name
         elif issubclass(cls, StringfoldError):  # faults 4; a port that will not open 2
-            assert cls is StringfoldError or cls.exit_code in (EXIT_BAD_INPUT, EXIT_VERDICT, EXIT_FAULT), name
+            assert cls is StringfoldError or cls.exit_code in (
+                EXIT_BAD_INPUT, EXIT_VERDICT, EXIT_FAULT, EXIT_INTERRUPTED), name
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
