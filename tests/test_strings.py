@@ -157,6 +157,24 @@ def test_successive_solutions_are_disjoint(pleat):
         seen |= set(s.strings.tolist())
 
 
+def test_warm_started_nnls_finds_the_same_minimiser():
+    """The selection warm-starts every refit from a support one group smaller; the answer
+    must be the cold start's (the KKT conditions hold at both)."""
+    from stringfold.planner.strings.selection import nnls_gram
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n = int(rng.integers(2, 12))
+        A = rng.normal(size=(20, n))
+        G, b = A.T @ A, A.T @ rng.normal(size=20)
+        cold = nnls_gram(G, b)
+        parent = nnls_gram(G[:-1, :-1], b[:-1])
+        warm = nnls_gram(G, b, x0=np.r_[parent, 0.0])
+        assert np.allclose(warm, cold, atol=1e-9) and (warm >= 0).all()
+        w = b - G @ warm  # KKT: no gain on the zero entries, none left on the positive ones
+        assert (w[warm == 0] <= 1e-8).all() and np.allclose(w[warm > 0], 0, atol=1e-8)
+
+
 def test_selection_is_the_same_on_a_slow_host(pleat, monkeypatch):
     """The search and its certificate count work, not seconds: a host where every clock
     read is 5 s later (a machine busy with other work) gets the same strings and bound."""

@@ -25,39 +25,63 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import lapack
 
 log = logging.getLogger(__name__)
 
 __all__ = ["SelectionProblem", "Solution", "nnls_gram", "solution_of", "solve_many", "solve_ours"]
 
 
-def nnls_gram(G: np.ndarray, b: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    """``argmin_{x >= 0} x^T G x - 2 b^T x`` (Lawson-Hanson active set on the Gram form)."""
+def nnls_gram(G: np.ndarray, b: np.ndarray, tol: float = 1e-12,
+              x0: np.ndarray | None = None) -> np.ndarray:
+    """``argmin_{x >= 0} x^T G x - 2 b^T x`` (Lawson-Hanson active set on the Gram form).
+
+    ``x0`` (n,) >= 0 warm-starts the active set (e.g. the solution on a support one group
+    smaller): the restricted problem on its positive entries is solved first, then the
+    usual iterations run from there, so a support that grows by one group costs one or
+    two solves instead of one per active variable. The minimiser is the same (unique: the
+    tiny ridge makes the Gram matrix definite).
+    """
     n = len(b)
     x = np.zeros(n)
     if n == 0:
         return x
-    ridge = 1e-12 * max(float(np.trace(G)) / n, 1e-300)
+    Gr = G + (1e-12 * max(float(np.trace(G)) / n, 1e-300)) * np.eye(n)
     P = np.zeros(n, bool)
+
+    def restricted(x, P):
+        # the inner loop: solve on P, step back to feasibility, drop what hit zero
+        for _ in range(3 * n + 10):
+            idx = np.flatnonzero(P)
+            if len(idx) == 0:
+                return x, P
+            sub = Gr[idx[:, None], idx]
+            zi, info = lapack.dposv(sub, b[idx])[1:]
+            if info != 0:
+                zi = np.linalg.lstsq(sub, b[idx], rcond=None)[0]
+            z = np.zeros(n)
+            z[idx] = zi
+            if (zi > 0).all():
+                return z, P
+            neg = idx[zi <= 0]
+            alpha = np.min(x[neg] / (x[neg] - z[neg]))
+            x = x + alpha * (z - x)
+            P = P & (x > tol)
+            x[~P] = 0
+        return x, P
+
+    if x0 is not None and (x0 > tol).any():
+        P = x0 > tol
+        x, P = restricted(np.where(P, x0, 0.0), P)
     w = b - G @ x
     for _ in range(3 * n + 10):
         cand = np.where(P, -np.inf, w)
         j = int(np.argmax(cand))
         if cand[j] <= tol:
             break
+        P = P.copy()
         P[j] = True
-        for _ in range(3 * n + 10):
-            idx = np.flatnonzero(P)
-            z = np.zeros(n)
-            z[idx] = np.linalg.solve(G[np.ix_(idx, idx)] + ridge * np.eye(len(idx)), b[idx])
-            if (z[idx] > 0).all():
-                x = z
-                break
-            neg = idx[z[idx] <= 0]
-            alpha = np.min(x[neg] / (x[neg] - z[neg]))
-            x = x + alpha * (z - x)
-            P &= x > tol
-            x[~P] = 0
+        x, P = restricted(x, P)
         w = b - G @ x
     return x
 
@@ -101,17 +125,29 @@ class SelectionProblem:
         return np.unique(np.concatenate([self.groups[g] for g in support]))
 
     def fit(self, support) -> tuple[float, np.ndarray]:
-        """Residual sum over times and weights (n, |members|) of a support of groups."""
+        """Residual sum over times and weights (n, |members|) of a support of groups.
+
+        Warm-started from a cached support one group smaller when there is one (the
+        greedy, local-search and bound moves grow supports one group at a time)."""
         key = tuple(sorted(support))
         hit = self._cache.get(key)
         if hit is not None:
             return hit
         self.evaluations += 1
         idx = self.members(key)
+        warm = None
+        for k in range(len(key)):
+            parent = key[:k] + key[k + 1:]
+            found = self._cache.get(parent) if parent else None
+            if found is not None:
+                warm = np.zeros((len(self.c), len(idx)))
+                warm[:, np.searchsorted(idx, self.members(parent))] = found[1]
+                break
         res = 0.0
         lam = np.zeros((len(self.c), len(idx)))
         for j in range(len(self.c)):
-            x = nnls_gram(self.G[j][np.ix_(idx, idx)], self.b[j, idx])
+            x = nnls_gram(self.G[j][np.ix_(idx, idx)], self.b[j, idx],
+                          x0=None if warm is None else warm[j])
             lam[j] = x
             res += max(self.c[j] - float(self.b[j, idx] @ x), 0.0)
         self._cache[key] = (res, lam)
