@@ -8,7 +8,8 @@ z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last t
 - ``source``, ``units``, ``stringfold_version``;
 - ``inputs``: how the pattern was loaded and meshed (``pattern`` spec, ``width``,
   ``scale``, ``epsilon``, ``merge_tol``, ``strict``, ``frame``, ``edge_length``,
-  ``min_angle_deg``), so the sheet can be rebuilt;
+  ``min_angle_deg``, ``import_limits`` when a limit was given), so the sheet can be rebuilt;
+  ``hole_margin_mm`` when given (the report's near-edge hole flag);
 - ``pattern``: the crease pattern summary (sheet size, creases, ...);
 - ``mesh``: face/vertex counts and edge lengths;
 - ``precreasing``: the sheet model the strings pull (weak creases, rest angle) and why;
@@ -59,7 +60,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import resources
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -390,7 +391,15 @@ def _rebuild_mesh(record: "PlanRecord"):
     spec = inp.pop("pattern")
     edge_length, min_angle = inp.pop("edge_length"), inp.pop("min_angle_deg")
     keys = ("width", "scale", "epsilon", "merge_tol", "strict", "frame")
-    pattern = load_pattern(spec, **{k: inp[k] for k in keys if inp.get(k) is not None})
+    kw = {k: inp[k] for k in keys if inp.get(k) is not None}
+    if inp.get("import_limits"):  # imported with other limits (those left out: the defaults)
+        from ..patterns.limits import DEFAULT_LIMITS
+
+        try:
+            kw["limits"] = replace(DEFAULT_LIMITS, **inp["import_limits"])
+        except TypeError as exc:  # an unknown limit name
+            raise PatternError(f"field inputs/import_limits: {exc}", spec) from None
+    pattern = load_pattern(spec, **kw)
     mesh = mesh_pattern(pattern, edge_length, min_angle)
     if inp.get("remesh"):  # a --remesh plan: the remeshed sheet, from its record
         from ..mesh.adaptive import remesh_from_record
