@@ -36,6 +36,7 @@ are routing and not part of the pulled length (eq. 15); they count in the thread
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass, field
@@ -193,27 +194,42 @@ def _make_plan(pattern, o: PlanOptions, edge_length, min_angle_deg, motion, comp
         seconds[k] = sum(sp.seconds.get(k, 0.0) for sp in sps)
     seconds["validation"] = seconds["strings_and_validation"] - sum(
         seconds[k] for k in ("candidates", "modes", "selection"))
+    res = results[chosen]
+    # The paper's comparisons (uniform pull, then with its props) depend only on the chosen
+    # strings' threads and target lengths: they run in a process of their own beside the
+    # winch search, the diagnosis and the tensions (the plan is the same either way).
     t0 = time.perf_counter()
-    search, per_thread = _fewer_winches(mesh, motion, sps[results[chosen].round], results[chosen],
-                                        o, pattern.diagonal, progress)
-    seconds["winches"] = time.perf_counter() - t0
-    diagnosis = None
-    if not results[chosen].validation.accepted:
-        t0 = time.perf_counter()
-        diagnosis = diagnose(mesh, motion, sps[results[chosen].round], results[chosen], o)
-        log.info("not validated: %s", diagnosis.words())
-        seconds["diagnosis"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    tension = _tensions(mesh, sps[results[chosen].round], results[chosen], o)
-    seconds["tension"] = time.perf_counter() - t0
-    uniform = propped = shared = None
-    if compare:
-        t0 = time.perf_counter()
-        prop_tol = o.prop_tol(pattern.diagonal)
-        res = results[chosen]
-        uniform, propped, shared = _comparisons(mesh, motion, sps[res.round], res, o, prop_tol,
-                                                progress)
-        seconds["comparisons"] = time.perf_counter() - t0
+    prop_tol = o.prop_tol(pattern.diagonal)
+    side = _side_process(o) if compare else contextlib.nullcontext(None)
+    with side as pool:
+        later = None
+        if compare and pool is not None:
+            later = pool.submit(_comparisons, mesh, motion, sps[res.round], res, o, prop_tol, None)
+            if progress:
+                progress("comparisons", 0, 1, {})
+        t1 = time.perf_counter()
+        search, per_thread = _fewer_winches(mesh, motion, sps[res.round], res, o,
+                                            pattern.diagonal, progress)
+        seconds["winches"] = time.perf_counter() - t1
+        diagnosis = None
+        if not res.validation.accepted:
+            t1 = time.perf_counter()
+            diagnosis = diagnose(mesh, motion, sps[res.round], res, o)
+            log.info("not validated: %s", diagnosis.words())
+            seconds["diagnosis"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        tension = _tensions(mesh, sps[res.round], res, o)
+        seconds["tension"] = time.perf_counter() - t1
+        uniform = propped = shared = None
+        if compare:
+            if later is None:
+                uniform, propped, shared = _comparisons(mesh, motion, sps[res.round], res, o,
+                                                        prop_tol, progress)
+            else:
+                uniform, propped, shared = later.result()
+                if progress:
+                    progress("comparisons", 1, 1, {})
+            seconds["comparisons"] = time.perf_counter() - t0
     summary = pattern.summary()
     load = inputs or {"pattern": pattern.source, "width": summary["sheet_size_mm"][0],
                       "epsilon": summary["epsilon_mm"], "merge_tol": summary["merge_tol_mm"]}
@@ -222,6 +238,18 @@ def _make_plan(pattern, o: PlanOptions, edge_length, min_angle_deg, motion, comp
         load["remesh"] = remesh.summary(with_field=True)
     return Plan(o, pattern, mesh, motion, sps, results, chosen, anchor, uniform, propped,
                 shared, seconds, load, tension, search, per_thread, diagnosis)
+
+
+def _side_process(o: PlanOptions):
+    """One forked worker for work beside the main process (``o.jobs`` 1, one core or no
+    fork: none, and the work runs in line)."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    if o.jobs == 1 or (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return contextlib.nullcontext(None)
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
 
 
 def _fewer_winches(mesh, motion, sp: StringPlan, res: SolutionResult, o: PlanOptions,
