@@ -134,6 +134,52 @@ def test_task_key_is_pattern_bytes_options_and_defaults(tmp_path):
     assert len(spec.tasks) == 1 and spec.duplicates == 1  # the same bytes: one plan
 
 
+def test_a_new_plan_option_at_its_default_changes_no_task_key(tmp_path, monkeypatch):
+    from stringfold.planner.sweep import keys, spec as spec_module
+
+    text = 'patterns = ["builtin:straight-crease"]\n[grid]\nomega = [0.01, 0.02]\n'
+    before = [t.key for t in parse_spec(text, tmp_path / "s.toml").tasks]
+    parser = spec_module._plan_parser.__wrapped__()  # `stringfold plan` with one more option
+    parser.add_argument("--new-knob", type=float, default=1.5)
+    monkeypatch.setattr(spec_module, "_plan_parser", lambda: parser)
+    monkeypatch.setattr(keys, "_default_options",
+                        lambda: vars(spec_module.plan_namespace("builtin:straight-crease", [])))
+    assert [t.key for t in parse_spec(text, tmp_path / "s.toml").tasks] == before
+    assert [t.key for t in parse_spec(text + "[options]\nnew-knob = 1.5\n",
+                                      tmp_path / "s.toml").tasks] == before
+    other = [t.key for t in parse_spec(text + "[options]\nnew-knob = 2.5\n",
+                                       tmp_path / "s.toml").tasks]
+    assert not set(other) & set(before)
+
+
+@pytest.mark.parametrize("generation", [0, 1])  # before the import-limit options; with them
+def test_a_store_of_earlier_task_keys_keeps_its_finished_tasks(tmp_path, monkeypatch, capsys,
+                                                               generation):
+    import dataclasses
+
+    from stringfold.planner.sweep.store import SweepStore
+
+    spec_path = write_spec(tmp_path, 'patterns = ["builtin:straight-crease"]\n'
+                                     "[grid]\nomega = [0.01, 0.02]\n")
+    tasks = load_spec(spec_path).tasks
+    out = tmp_path / "sweep"
+    with SweepStore(out) as store:  # the store an earlier stringfold left: its keys, done
+        old = [dataclasses.replace(t, key=t.legacy_keys[generation],
+                                   folder=f"plans/old-{t.legacy_keys[generation][:12]}")
+               for t in tasks]
+        store.sync(old)
+        for t in old:
+            store.record(t, {"ok": True, "files": {"plan.json": b"{}"}, "seconds": 1.0,
+                             "figures": {"validated": True, "strings": 3}})
+    no_cluster(monkeypatch)
+    assert main(["sweep", str(spec_path), "-o", str(out)]) == 0
+    assert "2 done, 0 failed, 0 to run" in capsys.readouterr().out
+    got = rows(out)
+    assert [r["key"] for r in got] == [t.key for t in tasks]  # the rows, under the new keys
+    assert [r["folder"] for r in got] == [t.folder for t in old]
+    assert all(r["status"] == "done" and r["strings"] == 3 for r in got)
+
+
 @pytest.mark.parametrize("text, where, words", [
     ('patterns = ["builtin:straight-crease"]\n[grid]\nomega = [0.01]\nthresh = [5]\n',
      ":4:", ["[grid] thresh", "not a `stringfold plan` option", "threshold"]),
@@ -145,6 +191,10 @@ def test_task_key_is_pattern_bytes_options_and_defaults(tmp_path):
      ":3:", ["jobs", "not allowed"]),
     ('patterns = ["builtin:straight-crease"]\n[options]\nsymmetry = 1\n',
      ":3:", ["symmetry", "flag"]),
+    ('patterns = ["builtin:straight-crease"]\n[options]\nhole-margin = -1\n',
+     ":3:", ["[options] hole-margin", "--hole-margin must be >= 0"]),
+    ('patterns = ["builtin:straight-crease"]\n[grid]\nmax-elements = [100, 0]\n',
+     ":3:", ["[grid] max-elements", "max_elements must be a positive integer"]),
     ('patterns = ["nowhere/*.svg"]\n', ":1:", ["matches no file"]),
     ('patterns = ["builtin:curved-pleat?pleats=x"]\n', ":1:", ["not a number"]),
     ('patterns = ["builtin:straight-crease"]\nextra = 1\n', ":2:", ["extra", "unknown key"]),
@@ -293,6 +343,35 @@ def test_interrupted_and_killed_sweep_resumes_without_redoing_tasks(tmp_path):
     plans = sorted(p.name for p in (out / "plans").iterdir())
     assert plans == sorted(Path(r["folder"]).name for r in final.values())  # no partial folder
     assert all((out / r["folder"] / "plan.json").is_file() for r in final.values())
+
+
+def test_a_sweep_task_records_the_hole_margin_and_import_limits_as_plan_does(tmp_path,
+                                                                              monkeypatch):
+    """The ``inputs`` a task hands the planner (plan.json's ``inputs``, to which the planner
+    adds the mesh's) are those of the same ``stringfold plan`` run: stopped there, since
+    the whole plan of a task equal to a plan run is the local-cluster test's."""
+    from stringfold.planner import PatternError
+    from stringfold.planner.plan import pipeline
+    from stringfold.planner.sweep.task import run_plan_task
+
+    seen = []
+
+    def stop(pattern, options, **kw):
+        seen.append(kw["inputs"])
+        raise PatternError("stopped before planning", pattern.source)
+
+    monkeypatch.setattr(pipeline, "make_plan", stop)
+    spec = parse_spec('patterns = ["builtin:curved-crease"]\n' + TINY
+                      + "hole-margin = 3\nmax-segments = 600000\n", tmp_path / "s.toml")
+    t = spec.tasks[0]
+    res = run_plan_task(t.key, t.pattern, list(t.argv))
+    assert "stopped before planning" in res["error"]
+    assert main(t.command(tmp_path / "ref")[1:]) == 2
+    task_inputs, plan_inputs = seen
+    assert task_inputs == plan_inputs
+    assert task_inputs["hole_margin_mm"] == 3
+    assert task_inputs["import_limits"] == {"max_elements": 20_000, "max_segments": 600_000,
+                                            "max_segment_pairs": 500_000}
 
 
 def test_a_task_result_names_the_planner_code_it_ran():

@@ -29,8 +29,10 @@ would check it before anything runs, so a bad spec fails at once with the file, 
 and the key (:class:`SpecError`, exit status 2).
 
 Each task has a key: the SHA-256 of the pattern's bytes (for a built-in, its canonical
-name), every ``plan`` option after defaults are filled in (so ``omega = 0.01`` and the
-default are one task) and the stringfold version. Its plan folder is
+name), the ``plan`` options whose values differ from their defaults (so ``omega = 0.01`` and
+the default are one task, and a new option with a default changes no key) and the
+stringfold version (:mod:`.keys`; a store of an earlier stringfold, whose keys held every
+option, keeps its tasks). Its plan folder is
 ``plans/SLUG-KEY12`` (the pattern and the task's grid and case values, then 12 hex digits
 of the key).
 """
@@ -38,7 +40,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import hashlib
 import itertools
 import json
 import logging
@@ -48,14 +49,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+# the key's functions re-exported (spec.task_key is where they were)
+from .keys import NOT_IN_KEY, key_options, legacy_task_keys, task_key  # noqa: F401
 from .spec_lines import line_of
 # MAX_RANGE and expand_builtin re-exported (the tests import expand_builtin from here)
 from .spec_patterns import BUILTIN, MAX_RANGE, expand_builtin, expand_patterns  # noqa: F401
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FORBIDDEN_KEYS", "SpecError", "SweepSpec", "Task", "load_spec", "parse_spec",
-           "plan_namespace", "task_key"]
+__all__ = ["FORBIDDEN_KEYS", "SpecError", "SweepSpec", "Task", "key_options",
+           "legacy_task_keys", "load_spec", "parse_spec", "plan_namespace", "task_key"]
 
 #: spec keys that are the sweep's own business -> why they are refused
 FORBIDDEN_KEYS = {
@@ -66,9 +69,6 @@ FORBIDDEN_KEYS = {
     "help": "not an option of a plan",
 }
 TOP_KEYS = ("patterns", "options", "grid", "cases")
-#: ``Namespace`` entries that do not change a plan (left out of the task key)
-NOT_IN_KEY = ("pattern", "output", "jobs", "require_valid", "func", "command_prog", "verbose",
-              "quiet")
 
 
 class SpecError(InputError):
@@ -124,17 +124,6 @@ def plan_namespace(pattern: str, argv: list[str] | tuple, output: str = "-") -> 
         raise ValueError(str(exc)) from None
 
 
-def task_key(pattern_sha256: str, ns: argparse.Namespace) -> str:
-    """The task's key: SHA-256 hex of the pattern hash, every plan option and the version."""
-    from stringfold import __version__
-
-    options = {k: v for k, v in sorted(vars(ns).items()) if k not in NOT_IN_KEY}
-    blob = json.dumps({"pattern_sha256": pattern_sha256, "options": options,
-                       "stringfold": __version__, "format": 1},
-                      sort_keys=True, default=repr, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
 @dataclass
 class Task:
     """One plan of a sweep.
@@ -153,6 +142,8 @@ class Task:
         ``stringfold plan`` options for them, with ``--jobs 1``.
     folder : str
         The plan folder, relative to the sweep's folder (``plans/SLUG-KEY12``).
+    legacy_keys : tuple of str
+        The keys an earlier stringfold gave the same task (:func:`legacy_task_keys`).
     """
 
     key: str
@@ -161,6 +152,7 @@ class Task:
     options: dict
     argv: tuple
     folder: str
+    legacy_keys: tuple = ()
 
     def command(self, output: str | Path | None = None) -> list[str]:
         """The ``stringfold plan`` command line that makes the same plan."""
@@ -254,12 +246,14 @@ def _check_table(table: dict, name: str, where: _Where, index: int | None = None
         else:
             values = [raw]
         from ..commands.plan_commands import plan_options_from_args
+        from ..commands.plan_inputs import check_plan_inputs
 
         for v in values:
             try:
                 words = _argv_of(key, v, action)
-                plan_options_from_args(plan_namespace("builtin:straight-crease", words)).check(
-                    str(where.path))
+                ns = plan_namespace("builtin:straight-crease", words)
+                plan_options_from_args(ns).check(str(where.path))
+                check_plan_inputs(ns)  # import limits, hole margin
             except ValueError as exc:  # PatternError is a ValueError too
                 msg = exc.reason if isinstance(exc, InputError) else str(exc)
                 raise err(msg + (f" (value {json.dumps(v)})" if len(values) > 1 else "")) from None
@@ -299,6 +293,7 @@ def parse_spec(text: str, path: str | Path = "sweep.toml") -> SweepSpec:
                             "'stringfold[sweep]'", str(path)) from None
 
     from ..commands.plan_commands import plan_options_from_args
+    from ..commands.plan_inputs import check_plan_inputs
 
     path = Path(path)
     where = _Where(path, text)
@@ -340,6 +335,7 @@ def parse_spec(text: str, path: str | Path = "sweep.toml") -> SweepSpec:
             try:
                 ns = plan_namespace("builtin:straight-crease", argv)
                 plan_options_from_args(ns).check(str(path))
+                check_plan_inputs(ns)
             except ValueError as exc:  # PatternError is a ValueError
                 named = ", ".join(f"{k} = {json.dumps(v)}" for k, v in values.items()) or "the defaults"
                 msg = exc.reason if isinstance(exc, InputError) else str(exc)
@@ -359,7 +355,8 @@ def parse_spec(text: str, path: str | Path = "sweep.toml") -> SweepSpec:
             seen.add(key)
             spec.tasks.append(Task(key=key, pattern=pattern, pattern_sha256=sha,
                                    options=dict(values), argv=tuple(argv),
-                                   folder=f"plans/{_slug(pattern, chosen)}-{key[:12]}"))
+                                   folder=f"plans/{_slug(pattern, chosen)}-{key[:12]}",
+                                   legacy_keys=legacy_task_keys(sha, ns)))
     if spec.duplicates:
         log.warning("%s: %d task(s) are the same plan as another (same pattern bytes and "
                     "options), planned once", path, spec.duplicates)

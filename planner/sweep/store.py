@@ -204,9 +204,25 @@ class SweepStore:
 
     def sync(self, tasks) -> None:
         """Add the spec's tasks not in the table yet (``pending``), note their order, and
-        make ``running`` rows (a sweep that was killed) ``pending`` again; one transaction."""
+        make ``running`` rows (a sweep that was killed) ``pending`` again; one transaction.
+
+        A task whose row an earlier stringfold keyed otherwise (one of its ``legacy_keys``,
+        :func:`~.keys.legacy_task_keys`) keeps that row, its status and its plan folder,
+        under the task's key now."""
         with self._tx():
             self.db.execute("UPDATE tasks SET status = 'pending' WHERE status = 'running'")
+            rekeyed = 0
+            for t in tasks:
+                if self.status(t.key) is not None:
+                    continue
+                for old in getattr(t, "legacy_keys", ()):
+                    if old != t.key and self.status(old) is not None:
+                        self.db.execute("UPDATE tasks SET key = ? WHERE key = ?", (t.key, old))
+                        rekeyed += 1
+                        break
+            if rekeyed:
+                log.info("%d task(s) of an earlier stringfold's store kept under their new "
+                         "keys", rekeyed)
             for i, t in enumerate(tasks):
                 self.db.execute(
                     "INSERT OR IGNORE INTO tasks (key, pattern, pattern_sha256, options, command,"
@@ -291,6 +307,8 @@ class SweepStore:
         fig = result.get("figures") or {}
         values = {
             "status": "done" if ok else "failed",
+            # a row kept from an earlier store may name another folder
+            "folder": task.folder, "command": json.dumps(task.command()),
             **{k: (fig.get("hausdorff") if k == "hausdorff_rel_max" else fig.get(k))
                for k in FIGURES},
             "seconds": result.get("seconds"),

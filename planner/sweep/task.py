@@ -1,8 +1,9 @@
 """What a worker runs for one sweep task: ``stringfold plan`` without its printing.
 
 :func:`run_plan_task` takes the task's pattern and ``plan`` options, makes the plan exactly
-as ``stringfold plan`` does (the same option parsing, loading, ``inputs`` and
-:func:`~stringfold.planner.formats.plan_folder.save_plan`), with ``--jobs 1`` and
+as ``stringfold plan`` does (the same option parsing, loading, ``inputs``
+(:func:`~stringfold.planner.commands.plan_inputs.plan_inputs`: the import limits when one
+was given, ``hole_margin_mm``) and :func:`~stringfold.planner.formats.plan_folder.save_plan`), with ``--jobs 1`` and
 PARDISO on one thread (``STRINGFOLD_PARDISO_THREADS``, unless the worker's environment sets
 it) so that one task uses one core, and returns the folder's files as bytes with the
 figures of its ``sweep.sqlite`` row. Any exception becomes a result with ``error`` set: a
@@ -130,6 +131,7 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
     out["code"] = code_fingerprint()
     try:
         from ..commands.plan_commands import plan_options_from_args
+        from ..commands.plan_inputs import plan_inputs
         from ..formats.plan_folder import save_plan
         from ..plan.pipeline import make_plan
         from .spec import plan_namespace
@@ -137,10 +139,8 @@ def run_plan_task(key: str, pattern: str, argv: list[str] | tuple,
         ns = plan_namespace(pattern, list(argv))
         options = plan_options_from_args(ns)
         options.check(ns.pattern)
+        inputs = plan_inputs(ns)  # as `stringfold plan` records them (limits, hole margin)
         loaded = _load(ns, pattern_bytes)
-        inputs = {"pattern": ns.pattern, "width": ns.width, "scale": ns.scale,
-                  "epsilon": ns.epsilon if ns.epsilon is not None else ns.edge_length,
-                  "merge_tol": ns.merge_tol, "strict": ns.strict, "frame": ns.frame}
         plan = make_plan(loaded, options, edge_length=ns.edge_length,
                          min_angle_deg=ns.min_angle, compare=not ns.no_compare,
                          inputs=inputs, progress=None)
