@@ -8,8 +8,9 @@ import time
 from pathlib import Path
 
 from .pattern_options import (add_mesh_arguments, add_pattern_arguments, add_string_arguments,
-                              load_from_args, pattern_inputs, string_options_from_args)
+                              load_from_args, string_options_from_args)
 from ..errors import PatternError
+from .plan_inputs import check_plan_inputs, plan_inputs
 
 log = logging.getLogger(__name__)
 
@@ -154,12 +155,9 @@ def cmd_plan(args) -> int:
         raise PatternError("exists and is not a folder", str(out))
     options = plan_options_from_args(args)
     options.check(args.pattern)  # before any work
-    if args.hole_margin is not None and not args.hole_margin >= 0:
-        raise PatternError(f"--hole-margin must be >= 0 mm, got {args.hole_margin}", args.pattern)
+    check_plan_inputs(args)  # before any work
     pattern = load_from_args(args)
-    inputs = pattern_inputs(args)
-    if args.hole_margin is not None:
-        inputs["hole_margin_mm"] = args.hole_margin
+    inputs = plan_inputs(args)  # what a sweep task records for the same options
     progress = StageProgress(args.quiet)
     try:
         plan = make_plan(pattern, options, edge_length=args.edge_length,
