@@ -27,6 +27,7 @@ from ..sim.collision import min_clearance
 from ..sim.contact import ContactGuard, contact_step
 from ..sim.newton import ModifiedNewton
 from ..sim.primo import PrismModel, RigidState, helical_update
+from .recovery import recover_strain
 
 log = logging.getLogger(__name__)
 
@@ -93,8 +94,25 @@ class DriveContext:
             self._centres = self.model.vertices[self.model.faces].mean(axis=1)
         return self._centres
 
-    def set_drive(self, drive: float) -> None:
-        self.model.alpha = self.sign * np.minimum(self.mag, drive)
+    follow: bool = False                 # creases follow the sheet (see ``set_drive``)
+
+    def set_drive(self, drive: float, state: RigidState | None = None) -> None:
+        """Drive angles of every interior edge at ``drive`` (rad): each crease at
+        ``min(target, drive)`` (``settings.drive == "equal"``, the paper's), or at the
+        same fraction ``drive / top`` of its target (``"proportional"``, the default),
+        ``top`` the largest target. While ``follow`` (and given the current ``state``),
+        no edge is driven more than ``settings.follow_lead_deg`` beyond the angle it has
+        folded to: creases that the sheet cannot fold at the drive's rate follow it
+        instead of stretching it."""
+        if getattr(self.settings, "drive", "equal") == "proportional":
+            top = float(self.mag.max()) if len(self.mag) else 0.0
+            mag = self.mag * (min(drive / top, 1.0) if top > 0 else 0.0)
+        else:
+            mag = np.minimum(self.mag, drive)
+        if self.follow and state is not None:
+            folded = np.maximum(self.sign * self.model.fold_angles(state), 0.0)
+            mag = np.minimum(mag, folded + math.radians(getattr(self.settings, "follow_lead_deg", 2.0)))
+        self.model.alpha = self.sign * mag
 
     def folded(self, state: RigidState) -> float:
         """Mean |fold angle| over the folding creases' edges (rad)."""
@@ -116,6 +134,7 @@ class DriveOutcome:
     drive: float = 0.0
     folded: float = 0.0
     strain: float = 0.0
+    follow_from: float | None = None     # drive (rad) from which the creases followed the sheet
 
 
 def refuse_pose(ctx: DriveContext, out: DriveOutcome, state: RigidState, drive: float) -> bool:
@@ -264,9 +283,10 @@ def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
     refused, best = 0, (0.0, 0)
     previous, prev_drive, drive_now, n_pairs = None, 0.0, 0.0, 0
     use_predictor = getattr(ctx.settings, "fixed_predictor", False)
+    follow_from, flat, recoveries = None, (0.0, 0), 0
     for k in range(1, n_steps + 1):
         drive = min(k * step, top)
-        ctx.set_drive(drive)
+        ctx.set_drive(drive, state)
         start = state
         if use_predictor and previous is not None and n_pairs == 0:
             start = predicted_start(ctx, state, previous, (drive - drive_now) / (drive_now - prev_drive))
@@ -278,15 +298,42 @@ def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
                 return out
             continue
         refused = 0
-        if refuse_pose(ctx, out, res.state, drive):
+        new = res.state
+        if ctx.check(new) == "strain":
+            # One iteration per step lags the drive; the lag stretches the sheet. Iterate
+            # at this drive until the strain is back well within the limit.
+            new = recover_strain(ctx, new)
+            recoveries += 1
+            again = recoveries >= getattr(ctx.settings, "follow_after", 3)
+            if ((again or ctx.check(new) == "strain") and not ctx.follow
+                    and getattr(ctx.settings, "follow_lead_deg", 0.0) > 0):
+                # The creases cannot all fold at the drive's rate: from here they follow
+                # the sheet (rigidly foldable patterns fold at rates of their own).
+                ctx.follow, follow_from = True, drive
+                log.info("creases follow the sheet from a drive of %.1f deg", math.degrees(drive))
+                ctx.set_drive(drive, state)
+                res, n_pairs = contact_step(ctx.model, state, ctx.pin, ctx.contact, newton=ctx.newton)
+                new = res.state if res.accepted else state
+                if ctx.check(new) == "strain":
+                    new = recover_strain(ctx, new)
+        if refuse_pose(ctx, out, new, drive):
             return out
         previous, prev_drive = state, drive_now
-        state, drive_now = res.state, drive
+        state, drive_now = new, drive
         out.history.append((drive, state))
         best, stalled, folded = track_stall(ctx, out, state, drive, step, n_pairs > 0, best)
         if stalled:
             out.end, out.drive, out.folded = "stalled", drive, folded
             return out
+        if ctx.follow:
+            # following creases that stopped folding: the sheet cannot fold further
+            flat = (folded, 0) if folded > flat[0] + 0.01 * step else (flat[0], flat[1] + 1)
+            if flat[1] >= ctx.settings.stall_steps:
+                out.end, out.drive, out.folded = "strain", drive, folded
+                out.strain = getattr(ctx, "last_strain", 0.0)
+                out.follow_from = follow_from
+                return out
+        out.follow_from = follow_from
         if progress is not None:
             progress(k, n_steps, {"drive_deg": math.degrees(drive), "fold_deg": math.degrees(folded),
                                   "contacts": n_pairs})

@@ -145,13 +145,32 @@ class FoldSettings:
         that the motion took 2-3x longer than factoring at every iteration.
     fixed_predictor : bool
         Start every uniform drive step from the secant predictor (as adaptive steps do).
-        Off by default: on wavy pleats at 1462 faces it saved 1 of 106 iterations (max
-        strain 0.25% instead of 0.28%), and 2-degree steps with it still stopped on the
-        strain limit at 88 degrees.
+        Off by default: on wavy pleats at 1462 faces it saved 1 of 106 iterations.
     extrapolate : float
         Longest step along a Gauss-Newton direction in the final iterations and with
         adaptive steps (see :class:`~stringfold.planner.sim.newton.ModifiedNewton`); 1 or
         less: none.
+    drive : {"proportional", "equal"}
+        How the drive angle sets each crease's: "proportional" (default) drives every
+        crease at the same fraction of its target, the drive being that of the largest
+        target; "equal" (the paper's) drives every crease at the drive until it reaches
+        its target. Equal angles on creases of different targets (builtin:sphere-strip:
+        valleys 60, mountains 90 deg) is no motion of the designed fold: it stretched the
+        strip beyond 1% at a 31-degree drive, proportional angles fold it to its targets.
+    recover_iterations, recover_strain : int, float
+        A uniform drive step whose pose passes ``max_strain`` is iterated at its drive
+        (:func:`~stringfold.planner.motion.drive.recover_strain`) up to
+        ``recover_iterations`` times, until its strain is below ``recover_strain`` of the
+        limit; the motion stops on the strain limit only when that fails.
+    follow_lead_deg : float
+        When that fails too, the creases follow the sheet from there on: no edge is driven
+        more than this beyond the angle it has folded to
+        (:meth:`~stringfold.planner.motion.drive.DriveContext.set_drive`), so creases that
+        the sheet cannot fold at the drive's rate (rigidly foldable patterns, whose creases
+        fold at rates of their own) stop stretching it; the motion ends on the strain limit
+        when the fold stops growing. 0: stop at once (before issue 13's robustness work).
+        The creases also follow from the ``follow_after``-th step that needed iterating
+        back (the Huffman tower needed it at every other step: 345 iterations for 55 steps).
     """
 
     lam: float = 0.1
@@ -184,6 +203,11 @@ class FoldSettings:
     extrapolate: float = 8.0
     predictor: bool = True
     fixed_predictor: bool = False
+    drive: str = "proportional"
+    recover_iterations: int = 12
+    recover_strain: float = 0.75
+    follow_lead_deg: float = 2.0
+    follow_after: int = 3
 
 
 @dataclass
@@ -310,10 +334,12 @@ def _early_stop(mesh: CreaseMesh, model: PrismModel, ctx, out, history):
     if out.end == "diverged":
         return MotionStop.DIVERGED, (f"the solver diverged at a drive of {math.degrees(out.drive):.1f} deg "
                                      f"({at}); the motion ends at the last finite pose ({names} lag most)")
+    why = (f"strain {100 * out.strain:.2f}%" if out.strain > ctx.settings.max_strain
+           else "the fold stopped growing")
     return MotionStop.STRAIN_LIMIT, (
         f"creases {names} cannot reach their target angles together without stretching the "
         f"sheet beyond {100 * ctx.settings.max_strain:g}%: locked at {at} (drive "
-        f"{math.degrees(out.drive):.1f} deg, strain {100 * out.strain:.2f}%)")
+        f"{math.degrees(out.drive):.1f} deg, {why})")
 
 
 def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress=None) -> FoldingMotion:
@@ -380,9 +406,10 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         newton.extrapolate = s.extrapolate  # longer steps along the soft modes
         if s.polish_ridge:  # quadratic convergence at the final drive
             newton.translation_ridge = s.polish_ridge
-        ctx.set_drive(history[-1][0])
+        ctx.set_drive(history[-1][0], history[-1][1])
+        # (following creases are driven just beyond where they are: no target to converge to)
         state, _, _, _ = converge(ctx, history[-1][1], s.final_tol_deg, s.final_tol_pos,
-                                  s.final_iterations)
+                                  s.final_iterations // 3 if ctx.follow else s.final_iterations)
         if ctx.check(state) in ("strain", "diverged"):  # keep the last good pose
             state = history[-1][1]
         history[-1] = (history[-1][0], state)
@@ -397,7 +424,7 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     for i in idx:
         st = history[i][1]
         V = model.vertex_positions(st)
-        model.alpha = sign * np.minimum(mag, drives[i])
+        ctx.set_drive(drives[i])
         m, per_edge = pose_metrics(mesh, model, st, V, s.contact_exclude * mean_edge,
                                    2 * s.contact_distance * mean_edge)
         m = {"t": round(float(drives[i] / last), 6), "drive_deg": round(math.degrees(drives[i]), 4), **m}
@@ -406,6 +433,10 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
         Vs.append(V)
         metrics.append(m)
         angles.append(per_edge)
+    if getattr(out, "follow_from", None) is not None:
+        stop += (f"; from a drive of {math.degrees(out.follow_from):.1f} deg the creases followed "
+                 "the sheet (driven at most "
+                 f"{s.follow_lead_deg:g} deg beyond their angles: they cannot all fold at the drive's rate)")
     if metrics and kind is not MotionStop.NOTHING_TO_FOLD:
         stop += f"; creases reached a mean of {metrics[-1]['mean_abs_fold_angle_deg']:.1f} deg"
     seconds = time.perf_counter() - t0
