@@ -284,16 +284,14 @@ class CycleCheck:
         Verdict
         """
         w = len(self.winches)
-        present = np.full(w, np.nan)
-        current = np.full(w, np.nan)
+        present, current, tension = [np.nan] * w, [np.nan] * w, [np.nan] * w  # (w,) each
         failures = previous.comm_failures + 1 if monitor.comm_error is not None else 0
         watch = Watch(dict(previous.positions), np.asarray(command.reel_mm, dtype=float),
                       previous.over_since, failures)
 
-        tension = np.full(w, np.nan)
-
-        def stop(fault: Fault, ids, message: str, cause=None) -> Verdict:
-            return Verdict(fault, tuple(ids), message, present, current, watch, cause, tension)
+        def stop(fault: Fault | None, ids, message: str, cause=None) -> Verdict:
+            return Verdict(fault, tuple(ids), message, np.array(present), np.array(current),
+                           watch, cause, np.array(tension))
 
         if monitor.alerted:
             return stop(Fault.HARDWARE_ERROR, sorted(monitor.alerted),
@@ -306,10 +304,10 @@ class CycleCheck:
             if found is not None:
                 return stop(found[0], [x.servo_id], found[1])
             watch.positions[x.servo_id] = m.position
-            present[j] = x.reel_for(m.position)
-            current[j] = m.current * CURRENT_UNIT_MA if self.reports_current[j] else np.nan
+            present[j] = reel = x.reel_for(m.position)
             if self.reports_current[j]:
-                tension[j] = x.tension_n_for(current[j], present[j])
+                current[j] = ma = float(m.current * CURRENT_UNIT_MA)
+                tension[j] = x.tension_n_for(ma, reel)
         over_since, late = self._track(previous, present, command.time_s)
         threads, thread_fault = self._threads(previous, tension, command)
         watch = Watch(watch.positions, watch.command_mm, over_since, failures, threads)
@@ -329,7 +327,7 @@ class CycleCheck:
             return stop(Fault.LOST_SERVO, exc.ids,
                         f"servo(s) {', '.join(map(str, exc.ids))} did not answer in {failures} "
                         f"consecutive cycles ({exc}): check the cable and power", exc)
-        return Verdict(None, (), "", present, current, watch, None, tension)
+        return stop(None, (), "")
 
     def _threads(self, previous: Watch, tension_n: np.ndarray, command: Command
                  ) -> tuple[ThreadWatch, tuple[Fault, int, str] | None]:
@@ -339,7 +337,7 @@ class CycleCheck:
         tw = previous.threads if previous.threads is not None else ThreadWatch.fresh(w)
         since, loaded_at, low_since = list(tw.loaded_since), list(tw.loaded_at), list(tw.low_since)
         abrupt, slack, loaded_n = list(tw.abrupt), list(tw.slack_mm), list(tw.loaded_n)
-        step = np.asarray(command.reel_mm, dtype=float) - previous.command_mm  # (w,) mm
+        step = (np.asarray(command.reel_mm, dtype=float) - previous.command_mm).tolist()  # mm
         planned = command.planned_tension_n
         found = None
         for j, (x, armed) in enumerate(zip(self.winches, self._armed_n)):
@@ -422,12 +420,12 @@ class CycleCheck:
         Against the previous command: the one the servo has had a cycle to reach. A winch
         not read this cycle keeps its time.
         """
-        err = np.abs(previous.command_mm - present_mm)
+        err = np.abs(previous.command_mm - np.asarray(present_mm, dtype=float)).tolist()
         over = list(previous.over_since)
-        for j in range(len(self.winches)):
-            if np.isnan(err[j]):
+        for j, e in enumerate(err):
+            if e != e:  # NaN: not read this cycle
                 continue
-            if err[j] <= self.tracking_tolerance_mm:
+            if e <= self.tracking_tolerance_mm:
                 over[j] = None
             elif over[j] is None:
                 over[j] = time_s
