@@ -8,7 +8,8 @@ from scipy.spatial import cKDTree
 from stringfold.planner import load_pattern
 from stringfold.planner.mesh.meshing import mesh_pattern
 from stringfold.planner.sim.collision import (PoseQueries, coincident_ids, edge_face_intersections,
-                                              segment_triangle_hits, vertex_face_pairs)
+                                              overlapping_faces, segment_triangle_hits,
+                                              vertex_face_pairs)
 
 
 def _by_edges(V, faces, edges, ids):
@@ -53,7 +54,7 @@ def test_face_pair_penetration_test_finds_the_same_crossings():
     assert found > 0  # the noisy poses do penetrate
 
 
-def test_barrier_pairs_from_the_accepted_trial_equal_a_search():
+def test_barrier_pairs_from_face_pairs_equal_a_search():
     mesh, V0, rng = _sheet()
     radius, exclude = 3.0, 12.0
     # the sheet folded over about x = xm: the far part hovers 2 mm above the near one
@@ -64,9 +65,9 @@ def test_barrier_pairs_from_the_accepted_trial_equal_a_search():
     V0[over, 0] = 2 * xm - x[over]
     V0[over, 2] = 2.0 * np.minimum(1.0, (x[over] - xm) / 4.0)
     V = V0 + 0.05 * rng.normal(size=V0.shape)
-    q = PoseQueries(V0, mesh.faces, mesh.edges, radius)
-    assert not q.penetrates(V) and q.found is not None
-    shared = PoseQueries(V, mesh.faces, mesh.edges, radius, pairs=q.found[1:])
+    q = PoseQueries(V, mesh.faces, mesh.edges, radius)
+    shared = PoseQueries(V, mesh.faces, mesh.edges, radius,
+                         pairs=overlapping_faces(q.centre, q.radius, 0.5 * radius))
     a = vertex_face_pairs(V, mesh.faces, mesh.vertices, radius, exclude, shared)
     b = vertex_face_pairs(V, mesh.faces, mesh.vertices, radius, exclude)
     assert len(b[0]) > 0

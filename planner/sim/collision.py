@@ -160,11 +160,15 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None):
     a_in_b = [x[keep] for x in a_in_b]
     b_in_a = [x[keep] for x in b_in_a]
     us, ws, fs = [], [], []
+    q0 = p[:, 0]
+    e1, e2 = p[:, 1] - q0, p[:, 2] - q0
+    normal = np.cross(e1, e2)
+    e12 = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
     for src, dst, inside in ((fa, fb, a_in_b), (fb, fa, b_in_a)):
-        q0, q1, q2 = p[dst, 0], p[dst, 1], p[dst, 2]
-        n = np.cross(q1 - q0, q2 - q0)
-        # signed distances of src's corners to dst's plane
-        s = [np.einsum("kj,kj->k", p[src, c] - q0, n) for c in range(3)]
+        n, o = normal[dst], q0[dst]
+        # signed distances of src's corners to dst's plane (from a corner of dst: rounding
+        # stays that of the local coordinates)
+        s = [np.einsum("kj,kj->k", p[src, c] - o, n) for c in range(3)]
         for c in range(3):
             d = (c + 1) % 3
             # side c -> c + 1 touches dst at neither end and has ends not clearly on one side
@@ -175,7 +179,12 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None):
                 continue
             u, w = faces[src[k], c], faces[src[k], d]
             a = V[u]
-            hit = segment_triangle_hits(a, V[w] - a, p[dst[k]], 0.0, 1.0)
+            ab = V[w] - a
+            # a side parallel to the plane (|ab . n| = |s_w - s_u|): Moller-Trumbore's
+            # determinant test refuses it (at 1e-14; half that here, for rounding)
+            tilt = np.abs(s[d][k] - s[c][k]) > 0.5e-14 * e12[dst[k]] * np.sqrt(np.einsum("ij,ij->i", ab, ab))
+            k, u, w, a, ab = k[tilt], u[tilt], w[tilt], a[tilt], ab[tilt]
+            hit = segment_triangle_hits(a, ab, p[dst[k]], 0.0, 1.0)
             us.append(u[hit])
             ws.append(w[hit])
             fs.append(dst[k][hit])
@@ -298,17 +307,15 @@ class PoseQueries:
     the penetration tests of the line search's trial states from that pose.
 
     On construction: face geometry and a k-d tree of the face centres (the barrier's
-    vertex-face search uses them, or ``pairs``). The first trial gets the full test: the
-    face pairs whose bounding spheres are less than ``margin`` apart on the trial
-    (:func:`overlapping_faces`), those that overlap tested (:func:`face_pair_crossings`);
-    a trial that does not penetrate keeps them (``found``), and the next pose's barrier
-    takes its vertex-face pairs from them when that pose is this trial (the barrier's
-    radius is ``margin``: a vertex within it of a face is on a face whose sphere is within
-    it of that face's), instead of a search of its own. From the second trial on, the
-    face pairs within ``margin`` on this pose are tested alone for a trial whose vertices
-    all moved by less than ``margin / 2``: every point of the sheet moved by at most the
-    largest vertex displacement, so faces further apart cannot meet. A trial that moved
-    further gets the full test.
+    vertex-face search uses them, or ``pairs`` when given). The first trial gets the full
+    test (:func:`edge_face_intersections`' face-pair search on the trial). From the second
+    trial on, the face pairs within ``margin`` on this pose (:func:`overlapping_faces`)
+    are tested alone for a trial whose vertices all moved by less than ``margin / 2``:
+    every point of the sheet moved by at most the largest vertex displacement, so faces
+    further apart cannot meet. A trial that moved further gets the full test. (Keeping
+    the accepted trial's face pairs within ``margin`` for the next pose's barrier, instead
+    of its own search, cost more than it saved: twice the pairs, 78 instead of 67 ms per
+    step at 5k faces.)
 
     Parameters
     ----------
@@ -320,7 +327,7 @@ class PoseQueries:
     ids : (n,) int, optional
         Vertex ids for the touch tests (:func:`coincident_ids`).
     pairs : (i, j), optional
-        The face pairs within ``margin`` on ``V`` (a previous trial's ``found``).
+        The face pairs within ``margin`` on ``V`` (:func:`overlapping_faces` with ``margin / 2``).
     """
 
     def __init__(self, V: np.ndarray, faces: np.ndarray, edges: np.ndarray, margin: float,
@@ -330,7 +337,6 @@ class PoseQueries:
         self.p, self.centre, self.radius = _face_geometry(V, faces)
         self.tree = cKDTree(self.centre)
         self.pairs = pairs
-        self.found = None
         self.full_tests = 0
         self.local_tests = 0
 
@@ -343,13 +349,7 @@ class PoseQueries:
         if self.full_tests + self.local_tests == 0 or not moved < 0.5 * self.margin:
             self.full_tests += 1
             p, centre, radius = _face_geometry(V, self.faces)
-            fa, fb = overlapping_faces(centre, radius, 0.5 * self.margin)
-            d = centre[fa] - centre[fb]
-            over = np.einsum("ij,ij->i", d, d) <= (radius[fa] + radius[fb]) ** 2
-            hit = self._crossing(V, p, fa[over], fb[over])
-            if not hit:
-                self.found = (V, fa, fb)
-            return hit
+            return self._crossing(V, p, *overlapping_faces(centre, radius))
         if self.pairs is None:
             self.pairs = overlapping_faces(self.centre, self.radius, 0.5 * self.margin)
         self.local_tests += 1

@@ -136,14 +136,8 @@ class ContactGuard:
 
     def queries(self, V: np.ndarray) -> PoseQueries:
         """The spatial structure of pose ``V`` for its barrier and the penetration tests of
-        the steps from it (margin: twice the barrier's reach). When ``V`` is the trial
-        that the last pose's test passed (the accepted step), that test's face pairs
-        serve the barrier."""
-        last, pairs = getattr(self, "_last", None), None
-        if last is not None and last.found is not None and np.array_equal(last.found[0], V):
-            pairs = last.found[1:]
-        self._last = PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat, self.ids, pairs)
-        return self._last
+        the steps from it (margin: twice the barrier's reach)."""
+        return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat, self.ids)
 
     def barrier(self, state: RigidState, V: np.ndarray,
                 queries: PoseQueries | None = None) -> ContactBarrier:
