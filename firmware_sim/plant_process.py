@@ -26,11 +26,12 @@ for :meth:`~ProcessPlant.snapshot` after the child ends) and ends the child. The
 must not outlive the bus: it asks Linux for SIGKILL when the thread that started it dies
 (``prctl(PR_SET_PDEATHSIG)``, only when started from the main thread, since the signal
 follows the starting *thread*), and it also ends on the pipe's end of file or when its
-parent changes (``os.getppid``, polled while idle). It ignores SIGINT: a Ctrl-C on the
-terminal reaches the whole process group, and the bus process ends the child itself once
-it has the last snapshot.
+parent changes (``os.getppid``, polled while idle). It ignores SIGINT (in a session of
+its own it no longer gets the terminal's Ctrl-C anyway): the bus process ends the child
+itself once it has the last snapshot.
 
-The child runs at nice +:data:`PLANT_NICE` in a session of its own (:func:`_lower_priority`). A plant that models its loads between steps (``answers_after_step`` true, e.g. the
+The child runs at nice +:data:`PLANT_NICE` in a session of its own (:func:`_lower_priority`).
+A plant that models its loads between steps (``answers_after_step`` true, e.g. the
 real-time winch plant, :mod:`firmware_sim.winch_keyframes`) answers each step only once it
 is done, with its ``torque_model()``: a small picklable object whose ``load_torque(servo_id,
 angle, velocity, t, faults)`` the proxy then evaluates for every servo each period, in the

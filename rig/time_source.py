@@ -23,8 +23,8 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEADLINE_SLACK_S", "LATE_START_FRACTION", "OVERRUNS_LOGGED", "RunClock", "TimeSource", "WALL_CLOCK",
-           "WallClock", "check_time_source"]
+__all__ = ["DEADLINE_SLACK_S", "LATE_START_FRACTION", "OVERRUNS_LOGGED", "RunClock",
+           "TimeSource", "WALL_CLOCK", "WallClock", "check_time_source"]
 
 #: A cycle ending this little after its deadline (s) is on time (rounding of the clocks).
 DEADLINE_SLACK_S = 1e-9
