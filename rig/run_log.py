@@ -293,8 +293,8 @@ class RunRecorder:
         present_mm, current_ma : (w,) float, optional
             As measured (mm, mA; NaN where not read); None: nothing was read.
         """
-        w = len(self.servo_ids)
-        unread = np.full(w, np.nan)
+        if present_mm is None or current_ma is None:
+            unread = np.full(len(self.servo_ids), np.nan)
         self._time_s.append(float(time_s))
         self._schedule_s.append(float(schedule_s))
         self._commanded.append(np.asarray(commanded_mm, dtype=float))
