@@ -137,6 +137,17 @@ def raise_priority(kind: str) -> str:
         return "ordinary"
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) CPU ticks of the host so far (Linux ``/proc/stat``), or None: on a
+    virtual machine the time its host ran others on our cores (no priority helps then)."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = [int(x) for x in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -150,14 +161,17 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
     granted = raise_priority(args.priority)
-    load = os.getloadavg()[0]
+    load, ticks = os.getloadavg()[0], cpu_ticks()
     rows = [sustained(baud, n, args.seconds) for baud in args.bauds for n in args.winches]
     if args.json:
         return
+    end = cpu_ticks()
+    steal = "" if ticks is None or end is None or end[1] == ticks[1] else \
+        f", CPU steal {100.0 * (end[0] - ticks[0]) / (end[1] - ticks[1]):.1f} %"
     print(f"\nhighest control rate kept with <= 1 % overruns over {args.seconds:g} s of "
           f"schedule; emulator in its own process (pty, wall clock); control loop at "
           f"{granted} priority; load average {load:.1f} at the start, "
-          f"{os.getloadavg()[0]:.1f} at the end ({os.cpu_count()} cores)")
+          f"{os.getloadavg()[0]:.1f} at the end ({os.cpu_count()} cores{steal})")
     print(f"{'baud':>8} {'winches':>7} {'read':>9} {'achieved Hz':>11} {'wire Hz':>8} "
           f"{'ratio':>6} {'overruns':>8}")
     for r in rows:
