@@ -259,8 +259,8 @@ as a new run that continues RUN, and ends as 'rig run' does (holding, unless
 
 
 def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
-    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers); ``--realtime-priority``
-    on it and on ``rig run``."""
+    """The ``rig resume`` action on ``sub`` (the rig's sub-parsers), with
+    ``--realtime-priority``."""
     from pathlib import Path
 
     from .run_command import add_priority_arg
@@ -282,8 +282,6 @@ def add_resume_action(sub, port_args, journal_arg, fmt) -> None:
     journal_arg(r)
     add_priority_arg(r)
     r.set_defaults(func=cmd_resume)
-    if "run" in sub.choices:  # until rig/commands.py declares it on ``rig run`` itself
-        add_priority_arg(sub.choices["run"])
 
 
 def cmd_resume(args) -> int:
