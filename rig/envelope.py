@@ -63,6 +63,12 @@ class GeometryError(RigInputError):
                          f"{'; ' + hint if hint else ''}; nothing moved")
 
 
+def _who(winch: Winch) -> str:
+    """How a refusal names a winch (worded only when a command is refused: the check runs
+    for every winch in every control cycle)."""
+    return f"winch {winch.loop_index + 1} (servo {winch.servo_id})"
+
+
 @dataclass(frozen=True)
 class SafetyEnvelope:
     """Limits every winch must stay within.
@@ -358,18 +364,17 @@ class SafetyEnvelope:
         ------
         EnvelopeError
         """
-        who = f"winch {winch.loop_index + 1} (servo {winch.servo_id})"
         if previous_mm is not None and dt_s is not None and dt_s > 0:
             speed = abs(reel_mm - previous_mm) / dt_s
             if speed > self.max_speed_mm_s * 1.01 + _EPS:
-                raise EnvelopeError(who, None, time_s,
+                raise EnvelopeError(_who(winch), None, time_s,
                                     f"max_speed_mm_s = {self.max_speed_mm_s:g} mm/s",
                                     f"a command step at {speed:.3f} mm/s")
         if not math.isfinite(reel_mm):
-            raise EnvelopeError(who, None, time_s, "a finite command", f"reel {reel_mm}")
+            raise EnvelopeError(_who(winch), None, time_s, "a finite command", f"reel {reel_mm}")
         if reel_mm > self.max_reel_mm + _EPS:
-            raise EnvelopeError(who, None, time_s, f"max_reel_mm = {self.max_reel_mm:g} mm",
+            raise EnvelopeError(_who(winch), None, time_s, f"max_reel_mm = {self.max_reel_mm:g} mm",
                                 f"a command to reel in {reel_mm:.3f} mm")
         if -reel_mm > self.max_payout_mm + _EPS:
-            raise EnvelopeError(who, None, time_s, f"max_payout_mm = {self.max_payout_mm:g} mm",
+            raise EnvelopeError(_who(winch), None, time_s, f"max_payout_mm = {self.max_payout_mm:g} mm",
                                 f"a command to pay out {-reel_mm:.3f} mm")
