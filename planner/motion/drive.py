@@ -299,9 +299,11 @@ def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
             continue
         refused = 0
         new = res.state
-        if ctx.check(new) == "strain":
+        budget = not ctx.follow or recoveries < 2 * getattr(ctx.settings, "follow_after", 3)
+        if budget and ctx.check(new) == "strain":
             # One iteration per step lags the drive; the lag stretches the sheet. Iterate
-            # at this drive until the strain is back well within the limit.
+            # at this drive until the strain is back well within the limit (while the
+            # creases follow, a few more times only: each costs up to a dozen iterations).
             new = recover_strain(ctx, new)
             recoveries += 1
             again = recoveries >= getattr(ctx.settings, "follow_after", 3)

@@ -168,9 +168,9 @@ class FoldSettings:
         (:meth:`~stringfold.planner.motion.drive.DriveContext.set_drive`), so creases that
         the sheet cannot fold at the drive's rate (rigidly foldable patterns, whose creases
         fold at rates of their own) stop stretching it; the motion ends on the strain limit
-        when the fold stops growing. 0: stop at once (before issue 13's robustness work).
-        The creases also follow from the ``follow_after``-th step that needed iterating
-        back (the Huffman tower needed it at every other step: 345 iterations for 55 steps).
+        when the fold stops growing (0: stop at once). They also follow from the
+        ``follow_after``-th step that needed iterating back (the Huffman tower: 345
+        iterations for 55 steps); while they follow, ``follow_after`` more end the motion.
     """
 
     lam: float = 0.1
