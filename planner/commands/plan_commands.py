@@ -76,7 +76,7 @@ def _winches_arg(text: str):
 def plan_options_from_args(args):
     from ..mesh.remesh_options import remesh_settings_from_args
     from ..plan.options import PlanOptions
-    from ..plan.simulation import SimSettings
+    from ..plan.sim_settings import SimSettings
 
     return PlanOptions(
         strings=string_options_from_args(args), max_angle_deg=args.max_angle,
@@ -199,7 +199,7 @@ def plan_summary(record, out: Path) -> dict:
 
 def register_plan(sub) -> None:
     from ..mesh.remesh_options import add_remesh_arguments
-    from ..plan.simulation import SimSettings
+    from ..plan.sim_settings import SimSettings
     from ..sim.material import MATERIALS
 
     sim = SimSettings()

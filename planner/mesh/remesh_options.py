@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .remesh import RemeshSettings
+from .remesh_settings import RemeshSettings
 
 __all__ = ["add_remesh_arguments", "remesh_settings_from_args"]
 

@@ -8,7 +8,7 @@ from ..errors import PatternError
 from ..mesh.remesh import RemeshSettings
 from ..sim.material import MATERIALS
 from ..strings.planning import StringOptions
-from .simulation import SimSettings
+from .sim_settings import SimSettings
 
 __all__ = ["PlanOptions", "THREADS", "WINCH_MODES"]
 

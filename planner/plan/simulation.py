@@ -31,7 +31,7 @@ from scipy.optimize import nnls
 
 from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
 from ..sim.contact import ContactGuard, contact_step
-from ..sim.material import DEFAULT_MATERIAL, get_material, newtons_per_model_unit
+from ..sim.material import get_material, newtons_per_model_unit
 from ..mesh.meshing import CreaseMesh
 from ..sim.primo import PrismModel, RigidState
 from ..sim.string_lengths import end_positions, vertex_velocity_matrix
@@ -48,29 +48,10 @@ TENSION_SETTLE_ITERATIONS = 3
 #: Every how many schedule rows the tension is settled and read (the rest interpolated).
 TENSION_ROW_STRIDE = 2
 
+from .sim_settings import SimSettings
+
 __all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "SimulatedMotion",
            "schedule_tensions", "sheet_gradient", "TENSION_SETTLE_ITERATIONS", "THREAD_STRETCH_MM"]
-
-
-@dataclass(frozen=True)
-class SimSettings:
-    """Parameters of the string-driven sheet.
-
-    ``crease_height`` and ``rest_angle_deg`` model precreasing; ``stiffness`` is the loop
-    term's kappa relative to the mean prism edge weight; ``cap`` the thread excess (mm)
-    beyond which the pull no longer grows (the winch's tension limit). ``material`` names
-    a preset of :mod:`planner.sim.material`: it sets the forces in newtons only (the model
-    is scale invariant: every shape is the same for every material).
-    """
-
-    crease_height: float = 0.1
-    rest_angle_deg: float = 10.0
-    stiffness: float = 20.0
-    cap: float = 2.0
-    iterations_per_step: int = 2
-    relax_iterations: int = 20
-    contact: bool = True
-    material: str = DEFAULT_MATERIAL
 
 
 class ThreadTerm:
