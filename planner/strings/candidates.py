@@ -105,6 +105,9 @@ def _leaves_on_side(V, faces, ring, v, d, sgn, delta):
 #: Most sample points along segments tested at once (bounds the memory of the cut test:
 #: about 1 kB per sample with its neighbouring faces).
 SAMPLES_PER_BATCH = 200_000
+#: Largest (segments x faces) table of one batch's candidate pairs marked in a boolean array
+#: (bytes) rather than sorted to distinct pairs.
+MARK_LIMIT = 64_000_000
 
 
 def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
@@ -136,10 +139,18 @@ def _segments_hit_faces(A, B, V, faces, exclude_a, exclude_b, tol, step):
     centre = p.mean(axis=1)
     rad = np.linalg.norm(p - centre[:, None], axis=2).max()
     res = cKDTree(pts).sparse_distance_matrix(cKDTree(centre), 0.5 * step + rad, output_type="ndarray")
-    pairs = np.unique(np.stack([seg[res["i"]], res["j"]], axis=1), axis=0)
-    if len(pairs) == 0:
+    # distinct (segment, face) pairs, as one int64 key each (a 1-D unique sorts several
+    # times faster than rows; millions of pairs when strings lie along a nearly flat sheet)
+    key = seg[res["i"]].astype(np.int64) * len(faces) + res["j"]
+    if m * len(faces) <= MARK_LIMIT:  # marking is linear; sorting millions of keys is not
+        mark = np.zeros(m * len(faces), bool)
+        mark[key] = True
+        key = np.flatnonzero(mark)
+    else:
+        key = np.unique(key)
+    if len(key) == 0:
         return np.zeros(m, bool)
-    si, fi = pairs[:, 0], pairs[:, 1]
+    si, fi = np.divmod(key, len(faces))
     touch = (faces[fi] == exclude_a[si, None]).any(axis=1) | (faces[fi] == exclude_b[si, None]).any(axis=1)
     si, fi = si[~touch], fi[~touch]
     margin = tol / length[si]
