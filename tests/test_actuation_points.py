@@ -100,6 +100,17 @@ def test_tension_only_fit_sees_a_target_that_needs_a_push():
         assert bool(pull > 0.05) is needs
 
 
+def test_creases_folding_away_from_the_threads_are_named_with_the_other_side_to_try():
+    from stringfold.planner.plan.diagnosis import Diagnosis, far_side_creases
+
+    lagging = [{"crease": "C14", "assignment": "M", "target_deg": -88.0, "simulated_deg": 28.0},
+               {"crease": "C13", "assignment": "V", "target_deg": 59.0, "simulated_deg": -7.0}]
+    assert far_side_creases(lagging, "front") == ["C14"]
+    assert far_side_creases(lagging, "back") == ["C13"]
+    words = Diagnosis(1.0, 0.116, lagging, far_side_creases=["C14"], side="front").words()
+    assert "C14 are mountains, which threads on the front side cannot span" in words
+
+
 def test_unspanned_creases_are_the_ones_no_string_crosses(mesh):
     from stringfold.planner.plan.diagnosis import unspanned_creases
 

@@ -32,7 +32,7 @@ from ..strings.selection import nnls_gram
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Diagnosis", "diagnose", "tension_only_fit", "unspanned_creases"]
+__all__ = ["Diagnosis", "diagnose", "far_side_creases", "tension_only_fit", "unspanned_creases"]
 
 #: The free fit's residual below this fraction of the pull-only fit's means "needs compression".
 COMPRESSION_RATIO = 0.5
@@ -53,6 +53,10 @@ class Diagnosis:
     #: the target motion's own stop reason when it ended before its drive's end (the plan
     #: can at most fold that far), else None
     target_stopped: str | None = None
+    #: lagging creases that fold away from the threads' side (mountains under threads on
+    #: the front, valleys under threads on the back): no string there can span them
+    far_side_creases: list = field(default_factory=list)
+    side: str = ""
 
     def document(self) -> dict:
         d = asdict(self)
@@ -70,6 +74,11 @@ class Diagnosis:
             lag = ", ".join(f"{c['crease']} {c['simulated_deg']:.0f} of {c['target_deg']:.0f} deg"
                             for c in self.lagging_creases[:4])
             parts.append(f"furthest from their target angles there: {lag}")
+        if self.far_side_creases:
+            kind = "mountains" if self.side == "front" else "valleys"
+            parts.append(f"{', '.join(self.far_side_creases[:6])} are {kind}, which threads on "
+                         f"the {self.side} side cannot span (a string across one would run "
+                         "through the sheet): they fold only as the sheet carries them")
         if self.unspanned_creases:
             parts.append("no selected string spans " + ", ".join(self.unspanned_creases[:8])
                          + (" ..." if len(self.unspanned_creases) > 8 else ""))
@@ -84,6 +93,14 @@ class Diagnosis:
         if self.suggestions:
             out += " Try: " + "; ".join(self.suggestions) + "."
         return out
+
+
+def far_side_creases(lagging: list[dict], side: str) -> list[str]:
+    """The lagging creases (``{crease, assignment, ...}``) that fold away from the threads'
+    ``side``: mountains (``M``) fall away from the front, valleys (``V``) from the back.
+    A string on that side across one would run through the sheet, so none spans it."""
+    away = {"front": "M", "back": "V"}.get(side)
+    return [c["crease"] for c in lagging if away is not None and c["assignment"] == away]
 
 
 def tension_only_fit(G: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float]:
@@ -198,10 +215,17 @@ def diagnose(mesh, motion, string_plan, solution, options) -> Diagnosis:
         tips.append("props (the uniform pull with props is in the comparisons)")
     if options.threads != "per-string":
         tips.append("--threads per-string")
+    side = str(getattr(string_plan.candidates, "side", "") or "")
+    away = {"front": "M", "back": "V"}.get(side)
+    far = far_side_creases(lagging, side)
+    if far:
+        other = "back" if side == "front" else "front"
+        tips.insert(0, f"threads on the {other} side for the {'mountains' if away == 'M' else 'valleys'} "
+                       f"(--side {other}; one side per plan), or fewer of them in the pattern")
     stop = str(getattr(motion, "stop_reason", "") or "")
     stopped = stop if stop and not stop.startswith("reached") else None
     if stopped:
         tips.append("a target motion that folds further (stringfold fold --help: --max-strain, "
                     "--remesh, a finer --edge-length)")
     return Diagnosis(t, v.hausdorff_rel_max, lagging, [f"C{c}" for c in unspanned], pull, free,
-                     needs, tips, stopped)
+                     needs, tips, stopped, far, side)
