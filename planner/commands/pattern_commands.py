@@ -220,13 +220,20 @@ def register_fold(sub) -> None:
     p.set_defaults(func=cmd_fold)
 
 
+def _sides(c: dict) -> str:
+    """``front``, ``back``, or both sides with how many each kept."""
+    if c["side"] != "both":
+        return c["side"]
+    return f"both sides: {c.get('kept_front', 0)} front, {c.get('kept_back', 0)} back"
+
+
 def _print_strings(doc: dict, out: Path) -> None:
     c = doc["candidates"]
     kinds = [p["kind"] for p in doc["actuation_points"]]
     extra = ", ".join(f"{kinds.count(k)} {k}" for k in ("panel", "boundary", "anchor") if k in kinds)
     print(f"{len(doc['actuation_points'])} actuation points{' (' + extra + ')' if extra else ''}, "
           f"{c['before_pruning']} candidate strings, {c['after_pruning']} kept (threads on the "
-          f"{c['side']}; cut: {c['too_short']} too short, {c.get('too_long', 0)} too long, "
+          f"{_sides(c)}; cut: {c['too_short']} too short, {c.get('too_long', 0)} too long, "
           f"{c['wrong_side']} wrong side, {c['cuts_sheet']} through the sheet, "
           f"{c.get('over_cap', 0)} over --max-candidates); symmetries: "
           + (", ".join(doc["symmetries"]) or "none") + (" (tied)" if doc["symmetry_tied"] else ""))

@@ -144,9 +144,11 @@ def add_string_arguments(p: argparse.ArgumentParser, omega: float = 0.1):
     g.add_argument("--solver", choices=("ours", "paper"), default="ours",
                    help="ours: local search with a certified gap; paper: the relaxation of "
                         "eq. 6 (default %(default)s)")
-    g.add_argument("--side", choices=("auto", "front", "back"), default="auto",
+    g.add_argument("--side", choices=("auto", "front", "back", "both"), default="auto",
                    help="side of the sheet the threads run on (front = +z, the printed side; "
-                        "default: the side that keeps more strings)")
+                        "both: each thread on the side its strings keep clear of the sheet, "
+                        "so valleys and mountains can both be pulled; default: the side "
+                        "that keeps more strings)")
     g.add_argument("--min-length", type=float, metavar="MM",
                    help="shortest string (default 5%% of the sheet diagonal)")
     g.add_argument("--mode-crease-height", type=float, default=0.1, metavar="F",

@@ -103,7 +103,10 @@ def print_plan_summary(record, out: Path) -> None:
         print(f"round {r['round']} omega {r['omega']:.4g}: {figures or 'no strings'}"
               + (" (accepted)" if r["accepted"] else ""))
     state = "validated" if d["validated"] else "NOT validated"
-    print(f"chosen #{d['chosen']}: {len(sol['strings'])} strings on {len(sol['loops'])} threads, "
+    sides = [lp.get("side", "") for lp in sol["loops"]]
+    on = (f" ({sides.count('front')} front, {sides.count('back')} back)"
+          if "front" in sides and "back" in sides else "")
+    print(f"chosen #{d['chosen']}: {len(sol['strings'])} strings on {len(sol['loops'])} threads{on}, "
           f"{state}: Hausdorff at most {100 * v['hausdorff_rel_max']:.2f}% of the diagonal "
           f"(threshold {100 * v['threshold']:.1f}%), max strain {100 * v['max_strain']:.2f}%")
     mo = d["motion"]
@@ -240,7 +243,7 @@ def register_plan(sub) -> None:
                    help="omega multiplier per round (default %(default)s)")
     t.add_argument("--anchor", metavar="X,Y,Z",
                    help="anchor position in mm (default: below the folded model on the "
-                        "threads' side)")
+                        "threads' side; with --side both, the anchor of the side it lies on)")
     t.add_argument("--seed", type=int, default=0, help="seed of the loop tracing (default 0)")
     t.add_argument("--jobs", type=int, default=0, metavar="N",
                    help="processes validating a round's solutions side by side (default 0: "

@@ -25,11 +25,13 @@ z = 0, one face pinned). Fold progress ``t`` runs from 0 (flat) to 1 (the last t
 - ``rounds``: the Fig. 6 loop, per round its omega, solution ids and whether one passed;
 - ``solutions``: every evaluated solution: ``strings`` (``name``, ``points``, ``u``, ``v``,
   lengths), ``loops`` (``name``, ``points`` in threading order, ``strings``, ``closed``,
-  ``thread_path_mm``), ``objective``, ``gap``, ``validation`` (``hausdorff_rel`` per
+  ``thread_path_mm``, ``side``: ``front`` or ``back``), ``objective``, ``gap``, ``validation`` (``hausdorff_rel`` per
   scheduled time, ``hausdorff_rel_max``, ``threshold``, ``accepted``, ``max_strain``),
   ``props``;
 - ``chosen``: the id of the chosen solution, ``validated`` whether it passed;
-- ``anchor_mm``, ``side``;
+- ``anchor_mm`` (the anchor of the side most chosen threads run on), ``side`` (``front``,
+  ``back`` or ``both``: each thread on its own side), ``side_anchors_mm`` (``front`` and
+  ``back``: the anchor beyond each side, that a thread of the side runs to);
 - ``material``: the sheet's material (``name``, ``youngs_modulus_pa``, ``thickness_mm``,
   ``poisson_ratio``, ``bending_stiffness_n_mm``, ``source``; :mod:`planner.sim.material`),
   also named in ``options.sim.material``; a plan.json without it is of the default
@@ -60,7 +62,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from importlib import resources
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -148,13 +150,19 @@ def _solution_doc(plan, k: int) -> dict:
     names = [loop_name(q) for q in range(len(res.loops))]
     loops = [{"name": names[q], "points": [int(p) for p in lp.points],
               "strings": [string_name(s) for s in lp.strings], "closed": bool(lp.closed),
-              "thread_path_mm": round(float(res.thread_path_mm[q]), 3)}
+              "thread_path_mm": round(float(res.thread_path_mm[q]), 3),
+              "side": lp.side or _one_side(sp.candidates.side)}
              for q, lp in enumerate(res.loops)]
     return {"id": k, "round": res.round + 1, "index": res.index + 1, "omega": res.omega,
             "strings": strings, "loops": loops, "objective": round(res.objective, 6),
             "gap": round(res.gap, 6),
             "lower_bound": round(res.lower_bound, 6) if np.isfinite(res.lower_bound) else None,
             "validation": _validation(res.validation), "props": _props(res.props, names)}
+
+
+def _one_side(side: str) -> str:
+    """A thread's side when it has none of its own: the plan's (front for ``both``)."""
+    return side if side in ("front", "back") else "front"
 
 
 def _version() -> str:
@@ -185,7 +193,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
     rounds = []
     for r, s in enumerate(plan.string_plans):
         ids = [k for k, x in enumerate(plan.results) if x.round == r]
-        omega = o.strings.omega * o.omega_factor**r
+        omega = getattr(s, "omega", None) or o.strings.omega * o.omega_factor**r
         rounds.append({"round": r + 1, "omega": omega, "sampling": getattr(s, "sampling", ""),
                        "solutions": ids, "candidates": s.candidates.counts(),
                        "accepted": any(plan.results[k].validation.accepted for k in ids)})
@@ -219,6 +227,7 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
         "anchors": None if sp.anchors is None else sp.anchors.document(),
         "side": sp.candidates.side,
         "anchor_mm": _r(plan.anchor, 4),
+        "side_anchors_mm": {k: _r(v, 4) for k, v in getattr(res, "side_anchors", {}).items()},
         "rounds": rounds,
         "solutions": [_solution_doc(plan, k) for k in range(len(plan.results))],
         "chosen": int(plan.chosen),
@@ -315,8 +324,15 @@ class PlanRecord:
     @property
     def loops(self) -> list[Loop]:
         names = [s["name"] for s in self.solution["strings"]]
-        return [Loop(lp["points"], [names.index(s) for s in lp["strings"]], lp["closed"])
+        return [Loop(lp["points"], [names.index(s) for s in lp["strings"]], lp["closed"],
+                     lp.get("side", _one_side(self.doc["side"])))
                 for lp in self.solution["loops"]]
+
+    def anchor_of(self, side: str) -> np.ndarray:
+        """(3,) float: the anchor the open threads of ``side`` run to (mm); a plan.json from
+        before ``side_anchors_mm``: ``anchor_mm``."""
+        return np.asarray(self.doc.get("side_anchors_mm", {}).get(side, self.doc["anchor_mm"]),
+                          dtype=float)
 
     @property
     def schedule(self) -> Schedule:
@@ -332,7 +348,9 @@ class PlanRecord:
         PatternError
             When the pattern cannot be read any more or gives another mesh.
         """
-        return _rebuild_mesh(self)
+        from .plan_mesh import rebuild_plan_mesh
+
+        return rebuild_plan_mesh(self)
 
     def thread_segments(self) -> list[list[tuple[int, int]]]:
         """Per thread of the chosen solution, its strings as mesh-vertex pairs."""
@@ -381,37 +399,6 @@ class PlanRecord:
         pts = self.doc["actuation_points"]
         return [{"id": i, "hole": pts[i]["hole"], "xyz_mm": pts[i]["xyz_mm"]}
                 for i in used if pts[i]["kind"] == "anchor"]
-
-
-def _rebuild_mesh(record: "PlanRecord"):
-    from ..mesh.meshing import mesh_pattern
-    from ..patterns.loading import load_pattern
-
-    inp = dict(record.doc["inputs"])
-    spec = inp.pop("pattern")
-    edge_length, min_angle = inp.pop("edge_length"), inp.pop("min_angle_deg")
-    keys = ("width", "scale", "epsilon", "merge_tol", "strict", "frame")
-    kw = {k: inp[k] for k in keys if inp.get(k) is not None}
-    if inp.get("import_limits"):  # imported with other limits (those left out: the defaults)
-        from ..patterns.limits import DEFAULT_LIMITS
-
-        try:
-            kw["limits"] = replace(DEFAULT_LIMITS, **inp["import_limits"])
-        except TypeError as exc:  # an unknown limit name
-            raise PatternError(f"field inputs/import_limits: {exc}", spec) from None
-    pattern = load_pattern(spec, **kw)
-    mesh = mesh_pattern(pattern, edge_length, min_angle)
-    if inp.get("remesh"):  # a --remesh plan: the remeshed sheet, from its record
-        from ..mesh.adaptive import remesh_from_record
-
-        mesh = remesh_from_record(pattern, mesh, inp["remesh"])
-    z = record.arrays
-    same = (mesh.faces.shape == z["faces"].shape and np.array_equal(mesh.faces, z["faces"])
-            and np.allclose(mesh.vertices, z["rest_vertices"], atol=1e-6))
-    if not same:
-        raise PatternError("the pattern no longer gives the plan's mesh (was the file changed "
-                           "since the plan was made?)", spec)
-    return mesh
 
 
 def read_plan(folder: str | Path) -> PlanRecord:

@@ -70,41 +70,72 @@ def _pct(x) -> str:
 TIE_MARGIN_MM = 100.0
 
 
+def thread_sides(record) -> list[str]:
+    """The side (``front``, ``back``) of every thread of the chosen solution (a plan.json
+    from before threads had sides: the plan's side)."""
+    side = record.doc["side"] if record.doc["side"] in ("front", "back") else "front"
+    return [lp.get("side", side) for lp in record.solution["loops"]]
+
+
 def _thread_table(record) -> str:
-    """The colour table of the threads: swatch, name, winch, holes in order, strings, cut."""
+    """The colour table of the threads: swatch, name, winch, side, holes in order, strings,
+    cut."""
     d, sol = record.doc, record.solution
     colours = thread_colours(len(sol["loops"]))
     label = point_labels(record)
     winch = d["schedule"]["winch"]
+    sides = thread_sides(record)
     body = []
     for q, lp in enumerate(sol["loops"]):
         body.append([f"<span class='sw' style='background:{colours[q]}'></span>",
-                     lp["name"], winch[q] if q < len(winch) else "",
+                     lp["name"], winch[q] if q < len(winch) else "", sides[q],
                      " \u2192 ".join(label.get(p, f"point {p}") for p in lp["points"]),
                      ", ".join(lp["strings"]),
                      "closed" if lp["closed"] else "open",
                      f"{lp['thread_path_mm'] + TIE_MARGIN_MM:.0f}"])
-    return _table(["colour", "thread", "winch", "holes, in threading order", "strings", "ends",
-                   "cut (mm)"], body, left=5, raw={0})
+    return _table(["colour", "thread", "winch", "side", "holes, in threading order", "strings",
+                   "ends", "cut (mm)"], body, left=6, raw={0})
 
 
-def _anchor_words(record) -> str:
-    """Where the anchor is: coordinates and which side of the printed sheet (+z: in front of
-    the printed side, facing the operator), from the folded model's centre."""
-    d, z = record.doc, record.arrays
-    anchor = np.asarray(d["anchor_mm"], float)
+def _anchor_words(record, side: str) -> str:
+    """Where the anchor of the threads of ``side`` is: coordinates and which side of the
+    printed sheet (+z: in front of the printed side, facing the operator), from the folded
+    model's centre."""
+    z = record.arrays
+    anchor = record.anchor_of(side)
     centre = np.asarray(z["target_vertices"][-1], float).mean(axis=0)
     off = anchor - centre
-    side = "in front of" if off[2] > 0 else "behind"
-    said = {"front": "in front of", "back": "behind"}.get(d["side"])
-    if said and said != side:
-        logger.warning("report: the anchor lies %s the printed side but the threads run on "
-                       "the %s side", side, d["side"])
+    where = "in front of" if off[2] > 0 else "behind"
+    said = {"front": "in front of", "back": "behind"}[side]
+    if said != where:
+        logger.warning("report: the anchor lies %s the printed side but its threads run on "
+                       "the %s side", where, side)
     return (f"Anchor: ({anchor[0]:.1f}, {anchor[1]:.1f}, {anchor[2]:.1f}) mm in the sheet's "
             f"frame (the flat sheet in z = 0, +z towards you as you look at the printed side), "
-            f"that is <b>{side} the printed side</b>, {np.linalg.norm(off):.0f} mm from the "
+            f"that is <b>{where} the printed side</b>, {np.linalg.norm(off):.0f} mm from the "
             f"folded model's centre ({centre[0]:.1f}, {centre[1]:.1f}, {centre[2]:.1f}) mm, "
-            f"on the threads' ({html.escape(d['side'])}) side")
+            f"on the threads' ({html.escape(side)}) side")
+
+
+def _sides_words(record) -> tuple[str, str]:
+    """The sentence on which side the threads run, and the paragraphs on the anchors."""
+    e = html.escape
+    sides = thread_sides(record)
+    names = [lp["name"] for lp in record.solution["loops"]]
+    used = [s for s in ("front", "back") if s in sides]
+    if len(used) == 1:
+        head = (f"Threads run on the <b>{e(used[0])}</b> side (front = the printed side, "
+                "facing you).")
+        return head, f"<p>{_anchor_words(record, used[0])}; every open thread runs through " \
+                     "it to its winch.</p>"
+    groups = "; ".join(f"on the <b>{s}</b>: {', '.join(n for n, x in zip(names, sides) if x == s)}"
+                       for s in used)
+    head = (f"Threads run on <b>both sides</b> of the sheet (front = the printed side, facing "
+            f"you), each towards the anchor beyond its own side ({groups}); a winch reels "
+            "threads of one side only.")
+    anchors = "".join(f"<p>{s.capitalize()} threads: {_anchor_words(record, s)}; every open "
+                      f"{s} thread runs through it to its winch.</p>" for s in used)
+    return head, anchors
 
 
 def _rigging(record, margin_mm: float | None = None) -> str:
@@ -141,33 +172,38 @@ def _rigging(record, margin_mm: float | None = None) -> str:
                              f"actuation_points[{h['id']}]"] for h in plate]))
     steps = []
     winch = d["schedule"]["winch"]
+    sides = thread_sides(record)
+    two = len(set(sides)) > 1
     for q, lp in enumerate(sol["loops"]):
+        side = e(sides[q])
         chain = " &rarr; ".join(label.get(p, f"point {p}") for p in lp["points"])
         anchored = [pts[p] for p in lp["points"] if pts[p]["kind"] == "anchor"]
         first, last = label.get(lp["points"][0]), label.get(lp["points"][-1])
+        anchor = f"the {side} anchor" if two else "the anchor"
         if anchored:
             x = anchored[0]["xyz_mm"]
-            how = (f"tie it at hole {first} and run it on the {e(d['side'])} side straight to "
+            how = (f"tie it at hole {first} and run it on the {side} side straight to "
                    f"base-plate hole {e(anchored[0]['hole'])} at ({x[0]:.1f}, {x[1]:.1f}, "
                    f"{x[2]:.1f}) mm, through it to its winch")
         elif lp["closed"]:
-            how = (f"thread through {chain} along strings {', '.join(lp['strings'])}, "
-                   "close it on itself")
+            how = (f"thread through {chain} along strings {', '.join(lp['strings'])} on the "
+                   f"{side} side, close it on itself")
         else:
-            how = (f"from the anchor to hole {first}, along the {e(d['side'])} face (strings "
+            how = (f"from {anchor} to hole {first}, along the {side} face (strings "
                    f"{', '.join(lp['strings'])}) through {chain}, and from hole {last} back "
-                   "to the anchor")
-        steps.append(f"<li><b>{e(lp['name'])}</b> (winch {winch[q]}): {how}; thread path "
-                     f"{lp['thread_path_mm']:.0f} mm, cut {lp['thread_path_mm'] + TIE_MARGIN_MM:.0f}"
+                   f"to {anchor}")
+        steps.append(f"<li><b>{e(lp['name'])}</b> (winch {winch[q]}, {side} side): {how}; "
+                     f"thread path {lp['thread_path_mm']:.0f} mm, cut "
+                     f"{lp['thread_path_mm'] + TIE_MARGIN_MM:.0f}"
                      f" mm (with {TIE_MARGIN_MM:.0f} mm to tie and spool).</li>")
+    head, anchors = _sides_words(record)
     return (
         f"<p>Punch a hole at each of the {len(rows)} points below, P1 to P{len(rows)} (numbered "
         "for this page; the last column is the point's id in plan.json, whose ids count every "
         "candidate point, so the used ones skip numbers). Positions in mm on the flat sheet, "
-        "from its lower-left corner, x right, y up, as the pattern is drawn. Threads run on "
-        f"the <b>{e(d['side'])}</b> side (front = the printed side, facing you).</p>"
-        + warn + holes
-        + f"<p>{_anchor_words(record)}; every open thread runs through it to its winch.</p>"
+        "from its lower-left corner, x right, y up, as the pattern is drawn. "
+        f"{head}</p>"
+        + warn + holes + anchors
         + "<ol>" + "\n".join(steps) + "</ol>"
     )
 

@@ -4,12 +4,13 @@
 lower-left corner; times are fold progress in [0, 1]):
 
 - ``schema``: ``"stringfold.strings/1"``; ``source``; ``units``;
-- ``sampling``, ``omega``, ``times`` (the t_j), ``side`` (where the threads run);
+- ``sampling``, ``omega``, ``times`` (the t_j), ``side`` (where the threads run: ``front``,
+  ``back`` or ``both``, each string on its own side);
 - ``actuation_points``: ``{"id", "u": [x, y], "kind"}``;
-- ``candidates``: counts ``before_pruning``, ``after_pruning`` and by reason, and the kept
-  ``pairs`` of actuation point ids;
+- ``candidates``: counts ``before_pruning``, ``after_pruning`` and by reason (``kept_front``,
+  ``kept_back`` per side), the kept ``pairs`` of actuation point ids and their ``sides``;
 - ``solutions``: per solution ``strings`` (``name`` a, b, c, ...; endpoints ``u``, ``v``;
-  ``points`` ids; ``weights`` lambda_ij per time), ``objective``, ``gap``,
+  ``points`` ids; ``side``; ``weights`` lambda_ij per time), ``objective``, ``gap``,
   ``lower_bound``, ``residual_per_time``, ``seconds``, ``solver``, ``crossings``;
 - ``seconds``: per stage.
 """
@@ -41,6 +42,8 @@ def strings_document(plan, source: str, options) -> dict:
     points, pairs = plan.points, plan.pairs
     holes = plan.anchor_positions
     pos = np.r_[points.position, holes[:, :2]]  # anchor strings end at a base-plate hole
+    sides = plan.pair_side if getattr(plan, "pair_side", None) is not None else \
+        np.full(len(pairs), plan.candidates.side)
     sols, counter = [], 0
     for sol, cross in zip(plan.solutions, plan.crossings):
         strings = []
@@ -48,6 +51,7 @@ def strings_document(plan, source: str, options) -> dict:
             a, b = pairs[cand]
             strings.append({"name": string_name(counter), "points": [int(a), int(b)],
                             "u": np.round(pos[a], 4).tolist(), "v": np.round(pos[b], 4).tolist(),
+                            "side": str(sides[cand]),
                             "weights": np.round(sol.weights[:, k], 6).tolist()})
             counter += 1
         names = {int(c): s["name"] for c, s in zip(sol.strings, strings)}
@@ -73,7 +77,8 @@ def strings_document(plan, source: str, options) -> dict:
                              for i, (p, k) in enumerate(zip(points.position, points.kind))]
         + [{"id": len(points) + h, "u": np.round(x[:2], 4).tolist(), "kind": "anchor",
             "hole": f"H{h + 1}", "xyz_mm": np.round(x, 4).tolist()} for h, x in enumerate(holes)],
-        "candidates": {**plan.candidates.counts(), "pairs": [[int(a), int(b)] for a, b in pairs]},
+        "candidates": {**plan.candidates.counts(), "pairs": [[int(a), int(b)] for a, b in pairs],
+                       "sides": [str(x) for x in sides]},
         "solutions": sols,
         "seconds": {k: round(v, 3) for k, v in plan.seconds.items()},
         "symmetries": [s.name for s in plan.symmetries],
@@ -88,7 +93,8 @@ def strings_json(doc: dict) -> bytes:
 
 def strings_svg(pattern, points, pairs: np.ndarray, doc: dict) -> bytes:
     """``strings.svg``: the crease pattern with the candidate strings, then one panel per
-    solution of ``doc`` (a :func:`strings_document`).
+    solution of ``doc`` (a :func:`strings_document`); with threads on both sides, the
+    back's strings dashed in purple.
 
     Parameters
     ----------
@@ -129,7 +135,9 @@ def strings_svg(pattern, points, pairs: np.ndarray, doc: dict) -> bytes:
                     ax.text(s["u"][0], s["u"][1], s["name"] + "\u2193", fontsize=8)
                     continue
                 uv = np.array([s["u"], s["v"]])
-                ax.plot(uv[:, 0], uv[:, 1], color="#ff7f0e", lw=1.6)
+                back = s.get("side") == "back" and doc.get("side") == "both"
+                ax.plot(uv[:, 0], uv[:, 1], color="#9467bd" if back else "#ff7f0e", lw=1.6,
+                        ls="--" if back else "-")
                 mid = uv.mean(axis=0)
                 ax.text(mid[0], mid[1], s["name"], fontsize=8, ha="center", va="center",
                         bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none"})

@@ -54,7 +54,8 @@ class Diagnosis:
     #: can at most fold that far), else None
     target_stopped: str | None = None
     #: lagging creases that fold away from the threads' side (mountains under threads on
-    #: the front, valleys under threads on the back): no string there can span them
+    #: the front, valleys under threads on the back): no string there can span them; empty
+    #: when the threads may run on both sides
     far_side_creases: list = field(default_factory=list)
     side: str = ""
 
@@ -98,7 +99,8 @@ class Diagnosis:
 def far_side_creases(lagging: list[dict], side: str) -> list[str]:
     """The lagging creases (``{crease, assignment, ...}``) that fold away from the threads'
     ``side``: mountains (``M``) fall away from the front, valleys (``V``) from the back.
-    A string on that side across one would run through the sheet, so none spans it."""
+    A string on that side across one would run through the sheet, so none spans it.
+    Threads on ``both`` sides have no far side: none."""
     away = {"front": "M", "back": "V"}.get(side)
     return [c["crease"] for c in lagging if away is not None and c["assignment"] == away]
 
@@ -220,8 +222,10 @@ def diagnose(mesh, motion, string_plan, solution, options) -> Diagnosis:
     far = far_side_creases(lagging, side)
     if far:
         other = "back" if side == "front" else "front"
-        tips.insert(0, f"threads on the {other} side for the {'mountains' if away == 'M' else 'valleys'} "
-                       f"(--side {other}; one side per plan), or fewer of them in the pattern")
+        tips.insert(0, f"threads on the {other} side too, for the "
+                       f"{'mountains' if away == 'M' else 'valleys'} (--side both: each "
+                       "thread on the side its strings stay clear of), or fewer of them in "
+                       "the pattern")
     stop = str(getattr(motion, "stop_reason", "") or "")
     stopped = stop if stop and not stop.startswith("reached") else None
     if stopped:

@@ -10,7 +10,9 @@ its last point to the anchor, where the winch pulls it.
 
 The anchor sits on the threads' side of the sheet, below the folded model when that rests
 on a plane: at the centroid of the final target pose, moved half the sheet diagonal along
-the mean normal of the threads' side.
+the mean normal of the threads' side. A plan whose threads run on both sides (``--side
+both``) has an anchor beyond each side, and every thread runs to the anchor of its own
+side (:attr:`Loop.side`); strings of different sides are never traced into one loop.
 """
 from __future__ import annotations
 
@@ -33,15 +35,32 @@ class Loop:
         Indices (into the solution's strings) of the strings it runs along, in order.
     closed : bool
         True when the loop returns to its first point (then it does not use the anchor).
+    side : str
+        ``front`` or ``back``: the side of the sheet the thread runs on (its anchor's);
+        empty when not known (a plan from before threads had sides: the plan's side).
     """
 
     points: list[int]
     strings: list[int]
     closed: bool
+    side: str = ""
 
 
-def trace_loops(pairs: np.ndarray, seed: int = 0) -> list[Loop]:
-    """Trace strings ``pairs`` ((s, 2) actuation point ids) into loops."""
+def trace_loops(pairs: np.ndarray, seed: int = 0, sides=None) -> list[Loop]:
+    """Trace strings ``pairs`` ((s, 2) actuation point ids) into loops.
+
+    ``sides`` ((s,) str, optional): the side of every string; then the strings of each
+    side are traced on their own (front first), and every loop carries its side.
+    """
+    if sides is not None:
+        sides = np.asarray(sides)
+        out = []
+        for name in ("front", "back"):
+            ids = np.flatnonzero(sides == name)
+            if len(ids):
+                out += [Loop(lp.points, [int(ids[k]) for k in lp.strings], lp.closed, name)
+                        for lp in trace_loops(np.asarray(pairs)[ids], seed)]
+        return out
     rng = np.random.default_rng(seed)
     unused = set(range(len(pairs)))
     incident: dict[int, list[int]] = {}
@@ -87,9 +106,13 @@ def loop_lengths(loops: list[Loop], point_vertex: np.ndarray, V: np.ndarray, anc
                  holes: np.ndarray | None = None) -> np.ndarray:
     """(q,) float: thread length of every loop at vertex positions ``V`` (mm).
 
-    ``holes`` (h, 3): fixed holes of anchor strings (``point_vertex`` ids ``n + h``); a
-    thread that ends at one runs down through it to its winch (no leg to ``anchor``).
+    ``anchor``: (3,) the anchor of every open loop, or (q, 3) one per loop (the anchor of
+    its side). ``holes`` (h, 3): fixed holes of anchor strings (``point_vertex`` ids
+    ``n + h``); a thread that ends at one runs down through it to its winch (no leg to
+    ``anchor``).
     """
+    anchor = np.asarray(anchor, dtype=float)
+    per_loop = anchor.reshape(-1, 3) if anchor.ndim == 2 else np.broadcast_to(anchor, (len(loops), 3))
     n = len(V)
     if holes is not None and len(holes):
         V = np.concatenate([V, np.asarray(holes, float)])
@@ -102,6 +125,6 @@ def loop_lengths(loops: list[Loop], point_vertex: np.ndarray, V: np.ndarray, anc
             out[i] = length
             continue
         if not lp.closed:
-            length += np.linalg.norm(P[0] - anchor) + np.linalg.norm(P[-1] - anchor)
+            length += np.linalg.norm(P[0] - per_loop[i]) + np.linalg.norm(P[-1] - per_loop[i])
         out[i] = length
     return out

@@ -79,7 +79,8 @@ def per_loop_schedule(t, target_lengths, *, duration=None, max_speed=None) -> Sc
                     np.arange(L.shape[1]))
 
 
-def shared_winch_schedule(t, target_lengths, winches: int, *, duration=None, max_speed=None) -> Schedule:
+def shared_winch_schedule(t, target_lengths, winches: int, *, duration=None, max_speed=None,
+                          sides=None) -> Schedule:
     """Loops grouped onto ``winches`` winches by matching reel-in profiles.
 
     One spool reels all its threads in by the same length, so threads share a winch when
@@ -87,20 +88,34 @@ def shared_winch_schedule(t, target_lengths, winches: int, *, duration=None, max
     depth cannot share a spool) is alike: Ward's agglomerative clustering of the
     shortening profiles (deterministic), cut at ``winches`` groups; each winch reels its
     group's mean.
+
+    ``sides`` ((q,) str, optional): the side of the sheet each thread runs on. A spool
+    sits beyond one side, so threads of different sides never share a winch: there are at
+    least as many winches as sides (``winches`` is raised to that), and Ward's clustering
+    sees the sides as far apart (it merges across them last, never within the cut).
     """
     from scipy.cluster.hierarchy import fcluster, linkage
 
     t = np.asarray(t, dtype=float)
     L = np.asarray(target_lengths, dtype=float)
     q = L.shape[1]
-    k = max(1, min(int(winches), q))
     shortening = L[0] - L  # (k, q) reeled in so far, mm
+    features = shortening.T
+    n_sides = 1
+    if sides is not None and q:
+        _, side_id = np.unique(np.asarray(sides, dtype=str), return_inverse=True)
+        n_sides = int(side_id.max()) + 1
+        if n_sides > 1:  # far beyond any two profiles' distance
+            spread = float(np.abs(shortening).max()) + 1.0
+            far = 1e3 * spread * np.sqrt(len(shortening)) * q
+            features = np.c_[features, far * side_id.ravel()]
+    k = max(n_sides, 1, min(int(winches), q))
     if k == q or q == 1:
         label = np.arange(q)
     elif k == 1:
         label = np.zeros(q, dtype=int)
     else:
-        tree = linkage(shortening.T, method="ward")
+        tree = linkage(features, method="ward")
         _, raw = np.unique(fcluster(tree, k, criterion="maxclust"), return_inverse=True)
         raw = raw.ravel()
         # winches numbered by their first thread, so the grouping reads L1's winch first

@@ -12,6 +12,9 @@ first batch that holds a valid one (a larger k is never tried once a smaller one
 
 Every grouping tried is kept (winches -> Hausdorff), so plan.json and the report can show
 the whole table and which one was chosen.
+
+Threads on both sides of the sheet (``Loop.side``) never share a winch (a spool sits beyond
+one side): the counts start at the number of sides the threads use.
 """
 from __future__ import annotations
 
@@ -26,7 +29,8 @@ from .validation import Validation, find_props, validate_schedule
 
 log = logging.getLogger(__name__)
 
-__all__ = ["WinchTrial", "WinchSearch", "search_winches", "winch_counts", "winch_table"]
+__all__ = ["WinchTrial", "WinchSearch", "loop_sides", "search_winches", "winch_counts",
+           "winch_table"]
 
 
 @dataclass
@@ -82,17 +86,24 @@ class WinchSearch:
         return None if self.chosen is None else self.trials[self.chosen]
 
 
-def winch_counts(threads: int, asked: int | None) -> list[int]:
-    """The winch counts to try, in order: ``auto`` (None) 1 .. threads-1; N: just N."""
+def winch_counts(threads: int, asked: int | None, fewest: int = 1) -> list[int]:
+    """The winch counts to try, in order: ``auto`` (None) ``fewest`` .. threads-1; N: just
+    N (at least ``fewest``: the sides the threads use, which share no winch)."""
     if asked is not None:
-        return [int(asked)] if asked < threads else []
-    return list(range(1, threads))
+        return [max(int(asked), fewest)] if max(asked, fewest) < threads else []
+    return list(range(max(1, fewest), threads))
+
+
+def loop_sides(loops: list[Loop]) -> list[str] | None:
+    """The side of every thread, None when all run on one side (or none is known)."""
+    sides = [lp.side or "front" for lp in loops]
+    return sides if len(set(sides)) > 1 else None
 
 
 def _trial(mesh, motion, loops: list[Loop], point_vertex: np.ndarray, t: np.ndarray,
            target_lengths: np.ndarray, k: int, threshold: float, sim, timing: dict,
            prop_tol: float, anchors=None) -> WinchTrial:
-    sched = shared_winch_schedule(t, target_lengths, k, **timing)
+    sched = shared_winch_schedule(t, target_lengths, k, sides=loop_sides(loops), **timing)
     v = validate_schedule(mesh, motion, loops, point_vertex, sched, threshold, sim, anchors=anchors)
     props = find_props(target_lengths[-1], v.simulated.loop_lengths[-1], prop_tol)
     return WinchTrial(int(sched.winch.max()) + 1, sched, v, props)
@@ -129,7 +140,8 @@ def search_winches(mesh, motion, loops: list[Loop], point_vertex: np.ndarray,
     """
     q = len(loops)
     timing = timing or {"max_speed": 5.0}
-    counts = winch_counts(q, asked)
+    sides = loop_sides(loops)
+    counts = winch_counts(q, asked, 1 if sides is None else len(set(sides)))
     trials: list[WinchTrial] = []
     args = (mesh, motion, loops, point_vertex, motion.t, target_lengths)
     batch = max(1, int(batch)) if pool is not None else 1

@@ -14,7 +14,9 @@ point towards the hole, which is its actuation mode. Where the holes are (``--an
 
 Each actuation point gives at most one candidate anchor string, pruned along the motion
 like a string between two points (it must leave its point on the threads' side and pass
-through no face). In a plan an anchor is an end id after the actuation points (string
+through no face). With threads on both sides (``--side both``) each side has its holes
+(``below``: one beyond each side), the front's numbered first, and a point may have an
+anchor string on either side. In a plan an anchor is an end id after the actuation points (string
 ``(p, a + h)`` with ``a`` points ties point ``p`` to hole ``h``), and a mesh-vertex id after
 the mesh's vertices in thread segments (:mod:`~stringfold.planner.sim.string_lengths`).
 """

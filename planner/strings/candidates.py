@@ -8,7 +8,8 @@ threads' side of the face of the end's one-ring nearest to it, which is right bo
 wedge of a valley and around the ridge of a mountain. Strings shorter than a minimum or
 longer than a maximum are dropped first; when more survive than a cap (the modes and the
 selection grow with their number), those the target motion shortens most (relative to
-their flat length, over the sampled poses) are kept: a thread can only pull. Anchor
+their flat length, over the sampled poses) are kept: a thread can only pull (with
+threads on both sides, the two sides' best in turn). Anchor
 strings (:mod:`~stringfold.planner.strings.anchors`: a point tied to a fixed hole) are
 pruned by the same side and cut rules and count towards the cap. Sides: ``front`` is +z of the flat sheet (the operator's side, where
 valleys rise), ``back`` is -z.
@@ -28,11 +29,15 @@ from .points import ActuationPoints
 from ..sim.collision import point_triangle_distance, segment_triangle_hits
 from ..mesh.meshing import CreaseMesh
 
-__all__ = ["Candidates", "candidate_strings", "segment_distances", "string_crossings"]
+__all__ = ["Candidates", "SIDE_CHOICES", "candidate_strings", "segment_distances", "string_crossings"]
 
 log = logging.getLogger(__name__)
 
 SIDES = {"front": 1.0, "back": -1.0}
+#: ``side`` values: the sides each prunes on (``auto`` keeps the one that keeps more,
+#: ``both`` pools the two).
+SIDE_CHOICES = {"auto": ("front", "back"), "front": ("front",), "back": ("back",),
+                "both": ("front", "back")}
 #: Pairs pruned along the motion at most this many times the count cap (the rest, those
 #: the motion shortens least, are cut by the cap first).
 PRE_CAP_FACTOR = 10
@@ -50,12 +55,16 @@ class Candidates:
     too_short, wrong_side, cuts_sheet : (m,) bool
         Why a pair was pruned (several may hold).
     side : str
+        ``front``, ``back`` or ``both`` (the set holds candidates of either side).
     too_long, over_cap : (m,) bool
         Longer than the length cap; cut by the count cap (among the pairs that passed
         every other rule).
     anchor : (m,) bool
         Anchor strings: ``b - len(points)`` is the hole in ``anchors``.
     anchors : Anchors
+    sign : (m,) float
+        The side each candidate's thread runs on: +1 front, -1 back (its pruning rules and,
+        for an anchor string, its hole are that side's).
     """
 
     a: np.ndarray
@@ -69,6 +78,13 @@ class Candidates:
     over_cap: np.ndarray | None = None
     anchor: np.ndarray | None = None
     anchors: Anchors | None = None
+    sign: np.ndarray | None = None
+
+    @property
+    def sides(self) -> np.ndarray:
+        """(m,) str: ``front`` or ``back``, the side of every candidate."""
+        sign = self.sign if self.sign is not None else np.full(len(self.a), SIDES[self.side])
+        return np.where(sign > 0, "front", "back")
 
     def counts(self) -> dict:
         """How many pairs each rule cut, each pair counted once, in the order the rules run."""
@@ -83,7 +99,9 @@ class Candidates:
                 "anchor_strings": int((self.anchor if self.anchor is not None else zeros).sum()),
                 "anchor_strings_kept": int((self.kept & (self.anchor if self.anchor is not None
                                                          else zeros)).sum()),
-                "side": self.side}
+                "side": self.side,
+                "kept_front": int((self.kept & (self.sides == "front")).sum()),
+                "kept_back": int((self.kept & (self.sides == "back")).sum())}
 
 
 def _leaves_on_side(V, faces, ring, v, d, sgn, delta):
@@ -212,8 +230,10 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
         skipped, every string lies in the flat sheet).
     min_length : float
         Shortest string kept (mm, on the flat sheet).
-    side : {"auto", "front", "back"}
-        The side of the sheet the threads run on; ``auto`` picks the side that keeps more.
+    side : {"auto", "front", "back", "both"}
+        The side of the sheet the threads run on; ``auto`` picks the side that keeps more,
+        ``both`` pools the survivors of the two sides (each candidate pruned by its side's
+        rules, ``Candidates.sign``), the count cap over the pool.
     tol : float, optional
         Distance from an end within which the string may touch the sheet (mm); default
         one mean edge length.
@@ -254,58 +274,111 @@ def candidate_strings(points: ActuationPoints, mesh: CreaseMesh, poses: np.ndarr
     f = mesh.faces
     ring = csr_matrix((np.ones(f.size), (f.ravel(), np.repeat(np.arange(len(f)), 3))),
                       shape=(len(mesh.vertices), len(f)))
+    names = SIDE_CHOICES[side] if side in SIDE_CHOICES else (side,)
+    if any(n not in SIDES for n in names):
+        raise ValueError(f"side must be one of {', '.join(SIDE_CHOICES)}, got {side!r}")
     result = {}
-    for name in (("front", "back") if side == "auto" else (side,)):
-        sgn = SIDES[name]
-        wrong = np.zeros(len(ia), bool)
-        cuts = np.zeros(len(ia), bool)
-        for V in moving:
-            live = ~(wrong | cuts | too_short_or_long)
-            if not live.any():
-                break
-            # only the pairs still in play (the pre-cap may have left a few thousand of
-            # a hundred thousand)
-            idx = np.flatnonzero(live)
-            d = V[vb[idx]] - V[va[idx]]
-            d /= np.linalg.norm(d, axis=1, keepdims=True)
-            delta = 0.3 * mean_edge
-            bad = ~(_leaves_on_side(V, f, ring, va[idx], d, sgn, delta)
-                    & _leaves_on_side(V, f, ring, vb[idx], -d, sgn, delta))
-            wrong[idx[bad]] = True
-            idx = idx[~bad]
-            hit = _segments_hit_faces(V[va[idx]], V[vb[idx]], V, mesh.faces, va[idx], vb[idx], tol, mean_edge)
-            cuts[idx[hit]] = True
-        kept = ~(too_short_or_long | wrong | cuts)
-        holes, hp, hole_of, h_wrong, h_cuts = _anchor_candidates(
-            anchors, points, mesh, poses, moving, ring, sgn, mean_edge, tol)
-        m_h = len(hp)
-        no = np.zeros(m_h, bool)
-        result[name] = Candidates(
-            np.r_[ia, hp], np.r_[ib, k + hole_of], np.r_[kept, ~(h_wrong | h_cuts)],
-            np.r_[too_short, no], np.r_[wrong, h_wrong], np.r_[cuts, h_cuts], name,
-            np.r_[too_long, no], np.r_[pre_cut & ~too_short & ~too_long, no],
-            np.r_[np.zeros(len(ia), bool), np.ones(m_h, bool)], holes)
-    best = max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
+    for name in names:
+        result[name] = _prune_side(name, points, mesh, poses, moving, ring, va, vb, ia, ib,
+                                   too_short, too_long, pre_cut, too_short_or_long, mean_edge,
+                                   tol, anchors)
+    if side == "both":
+        best = _pooled(result["front"], result["back"], k)
+    else:
+        best = max(result.values(), key=lambda c: (int(c.kept.sum()), c.side == "front"))
     if max_count is not None and best.kept.sum() > max_count:
-        live = np.flatnonzero(best.kept)
-        ends_a = points.vertex[best.a[live]]
-        ends_b = np.where(best.anchor[live], -1, points.vertex[np.minimum(best.b[live], k - 1)])
-        hole = np.where(best.anchor[live], best.b[live] - k, 0)
-        hole_xyz = best.anchors.position[hole] if len(best.anchors) else np.zeros((len(live), 3))
-
-        def lengths(V):
-            pb = np.where(best.anchor[live][:, None], hole_xyz, V[ends_b])
-            return np.linalg.norm(V[ends_a] - pb, axis=1)
-
-        L0 = lengths(mesh.vertices)
-        shortening = np.zeros(len(live))
-        for V in moving:
-            shortening = np.maximum(shortening, 1 - lengths(V) / L0)
-        order = np.lexsort((live, -shortening))  # most shortened first, ties by index
-        cut = live[order[max_count:]]
-        best.kept[cut] = False
-        best.over_cap[cut] = True
+        _apply_cap(best, points, mesh, moving, max_count)
     return best
+
+
+def _prune_side(name, points, mesh, poses, moving, ring, va, vb, ia, ib, too_short, too_long,
+                pre_cut, too_short_or_long, mean_edge, tol, anchors) -> Candidates:
+    """The pairs and anchor strings of one side, pruned along the motion (no count cap)."""
+    f = mesh.faces
+    k = len(points)
+    sgn = SIDES[name]
+    wrong = np.zeros(len(ia), bool)
+    cuts = np.zeros(len(ia), bool)
+    for V in moving:
+        live = ~(wrong | cuts | too_short_or_long)
+        if not live.any():
+            break
+        # only the pairs still in play (the pre-cap may have left a few thousand of
+        # a hundred thousand)
+        idx = np.flatnonzero(live)
+        d = V[vb[idx]] - V[va[idx]]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        delta = 0.3 * mean_edge
+        bad = ~(_leaves_on_side(V, f, ring, va[idx], d, sgn, delta)
+                & _leaves_on_side(V, f, ring, vb[idx], -d, sgn, delta))
+        wrong[idx[bad]] = True
+        idx = idx[~bad]
+        hit = _segments_hit_faces(V[va[idx]], V[vb[idx]], V, f, va[idx], vb[idx], tol, mean_edge)
+        cuts[idx[hit]] = True
+    kept = ~(too_short_or_long | wrong | cuts)
+    holes, hp, hole_of, h_wrong, h_cuts = _anchor_candidates(
+        anchors, points, mesh, poses, moving, ring, sgn, mean_edge, tol)
+    m_h = len(hp)
+    no = np.zeros(m_h, bool)
+    m = len(ia) + m_h
+    return Candidates(
+        np.r_[ia, hp], np.r_[ib, k + hole_of], np.r_[kept, ~(h_wrong | h_cuts)],
+        np.r_[too_short, no], np.r_[wrong, h_wrong], np.r_[cuts, h_cuts], name,
+        np.r_[too_long, no], np.r_[pre_cut & ~too_short & ~too_long, no],
+        np.r_[np.zeros(len(ia), bool), np.ones(m_h, bool)], holes, np.full(m, sgn))
+
+
+def _pooled(front: Candidates, back: Candidates, k: int) -> Candidates:
+    """Both sides' candidates in one set: the front's, then the back's (their anchor strings
+    to the back's holes, numbered after the front's). A pair that survives on both sides is
+    kept once, on the front (its actuation mode does not depend on the side)."""
+    hf = len(front.anchors)
+    b_end = np.where(back.anchor, back.b + hf, back.b)
+    n = int((~front.anchor).sum())  # both sides list every pair first, in one order
+    back_kept = back.kept.copy()
+    back_kept[:n] &= ~front.kept[:n]
+    holes = Anchors(np.r_[front.anchors.position, back.anchors.position],
+                    np.r_[front.anchors.grid_index, back.anchors.grid_index],
+                    front.anchors.mode, front.anchors.spacing)
+    return Candidates(
+        np.r_[front.a, back.a], np.r_[front.b, b_end], np.r_[front.kept, back_kept],
+        np.r_[front.too_short, back.too_short], np.r_[front.wrong_side, back.wrong_side],
+        np.r_[front.cuts_sheet, back.cuts_sheet], "both",
+        np.r_[front.too_long, back.too_long], np.r_[front.over_cap, back.over_cap],
+        np.r_[front.anchor, back.anchor], holes, np.r_[front.sign, back.sign])
+
+
+def _apply_cap(best: Candidates, points, mesh, moving, max_count: int) -> None:
+    """Keep the ``max_count`` survivors the motion shortens most (in place); of a pool of
+    both sides, taken from the two sides in turn."""
+    k = len(points)
+    live = np.flatnonzero(best.kept)
+    ends_a = points.vertex[best.a[live]]
+    ends_b = np.where(best.anchor[live], -1, points.vertex[np.minimum(best.b[live], k - 1)])
+    hole = np.where(best.anchor[live], best.b[live] - k, 0)
+    hole_xyz = best.anchors.position[hole] if len(best.anchors) else np.zeros((len(live), 3))
+
+    def lengths(V):
+        pb = np.where(best.anchor[live][:, None], hole_xyz, V[ends_b])
+        return np.linalg.norm(V[ends_a] - pb, axis=1)
+
+    L0 = lengths(mesh.vertices)
+    shortening = np.zeros(len(live))
+    for V in moving:
+        shortening = np.maximum(shortening, 1 - lengths(V) / L0)
+    order = np.lexsort((live, -shortening))  # most shortened first, ties by index
+    if best.side == "both":
+        # the sides take turns (each side's best first): the front's many valleys do not
+        # crowd out the few strings that can pull a mountain from the back
+        rank = np.empty(len(live), int)
+        sgn = best.sign[live][order]
+        for value in (1.0, -1.0):
+            on = sgn == value
+            rank[order[on]] = np.arange(int(on.sum()))
+        order = np.lexsort((live, best.sign[live] < 0, rank))
+    cut = live[order[max_count:]]
+    best.kept[cut] = False
+    best.over_cap[cut] = True
 
 
 def segment_distances(p0, p1, q0, q1) -> np.ndarray:

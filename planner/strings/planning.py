@@ -77,6 +77,8 @@ class StringPlan:
     anchors: Anchors | None = None
     end_vertex: np.ndarray | None = None  # (a + h,) see point_vertex
     sampling: str = ""  # the --sampling spec its points came from
+    pair_side: np.ndarray | None = None  # (m,) "front" / "back" of every kept candidate
+    omega: float | None = None  # the selection's omega
 
     @property
     def point_vertex(self) -> np.ndarray:
@@ -107,6 +109,7 @@ class PreparedStrings:
     holes: np.ndarray
     point_vertex: np.ndarray
     seconds: dict
+    pair_side: np.ndarray | None = None  # (m,) "front" / "back" of every kept candidate
 
 
 def _prepare_key(o: StringOptions) -> tuple:
@@ -139,7 +142,8 @@ def prepare_strings(pattern, mesh, motion, options: StringOptions | None = None)
         hint = "" if parse_sampling_spec(o.sampling).panels else \
             ", points on the panels (e.g. --sampling midpoints,panels:20)"
         raise PatternError(f"no candidate string survives pruning ({cands.counts()}); try "
-                           f"--side, a finer --sampling{hint} or a smaller --min-length",
+                           f"--side (both: threads on either side), a finer --sampling{hint} "
+                           "or a smaller --min-length",
                            pattern.source)
     times = np.arange(1, o.poses + 1) / (o.poses + 1)
     t0 = time.perf_counter()
@@ -158,7 +162,7 @@ def prepare_strings(pattern, mesh, motion, options: StringOptions | None = None)
         ids = np.flatnonzero(surface)
         groups = [ids[g] for g in groups] + [np.array([i]) for i in np.flatnonzero(~surface)]
     return PreparedStrings(_prepare_key(o), points, cands, pairs, times, modes, symmetries,
-                           groups, holes, point_vertex, seconds)
+                           groups, holes, point_vertex, seconds, cands.sides[kept])
 
 
 def plan_strings(pattern, mesh, motion, options: StringOptions | None = None,
@@ -197,4 +201,4 @@ def plan_strings(pattern, mesh, motion, options: StringOptions | None = None,
     anchors = p.candidates.anchors
     return StringPlan(p.points, p.candidates, p.pairs, p.times, p.modes, solutions, crossings,
                       p.symmetries, bool(p.groups), seconds, anchors if len(holes) else None,
-                      p.point_vertex if len(holes) else None, o.sampling)
+                      p.point_vertex if len(holes) else None, o.sampling, p.pair_side, o.omega)
