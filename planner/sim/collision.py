@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["coincident_ids", "edge_face_intersections", "segment_triangle_hits", "point_triangle_distance",
+
+__all__ = ["coincident_ids", "edge_face_intersections", "face_planes", "rest_geometry", "segment_triangle_hits", "point_triangle_distance",
            "vertex_face_pairs", "min_clearance", "PoseQueries"]
 
 
@@ -121,13 +122,13 @@ def overlapping_faces(centre: np.ndarray, radius: np.ndarray, margin: float = 0.
             jj.append(parts[b][res["j"]])
     i = np.concatenate(ii).astype(np.intp) if ii else np.zeros(0, np.intp)
     j = np.concatenate(jj).astype(np.intp) if jj else np.zeros(0, np.intp)
-    d = centre[i] - centre[j]
-    near = np.einsum("ij,ij->i", d, d) <= (radius[i] + radius[j] + 2 * margin) ** 2
+    d = np.take(centre, i, axis=0) - np.take(centre, j, axis=0)
+    near = np.einsum("ij,ij->i", d, d) <= (np.take(radius, i) + np.take(radius, j) + 2 * margin) ** 2
     i, j = i[near], j[near]
     return np.minimum(i, j), np.maximum(i, j)
 
 
-def face_pair_crossings(V, faces, p, fa, fb, ids=None):
+def face_pair_crossings(V, faces, p, fa, fb, ids=None, planes=None):
     """The sides of face ``fa[k]`` that pass through face ``fb[k]`` and vice versa,
     among the sides that do not touch the other face.
 
@@ -141,6 +142,8 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None):
         Candidate face pairs.
     ids : (n,) int, optional
         Vertex ids for the touch test.
+    planes : ((f, 3) float, (f,) float), optional
+        :func:`face_planes` of ``p``.
 
     Returns
     -------
@@ -150,8 +153,10 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None):
         The face each passes through.
     """
     fid = faces if ids is None else ids[faces]
-    A = [np.ascontiguousarray(fid[fa, c]) for c in range(3)]
-    B = [np.ascontiguousarray(fid[fb, c]) for c in range(3)]
+    # (np.take on columns: rows gathered several times faster than by fancy indexing)
+    cols = [np.ascontiguousarray(fid[:, c]) for c in range(3)]
+    A = [np.take(col, fa) for col in cols]
+    B = [np.take(col, fb) for col in cols]
     # (column by column: numpy's reductions over a length-3 axis are slow)
     a_in_b = [(a == B[0]) | (a == B[1]) | (a == B[2]) for a in A]
     b_in_a = [(b == A[0]) | (b == A[1]) | (b == A[2]) for b in B]
@@ -159,39 +164,75 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None):
     fa, fb = fa[keep], fb[keep]
     a_in_b = [x[keep] for x in a_in_b]
     b_in_a = [x[keep] for x in b_in_a]
-    us, ws, fs = [], [], []
-    q0 = p[:, 0]
-    e1, e2 = p[:, 1] - q0, p[:, 2] - q0
-    normal = np.cross(e1, e2)
-    e12 = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    normal, e12 = face_planes(p) if planes is None else planes
+    us, ws, sus, sws, fs = [], [], [], [], []
     for src, dst, inside in ((fa, fb, a_in_b), (fb, fa, b_in_a)):
-        n, o = normal[dst], q0[dst]
+        n, o = np.take(normal, dst, axis=0), np.take(p[:, 0], dst, axis=0)
         # signed distances of src's corners to dst's plane (from a corner of dst: rounding
         # stays that of the local coordinates)
-        s = [np.einsum("kj,kj->k", p[src, c] - o, n) for c in range(3)]
+        s = [np.einsum("kj,kj->k", np.take(p[:, c], src, axis=0) - o, n) for c in range(3)]
         for c in range(3):
             d = (c + 1) % 3
-            # side c -> c + 1 touches dst at neither end and has ends not clearly on one side
-            scale = np.abs(s[c]) + np.abs(s[d])
-            straddle = ~(inside[c] | inside[d]) & (s[c] * s[d] <= 1e-9 * scale * scale)
-            k = np.flatnonzero(straddle)
-            if len(k) == 0:
-                continue
-            u, w = faces[src[k], c], faces[src[k], d]
-            a = V[u]
-            ab = V[w] - a
-            # a side parallel to the plane (|ab . n| = |s_w - s_u|): Moller-Trumbore's
-            # determinant test refuses it (at 1e-14; half that here, for rounding)
-            tilt = np.abs(s[d][k] - s[c][k]) > 0.5e-14 * e12[dst[k]] * np.sqrt(np.einsum("ij,ij->i", ab, ab))
-            k, u, w, a, ab = k[tilt], u[tilt], w[tilt], a[tilt], ab[tilt]
-            hit = segment_triangle_hits(a, ab, p[dst[k]], 0.0, 1.0)
-            us.append(u[hit])
-            ws.append(w[hit])
-            fs.append(dst[k][hit])
-    if not fs:
-        e = np.zeros(0, dtype=int)
-        return e, e, e
-    return np.concatenate(us), np.concatenate(ws), np.concatenate(fs)
+            # side c -> c + 1 touches dst at neither end (``side_hits`` then keeps those
+            # with ends not clearly on one side)
+            k = np.flatnonzero(~(inside[c] | inside[d]))
+            us.append(faces[src[k], c])
+            ws.append(faces[src[k], d])
+            sus.append(s[c][k])
+            sws.append(s[d][k])
+            fs.append(dst[k])
+    u, w, f = np.concatenate(us), np.concatenate(ws), np.concatenate(fs)
+    hit = side_hits(V, p, normal, e12, u, w, np.concatenate(sus), np.concatenate(sws), f)
+    return u[hit], w[hit], f[hit]
+
+
+def side_hits(V, p, normal, e12, u, w, su, sw, dst) -> np.ndarray:
+    """(k,) bool: side ``u -> w`` passes through face ``dst``, given the signed distances
+    ``su``, ``sw`` of its ends from ``dst``'s plane (measured from ``dst``'s first corner
+    along the unnormalised ``normal``).
+
+    Only sides with ends not clearly on one side of the plane and not parallel to it reach
+    the Moller-Trumbore test (:func:`~stringfold.planner.sim.collision.segment_triangle_hits`).
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    p : (f, 3, 3) float
+        ``V[faces]``.
+    normal : (f, 3) float
+        ``(p1 - p0) x (p2 - p0)`` per face.
+    e12 : (f,) float
+        ``|p1 - p0| |p2 - p0|`` per face.
+    u, w : (k,) int
+        The sides' end vertices.
+    su, sw : (k,) float
+    dst : (k,) int
+        The face each side is tested against.
+    """
+    scale = np.abs(su) + np.abs(sw)
+    k = np.flatnonzero(su * sw <= 1e-9 * scale * scale)
+    hit = np.zeros(len(u), bool)
+    if len(k) == 0:
+        return hit
+    # (np.take: rows gathered 4x faster than by fancy indexing)
+    a = np.take(V, u[k], axis=0)
+    ab = np.take(V, w[k], axis=0) - a
+    dk = dst[k]
+    # a side parallel to the plane (|ab . n| = |s_w - s_u|): Moller-Trumbore's
+    # determinant test refuses it (at 1e-14; half that here, for rounding)
+    tilt = np.abs(sw[k] - su[k]) > 0.5e-14 * np.take(e12, dk) * np.sqrt(np.einsum("ij,ij->i", ab, ab))
+    k, a, ab = k[tilt], a[tilt], ab[tilt]
+    if len(k):
+        hit[k] = segment_triangle_hits(a, ab, np.take(p, dst[k], axis=0), 0.0, 1.0)
+    return hit
+
+
+def face_planes(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unnormalised normals ``(p1 - p0) x (p2 - p0)`` (f, 3) and ``|p1 - p0| |p2 - p0|``
+    (f,) of faces ``p`` (f, 3, 3)."""
+    q0 = p[:, 0]
+    e1, e2 = p[:, 1] - q0, p[:, 2] - q0
+    return np.cross(e1, e2), np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
 
 
 def segment_triangle_hits(o: np.ndarray, d: np.ndarray, tri: np.ndarray, t_lo, t_hi) -> np.ndarray:
@@ -233,22 +274,29 @@ def point_triangle_distance(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
     return np.where(inside, plane, edge)
 
 
+def rest_geometry(rest: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (f, 3) and bounding radii (f,) of the faces on the flat sheet (mm), for
+    :func:`vertex_face_pairs`' ``rest_faces``."""
+    rest_c = rest[faces].mean(axis=1)
+    return rest_c, np.linalg.norm(rest[faces] - rest_c[:, None], axis=2).max(axis=1)
+
+
 def vertex_face_pairs(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, radius: float,
-                      exclude: float, queries: "PoseQueries | None" = None):
+                      exclude: float, queries: "PoseQueries | None" = None, rest_faces=None):
     """Vertices and faces closer than ``radius`` that are at least ``exclude`` apart at rest.
 
     ``queries`` (the :class:`PoseQueries` of the same ``V``) lends its face geometry and
     k-d tree, or its face pairs within ``radius`` (then no search: a vertex within
     ``radius`` of a face lies on a face whose bounding sphere is within ``radius`` of that
     face's; face pairs whose every vertex-face candidate is near at rest are dropped first).
+    ``rest_faces``: :func:`rest_geometry` of ``rest``, when the caller keeps it.
 
     Returns
     -------
     vi, fi : (k,) int
     dist : (k,) float
     """
-    rest_c = rest[faces].mean(axis=1)
-    rest_r = np.linalg.norm(rest[faces] - rest_c[:, None], axis=2).max(axis=1)
+    rest_c, rest_r = rest_geometry(rest, faces) if rest_faces is None else rest_faces
     if queries is None:
         p, centre, rad = _face_geometry(V, faces)
         tree = centre
@@ -268,9 +316,11 @@ def vertex_face_pairs(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, radius
         vi, fi = _pairs(V, tree, radius + rad.max())
     if len(vi) == 0:
         return vi, fi, np.zeros(0)
-    far = np.linalg.norm(rest[vi] - rest_c[fi], axis=1) - rest_r[fi] >= exclude
+    # (np.take: rows gathered faster than by fancy indexing)
+    gap = np.take(rest, vi, axis=0) - np.take(rest_c, fi, axis=0)
+    far = np.einsum("ij,ij->i", gap, gap) >= (np.take(rest_r, fi) + exclude) ** 2
     vi, fi = vi[far], fi[far]
-    d = point_triangle_distance(V[vi], p[fi])
+    d = point_triangle_distance(np.take(V, vi, axis=0), np.take(p, fi, axis=0))
     close = d < radius
     return vi[close], fi[close], d[close]
 

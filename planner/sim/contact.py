@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .collision import PoseQueries, coincident_ids, edge_face_intersections, vertex_face_pairs
+from .collision import (PoseQueries, coincident_ids, edge_face_intersections, rest_geometry,
+                        vertex_face_pairs)
 from .primo import PrismModel, RigidState
 from .terms import Linearisation
 
@@ -133,6 +134,7 @@ class ContactGuard:
         self.vertex_faces = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, len(f)))
         # Vertices that coincide on the flat sheet (a seam of an imported mesh) touch.
         self.ids = coincident_ids(mesh.vertices, 1e-9 * max(mesh.pattern.diagonal, 1.0))
+        self.rest_faces = rest_geometry(mesh.vertices, f)
 
     def queries(self, V: np.ndarray) -> PoseQueries:
         """The spatial structure of pose ``V`` for its barrier and the penetration tests of
@@ -144,7 +146,7 @@ class ContactGuard:
         """Barrier pairs of the vertices within twice the barrier's reach of a face they
         are not near on the flat sheet (``queries``: the pose's :meth:`queries`)."""
         vi, fk, _ = vertex_face_pairs(V, self.mesh.faces, self.mesh.vertices,
-                                      2 * self.dhat, self.exclude, queries)
+                                      2 * self.dhat, self.exclude, queries, self.rest_faces)
         # Expand each vertex to its copies in its incident faces.
         vf = self.vertex_faces[vi]
         counts = np.diff(vf.indptr)

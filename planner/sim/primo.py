@@ -64,7 +64,9 @@ class RigidState:
 
     def apply(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Transform ``points`` (k, 3) by the transforms of ``faces`` (k,)."""
-        return (self.R[faces] @ np.asarray(points, dtype=float)[:, :, None])[:, :, 0] + self.t[faces]
+        faces = np.asarray(faces)
+        return ((np.take(self.R, faces, axis=0) @ np.asarray(points, dtype=float)[:, :, None])[:, :, 0]
+                + np.take(self.t, faces, axis=0))
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -255,8 +257,10 @@ class PrismModel:
     def _posed(self, state: RigidState):
         """Transformed points (yi, yj) and gaps d, each (e, 3, 6): coordinates by points."""
         xi, xj = self._rest_t()
-        yi = state.R[self.fi] @ xi + state.t[self.fi][:, :, None]
-        yj = state.R[self.fj] @ xj + state.t[self.fj][:, :, None]
+        # (np.take: rows gathered faster than by fancy indexing)
+        R, t = state.R, state.t
+        yi = np.take(R, self.fi, axis=0) @ xi + np.take(t, self.fi, axis=0)[:, :, None]
+        yj = np.take(R, self.fj, axis=0) @ xj + np.take(t, self.fj, axis=0)[:, :, None]
         return yi, yj, yi - yj
 
     def _Wx(self, x: np.ndarray) -> np.ndarray:
@@ -386,9 +390,9 @@ class PrismModel:
 
     def fold_angles(self, state: RigidState) -> np.ndarray:
         """(e_inner,) float: signed dihedral angle per interior edge, valley positive."""
-        Ri = state.R[self.fi]
+        Ri = np.take(state.R, self.fi, axis=0)
         ni = Ri[:, :, 2]
-        nj = state.R[self.fj][:, :, 2]
+        nj = np.take(state.R[:, :, 2], self.fj, axis=0)
         x = (Ri @ self.edge_dir[:, :, None])[:, :, 0]
         s = np.einsum("ij,ij->i", np.cross(ni, nj), x)
         return -np.arctan2(s, np.einsum("ij,ij->i", ni, nj))
