@@ -67,8 +67,10 @@ def _npz(motion: FoldingMotion) -> bytes:
     }
     for key in SCALAR_METRICS:
         arrays[key] = np.array([np.nan if p[key] is None else p[key] for p in motion.metrics])
+    # uncompressed: doubles barely compress (12.0 MB deflated, 13.5 MB stored at 5.1k
+    # faces and 21 poses) and deflating took 0.7 s of a 20 s fold
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez(buf, **arrays)
     return buf.getvalue()
 
 
