@@ -17,8 +17,16 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from importlib.metadata import entry_points
+
+# One BLAS thread, set before a plug-in loads numpy: stringfold's BLAS calls are small
+# (6x6 blocks, least squares over a few hundred strings) and OpenBLAS' idle workers spin,
+# taking the core the sparse solver, the emulator or the control loop needs (the wavy
+# pleats fold at 5.1k faces, idle 2 cores: 25-28 s of wall and 49-55 s of CPU time with
+# them, 19 s and 36 s without).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, StringfoldError
 

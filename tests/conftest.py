@@ -10,6 +10,9 @@ import collections
 import os
 from pathlib import Path
 
+# as the command line does (planner/cli.py): one BLAS thread, before numpy loads
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]

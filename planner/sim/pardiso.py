@@ -18,7 +18,8 @@ Determinism: factorisation runs on :data:`THREADS` threads (2, or fewer cores, b
 reproducibility mode (``MKL_CBWR=AUTO`` unless the environment sets it, and PARDISO's
 ``iparm[33]``): two runs of the same motion give bit-identical poses (without it, on 2
 threads they differed by 2e-8 mm). (``MKL_CBWR_Set`` crashed this mkl_rt when called
-through ctypes, hence the environment variable.)
+through ctypes, hence the environment variable.) ``KMP_BLOCKTIME=0`` (unless set) keeps
+the idle OpenMP thread from spinning between factorisations.
 """
 from __future__ import annotations
 
@@ -56,6 +57,10 @@ def _load():
     # Conditional numerical reproducibility (with iparm[33] = THREADS below): the same
     # input gives bit-identical factors on 2 threads too. MKL reads it when it loads.
     os.environ.setdefault("MKL_CBWR", "AUTO")
+    # Between factorisations the second OpenMP thread sleeps instead of spinning for
+    # 200 ms (it burned the other core beside every motion: 36 s of CPU time for a 19 s
+    # fold; 23 s without the spin, the same wall time).
+    os.environ.setdefault("KMP_BLOCKTIME", "0")
     names = []
     found = find_library("mkl_rt")
     if found:
