@@ -17,14 +17,17 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import os
 import pstats
 import time
 from pathlib import Path
 
-from stringfold.planner import load_pattern
-from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.motion.folding import FoldSettings, fold_motion
-from stringfold.planner.sim import pardiso
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI does, before numpy loads
+
+from stringfold.planner import load_pattern  # noqa: E402
+from stringfold.planner.mesh.meshing import mesh_pattern  # noqa: E402
+from stringfold.planner.motion.folding import FoldSettings, fold_motion  # noqa: E402
+from stringfold.planner.sim import pardiso  # noqa: E402
 
 #: phase name -> (module file, function) whose cumulative time it is
 PHASES = {

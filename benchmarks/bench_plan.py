@@ -12,17 +12,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI does, before numpy loads
 
-from stringfold.planner import load_pattern
-from stringfold.planner.motion.folding import FoldSettings, fold_motion
-from stringfold.planner.mesh.meshing import mesh_pattern
-from stringfold.planner.plan.pipeline import PlanOptions, make_plan
-from stringfold.planner.plan.validation import per_string_loops, target_thread_lengths, thread_segments
-from stringfold.planner.strings.planning import StringOptions, plan_strings
-from stringfold.planner.plan.simulation import SimSettings, StringDrivenSheet
+from stringfold.planner import load_pattern  # noqa: E402
+from stringfold.planner.motion.folding import FoldSettings, fold_motion  # noqa: E402
+from stringfold.planner.mesh.meshing import mesh_pattern  # noqa: E402
+from stringfold.planner.plan.pipeline import PlanOptions, make_plan  # noqa: E402
+from stringfold.planner.plan.validation import per_string_loops, target_thread_lengths, thread_segments  # noqa: E402
+from stringfold.planner.strings.planning import StringOptions, plan_strings  # noqa: E402
+from stringfold.planner.plan.simulation import SimSettings, StringDrivenSheet  # noqa: E402
 
 WAVY = Path(__file__).resolve().parents[2] / "shared/patterns/origamisimulator/Curved_wavy_pleats.svg"
 
