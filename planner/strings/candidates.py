@@ -11,8 +11,11 @@ selection grow with their number), those the target motion shortens most (relati
 their flat length, over the sampled poses) are kept: a thread can only pull (with
 threads on both sides, the two sides' best in turn). Anchor
 strings (:mod:`~stringfold.planner.strings.anchors`: a point tied to a fixed hole) are
-pruned by the same side and cut rules and count towards the cap. Sides: ``front`` is +z of the flat sheet (the operator's side, where
-valleys rise), ``back`` is -z.
+pruned by the same side and cut rules and count towards the cap. Sides: ``front`` is +z of
+the flat sheet (the operator's side, where valleys rise), ``back`` is -z. A thread on the
+front can only pull valleys (they fold towards it); ``both`` pools the survivors of the two
+sides, each candidate pruned by its own side's rules (``Candidates.sign``), so that
+mountains can be pulled from the back in the same plan.
 """
 from __future__ import annotations
 
@@ -87,7 +90,9 @@ class Candidates:
         return np.where(sign > 0, "front", "back")
 
     def counts(self) -> dict:
-        """How many pairs each rule cut, each pair counted once, in the order the rules run."""
+        """How many pairs each rule cut, each pair counted once, in the order the rules run,
+        and how many each side kept (``kept_front``, ``kept_back``); a pool of both sides
+        counts every pair once per side."""
         zeros = np.zeros(len(self.a), bool)
         long_ = (self.too_long if self.too_long is not None else zeros) & ~self.too_short
         length_ok = ~(self.too_short | long_)
