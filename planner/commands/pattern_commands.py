@@ -221,9 +221,9 @@ def register_fold(sub) -> None:
 
 
 def _sides(c: dict) -> str:
-    """``front``, ``back``, or both sides with how many each kept."""
+    """``the front``, ``the back``, or both sides with how many each kept."""
     if c["side"] != "both":
-        return c["side"]
+        return f"the {c['side']}"
     return f"both sides: {c.get('kept_front', 0)} front, {c.get('kept_back', 0)} back"
 
 
@@ -232,7 +232,7 @@ def _print_strings(doc: dict, out: Path) -> None:
     kinds = [p["kind"] for p in doc["actuation_points"]]
     extra = ", ".join(f"{kinds.count(k)} {k}" for k in ("panel", "boundary", "anchor") if k in kinds)
     print(f"{len(doc['actuation_points'])} actuation points{' (' + extra + ')' if extra else ''}, "
-          f"{c['before_pruning']} candidate strings, {c['after_pruning']} kept (threads on the "
+          f"{c['before_pruning']} candidate strings, {c['after_pruning']} kept (threads on "
           f"{_sides(c)}; cut: {c['too_short']} too short, {c.get('too_long', 0)} too long, "
           f"{c['wrong_side']} wrong side, {c['cuts_sheet']} through the sheet, "
           f"{c.get('over_cap', 0)} over --max-candidates); symmetries: "
