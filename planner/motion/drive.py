@@ -31,8 +31,8 @@ from .recovery import recover_strain
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DriveContext", "DriveOutcome", "adaptive_drive", "contact_cap", "converge", "fixed_drive", "predict",
-           "predicted_start", "refuse_pose", "track_stall"]
+__all__ = ["DriveContext", "DriveOutcome", "adaptive_drive", "contact_cap", "converge", "fixed_drive",
+           "lookahead", "predict", "predicted_start", "refuse_pose", "track_stall"]
 
 
 @dataclass
@@ -274,6 +274,25 @@ def track_stall(ctx, outcome, state, drive, h, in_contact, best):
     return best, False, folded
 
 
+def lookahead(ctx: DriveContext, drive: float):
+    """A :attr:`ModifiedNewton.lookahead <stringfold.planner.sim.newton.ModifiedNewton.lookahead>`
+    for the step to ``drive`` (rad) from the trial being tested: its barrier search starts
+    in the background and its system is assembled, the model's drive left as it was."""
+    model, newton = ctx.model, ctx.newton
+
+    def ahead(trial: RigidState):
+        if ctx.contact is not None:
+            ctx.contact.prefetch(trial)
+        saved = model.alpha
+        try:
+            ctx.set_drive(drive, trial)
+            return newton.system_ahead(trial)
+        finally:
+            model.alpha = saved
+
+    return ahead
+
+
 def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
     """The paper's stepping: one Gauss-Newton iteration per ``step_deg`` up to ``top``."""
     step = math.radians(ctx.settings.step_deg)
@@ -290,7 +309,12 @@ def fixed_drive(ctx: DriveContext, top: float, progress=None) -> DriveOutcome:
         start = state
         if use_predictor and previous is not None and n_pairs == 0:
             start = predicted_start(ctx, state, previous, (drive - drive_now) / (drive_now - prev_drive))
-        res, n_pairs = contact_step(ctx.model, start, ctx.pin, ctx.contact, newton=ctx.newton)
+        # while the trial's penetration test runs, the next step's system and barrier search
+        ctx.newton.lookahead = lookahead(ctx, min((k + 1) * step, top)) if k < n_steps else None
+        try:
+            res, n_pairs = contact_step(ctx.model, start, ctx.pin, ctx.contact, newton=ctx.newton)
+        finally:
+            ctx.newton.lookahead = None
         if not res.accepted:
             refused += 1
             if refused >= 3:

@@ -19,6 +19,8 @@ from scipy.sparse import csr_matrix
 
 from .collision import (PoseQueries, coincident_ids, edge_face_intersections, rest_geometry,
                         vertex_face_pairs)
+from . import background
+from .newton import ModifiedNewton
 from .primo import PrismModel, RigidState
 from .terms import Linearisation
 
@@ -159,6 +161,23 @@ class ContactGuard:
         side = np.sign(sgn[keep])
         return ContactBarrier(self.model, cf[keep], cv[keep], ck[keep], side, self.dhat, self.kappa)
 
+    def search(self, state: RigidState, V: np.ndarray):
+        """The pose's :meth:`queries` and :meth:`barrier`."""
+        queries = self.queries(V)
+        return queries, self.barrier(state, V, queries)
+
+    def prefetch(self, state: RigidState) -> None:
+        """Start :meth:`search` of ``state`` in the background for a :func:`contact_step`
+        from it (a likely next state: the trial the line search is testing)."""
+        V = self.model.vertex_positions(state)
+        self._prefetched = (state.R, state.t, background.submit(self.search, state, V))
+
+    def _search_job(self, state: RigidState):
+        pre, self._prefetched = getattr(self, "_prefetched", None), None
+        if pre is not None and pre[0] is state.R and pre[1] is state.t:
+            return pre[2]
+        return background.submit(self.search, state, self.model.vertex_positions(state))
+
     def penetrates(self, state: RigidState) -> bool:
         V = self.model.vertex_positions(state)
         return len(edge_face_intersections(V, self.mesh.faces, self.mesh.edges, self.ids)) > 0
@@ -175,14 +194,17 @@ def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "Conta
     Returns the StepResult and the number of barrier pairs in force.
     """
     terms = list(terms)
-    accept = None
-    n_pairs = 0
-    if contact is not None:
-        V = model.vertex_positions(state)
-        queries = contact.queries(V)
-        barrier = contact.barrier(state, V, queries)
-        n_pairs = len(barrier)
-        if n_pairs:
-            terms.append(barrier)
-        accept = lambda st: not queries.penetrates(model.vertex_positions(st))  # noqa: E731
-    return model.gauss_newton_step(state, pin, terms, accept, newton=newton), n_pairs
+    if contact is None:
+        return model.gauss_newton_step(state, pin, terms, None, newton=newton), 0
+    # the barrier's pair search in the background while the system is assembled
+    job = contact._search_job(state)
+
+    def barrier_terms():
+        barrier = job.result()[1]
+        return [barrier] if len(barrier) else []
+
+    accept = lambda st: not job.result()[0].penetrates(model.vertex_positions(st))  # noqa: E731
+    if newton is None:
+        newton = ModifiedNewton(model, pin, reuse=False)
+    res = newton.step(state, terms, accept, pending=barrier_terms)
+    return res, len(job.result()[1])

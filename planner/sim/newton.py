@@ -23,6 +23,7 @@ import logging
 import numpy as np
 import scipy.sparse as sp
 
+from . import background
 from .primo import PrismModel, RigidState, StepResult, helical_update
 from .solver import PatternSolver
 
@@ -84,17 +85,40 @@ class ModifiedNewton:
         self.factorisations = 0
         self.steps = 0
         self.last_fresh = True  # the last step's factor was the step's own
+        #: ``lookahead(trial)``, called while a trial that lowers the energy waits for
+        #: ``accept``'s verdict (computed in the background): may return
+        #: :meth:`system_ahead` of the trial at the next step's drive (leaving the model's
+        #: drive as it found it), which the next step then uses.
+        self.lookahead = None
+        self._ahead = None
 
     def invalidate(self) -> None:
         """Renew the factor at the next step (e.g. after the drive jumped)."""
         self.renew = True
 
-    def _factor(self, state: RigidState, sparse_terms) -> np.ndarray:
+    def _system(self, state: RigidState):
+        """The sheet's matrix (pattern order, CSC) and gradient (6f,) at ``state`` and the
+        model's drive: the one :attr:`lookahead` prepared when it is for them."""
+        ahead, self._ahead = self._ahead, None
+        if (ahead is not None and ahead[0] is state.R and ahead[1] is state.t
+                and ahead[3] == self.translation_ridge and np.array_equal(ahead[2], self.model.alpha)):
+            return ahead[4]
+        return self._assemble(state)
+
+    def system_ahead(self, state: RigidState):
+        """What :attr:`lookahead` returns: the system at ``state`` and the model's current
+        drive, with the key :meth:`_system` checks."""
+        return (state.R, state.t, self.model.alpha.copy(), self.translation_ridge,
+                self._assemble(state))
+
+    def _assemble(self, state: RigidState):
         vals, g = self.model.system_values(state)
         if self.translation_ridge:
-            A = self.pattern.assemble(vals, translation_ridge=self.translation_ridge)
-        else:
-            A = self.pattern.assemble(vals, RIDGE)
+            return self.pattern.assemble(vals, translation_ridge=self.translation_ridge), g
+        return self.pattern.assemble(vals, RIDGE), g
+
+    def _factor(self, state: RigidState, sparse_terms, system=None) -> np.ndarray:
+        A, g = self._system(state) if system is None else system
         for r, c, v in sparse_terms:
             A = A + self.pattern.extra(r, c, v)
         solver = self._solver if self._solver is not None else self.pattern.solver()
@@ -105,14 +129,22 @@ class ModifiedNewton:
         self.renew = False
         return g
 
-    def step(self, state: RigidState, terms=(), accept=None, max_backtrack: int = 8) -> StepResult:
+    def step(self, state: RigidState, terms=(), accept=None, max_backtrack: int = 8,
+             pending=None) -> StepResult:
         """One step with a backtracking line search (see :meth:`PrismModel.gauss_newton_step`
-        for ``terms`` and ``accept``)."""
+        for ``terms`` and ``accept``). ``pending``: a callable returning more terms, called
+        once the sheet's own system is assembled (work in the background, e.g. the
+        contact barrier's pair search, overlaps the assembly)."""
+        early = None
+        if pending is not None:
+            if not self.reuse or self.solver is None or self.renew or self.age >= self.max_age:
+                early = self._system(state)
+            terms = [*terms, *pending()]
         lins = [term.linearise(state) for term in terms]
         sparse_terms = [lin.sparse for lin in lins if lin.sparse is not None and len(lin.sparse[2])]
         fresh = (not self.reuse or self.solver is None or self.renew or bool(sparse_terms)
                  or self.age >= self.max_age)
-        g = self._factor(state, sparse_terms) if fresh else self.model.gradient(state)
+        g = self._factor(state, sparse_terms, early) if fresh else self.model.gradient(state)
         res, rho = self._search(state, g, lins, terms, accept, max_backtrack)
         if not fresh and (not res.accepted or res.halvings > 0 or rho < self.stall):
             self.renew = True
@@ -173,9 +205,13 @@ class ModifiedNewton:
         step = 1.0
         for halvings in range(max_backtrack + 1):
             new = helical_update(state, U, step)
-            # the energy first: it is cheaper than ``accept`` (a penetration test)
+            # ``accept`` (a penetration test) in the background while the energy is found
+            test = None if accept is None else background.submit(accept, new)
             e1 = total(new)
-            if e1 <= e0 * (1 + 1e-12) + 1e-300 and (accept is None or accept(new)):
+            ok = e1 <= e0 * (1 + 1e-12) + 1e-300
+            if ok and test is not None and self.lookahead is not None and not test.done():
+                self._ahead = self.lookahead(new)  # the next step's work while the test runs
+            if ok and (test is None or test.result()):
                 predicted = -slope * (step - 0.5 * step * step)
                 rho = (e0 - e1) / predicted if predicted > 0 else 1.0
                 if halvings == 0 and self.extrapolate:
