@@ -85,11 +85,12 @@ def test_rounds_lower_omega_until_the_schedule_validates(planned):
     h = [r.validation.hausdorff_rel_max for r in results]
     assert results[chosen].validation.hausdorff_rel_max == min(h)
     assert not results[chosen].validation.accepted
-    # auto (the default side): the missed first round runs again with threads on both sides
+    # auto (the default side): after the missed rounds on one side, one more on both sides
     opts = PlanOptions(strings=StringOptions(omega=0.3, solutions=1), threshold=1e-9, rounds=2)
     sps, results, chosen, anchor = plan_rounds(pattern, mesh, motion, opts)
-    assert [sp.candidates.side for sp in sps][1:] == ["both", "both"]
-    assert [sp.omega for sp in sps] == [0.3, 0.3, 0.3 * 0.25]
+    sides = [sp.candidates.side for sp in sps]
+    assert "both" not in sides[:2] and sides[2] == "both"
+    assert [sp.omega for sp in sps] == [0.3, 0.3 * 0.25, 0.3]
     opts = PlanOptions(strings=StringOptions(omega=0.3, solutions=1), threshold=1.0, rounds=3)
     sps, results, chosen, anchor = plan_rounds(pattern, mesh, motion, opts)
     assert len(sps) == 1 and chosen == 0 and results[0].validation.accepted

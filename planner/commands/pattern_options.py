@@ -148,7 +148,8 @@ def add_string_arguments(p: argparse.ArgumentParser, omega: float = 0.1):
                    help="side of the sheet the threads run on (front = +z, the printed side; "
                         "both: each thread on the side its strings keep clear of the sheet, "
                         "so valleys and mountains can both be pulled; default: the side "
-                        "that keeps more strings)")
+                        "that keeps more strings, and for plan one round more on both sides "
+                        "when no round on it validates)")
     g.add_argument("--min-length", type=float, metavar="MM",
                    help="shortest string (default 5%% of the sheet diagonal)")
     g.add_argument("--mode-crease-height", type=float, default=0.1, metavar="F",

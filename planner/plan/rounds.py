@@ -204,10 +204,10 @@ def plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor=None, progress=Non
     """The Fig. 6 loop: select, validate every solution's per-loop schedule, and lower
     omega until one is within the threshold.
 
-    With ``side="auto"`` the first round runs on the side that keeps more candidates; when
-    none of its solutions is within the threshold, it runs again with threads on both
-    sides (the candidates of each side pooled, :func:`candidate_strings`), and so do the
-    later rounds: one round more than ``o.rounds`` in all.
+    With ``side="auto"`` the rounds run on the side that keeps more candidates; when none
+    of their solutions is within the threshold, one round more runs with threads on both
+    sides (the candidates of each side pooled, :func:`candidate_strings`) at the first
+    round's omega.
 
     Returns
     -------
@@ -273,8 +273,10 @@ def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
     side = o.strings.side
     r = 0
     while r < o.rounds:
-        omega = o.strings.omega * o.omega_factor**r
-        n = len(string_plans)  # this round's index (auto's retry on both sides is one more)
+        # auto's round on both sides (after the rounds on one side) at the first omega
+        extra = side == "both" and o.strings.side == "auto"
+        omega = o.strings.omega * o.omega_factor ** (0 if extra else r)
+        n = len(string_plans)  # this round's index (auto's round on both sides is one more)
         if progress:
             progress(f"strings {n + 1}", 0, None, {"omega": omega})
         sampling = o.strings.sampling if r == 0 and not widen else _widened(o)
@@ -302,11 +304,13 @@ def _plan_rounds(pattern, mesh, motion, o: PlanOptions, anchor, progress, pool):
         if accepted:
             best = min(accepted, key=lambda k: results[k].validation.hausdorff_rel_max)
             return string_plans, results, best, _plan_anchor(results[best], anchors)
-        if side == "auto" and n == 0:
-            # the side that keeps more did not fold it: the same round again with threads
-            # on both sides (mountains and valleys pulled), then the later rounds so
-            log.info("round 1 on the %s side not within the threshold: again with threads on "
-                     "both sides", sp.candidates.side)
+        if side == "auto" and r == o.rounds - 1:
+            # the side that keeps more did not fold it: one round more, with threads on
+            # both sides (mountains and valleys pulled) at the first omega. (The rounds
+            # on one side come first: pooled under the count cap, the two sides' halves
+            # lost diagonal-cp's validation at a lower omega, 3.4% -> 6.4%.)
+            log.info("%d rounds on the %s side not within the threshold: one more with threads "
+                     "on both sides", o.rounds, sp.candidates.side)
             side = "both"
             continue
         r += 1
