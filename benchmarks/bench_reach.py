@@ -2,7 +2,7 @@
 every built-in, one row each (issue 14).
 
     python benchmarks/bench_reach.py [--out DIR] [--only SUBSTRING ...] [--timeout S]
-                                     [--parallel N]
+                                     [--parallel N] [--plan-args ARGS]
 
 Patterns: every file of ``../shared/patterns`` (SVG and FOLD) and every ``builtin:`` name.
 Each plan runs as its own ``stringfold plan PATTERN -o DIR/NAME`` process (what a user
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -40,12 +41,14 @@ def patterns() -> list[str]:
     return files + [f"builtin:{name}" for name in sorted(BUILTINS)]
 
 
-def row(spec: str, out: Path, timeout: float, jobs: int | None = None) -> dict:
+def row(spec: str, out: Path, timeout: float, jobs: int | None = None,
+        extra: list[str] = ()) -> dict:
     name = Path(spec).stem if not spec.startswith("builtin:") else spec.replace(":", "-")
     folder = out / name
     cmd = [sys.executable, "-m", "stringfold.planner.cli", "plan", spec, "-o", str(folder)]
     if jobs:
         cmd += ["--jobs", str(jobs)]
+    cmd += list(extra)
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as err_file:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file, text=True)
@@ -88,6 +91,9 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per plan")
     ap.add_argument("--parallel", type=int, default=os.cpu_count() or 1,
                     help="plans at once, each with --jobs 1 (default: the cores, %(default)s)")
+    ap.add_argument("--plan-args", default="", metavar="ARGS",
+                    help="more flags for every plan, one string (e.g. '--adaptive'); "
+                         "default: none, the defaults the table is about")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,7 +102,7 @@ def main() -> None:
     load0 = os.getloadavg()[0]
     jobs = 1 if args.parallel > 1 else None
     with ThreadPoolExecutor(max(args.parallel, 1)) as pool:
-        futures = [pool.submit(row, spec, out, args.timeout, jobs) for spec in specs]
+        futures = [pool.submit(row, spec, out, args.timeout, jobs, shlex.split(args.plan_args)) for spec in specs]
         for f in as_completed(futures):
             print(json.dumps(f.result()), flush=True)
     rows = [f.result() for f in futures]

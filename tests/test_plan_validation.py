@@ -94,3 +94,33 @@ def test_rounds_lower_omega_until_the_schedule_validates(planned):
     opts = PlanOptions(strings=StringOptions(omega=0.3, solutions=1), threshold=1.0, rounds=3)
     sps, results, chosen, anchor = plan_rounds(pattern, mesh, motion, opts)
     assert len(sps) == 1 and chosen == 0 and results[0].validation.accepted
+
+
+def test_row_substeps_split_only_the_rows_far_above_the_usual_change():
+    from stringfold.planner.plan.simulation import row_substeps
+
+    steady = np.linspace(100.0, 80.0, 6)[:, None] * np.ones((1, 2))
+    assert row_substeps(steady, 1.5).tolist() == [1] * 6
+    jump = np.r_[steady, [[40.0, 79.0]]]  # the last row changes thread 0 by 40 mm, the rest 4
+    assert row_substeps(jump, 1.5).tolist() == [1] * 6 + [7]  # ceil(40 / (1.5 * 4))
+    assert row_substeps(jump, 0.0).tolist() == [1] * 7  # 0: every row in one step
+
+
+@pytest.mark.slow
+def test_a_schedule_row_that_jumps_is_followed_in_sub_steps(planned):
+    """A schedule that reaches the last pose in one big row (as a target motion whose last
+    pose catches up with its drive does): pulled in one step of two iterations the sheet
+    is left behind; in sub-steps of the usual size it folds into the last pose."""
+    import dataclasses
+
+    from stringfold.planner.plan.sim_settings import SimSettings
+
+    pattern, mesh, motion, plan, loops, lengths = planned
+    rows = [1, 2, 3, len(motion.t) - 1]
+    sched = per_loop_schedule(motion.t[rows], lengths[rows], max_speed=5.0)
+    one = validate_schedule(mesh, motion, loops, plan.points.vertex, sched,
+                            settings=dataclasses.replace(SimSettings(), substep_ratio=0.0))
+    sub = validate_schedule(mesh, motion, loops, plan.points.vertex, sched)
+    assert one.hausdorff_rel[-1] > 0.05  # left behind
+    assert sub.hausdorff_rel[-1] < 0.5 * one.hausdorff_rel[-1]
+    assert sub.accepted

@@ -80,7 +80,8 @@ def plan_options_from_args(args):
 
     return PlanOptions(
         strings=string_options_from_args(args), max_angle_deg=args.max_angle,
-        poses=args.motion_poses, threads=args.threads, threshold=args.threshold / 100.0,
+        poses=args.motion_poses, adaptive_motion=args.adaptive, threads=args.threads,
+        threshold=args.threshold / 100.0,
         rounds=args.rounds, omega_factor=args.omega_factor,
         max_speed=None if args.duration is not None else args.max_speed,
         duration=args.duration,
@@ -228,6 +229,11 @@ def register_plan(sub) -> None:
     m.add_argument("--motion-poses", type=int, default=21, metavar="N",
                    help="poses of the target motion; the schedule has one row per pose "
                         "after the flat one (default %(default)s)")
+    m.add_argument("--adaptive", action="store_true",
+                   help="adaptive drive steps converged at every pose (as fold --adaptive) "
+                        "instead of the paper's uniform steps: some targets fold further "
+                        "(waterbomb base 94 instead of 69 deg), but the plans of "
+                        "benchmarks/bench_reach.py validate less often with it")
     add_remesh_arguments(p)
     add_string_arguments(p, omega=0.01)
     t = p.add_argument_group("threads and validation")

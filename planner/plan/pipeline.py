@@ -178,7 +178,7 @@ def _make_plan(pattern, o: PlanOptions, edge_length, min_angle_deg, motion, comp
     remesh = None
     if motion is None:
         fold_progress = stage_progress(progress, "motion")
-        fold = FoldSettings(poses=o.poses, max_angle_deg=o.max_angle_deg)
+        fold = FoldSettings(poses=o.poses, max_angle_deg=o.max_angle_deg, adaptive=o.adaptive_motion)
         if o.remesh is None:
             motion = fold_motion(mesh, fold, fold_progress)
         else:

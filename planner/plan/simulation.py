@@ -51,7 +51,7 @@ TENSION_ROW_STRIDE = 2
 from .sim_settings import SimSettings
 
 __all__ = ["SimSettings", "ThreadTerm", "StringDrivenSheet", "simulate", "SimulatedMotion",
-           "schedule_tensions", "sheet_gradient", "TENSION_SETTLE_ITERATIONS", "THREAD_STRETCH_MM"]
+           "row_substeps", "schedule_tensions", "sheet_gradient", "TENSION_SETTLE_ITERATIONS", "THREAD_STRETCH_MM"]
 
 
 class ThreadTerm:
@@ -324,9 +324,13 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
         Spacers as segments and their lengths.
     """
     sheet = StringDrivenSheet(mesh, thread_segments, anchor, settings, props)
+    lengths = np.asarray(schedule_lengths, dtype=float)
+    substeps = row_substeps(lengths, sheet.settings.substep_ratio)
     R, T, Vs, L, strain = [], [], [], [], []
     for k, t in enumerate(schedule_t):
-        sheet.pull(schedule_lengths[k])
+        for j in range(1, substeps[k]):  # a big row in steps of the usual size
+            sheet.pull(lengths[k - 1] + (lengths[k] - lengths[k - 1]) * (j / substeps[k]))
+        sheet.pull(lengths[k])
         R.append(sheet.state.R.copy())
         T.append(sheet.state.t.copy())
         Vs.append(sheet.vertices)
@@ -336,6 +340,28 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
             progress(k + 1, len(schedule_t), {"t": float(t)})
     return SimulatedMotion(np.asarray(schedule_t), np.array(R), np.array(T), np.array(Vs),
                            np.array(L), np.array(strain))
+
+
+def row_substeps(lengths: np.ndarray, ratio: float) -> np.ndarray:
+    """(k,) int: the steps :func:`simulate` pulls each schedule row in (see
+    :class:`SimSettings` ``substep_ratio``; the first row 1).
+
+    Parameters
+    ----------
+    lengths : (k, q) float
+        Thread lengths at every row (mm).
+    ratio : float
+        Largest row change allowed in one step, over the median row change (0: no limit).
+    """
+    n = np.ones(len(lengths), dtype=int)
+    if ratio <= 0 or len(lengths) < 2 or lengths.shape[1] == 0:
+        return n
+    change = np.abs(np.diff(lengths, axis=0)).max(axis=1)
+    moving = change[change > 0]
+    if len(moving) == 0:
+        return n
+    n[1:] = np.maximum(np.ceil(change / (ratio * np.median(moving)) - 1e-9), 1).astype(int)
+    return n
 
 
 def sheet_gradient(model: PrismModel, state: RigidState) -> np.ndarray:
