@@ -92,7 +92,7 @@ def main() -> None:
     ap.add_argument("--parallel", type=int, default=os.cpu_count() or 1,
                     help="plans at once, each with --jobs 1 (default: the cores, %(default)s)")
     ap.add_argument("--plan-args", default="", metavar="ARGS",
-                    help="more flags for every plan, one string (e.g. '--adaptive'); "
+                    help="more flags for every plan, one string (e.g. --plan-args=--adaptive); "
                          "default: none, the defaults the table is about")
     args = ap.parse_args()
     out = Path(args.out)

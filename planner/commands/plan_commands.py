@@ -80,7 +80,7 @@ def plan_options_from_args(args):
 
     return PlanOptions(
         strings=string_options_from_args(args), max_angle_deg=args.max_angle,
-        poses=args.motion_poses, adaptive_motion=args.adaptive, threads=args.threads,
+        poses=args.motion_poses, motion_steps=args.motion_steps, threads=args.threads,
         threshold=args.threshold / 100.0,
         rounds=args.rounds, omega_factor=args.omega_factor,
         max_speed=None if args.duration is not None else args.max_speed,
@@ -111,6 +111,8 @@ def print_plan_summary(record, out: Path) -> None:
           f"{state}: Hausdorff at most {100 * v['hausdorff_rel_max']:.2f}% of the diagonal "
           f"(threshold {100 * v['threshold']:.1f}%), max strain {100 * v['max_strain']:.2f}%")
     mo = d["motion"]
+    if mo.get("why"):
+        print(f"target motion: {mo['why']}")
     if not mo["stop_reason"].startswith("reached"):
         # the plan follows the target motion it has: one that stopped early is a partial fold
         print(f"warning: the target motion stopped early ({mo['stop_reason']}); the plan folds "
@@ -229,11 +231,12 @@ def register_plan(sub) -> None:
     m.add_argument("--motion-poses", type=int, default=21, metavar="N",
                    help="poses of the target motion; the schedule has one row per pose "
                         "after the flat one (default %(default)s)")
-    m.add_argument("--adaptive", action="store_true",
-                   help="adaptive drive steps converged at every pose (as fold --adaptive) "
-                        "instead of the paper's uniform steps: some targets fold further "
-                        "(waterbomb base 94 instead of 69 deg), but the plans of "
-                        "benchmarks/bench_reach.py validate less often with it")
+    m.add_argument("--motion-steps", choices=("auto", "uniform", "adaptive"), default="auto",
+                   help="drive stepping of the target motion: uniform, the paper's steps "
+                        "(one iteration per degree, as fold); adaptive, converged at every "
+                        "pose (as fold --adaptive); auto (default): uniform, folded again "
+                        "adaptively when its last pose jumps (more than 4 times the median "
+                        "step: it lagged its drive)")
     add_remesh_arguments(p)
     add_string_arguments(p, omega=0.01)
     t = p.add_argument_group("threads and validation")

@@ -219,7 +219,11 @@ def plan_document(plan, files: dict[str, str] | None = None) -> dict:
                    "stop_reason": motion.stop_reason,
                    "max_strain": round(float(worst), 6),
                    "mean_fold_deg_final": round(float(motion.metrics[-1]["mean_abs_fold_angle_deg"]), 4),
-                   "seconds": round(motion.seconds, 3)},
+                   "seconds": round(motion.seconds, 3),
+                   "steps": ("adaptive" if getattr(motion.settings, "adaptive", False)
+                             else "uniform"),
+                   **{k: v for k, v in getattr(plan, "motion_steps", {}).items()
+                      if k in ("last_pose_jump", "why")}},
         "actuation_points": [{"id": i, "u": _r(p, 4), "kind": kd}
                              for i, (p, kd) in enumerate(zip(sp.points.position, sp.points.kind))]
         + [{"id": len(sp.points) + h, "u": _r(x[:2], 4), "kind": "anchor",

@@ -26,14 +26,11 @@ class PlanOptions:
         Selection options; ``strings.omega`` is the first round's omega.
     max_angle_deg, poses : float, int
         Drive cap and pose count of the target motion.
-    adaptive_motion : bool
-        The target motion in adaptive drive steps converged at every pose (``fold
-        --adaptive``) instead of the paper's uniform steps, one Gauss-Newton iteration per
-        degree (default). Measured on the reach table (``benchmarks/bench_reach.py``): the
-        waterbomb base's target then reaches 94 deg instead of 69 and the miura-ori's 85
-        instead of 69, but fewer plans validate (apricot 5.8% instead of 4.7%, diagonal-cp
-        6.5% instead of 3.4%: the string-driven sheet, a few iterations per schedule row,
-        lags as the uniform target does).
+    motion_steps : {"auto", "uniform", "adaptive"}
+        Drive stepping of the target motion (:mod:`~stringfold.planner.plan.target_motion`):
+        ``uniform``, the paper's steps (one iteration per degree, ``stringfold fold``'s
+        default); ``adaptive``, steps converged at every pose (``fold --adaptive``);
+        ``auto`` (default), uniform unless its last pose jumps, then adaptive.
     threads : {"per-string", "loops"}
     threshold : float
         Largest accepted Hausdorff distance over the sheet diagonal.
@@ -72,7 +69,7 @@ class PlanOptions:
     strings: StringOptions = field(default_factory=lambda: StringOptions(omega=0.01))
     max_angle_deg: float = 100.0
     poses: int = 21
-    adaptive_motion: bool = False
+    motion_steps: str = "auto"
     threads: str = "per-string"
     threshold: float = 0.05
     rounds: int = 3
@@ -92,6 +89,11 @@ class PlanOptions:
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use, before any work is done."""
         self.strings.check(where)
+        from .target_motion import MOTION_STEPS
+
+        if self.motion_steps not in MOTION_STEPS:
+            raise PatternError(f"motion steps {self.motion_steps!r}: must be one of "
+                               f"{', '.join(MOTION_STEPS)}", where)
         if self.extra_points:  # the widened sampling of the later rounds must parse too
             import dataclasses
 

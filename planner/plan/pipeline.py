@@ -4,7 +4,8 @@ schedules (``stringfold plan``).
 Stages, each reported through ``progress(stage, done, total, info)``:
 
 1. ``mesh`` and ``motion``: the crease-conforming mesh and the target folding motion
-   (with ``options.remesh``: a pilot motion on the uniform mesh, the sheet remeshed from its
+   (uniform drive steps, or adaptive ones where those lag: :mod:`.target_motion`; with
+   ``options.remesh``: a pilot motion on the uniform mesh, the sheet remeshed from its
    folded pose's curvature and the motion on that mesh; ``inputs["remesh"]`` records it);
 2. per round of the paper's Fig. 6 loop, ``strings``: candidates, modes and the sparse
    selection at that round's omega (``omega * omega_factor**round``), K solutions;
@@ -43,14 +44,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..mesh.adaptive import remeshed_motion
 from ..mesh.meshing import CreaseMesh, mesh_pattern
-from ..motion.folding import FoldingMotion, FoldSettings, fold_motion
+from ..motion.folding import FoldingMotion, FoldSettings
 from ..strings.planning import StringPlan
 from .options import PlanOptions
 from .rounds import SolutionResult, plan_rounds, stage_progress, worker_pool
 from .schedules import Schedule, shared_winch_schedule, uniform_schedule
 from .simulation import schedule_tensions
+from .target_motion import target_motion
 from .diagnosis import Diagnosis, diagnose
 from .interrupts import workers_stopped_on_interrupt
 from .validation import Validation, find_props, thread_segments, validate_schedule
@@ -90,6 +91,7 @@ class Plan:
     winch_search: WinchSearch | None = None
     per_thread: Comparison | None = None  # the chosen threads' per-thread schedule (reference)
     diagnosis: Diagnosis | None = None
+    motion_steps: dict = field(default_factory=dict)  # how the target motion was stepped
 
     @property
     def solution(self) -> SolutionResult:
@@ -175,16 +177,11 @@ def _make_plan(pattern, o: PlanOptions, edge_length, min_angle_deg, motion, comp
     if progress:
         progress("mesh", 1, 1, {"faces": len(mesh.faces)})
     t0 = time.perf_counter()
-    remesh = None
+    remesh, stepping = None, {}
     if motion is None:
-        fold_progress = stage_progress(progress, "motion")
-        fold = FoldSettings(poses=o.poses, max_angle_deg=o.max_angle_deg, adaptive=o.adaptive_motion)
-        if o.remesh is None:
-            motion = fold_motion(mesh, fold, fold_progress)
-        else:
-            pilot_mesh = mesh
-            mesh, motion, remesh, _ = remeshed_motion(pattern, pilot_mesh, fold, o.remesh,
-                                                      fold_progress)
+        fold = FoldSettings(poses=o.poses, max_angle_deg=o.max_angle_deg)
+        mesh, motion, remesh, stepping = target_motion(pattern, mesh, fold, o.motion_steps,
+                                                       o.remesh, stage_progress(progress, "motion"))
     seconds["motion"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     anchor = None if o.anchor is None else np.asarray(o.anchor, dtype=float)
@@ -237,7 +234,7 @@ def _make_plan(pattern, o: PlanOptions, edge_length, min_angle_deg, motion, comp
     if remesh is not None:  # with the field: remesh_from_record makes the sheet again
         load["remesh"] = remesh.summary(with_field=True)
     return Plan(o, pattern, mesh, motion, sps, results, chosen, anchor, uniform, propped,
-                shared, seconds, load, tension, search, per_thread, diagnosis)
+                shared, seconds, load, tension, search, per_thread, diagnosis, stepping)
 
 
 def _side_process(o: PlanOptions):

@@ -1,0 +1,54 @@
+"""The plan's target motion: uniform steps, folded again adaptively when the last pose jumps."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from stringfold.planner import load_pattern
+from stringfold.planner.errors import PatternError
+from stringfold.planner.mesh.meshing import mesh_pattern
+from stringfold.planner.motion.folding import FoldSettings
+from stringfold.planner.plan.options import PlanOptions
+from stringfold.planner.plan.target_motion import JUMP_RATIO, last_pose_jump, target_motion
+
+
+def _motion(folds):
+    return SimpleNamespace(metrics=[{"mean_abs_fold_angle_deg": f} for f in folds])
+
+
+def test_last_pose_jump_is_the_last_step_over_the_median_step():
+    assert last_pose_jump(_motion([0, 5, 10, 15, 20])) == pytest.approx(1.0)
+    # a motion that lagged its drive and caught up in its final iterations
+    assert last_pose_jump(_motion([0, 3, 6, 9, 12, 27])) == pytest.approx(5.0)
+    assert last_pose_jump(_motion([0, 0, 0, 0])) == 0.0  # nothing folds
+    assert last_pose_jump(_motion([0, 10, 40])) == 0.0   # too few poses to tell
+
+
+def test_unknown_motion_steps_are_refused_before_any_work():
+    with pytest.raises(PatternError, match="motion steps 'fast'.*auto, uniform, adaptive"):
+        PlanOptions(motion_steps="fast").check("builtin:curved-pleat")
+
+
+def test_a_motion_that_does_not_jump_keeps_its_uniform_steps():
+    mesh = mesh_pattern(load_pattern("builtin:curved-pleat?pleats=3", epsilon=8.0), 8.0)
+    _, motion, _, stepping = target_motion(mesh.pattern, mesh, FoldSettings(poses=6))
+    assert stepping["steps"] == "uniform" and not motion.settings.adaptive
+    assert stepping["last_pose_jump"] <= JUMP_RATIO and "why" not in stepping
+    _, motion, _, stepping = target_motion(mesh.pattern, mesh, FoldSettings(poses=6), "adaptive")
+    assert stepping == {"steps": "adaptive", "asked": "adaptive"} and motion.settings.adaptive
+
+
+@pytest.mark.slow
+def test_sphere_strip_lags_in_uniform_steps_and_is_folded_again_adaptively():
+    """On the default mesh the uniform motion's last pose catches up with its drive at once;
+    the plan's target is then the adaptive motion, whose poses follow on without a jump."""
+    pattern = load_pattern("builtin:sphere-strip")
+    mesh = mesh_pattern(pattern)
+    _, motion, _, stepping = target_motion(pattern, mesh, FoldSettings(poses=21))
+    assert stepping["steps"] == "adaptive" and motion.settings.adaptive
+    assert stepping["last_pose_jump"] > JUMP_RATIO
+    assert "lagged its drive" in stepping["why"]
+    assert last_pose_jump(motion) < 0.5 * stepping["last_pose_jump"]
+    assert max(m["max_rel_edge_change"] for m in motion.metrics) <= 0.01
+    assert motion.metrics[-1]["mean_abs_fold_angle_deg"] > 60
