@@ -222,10 +222,13 @@ def diagnose(mesh, motion, string_plan, solution, options) -> Diagnosis:
     far = far_side_creases(lagging, side)
     if far:
         other = "back" if side == "front" else "front"
-        tips.insert(0, f"threads on the {other} side too, for the "
-                       f"{'mountains' if away == 'M' else 'valleys'} (--side both: each "
-                       "thread on the side its strings stay clear of), or fewer of them in "
-                       "the pattern")
+        how = "each thread on the side its strings stay clear of"
+        if getattr(options.strings, "side", "") == "auto":  # its one round on both sides ran
+            how += ("; auto's one round on both sides, at the first omega, ended further "
+                    "from the target, and --side both runs every round on both sides")
+        kinds = "mountains" if away == "M" else "valleys"
+        tips.insert(0, f"threads on the {other} side too, for the {kinds} (--side both: "
+                       f"{how}), or fewer of them in the pattern")
     stop = str(getattr(motion, "stop_reason", "") or "")
     stopped = stop if stop and not stop.startswith("reached") else None
     if stopped:
