@@ -10,10 +10,12 @@ from ..sim.material import MATERIALS
 from ..strings.planning import StringOptions
 from .sim_settings import SimSettings
 
-__all__ = ["PlanOptions", "THREADS", "WINCH_MODES"]
+__all__ = ["MOTION_STEPS", "PlanOptions", "THREADS", "WINCH_MODES"]
 
 THREADS = ("per-string", "loops")
 WINCH_MODES = ("auto", "per-thread")
+#: Drive stepping of the plan's target motion (:mod:`.target_motion`).
+MOTION_STEPS = ("auto", "uniform", "adaptive")
 
 
 @dataclass(frozen=True)
@@ -89,8 +91,6 @@ class PlanOptions:
     def check(self, where: str) -> None:
         """Raise PatternError for options no plan can use, before any work is done."""
         self.strings.check(where)
-        from .target_motion import MOTION_STEPS
-
         if self.motion_steps not in MOTION_STEPS:
             raise PatternError(f"motion steps {self.motion_steps!r}: must be one of "
                                f"{', '.join(MOTION_STEPS)}", where)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..mesh.adaptive import remeshed_motion
 from ..motion.folding import FoldingMotion, FoldSettings, fold_motion
+from .options import MOTION_STEPS
 
 log = logging.getLogger(__name__)
 
@@ -32,8 +33,6 @@ __all__ = ["JUMP_RATIO", "MOTION_STEPS", "last_pose_jump", "target_motion"]
 #: ``steps="auto"``: a uniform motion whose last step in mean fold is more than this many
 #: times its median step is folded again with adaptive steps.
 JUMP_RATIO = 4.0
-#: The plan's choices of drive stepping.
-MOTION_STEPS = ("auto", "uniform", "adaptive")
 
 
 def last_pose_jump(motion: FoldingMotion) -> float:
