@@ -157,6 +157,18 @@ def test_anchor_and_strain_wording(page, record):
     assert not re.search(r"(?<!motion )strain at most", text)
 
 
+def test_a_target_motion_folded_again_adaptively_says_why(record):
+    import copy
+
+    again = copy.copy(record)
+    again.doc = copy.deepcopy(record.doc)
+    why = "the uniform motion's last step was 5.8 times its median step"
+    again.doc["motion"].update(steps="adaptive", last_pose_jump=5.8, why=why)
+    text = report.report_html(again)
+    assert f"{again.doc['motion']['stop_reason']}; {why}" in text.replace("&#x27;", "'")
+    assert why not in report.report_html(record).replace("&#x27;", "'")
+
+
 def test_curves_hidden_under_another_are_named():
     t = np.linspace(0, 1, 5)
     curves = [("chosen", t, t), ("uniform", t, t ** 2), ("props", t, t ** 2 + 1e-4)]

@@ -318,6 +318,7 @@ def report_html(record, extra_sections: list[tuple[str, str]] = (), *,
     near = [r for r in hole_rows(record, margin) if r["near_edge"]]
     near_words = (f" <span class='bad'>{len(near)} hole(s) closer than {margin:g} mm to the "
                   "edge</span> (see the rigging)." if near else "")
+    stop_words = mo["stop_reason"] + (f"; {mo['why']}" if mo.get("why") else "")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <title>stringfold plan: {e(d['source'])}</title><style>{CSS}</style></head><body>
@@ -325,7 +326,7 @@ def report_html(record, extra_sections: list[tuple[str, str]] = (), *,
 <p>{verdict}. {len(sol['strings'])} strings on {len(sol['loops'])} threads, {n_winch}
 winch(es); the schedule takes {s['time_s'][-1]:.1f} s. Sheet {d['pattern']['sheet_size_mm'][0]:.1f}
 &times; {d['pattern']['sheet_size_mm'][1]:.1f} mm, mesh of {m['faces']} faces; target motion of
-{mo['poses']} poses to a mean fold of {mo['mean_fold_deg_final']:.1f}&deg; ({e(mo['stop_reason'])});
+{mo['poses']} poses to a mean fold of {mo['mean_fold_deg_final']:.1f}&deg; ({e(stop_words)});
 max strain of the target motion {_pct(mo['max_strain'])} ({STRAIN_MEANS}, over the target
 poses; the simulated sheet's is in the validation tables).{near_words}</p>
 {why}
