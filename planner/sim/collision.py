@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-__all__ = ["coincident_ids", "edge_face_intersections", "face_planes", "rest_geometry", "segment_triangle_hits", "point_triangle_distance",
+__all__ = ["coincident_ids", "edge_face_intersections", "face_geometry", "face_planes", "rest_geometry", "segment_triangle_hits", "point_triangle_distance",
            "vertex_face_pairs", "min_clearance", "PoseQueries"]
 
 
@@ -22,7 +22,8 @@ def _pairs(points: np.ndarray, centres, r: float):
     return res["i"].astype(int), res["j"].astype(int)
 
 
-def _face_geometry(V, faces):
+def face_geometry(V: np.ndarray, faces: np.ndarray):
+    """Points ``V[faces]`` (f, 3, 3), centres (f, 3) and bounding radii (f,) of the faces."""
     p = V[faces]
     centre = p.mean(axis=1)
     radius = np.linalg.norm(p - centre[:, None], axis=2).max(axis=1)
@@ -75,7 +76,7 @@ def edge_face_intersections(V: np.ndarray, faces: np.ndarray, edges: np.ndarray,
     (k, 2) int
         Unique (edge, face) pairs.
     """
-    p, centre, radius = _face_geometry(V, faces)
+    p, centre, radius = face_geometry(V, faces)
     fa, fb = overlapping_faces(centre, radius)
     hit_u, hit_w, hit_f = face_pair_crossings(V, faces, p, fa, fb, ids)
     if len(hit_f) == 0:
@@ -298,7 +299,7 @@ def vertex_face_pairs(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, radius
     """
     rest_c, rest_r = rest_geometry(rest, faces) if rest_faces is None else rest_faces
     if queries is None:
-        p, centre, rad = _face_geometry(V, faces)
+        p, centre, rad = face_geometry(V, faces)
         tree = centre
     else:
         p, centre, rad, tree = queries.p, queries.centre, queries.radius, queries.tree
@@ -334,7 +335,7 @@ def min_clearance(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, exclude: f
     ``|v - centre| - radius`` is below the best upper bound ``|v - centre|`` (a point of
     the face), so the result is that of examining every pair.
     """
-    p, centre, rad = _face_geometry(V, faces)
+    p, centre, rad = face_geometry(V, faces)
     vi, fi = _pairs(V, centre, search + rad.max())
     if len(vi) == 0:
         return float("inf")
@@ -378,13 +379,16 @@ class PoseQueries:
         Vertex ids for the touch tests (:func:`coincident_ids`).
     pairs : (i, j), optional
         The face pairs within ``margin`` on ``V`` (:func:`overlapping_faces` with ``margin / 2``).
+    geometry : ((f, 3, 3), (f, 3), (f,)) float, optional
+        :func:`face_geometry` of ``V`` (the points, centres and bounding radii of the
+        faces), when the caller has it.
     """
 
     def __init__(self, V: np.ndarray, faces: np.ndarray, edges: np.ndarray, margin: float,
-                 ids: np.ndarray | None = None, pairs=None):
+                 ids: np.ndarray | None = None, pairs=None, geometry=None):
         self.V, self.faces, self.edges, self.margin = V, faces, edges, float(margin)
         self.ids = ids
-        self.p, self.centre, self.radius = _face_geometry(V, faces)
+        self.p, self.centre, self.radius = face_geometry(V, faces) if geometry is None else geometry
         self.tree = cKDTree(self.centre)
         self.pairs = pairs
         self.full_tests = 0
@@ -393,12 +397,13 @@ class PoseQueries:
     def _crossing(self, V, p, fa, fb) -> bool:
         return len(face_pair_crossings(V, self.faces, p, fa, fb, self.ids)[2]) > 0
 
-    def penetrates(self, V: np.ndarray) -> bool:
-        """Whether a trial pose ``V`` (n, 3) of the same mesh has an edge through a face."""
+    def penetrates(self, V: np.ndarray, geometry=None) -> bool:
+        """Whether a trial pose ``V`` (n, 3) of the same mesh has an edge through a face
+        (``geometry``: :func:`face_geometry` of ``V``, when the caller has it)."""
         moved = float(np.sqrt(np.einsum("ij,ij->i", V - self.V, V - self.V).max()))
         if self.full_tests + self.local_tests == 0 or not moved < 0.5 * self.margin:
             self.full_tests += 1
-            p, centre, radius = _face_geometry(V, self.faces)
+            p, centre, radius = face_geometry(V, self.faces) if geometry is None else geometry
             return self._crossing(V, p, *overlapping_faces(centre, radius))
         if self.pairs is None:
             self.pairs = overlapping_faces(self.centre, self.radius, 0.5 * self.margin)

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from .collision import (PoseQueries, coincident_ids, edge_face_intersections, rest_geometry,
-                        vertex_face_pairs)
+from .collision import (PoseQueries, coincident_ids, edge_face_intersections, face_geometry,
+                        rest_geometry, vertex_face_pairs)
 from . import background
 from .newton import ModifiedNewton
 from .primo import PrismModel, RigidState
@@ -138,10 +138,12 @@ class ContactGuard:
         self.ids = coincident_ids(mesh.vertices, 1e-9 * max(mesh.pattern.diagonal, 1.0))
         self.rest_faces = rest_geometry(mesh.vertices, f)
 
-    def queries(self, V: np.ndarray) -> PoseQueries:
+    def queries(self, V: np.ndarray, geometry=None) -> PoseQueries:
         """The spatial structure of pose ``V`` for its barrier and the penetration tests of
-        the steps from it (margin: twice the barrier's reach)."""
-        return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat, self.ids)
+        the steps from it (margin: twice the barrier's reach; ``geometry``: the faces'
+        :func:`~stringfold.planner.sim.collision.face_geometry` on ``V``, when known)."""
+        return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat, self.ids,
+                           geometry=geometry)
 
     def barrier(self, state: RigidState, V: np.ndarray,
                 queries: PoseQueries | None = None) -> ContactBarrier:
@@ -161,22 +163,44 @@ class ContactGuard:
         side = np.sign(sgn[keep])
         return ContactBarrier(self.model, cf[keep], cv[keep], ck[keep], side, self.dhat, self.kappa)
 
-    def search(self, state: RigidState, V: np.ndarray):
+    def _pose(self, state: RigidState):
+        """Vertex positions and face geometry of ``state``: those the last trial test
+        computed when it was of this state (the trial the line search accepted), so the
+        next step's search does not compute them again."""
+        last = getattr(self, "_tested", None)
+        if last is not None and last[0] is state.R and last[1] is state.t:
+            return last[2], last[3]
+        V = self.model.vertex_positions(state)
+        return V, face_geometry(V, self.mesh.faces)
+
+    def search(self, state: RigidState, V: np.ndarray | None = None):
         """The pose's :meth:`queries` and :meth:`barrier`."""
-        queries = self.queries(V)
+        if V is None:
+            V, geometry = self._pose(state)
+        else:
+            geometry = None
+        queries = self.queries(V, geometry)
         return queries, self.barrier(state, V, queries)
+
+    def trial_penetrates(self, queries: PoseQueries, state: RigidState) -> bool:
+        """Whether the line search's trial ``state`` penetrates (``queries``: those of the
+        pose it steps from); keeps the trial's positions and face geometry for
+        :meth:`search`."""
+        V = self.model.vertex_positions(state)
+        geometry = face_geometry(V, self.mesh.faces)
+        self._tested = (state.R, state.t, V, geometry)
+        return queries.penetrates(V, geometry)
 
     def prefetch(self, state: RigidState) -> None:
         """Start :meth:`search` of ``state`` in the background for a :func:`contact_step`
         from it (a likely next state: the trial the line search is testing)."""
-        V = self.model.vertex_positions(state)
-        self._prefetched = (state.R, state.t, background.submit(self.search, state, V))
+        self._prefetched = (state.R, state.t, background.submit(self.search, state))
 
     def _search_job(self, state: RigidState):
         pre, self._prefetched = getattr(self, "_prefetched", None), None
         if pre is not None and pre[0] is state.R and pre[1] is state.t:
             return pre[2]
-        return background.submit(self.search, state, self.model.vertex_positions(state))
+        return background.submit(self.search, state)
 
     def penetrates(self, state: RigidState) -> bool:
         V = self.model.vertex_positions(state)
@@ -203,7 +227,7 @@ def contact_step(model: PrismModel, state: RigidState, pin: int, contact: "Conta
         barrier = job.result()[1]
         return [barrier] if len(barrier) else []
 
-    accept = lambda st: not job.result()[0].penetrates(model.vertex_positions(st))  # noqa: E731
+    accept = lambda st: not contact.trial_penetrates(job.result()[0], st)  # noqa: E731
     if newton is None:
         newton = ModifiedNewton(model, pin, reuse=False)
     res = newton.step(state, terms, accept, pending=barrier_terms)

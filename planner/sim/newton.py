@@ -205,13 +205,17 @@ class ModifiedNewton:
         step = 1.0
         for halvings in range(max_backtrack + 1):
             new = helical_update(state, U, step)
-            # ``accept`` (a penetration test) in the background while the energy is found
-            test = None if accept is None else background.submit(accept, new)
             e1 = total(new)
-            ok = e1 <= e0 * (1 + 1e-12) + 1e-300
-            if ok and test is not None and self.lookahead is not None and not test.done():
-                self._ahead = self.lookahead(new)  # the next step's work while the test runs
-            if ok and (test is None or test.result()):
+            if not e1 <= e0 * (1 + 1e-12) + 1e-300:
+                step *= 0.5
+                continue
+            # ``accept`` (a penetration test) only for a trial that lowers the energy (the
+            # full step of a drive step rarely does), in the background while the next
+            # step's work goes on
+            test = None if accept is None else background.submit(accept, new)
+            if test is not None and self.lookahead is not None and not test.done():
+                self._ahead = self.lookahead(new)
+            if test is None or test.result():
                 predicted = -slope * (step - 0.5 * step * step)
                 rho = (e0 - e1) / predicted if predicted > 0 else 1.0
                 if halvings == 0 and self.extrapolate:

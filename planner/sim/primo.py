@@ -194,7 +194,7 @@ class PrismModel:
         self._s = self._r.sum(axis=1)  # (e,)
         blk = np.arange(6)
         self._grad_rows = np.r_[(6 * fi[:, None] + blk).ravel(), (6 * fj[:, None] + blk).ravel()]
-        self._rest_cache = None
+        self._rest_cache = []
         self._state_cache: dict = {}
         self.n_faces = len(self.faces)
         nv = len(self.vertices)
@@ -245,13 +245,15 @@ class PrismModel:
 
     def _rest_t(self):
         """Rest points of :meth:`rest_points` as (e, 3, 6) arrays (coordinates by points),
-        cached for the current ``alpha``."""
-        key = self._rest_cache
-        if key is None or not np.array_equal(key[0], self.alpha):
-            xi, xj = self.rest_points()
-            key = (self.alpha.copy(), np.ascontiguousarray(xi.transpose(0, 2, 1)),
-                   np.ascontiguousarray(xj.transpose(0, 2, 1)))
-            self._rest_cache = key
+        cached for the last two drives (a uniform drive's step and the next step's system,
+        assembled ahead, alternate between two)."""
+        for key in self._rest_cache:
+            if np.array_equal(key[0], self.alpha):
+                return key[1], key[2]
+        xi, xj = self.rest_points()
+        key = (self.alpha.copy(), np.ascontiguousarray(xi.transpose(0, 2, 1)),
+               np.ascontiguousarray(xj.transpose(0, 2, 1)))
+        self._rest_cache = [key, *self._rest_cache[:1]]
         return key[1], key[2]
 
     def _posed(self, state: RigidState):
