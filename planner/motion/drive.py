@@ -18,137 +18,19 @@ from __future__ import annotations
 
 import logging
 import math
-import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..sim.collision import min_clearance
-from ..sim.contact import ContactGuard, contact_step
-from ..sim.newton import ModifiedNewton
-from ..sim.primo import PrismModel, RigidState, helical_update
+from ..sim.contact import contact_step
+from ..sim.primo import RigidState, helical_update
+from .drive_context import DriveContext, DriveOutcome, refuse_pose
 from .recovery import recover_strain
 
 log = logging.getLogger(__name__)
 
 __all__ = ["DriveContext", "DriveOutcome", "adaptive_drive", "contact_cap", "converge", "fixed_drive",
            "lookahead", "predict", "predicted_start", "refuse_pose", "track_stall"]
-
-
-@dataclass
-class DriveContext:
-    """What the stepping needs of the motion being computed.
-
-    Attributes
-    ----------
-    model : PrismModel
-    pin : int
-    contact : ContactGuard or None
-    newton : ModifiedNewton
-    sign, mag : (e_inner,) float
-        Direction and target magnitude (rad) of every interior edge's drive.
-    folds : (e_inner,) bool
-        Interior edges on folding creases.
-    diagonal : float
-        The flat sheet's diagonal (mm).
-    settings : FoldSettings
-    """
-
-    model: PrismModel
-    pin: int
-    contact: ContactGuard | None
-    newton: ModifiedNewton
-    sign: np.ndarray
-    mag: np.ndarray
-    folds: np.ndarray
-    diagonal: float
-    settings: object
-    edges: np.ndarray | None = None      # (e, 2) mesh edges, for the strain check
-    deadline: float | None = None        # time.perf_counter() value that ends the motion
-
-    def check(self, state: RigidState) -> str | None:
-        """Why ``state`` may not join the motion: "diverged" (values not finite),
-        "strain" (an edge stretched beyond ``settings.max_strain``), "time" (past the
-        deadline); None when it may."""
-        if not (np.isfinite(state.R).all() and np.isfinite(state.t).all()):
-            return "diverged"
-        if self.edges is not None and self.settings.max_strain is not None:
-            V = self.model.vertex_positions(state)
-            if not np.isfinite(V).all():
-                return "diverged"
-            rest = self.model.vertices
-            e = self.edges
-            now = np.linalg.norm(V[e[:, 1]] - V[e[:, 0]], axis=1)
-            was = np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1)
-            self.last_strain = float(np.abs(now / was - 1).max())
-            if self.last_strain > self.settings.max_strain:
-                return "strain"
-        if self.deadline is not None and time.perf_counter() > self.deadline:
-            return "time"
-        return None
-
-    @property
-    def centres(self) -> np.ndarray:
-        """(f, 3) float: the faces' flat centroids."""
-        if not hasattr(self, "_centres"):
-            self._centres = self.model.vertices[self.model.faces].mean(axis=1)
-        return self._centres
-
-    follow: bool = False                 # creases follow the sheet (see ``set_drive``)
-
-    def set_drive(self, drive: float, state: RigidState | None = None) -> None:
-        """Drive angles of every interior edge at ``drive`` (rad): each crease at
-        ``min(target, drive)`` (``settings.drive == "equal"``, the paper's), or at the
-        same fraction ``drive / top`` of its target (``"proportional"``, the default),
-        ``top`` the largest target. While ``follow`` (and given the current ``state``),
-        no edge is driven more than ``settings.follow_lead_deg`` beyond the angle it has
-        folded to: creases that the sheet cannot fold at the drive's rate follow it
-        instead of stretching it."""
-        if getattr(self.settings, "drive", "equal") == "proportional":
-            top = float(self.mag.max()) if len(self.mag) else 0.0
-            mag = self.mag * (min(drive / top, 1.0) if top > 0 else 0.0)
-        else:
-            mag = np.minimum(self.mag, drive)
-        if self.follow and state is not None:
-            folded = np.maximum(self.sign * self.model.fold_angles(state), 0.0)
-            mag = np.minimum(mag, folded + math.radians(getattr(self.settings, "follow_lead_deg", 2.0)))
-        self.model.alpha = self.sign * mag
-
-    def folded(self, state: RigidState) -> float:
-        """Mean |fold angle| over the folding creases' edges (rad)."""
-        return float(np.abs(self.model.fold_angles(state)[self.folds]).mean())
-
-
-@dataclass
-class DriveOutcome:
-    """The poses stepped through and why the stepping ended.
-
-    ``end`` is "done", "locked" (every step refused), "stalled" (in contact without fold
-    progress), "strain" (the next pose would pass the strain limit), "diverged" (values
-    not finite) or "time" (past the time limit; that pose is kept); ``drive`` the drive
-    then (rad), ``folded`` the mean fold (rad), ``strain`` the offending strain.
-    """
-
-    history: list
-    end: str = "done"
-    drive: float = 0.0
-    folded: float = 0.0
-    strain: float = 0.0
-    follow_from: float | None = None     # drive (rad) from which the creases followed the sheet
-
-
-def refuse_pose(ctx: DriveContext, out: DriveOutcome, state: RigidState, drive: float) -> bool:
-    """Check a new pose; on a problem record it in ``out`` and say so (a pose past the
-    time limit is kept, the others are not)."""
-    why = ctx.check(state)
-    if why is None:
-        return False
-    if why == "time":
-        out.history.append((drive, state))
-    out.end, out.drive = why, drive
-    out.strain = getattr(ctx, "last_strain", 0.0)
-    out.folded = ctx.folded(state) if why != "diverged" else 0.0
-    return True
 
 
 def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: float,
@@ -176,7 +58,12 @@ def converge(ctx: DriveContext, state: RigidState, tol_deg: float, tol_pos: floa
     done, n_pairs = 0, 0
     best, since = math.inf, 0
     for _ in range(max_iterations):
-        res, n_pairs = contact_step(model, state, ctx.pin, ctx.contact, newton=ctx.newton)
+        # the next iteration's system and barrier search while the trial's test runs
+        ctx.newton.lookahead = lookahead(ctx, None)
+        try:
+            res, n_pairs = contact_step(model, state, ctx.pin, ctx.contact, newton=ctx.newton)
+        finally:
+            ctx.newton.lookahead = None
         if not res.accepted:
             log.debug("converge: step refused after %d iterations", done)
             return state, done, False, n_pairs
@@ -276,8 +163,9 @@ def track_stall(ctx, outcome, state, drive, h, in_contact, best):
 
 def lookahead(ctx: DriveContext, drive: float):
     """A :attr:`ModifiedNewton.lookahead <stringfold.planner.sim.newton.ModifiedNewton.lookahead>`
-    for the step to ``drive`` (rad) from the trial being tested: its barrier search starts
-    in the background and its system is assembled, the model's drive left as it was."""
+    for the step to ``drive`` (rad; None: the next iteration at the current drive) from the
+    trial being tested: its barrier search starts in the background and its system is
+    assembled, the model's drive left as it was."""
     model, newton = ctx.model, ctx.newton
 
     def ahead(trial: RigidState):
@@ -285,10 +173,13 @@ def lookahead(ctx: DriveContext, drive: float):
             ctx.contact.prefetch(trial)
         saved = model.alpha
         try:
-            ctx.set_drive(drive, trial)
+            if drive is not None:
+                ctx.set_drive(drive, trial)
             return newton.system_ahead(trial)
         finally:
             model.alpha = saved
+            ctx.shape_check(trial)  # the trial's strain and fold, while its test runs
+            ctx.folded(trial)
 
     return ahead
 

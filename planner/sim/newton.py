@@ -174,22 +174,21 @@ class ModifiedNewton:
             x = self.solver.solve(gp)
         return -P.scatter(x)
 
-    def _extrapolate(self, state, U, slope, e0, e1, new, total, accept):
+    def _extrapolate(self, state, U, slope, e0, e1, total):
         """A longer step along ``U`` where the energy's parabola through ``e(0)``, its
         slope and ``e(1)`` has its minimum beyond 1 (the Gauss-Newton matrix overrates
         the curvature along the sheet's soft modes, so full steps converge only linearly
-        there); kept only when it lowers the energy further and is accepted."""
+        there): ``(state, energy, step)`` when it lowers the energy further (the caller
+        still tests it), else None."""
         curv = e1 - e0 - slope
         if not curv > 0:
-            return new, e1, 1.0
+            return None
         s_opt = min(-slope / (2 * curv), self.extrapolate)
         if s_opt < 1.5:
-            return new, e1, 1.0
+            return None
         far = helical_update(state, U, s_opt)
         e2 = total(far)
-        if e2 < e1 and (accept is None or accept(far)):
-            return far, e2, s_opt
-        return new, e1, 1.0
+        return (far, e2, s_opt) if e2 < e1 else None
 
     def _search(self, state, g, lins, terms, accept, max_backtrack):
         for lin in lins:
@@ -211,15 +210,20 @@ class ModifiedNewton:
                 continue
             # ``accept`` (a penetration test) only for a trial that lowers the energy (the
             # full step of a drive step rarely does), in the background while the next
-            # step's work goes on
+            # step's work goes on: the longer step's energy and, for the trial likely to
+            # be kept, the next step's system (:attr:`lookahead`)
             test = None if accept is None else background.submit(accept, new)
-            if test is not None and self.lookahead is not None and not test.done():
-                self._ahead = self.lookahead(new)
+            far = (self._extrapolate(state, U, slope, e0, e1, total)
+                   if halvings == 0 and self.extrapolate else None)
+            test_far = None if far is None or accept is None else background.submit(accept, far[0])
+            likely, pending = (new, test) if far is None else (far[0], test_far)
+            if pending is not None and self.lookahead is not None and not pending.done():
+                self._ahead = self.lookahead(likely)
             if test is None or test.result():
                 predicted = -slope * (step - 0.5 * step * step)
                 rho = (e0 - e1) / predicted if predicted > 0 else 1.0
-                if halvings == 0 and self.extrapolate:
-                    new, e1, step = self._extrapolate(state, U, slope, e0, e1, new, total, accept)
+                if far is not None and (test_far is None or test_far.result()):
+                    new, e1, step = far
                 return StepResult(new, e1, e0, float(np.abs(step * U[:, :3]).max()),
                                   halvings, True), rho
             step *= 0.5

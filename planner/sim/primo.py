@@ -194,7 +194,7 @@ class PrismModel:
         self._s = self._r.sum(axis=1)  # (e,)
         blk = np.arange(6)
         self._grad_rows = np.r_[(6 * fi[:, None] + blk).ravel(), (6 * fj[:, None] + blk).ravel()]
-        self._rest_cache = []
+        self._rest_cache, self._rest_parts = [], None
         self._state_cache: dict = {}
         self.n_faces = len(self.faces)
         nv = len(self.vertices)
@@ -227,21 +227,8 @@ class PrismModel:
 
         Returns (xi, xj), each (e, 6, 3): (a, b, a-, b-, a+, b+). The prism normals are
         inclined by +-alpha/2 about the edge (eq. 14), face i's and face j's in opposite
-        senses, so a nonzero alpha asks the two faces to turn against each other.
-        """
-        z = np.array([0.0, 0.0, 1.0])
-        x = self.edge_dir
-        side = np.cross(z, x)  # points into face i
-        # Eq. 14 with the paper's sign (positive = mountain) turned to ours (valley
-        # positive): incline by -alpha/2 on face i's side, +alpha/2 on face j's.
-        half = -0.5 * self.alpha[:, None]
-        ni = np.cos(half) * z - np.sin(half) * side
-        nj = np.cos(half) * z + np.sin(half) * side
-        pa, pb = self.vertices[self.ea], self.vertices[self.eb]
-        h = self.h[:, None]
-        def pts(n):
-            return np.stack([pa, pb, pa - h * n, pb - h * n, pa + h * n, pb + h * n], axis=1)
-        return pts(ni), pts(nj)
+        senses, so a nonzero alpha asks the two faces to turn against each other."""
+        return tuple(x.transpose(0, 2, 1) for x in self._rest_t())
 
     def _rest_t(self):
         """Rest points of :meth:`rest_points` as (e, 3, 6) arrays (coordinates by points),
@@ -250,9 +237,20 @@ class PrismModel:
         for key in self._rest_cache:
             if np.array_equal(key[0], self.alpha):
                 return key[1], key[2]
-        xi, xj = self.rest_points()
-        key = (self.alpha.copy(), np.ascontiguousarray(xi.transpose(0, 2, 1)),
-               np.ascontiguousarray(xj.transpose(0, 2, 1)))
+        if self._rest_parts is None:
+            # point k = (a or b) -+ h n (k = 2..5), n = cos(alpha/2) z -+ sin(alpha/2) side:
+            # the edge ends, and the normal's z and side parts scaled by h, once per model
+            z = np.array([0.0, 0.0, 1.0])
+            side = np.cross(z, self.edge_dir)  # points into face i
+            ends = np.stack([self.vertices[self.ea], self.vertices[self.eb]] * 3, axis=2)
+            sign = np.array([0.0, 0.0, -1.0, -1.0, 1.0, 1.0]) * self.h[:, None]  # (e, 6)
+            self._rest_parts = (ends, z[None, :, None] * sign[:, None, :], side[:, :, None] * sign[:, None, :])
+        ends, zh, sh = self._rest_parts
+        # Eq. 14 with the paper's sign (positive = mountain) turned to ours (valley
+        # positive): incline by -alpha/2 on face i's side, +alpha/2 on face j's.
+        half = -0.5 * self.alpha[:, None, None]
+        base, tilt = ends + np.cos(half) * zh, np.sin(half) * sh
+        key = (self.alpha.copy(), base - tilt, base + tilt)
         self._rest_cache = [key, *self._rest_cache[:1]]
         return key[1], key[2]
 
