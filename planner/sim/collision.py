@@ -129,7 +129,7 @@ def overlapping_faces(centre: np.ndarray, radius: np.ndarray, margin: float = 0.
     return np.minimum(i, j), np.maximum(i, j)
 
 
-def face_pair_crossings(V, faces, p, fa, fb, ids=None, planes=None):
+def face_pair_crossings(V, faces, p, fa, fb, ids=None, planes=None, certified=None):
     """The sides of face ``fa[k]`` that pass through face ``fb[k]`` and vice versa,
     among the sides that do not touch the other face.
 
@@ -145,6 +145,10 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None, planes=None):
         Vertex ids for the touch test.
     planes : ((f, 3) float, (f,) float), optional
         :func:`face_planes` of ``p``.
+    certified : (n_ids,) bool, optional
+        Vertices (by id) whose fans cannot cross themselves
+        (:meth:`~stringfold.planner.sim.fans.FanCertificate.flat`): pairs that share one
+        of them and no other vertex are not tested.
 
     Returns
     -------
@@ -161,7 +165,11 @@ def face_pair_crossings(V, faces, p, fa, fb, ids=None, planes=None):
     # (column by column: numpy's reductions over a length-3 axis are slow)
     a_in_b = [(a == B[0]) | (a == B[1]) | (a == B[2]) for a in A]
     b_in_a = [(b == A[0]) | (b == A[1]) | (b == A[2]) for b in B]
-    keep = (a_in_b[0].astype(np.int8) + a_in_b[1] + a_in_b[2]) <= 1  # sharing a side: none
+    shared = a_in_b[0].astype(np.int8) + a_in_b[1] + a_in_b[2]
+    keep = shared <= 1  # sharing a side: none
+    if certified is not None:  # sharing a vertex whose fan cannot cross itself: none
+        vertex = np.where(a_in_b[0], A[0], np.where(a_in_b[1], A[1], A[2]))
+        keep &= (shared == 0) | ~np.take(certified, vertex)
     fa, fb = fa[keep], fb[keep]
     a_in_b = [x[keep] for x in a_in_b]
     b_in_a = [x[keep] for x in b_in_a]
@@ -382,12 +390,16 @@ class PoseQueries:
     geometry : ((f, 3, 3), (f, 3), (f,)) float, optional
         :func:`face_geometry` of ``V`` (the points, centres and bounding radii of the
         faces), when the caller has it.
+    fans : FanCertificate, optional
+        The mesh's :class:`~stringfold.planner.sim.fans.FanCertificate`: the tests skip the
+        face pairs meeting only at a vertex whose fan it certifies on the trial (the same
+        verdicts, a third of the time at 5k faces).
     """
 
     def __init__(self, V: np.ndarray, faces: np.ndarray, edges: np.ndarray, margin: float,
-                 ids: np.ndarray | None = None, pairs=None, geometry=None):
+                 ids: np.ndarray | None = None, pairs=None, geometry=None, fans=None):
         self.V, self.faces, self.edges, self.margin = V, faces, edges, float(margin)
-        self.ids = ids
+        self.ids, self.fans = ids, fans
         self.p, self.centre, self.radius = face_geometry(V, faces) if geometry is None else geometry
         self.tree = cKDTree(self.centre)
         self.pairs = pairs
@@ -395,7 +407,9 @@ class PoseQueries:
         self.local_tests = 0
 
     def _crossing(self, V, p, fa, fb) -> bool:
-        return len(face_pair_crossings(V, self.faces, p, fa, fb, self.ids)[2]) > 0
+        planes = face_planes(p)
+        certified = None if self.fans is None else self.fans.flat(V, planes[0])
+        return len(face_pair_crossings(V, self.faces, p, fa, fb, self.ids, planes, certified)[2]) > 0
 
     def penetrates(self, V: np.ndarray, geometry=None) -> bool:
         """Whether a trial pose ``V`` (n, 3) of the same mesh has an edge through a face

@@ -20,6 +20,7 @@ from scipy.sparse import csr_matrix
 from .collision import (PoseQueries, coincident_ids, edge_face_intersections, face_geometry,
                         rest_geometry, vertex_face_pairs)
 from . import background
+from .fans import FanCertificate
 from .newton import ModifiedNewton
 from .primo import PrismModel, RigidState
 from .terms import Linearisation
@@ -137,13 +138,14 @@ class ContactGuard:
         # Vertices that coincide on the flat sheet (a seam of an imported mesh) touch.
         self.ids = coincident_ids(mesh.vertices, 1e-9 * max(mesh.pattern.diagonal, 1.0))
         self.rest_faces = rest_geometry(mesh.vertices, f)
+        self.fans = FanCertificate(f, n, self.ids)
 
     def queries(self, V: np.ndarray, geometry=None) -> PoseQueries:
         """The spatial structure of pose ``V`` for its barrier and the penetration tests of
         the steps from it (margin: twice the barrier's reach; ``geometry``: the faces'
         :func:`~stringfold.planner.sim.collision.face_geometry` on ``V``, when known)."""
         return PoseQueries(V, self.mesh.faces, self.mesh.edges, 2 * self.dhat, self.ids,
-                           geometry=geometry)
+                           geometry=geometry, fans=self.fans)
 
     def barrier(self, state: RigidState, V: np.ndarray,
                 queries: PoseQueries | None = None) -> ContactBarrier:
