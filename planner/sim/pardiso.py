@@ -6,8 +6,7 @@ The matrix of the prism model keeps its pattern along a whole motion
 (phase 11: METIS ordering, elimination tree, supernodes) runs once and every iteration is
 only its numeric factorisation (phase 22) and solve (phase 33). Measured on wavy pleats at
 5146 faces (30,870 unknowns, 2 cores, idle): analysis 0.16 s once, factorisation 0.045 s
-on one thread (0.022 s on two), against 0.26-0.30 s for SuperLU in nested-dissection order;
-a solve 3 ms with the two-level factorisation (``iparm[23] = 1``), 11 ms with the classic.
+on one thread (0.022 s on two), against 0.26-0.30 s for SuperLU in nested-dissection order.
 
 The library is MKL's ``mkl_rt`` (the ``mkl`` wheel, x86_64 only), called through ctypes on
 its documented C interface (``pardiso``, ``MKL_Domain_Set_Num_Threads``),
@@ -128,11 +127,11 @@ class PardisoSPD:
         self.iparm[7] = 0     # no iterative refinement
         self.iparm[9] = 8     # pivot perturbation 1e-8 (not used for SPD)
         self.iparm[17] = -1   # report nonzeros of the factor
-        # two-level parallel factorisation: reproducible with iparm[33] too (the same bits
-        # in 40 factorisations and solves, across processes and with the other core
-        # busy), and its solve is 3-4x faster than the classic one's (wavy pleats at 5146
-        # faces, 2 threads: 2.9 instead of 11 ms; the factorisation 28 instead of 34 ms)
-        self.iparm[23] = 1
+        # classic parallel factorisation: reproducible. (The two-level one, iparm[23] = 1,
+        # solves 3-4x faster, 3 instead of 11 ms at 5146 faces, and gave the same bits run
+        # after run in one environment, but not in a sweep's dask worker, whose plans then
+        # differed from the same plan run in the foreground.)
+        self.iparm[23] = 0
         self.iparm[26] = 0    # no matrix checker
         self.iparm[33] = THREADS  # threads of the reproducible (CNR) mode
         self.iparm[34] = 1    # zero-based indices
