@@ -29,10 +29,11 @@ from enum import Enum
 import numpy as np
 
 from ..mesh.meshing import CreaseMesh
-from ..patterns.model import Assignment
+from ..sim import background
 from ..sim.contact import ContactGuard
 from ..sim.newton import ModifiedNewton
 from ..sim.primo import PrismModel
+from .sheet_model import build_model, crease_drive, default_pin_face
 from .drive import DriveContext, adaptive_drive, converge, fixed_drive
 from .metrics import pose_metrics
 from .tracking import tracking_drive
@@ -269,51 +270,6 @@ class FoldingMotion:
         }
 
 
-def crease_drive(mesh: CreaseMesh, model: PrismModel, s: FoldSettings):
-    """Per interior edge: signed target (rad), whether it folds; the largest uncapped target."""
-    crease = mesh.edge_crease[model.edge_index]
-    target = np.zeros(len(crease))
-    folds = np.zeros(len(crease), bool)
-    uncapped = 0.0
-    for c in mesh.pattern.creases:
-        on = crease == c.id
-        if c.assignment.folds:
-            ang = c.fold_angle
-            if ang is None:
-                ang = math.radians(s.default_target_deg) * (1 if c.assignment is Assignment.VALLEY else -1)
-            # The assignment decides the direction, the file's angle the amount.
-            sign = 1.0 if c.assignment is Assignment.VALLEY else -1.0
-            mag = abs(ang)
-            uncapped = max(uncapped, mag)
-            if s.max_angle_deg is not None:
-                mag = min(mag, math.radians(s.max_angle_deg))
-            target[on] = sign * mag
-            folds[on] = True
-    return target, folds, uncapped
-
-
-def default_pin_face(mesh: CreaseMesh) -> int:
-    centre = mesh.vertices[:, :2].mean(axis=0)
-    fc = mesh.vertices[mesh.faces, :2].mean(axis=1)
-    return int(np.argmin(np.linalg.norm(fc - centre, axis=1)))
-
-
-def build_model(mesh: CreaseMesh, s: FoldSettings) -> tuple[PrismModel, float]:
-    """The prism model of a mesh with the settings' heights (and the mean edge length)."""
-    mean_edge = float(mesh.edge_lengths().mean())
-    is_fold = np.zeros(len(mesh.edges), bool)
-    bend = np.ones(len(mesh.edges))
-    for c in mesh.pattern.creases:
-        on = mesh.edge_crease == c.id
-        if c.assignment.folds:
-            is_fold |= on
-        elif c.assignment is Assignment.UNASSIGNED:
-            bend[on] = 0.0
-    height = s.height * mean_edge * np.where(is_fold, s.crease_height, 1.0)
-    model = PrismModel(mesh.vertices, mesh.faces, mesh.edges, mesh.edge_faces, height, bend, s.lam)
-    return model, mean_edge
-
-
 def _early_stop(mesh: CreaseMesh, model: PrismModel, ctx, out, history):
     """Kind and words of a motion ended by the strain limit, divergence or the clock."""
     at = f"t = {out.drive / max(float(np.abs(ctx.sign * ctx.mag).max()), 1e-300):.2f}"
@@ -356,7 +312,11 @@ def fold_motion(mesh: CreaseMesh, settings: FoldSettings | None = None, progress
     -------
     FoldingMotion
     """
-    s = settings or FoldSettings()
+    with background.sequential_blas():
+        return _fold_motion(mesh, settings or FoldSettings(), progress)
+
+
+def _fold_motion(mesh: CreaseMesh, s: FoldSettings, progress) -> FoldingMotion:
     t0 = time.perf_counter()
     model, mean_edge = build_model(mesh, s)
     target, folds, uncapped = crease_drive(mesh, model, s)

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 from scipy.optimize import nnls
 
 from ..motion.folding import FoldSettings, build_model, crease_drive, default_pin_face
+from ..sim import background
 from ..sim.contact import ContactGuard, contact_step
 from ..sim.material import get_material, newtons_per_model_unit
 from ..mesh.meshing import CreaseMesh
@@ -323,7 +324,12 @@ def simulate(mesh: CreaseMesh, thread_segments, anchor, schedule_t: np.ndarray,
     props : tuple of (list of list of (int, int), (p,) float), optional
         Spacers as segments and their lengths.
     """
-    sheet = StringDrivenSheet(mesh, thread_segments, anchor, settings, props)
+    with background.sequential_blas():
+        return _simulate(StringDrivenSheet(mesh, thread_segments, anchor, settings, props),
+                         schedule_t, schedule_lengths, progress)
+
+
+def _simulate(sheet, schedule_t, schedule_lengths, progress) -> SimulatedMotion:
     lengths = np.asarray(schedule_lengths, dtype=float)
     substeps = row_substeps(lengths, sheet.settings.substep_ratio)
     R, T, Vs, L, strain = [], [], [], [], []

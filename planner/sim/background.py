@@ -9,14 +9,22 @@ state), so motions stay bit-identical.
 
 ``STRINGFOLD_BACKGROUND=0`` runs the jobs in the calling thread. A forked child (the
 plan's side process) starts a worker of its own: the parent's does not exist there.
+
+The two cores are then taken: by this worker and the main thread, and by PARDISO's two
+threads while it factors. numpy's OpenBLAS would start threads of its own for the larger
+products and keep them spinning after each (its threads wait busily), slowing the
+factorisation beside them; :func:`sequential_blas` keeps it on the calling thread while
+a motion runs (wavy pleats at 5146 faces: PARDISO's factorisation in the motion took
+46-50 ms with OpenBLAS's threads, 25-37 ms without, in runs alternated side by side).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 
-__all__ = ["enabled", "submit"]
+__all__ = ["enabled", "sequential_blas", "submit"]
 
 _pool: ThreadPoolExecutor | None = None
 _lock = threading.Lock()
@@ -52,3 +60,14 @@ def submit(fn, *args) -> Future:
         if _pool is None:
             _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="stringfold-contact")
         return _pool.submit(fn, *args)
+
+
+def sequential_blas():
+    """A context in which numpy's OpenBLAS runs on the calling thread alone (threadpoolctl;
+    a no-op where it is missing or numpy uses another BLAS). MKL, PARDISO's, keeps its
+    threads."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - a dependency
+        return contextlib.nullcontext()
+    return ThreadpoolController().select(internal_api="openblas").limit(limits=1)

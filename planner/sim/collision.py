@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .jit import kernels
+
 
 __all__ = ["coincident_ids", "edge_face_intersections", "face_geometry", "face_planes", "rest_geometry", "segment_triangle_hits", "point_triangle_distance",
            "vertex_face_pairs", "min_clearance", "PoseQueries"]
@@ -107,6 +109,9 @@ def overlapping_faces(centre: np.ndarray, radius: np.ndarray, margin: float = 0.
     -------
     i, j : (k,) int
     """
+    compiled = kernels("collision_kernels")
+    if compiled is not None:  # the same pairs on a grid (collision_kernels.py)
+        return compiled.overlapping_pairs(centre, radius, margin)
     big = radius > np.median(radius)
     parts = [np.flatnonzero(~big), np.flatnonzero(big)]
     parts = [q for q in parts if len(q)]
@@ -409,6 +414,10 @@ class PoseQueries:
     def _crossing(self, V, p, fa, fb) -> bool:
         planes = face_planes(p)
         certified = None if self.fans is None else self.fans.flat(V, planes[0])
+        compiled = kernels("collision_kernels")
+        if compiled is not None:  # the same verdict, up to the first crossing
+            fid = self.faces if self.ids is None else self.ids[self.faces]
+            return compiled.any_crossing(V, self.faces, fid, p, *planes, fa, fb, certified)
         return len(face_pair_crossings(V, self.faces, p, fa, fb, self.ids, planes, certified)[2]) > 0
 
     def penetrates(self, V: np.ndarray, geometry=None) -> bool:

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import screws
+from .screws import RigidState, helical_update
 from .solver import nested_dissection
 from .sparse_pattern import BlockPattern
 
@@ -40,98 +42,6 @@ __all__ = ["PrismModel", "RigidState", "M1", "M_PRISM", "helical_update", "StepR
 
 M1 = np.array([[1 / 3, 1 / 6], [1 / 6, 1 / 3]])
 M_PRISM = np.kron(M1, M1)  # corner order (a-, b-, a+, b+)
-
-
-@dataclass
-class RigidState:
-    """Per-face rigid transforms.
-
-    Attributes
-    ----------
-    R : (f, 3, 3) float
-    t : (f, 3) float
-    """
-
-    R: np.ndarray
-    t: np.ndarray
-
-    @classmethod
-    def identity(cls, n_faces: int) -> "RigidState":
-        return cls(np.tile(np.eye(3), (n_faces, 1, 1)), np.zeros((n_faces, 3)))
-
-    def copy(self) -> "RigidState":
-        return RigidState(self.R.copy(), self.t.copy())
-
-    def apply(self, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Transform ``points`` (k, 3) by the transforms of ``faces`` (k,)."""
-        faces = np.asarray(faces)
-        return ((np.take(self.R, faces, axis=0) @ np.asarray(points, dtype=float)[:, :, None])[:, :, 0]
-                + np.take(self.t, faces, axis=0))
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) cross-product matrices: ``skew(v) @ w == cross(v, w)``."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack([
-        np.stack([z, -v[..., 2], v[..., 1]], -1),
-        np.stack([v[..., 2], z, -v[..., 0]], -1),
-        np.stack([-v[..., 1], v[..., 0], z], -1),
-    ], -2)
-
-
-def helical_update(state: RigidState, u: np.ndarray, step: float = 1.0) -> RigidState:
-    """Compose every transform with the helical motion of its screw ``step * (c, cbar)``.
-
-    The velocity field ``v(x) = cbar + c x x`` has axis direction ``c/|c|``, a point
-    ``a = c x cbar / |c|^2`` on it and pitch ``p = c.cbar / |c|^2``: rotate by ``|c|``
-    about the axis and slide ``p |c|`` along it (the exponential of the twist). The
-    rotation is Rodrigues' formula in closed form; one Newton-Schulz step of the polar
-    decomposition re-orthonormalises the composed rotation (rounding would otherwise
-    accumulate over thousands of steps; an SVD per face cost 10x more).
-
-    Parameters
-    ----------
-    state : RigidState
-    u : (f, 6) float
-        ``(c, cbar)`` per face.
-    step : float
-
-    Returns
-    -------
-    RigidState
-    """
-    c = step * u[:, :3]
-    cbar = step * u[:, 3:]
-    ang = np.sqrt(np.einsum("ij,ij->i", c, c))
-    small = ang < 1e-12
-    safe = np.where(small, 1.0, ang)
-    g = c / safe[:, None]
-    sn = np.sin(ang)
-    vc = 1.0 - np.cos(ang)
-    # Rodrigues: I + sin K + (1 - cos) K^2 with K^2 = g g^T - I.
-    rot = (vc[:, None, None] * g[:, :, None]) * g[:, None, :]
-    diag = 1.0 - vc
-    rot[:, 0, 0] += diag
-    rot[:, 1, 1] += diag
-    rot[:, 2, 2] += diag
-    sg = sn[:, None] * g
-    rot[:, 0, 1] -= sg[:, 2]
-    rot[:, 0, 2] += sg[:, 1]
-    rot[:, 1, 0] += sg[:, 2]
-    rot[:, 1, 2] -= sg[:, 0]
-    rot[:, 2, 0] -= sg[:, 1]
-    rot[:, 2, 1] += sg[:, 0]
-    a = np.cross(c, cbar) / (safe**2)[:, None]
-    pitch = np.einsum("ij,ij->i", c, cbar) / safe**2
-    trans = a - (rot @ a[:, :, None])[:, :, 0] + (pitch * ang)[:, None] * g
-    if small.any():
-        rot[small] = np.eye(3) + _skew(c[small])  # first order for a vanishing rotation
-        trans[small] = cbar[small]
-    R = rot @ state.R
-    # Newton-Schulz: R (3 I - R^T R) / 2, the nearest rotation to second order.
-    R = 1.5 * R - 0.5 * R @ (R.transpose(0, 2, 1) @ R)
-    t = (rot @ state.t[:, :, None])[:, :, 0] + trans
-    return RigidState(R, t)
 
 
 class PrismModel:
@@ -287,12 +197,18 @@ class PrismModel:
         e = self._cached("energy", state)
         if e is not None:
             return e
+        kernels = screws.compiled()
+        if kernels is not None:
+            return self._remember("energy", state, kernels.prism_energy(
+                state.R, state.t, self.fi, self.fj, *self._rest_t(), self._B, self._C))
         _, _, d = self._posed(state)
         return self._remember("energy", state, float(np.einsum("ij,ij->", d.reshape(-1, 6),
                                                                  self._Wx(d).reshape(-1, 6))))
 
     def gradient(self, state: RigidState) -> np.ndarray:
         """(6f,) float: gradient of the energy in the face unknowns (no Hessian)."""
+        if screws.compiled() is not None:
+            return self._compiled_system(state, False)[1]
         yi, yj, d = self._posed(state)
         return self._gradient(yi, yj, self._Wx(d))
 
@@ -322,6 +238,8 @@ class PrismModel:
             (:meth:`block_pattern` scatters them).
         grad : (6f,) float
         """
+        if screws.compiled() is not None:
+            return self._compiled_system(state, True)
         yi, yj, d = self._posed(state)
         Wd = self._Wx(d)
         grad = self._gradient(yi, yj, Wd)
@@ -357,6 +275,14 @@ class PrismModel:
             o[:, 5, 0], o[:, 5, 1] = fb[:, 1], -fb[:, 0]
         out[3] = out[2].transpose(0, 2, 1)
         return out.ravel(), grad
+
+    def _compiled_system(self, state: RigidState, hessian: bool):
+        """:meth:`system_values` (or the gradient alone) by the compiled kernel."""
+        e, grad, blocks = screws.compiled().prism_system(
+            state.R, state.t, self.fi, self.fj, *self._rest_t(), self._B, self._C, self._r,
+            self._s, self.n_faces, hessian)
+        self._remember("energy", state, e)
+        return (None if blocks is None else blocks.ravel()), grad
 
     def block_pattern(self, pinned: int | None = None) -> BlockPattern:
         """The matrix's fixed pattern without the ``pinned`` face's unknowns, in the

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .jit import kernels
+
 __all__ = ["BlockPattern", "edge_block_dofs"]
 
 
@@ -113,16 +115,22 @@ class BlockPattern:
             wavy pleats), 1e-9 of the translation entries (about 1e-14 of the largest
             there) quadratically.
         """
-        if getattr(self, "_sum", None) is None:
-            # entries to slots as one sparse product (1.7x faster than np.bincount)
-            k = len(self.slot)
-            self._sum = sp.csr_matrix((np.ones(k), (self.slot, np.arange(k))), shape=(self.nnz + 1, k))
-        data = (self._sum @ values)[: self.nnz]
+        compiled = kernels("prism_kernels")
+        if compiled is not None:  # one pass over the entries (4.5 ms as a sparse product at 5k faces)
+            data = compiled.scatter_add(values, self.slot, self.nnz + 1)[: self.nnz]
+        else:
+            if getattr(self, "_sum", None) is None:
+                # entries to slots as one sparse product (1.7x faster than np.bincount)
+                k = len(self.slot)
+                self._sum = sp.csr_matrix((np.ones(k), (self.slot, np.arange(k))), shape=(self.nnz + 1, k))
+            data = (self._sum @ values)[: self.nnz]
         if ridge:
             data[self.diag] += ridge * np.abs(data[self.diag]).max()
         if translation_ridge:
             data[self.diag] += translation_ridge * np.abs(data[self.diag[self.diag_translation]]).max()
-        return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        A = sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        A.has_sorted_indices = True  # (as built: no check of 1.2M indices)
+        return A
 
     def extra(self, rows, cols, values) -> sp.csc_matrix:
         """Entries outside the assembly (full numbering; pinned ones dropped), permuted."""

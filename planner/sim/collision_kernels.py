@@ -1,0 +1,205 @@
+"""Compiled kernels of the contact queries (issue 13 item 4): the face pairs whose
+bounding spheres overlap, found on a uniform grid, and the penetration test of those
+pairs.
+
+The numpy code of :mod:`~stringfold.planner.sim.collision` is the reference:
+:func:`overlapping_pairs` finds the pairs of
+:func:`~stringfold.planner.sim.collision.overlapping_faces` (two k-d trees) and
+:func:`any_crossing` decides as :func:`~stringfold.planner.sim.collision.face_pair_crossings`
+with the same arithmetic, pair by pair, stopping at the first crossing
+(tests/test_prism_kernels.py). Measured on wavy pleats at 5146 faces, 34k pairs: the pairs
+3.6 instead of 7.4 ms, the crossings 0.6 instead of 3.4 ms, and neither holds the
+interpreter lock. Imported through :func:`~stringfold.planner.sim.jit.kernels` (numba at
+the top).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["any_crossing", "overlapping_pairs"]
+
+
+@nb.njit(cache=True, nogil=True)
+def _pairs(centre, radius, margin, r_cut):
+    n = centre.shape[0]
+    lo, hi = np.empty(3), np.empty(3)
+    for k in range(3):
+        lo[k], hi[k] = centre[:, k].min(), centre[:, k].max()
+    # cells at least twice the small faces' reach wide, and no more cells than 8 per face
+    h = max(2.0 * (r_cut + margin), (hi - lo).max() / (8.0 * n + 8.0), 1e-300)
+    while ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0) * ((hi[2] - lo[2]) / h + 1.0) > 8.0 * n + 8.0:
+        h *= 1.5
+    dims = np.empty(3, np.int64)
+    for k in range(3):
+        dims[k] = int((hi[k] - lo[k]) / h) + 1
+    cell = np.empty((n, 3), np.int64)
+    small = radius <= r_cut
+    # counting sort of the small faces by cell: start[c] .. start[c + 1] in ``order``
+    n_cells = dims[0] * dims[1] * dims[2]
+    start = np.zeros(n_cells + 1, np.int64)
+    key = np.empty(n, np.int64)
+    big = []
+    for i in range(n):
+        for k in range(3):
+            cell[i, k] = min(int((centre[i, k] - lo[k]) / h), dims[k] - 1)
+        key[i] = (cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2]
+        if small[i]:
+            start[key[i] + 1] += 1
+        else:
+            big.append(i)
+    for c in range(n_cells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(start[n_cells], np.int64)
+    for i in range(n):
+        if small[i]:
+            order[fill[key[i]]] = i
+            fill[key[i]] += 1
+    # the candidates of every face bound the pairs: one allocation, no growing
+    reach = np.ones(n, np.int64)
+    cap = 0
+    for i in range(n):
+        if not small[i]:
+            reach[i] = int(np.ceil((radius[i] + r_cut + 2.0 * margin) / h))
+            cap += len(big)
+        lo0, hi0 = max(cell[i, 0] - reach[i], 0), min(cell[i, 0] + reach[i], dims[0] - 1)
+        lo1, hi1 = max(cell[i, 1] - reach[i], 0), min(cell[i, 1] + reach[i], dims[1] - 1)
+        lo2, hi2 = max(cell[i, 2] - reach[i], 0), min(cell[i, 2] + reach[i], dims[2] - 1)
+        for a in range(lo0, hi0 + 1):
+            for b in range(lo1, hi1 + 1):
+                k0 = (a * dims[1] + b) * dims[2]
+                cap += start[k0 + hi2 + 1] - start[k0 + lo2]
+    pi = np.empty(cap, np.int64)
+    pj = np.empty(cap, np.int64)
+    m = 0
+    for i in range(n):
+        lo0, hi0 = max(cell[i, 0] - reach[i], 0), min(cell[i, 0] + reach[i], dims[0] - 1)
+        lo1, hi1 = max(cell[i, 1] - reach[i], 0), min(cell[i, 1] + reach[i], dims[1] - 1)
+        lo2, hi2 = max(cell[i, 2] - reach[i], 0), min(cell[i, 2] + reach[i], dims[2] - 1)
+        ci0, ci1, ci2, ri = centre[i, 0], centre[i, 1], centre[i, 2], radius[i] + 2.0 * margin
+        for a in range(lo0, hi0 + 1):
+            for b in range(lo1, hi1 + 1):
+                k0 = (a * dims[1] + b) * dims[2]
+                for q in range(start[k0 + lo2], start[k0 + hi2 + 1]):
+                    j = order[q]
+                    # small-small pairs from their lower index; big-small from the big face
+                    if small[i] and j <= i:
+                        continue
+                    d0, d1, d2 = ci0 - centre[j, 0], ci1 - centre[j, 1], ci2 - centre[j, 2]
+                    rr = ri + radius[j]
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= rr * rr:
+                        pi[m], pj[m] = min(i, j), max(i, j)
+                        m += 1
+        if not small[i]:  # big-big pairs from their lower index
+            for j in big:
+                if j <= i:
+                    continue
+                d0, d1, d2 = ci0 - centre[j, 0], ci1 - centre[j, 1], ci2 - centre[j, 2]
+                rr = ri + radius[j]
+                if d0 * d0 + d1 * d1 + d2 * d2 <= rr * rr:
+                    pi[m], pj[m] = i, j
+                    m += 1
+    return pi[:m].copy(), pj[:m].copy()
+
+
+def overlapping_pairs(centre: np.ndarray, radius: np.ndarray, margin: float = 0.0):
+    """Pairs of faces (i < j) whose bounding spheres, grown by ``margin`` each, overlap.
+
+    Faces up to twice the median radius go into a grid of cells twice their largest
+    radius plus the margin wide, so each meets its partners in the 27 cells around its
+    own; larger ones search as many cells as their radius reaches, and each other.
+
+    Parameters
+    ----------
+    centre : (f, 3) float
+    radius : (f,) float
+    margin : float
+
+    Returns
+    -------
+    i, j : (k,) int
+    """
+    centre = np.ascontiguousarray(centre, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
+    if len(radius) == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    r_cut = float(min(2.0 * np.median(radius), radius.max()))
+    i, j = _pairs(centre, radius, float(margin), r_cut)
+    return i.astype(np.intp, copy=False), j.astype(np.intp, copy=False)
+
+
+@nb.njit(cache=True, nogil=True)
+def _side_crosses(V, p, normal, e12, u, w, su, sw, dst):
+    """:func:`~stringfold.planner.sim.collision.side_hits` for one side."""
+    scale = abs(su) + abs(sw)
+    if not su * sw <= 1e-9 * scale * scale:
+        return False
+    a0, a1, a2 = V[u, 0], V[u, 1], V[u, 2]
+    d0, d1, d2 = V[w, 0] - a0, V[w, 1] - a1, V[w, 2] - a2
+    if not abs(sw - su) > 0.5e-14 * e12[dst] * np.sqrt(d0 * d0 + d1 * d1 + d2 * d2):
+        return False  # parallel to the plane
+    # Moller-Trumbore (segment_triangle_hits), 0 < t < 1
+    v0, v1, v2 = p[dst, 0, 0], p[dst, 0, 1], p[dst, 0, 2]
+    f0, f1, f2 = p[dst, 1, 0] - v0, p[dst, 1, 1] - v1, p[dst, 1, 2] - v2
+    g0, g1, g2 = p[dst, 2, 0] - v0, p[dst, 2, 1] - v1, p[dst, 2, 2] - v2
+    h0, h1, h2 = d1 * g2 - d2 * g1, d2 * g0 - d0 * g2, d0 * g1 - d1 * g0
+    det = f0 * h0 + f1 * h1 + f2 * h2
+    size = (np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) * np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            * np.sqrt(d0 * d0 + d1 * d1 + d2 * d2))
+    if not abs(det) > 1e-14 * size:
+        return False
+    inv = 1.0 / det
+    s0, s1, s2 = a0 - v0, a1 - v1, a2 - v2
+    uu = (s0 * h0 + s1 * h1 + s2 * h2) * inv
+    q0, q1, q2 = s1 * f2 - s2 * f1, s2 * f0 - s0 * f2, s0 * f1 - s1 * f0
+    vv = (d0 * q0 + d1 * q1 + d2 * q2) * inv
+    t = (g0 * q0 + g1 * q1 + g2 * q2) * inv
+    return uu > 0 and vv > 0 and uu + vv < 1 and t > 0.0 and t < 1.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _any_crossing(V, faces, fid, p, normal, e12, fa, fb, certified, use_certified):
+    inside = np.empty(3, np.bool_)
+    s = np.empty(3)
+    for k in range(fa.shape[0]):
+        a, b = fa[k], fb[k]
+        shared = 0
+        vertex = -1
+        for c in range(3):
+            x = fid[a, c]
+            if x == fid[b, 0] or x == fid[b, 1] or x == fid[b, 2]:
+                shared += 1
+                if vertex < 0:
+                    vertex = x
+        if shared > 1:
+            continue  # sharing a side
+        if shared == 1 and use_certified and certified[vertex]:
+            continue  # sharing a vertex whose fan cannot cross itself
+        for direction in range(2):
+            src, dst = (a, b) if direction == 0 else (b, a)
+            n0, n1, n2 = normal[dst, 0], normal[dst, 1], normal[dst, 2]
+            o0, o1, o2 = p[dst, 0, 0], p[dst, 0, 1], p[dst, 0, 2]
+            for c in range(3):
+                x = fid[src, c]
+                inside[c] = x == fid[dst, 0] or x == fid[dst, 1] or x == fid[dst, 2]
+                s[c] = (p[src, c, 0] - o0) * n0 + (p[src, c, 1] - o1) * n1 + (p[src, c, 2] - o2) * n2
+            for c in range(3):
+                e = (c + 1) % 3
+                if inside[c] or inside[e]:
+                    continue
+                if _side_crosses(V, p, normal, e12, faces[src, c], faces[src, e], s[c], s[e], dst):
+                    return True
+    return False
+
+
+def any_crossing(V, faces, fid, p, normal, e12, fa, fb, certified=None) -> bool:
+    """Whether a side of face ``fa[k]`` passes through face ``fb[k]`` or the other way
+    round, for some k (:func:`~stringfold.planner.sim.collision.face_pair_crossings`
+    finds them all; the arguments are its, with ``fid`` the vertex ids of the faces'
+    corners, (f, 3) int, and ``normal``, ``e12`` its ``planes``)."""
+    use = certified is not None
+    cert = np.asarray(certified, dtype=np.bool_) if use else np.zeros(1, np.bool_)
+    return bool(_any_crossing(np.ascontiguousarray(V, dtype=np.float64), faces, fid,
+                              np.ascontiguousarray(p, dtype=np.float64), normal, e12,
+                              np.asarray(fa), np.asarray(fb), cert, use))
