@@ -141,3 +141,28 @@ def test_penetration_verdicts_match_numpy(monkeypatch):
                 crossed[k] = got
             crossing += int(crossed.sum())
     assert crossing > 0
+
+
+@pytest.mark.parametrize("fold_over", [False, True])
+def test_vertex_face_pairs_match_the_kd_trees(monkeypatch, fold_over):
+    """The barrier's (vertex, face) pairs from the grid are the k-d trees' pairs, with the
+    same distances, on a pleated sheet and on one folded over onto itself."""
+    mesh = mesh_pattern(load_pattern("builtin:curved-pleat", epsilon=6.0), 6.0)
+    rng = np.random.default_rng(2)
+    V = mesh.vertices.copy()
+    x = V[:, 0]
+    if fold_over:  # the far half 1.5 mm above the near one
+        xm = 0.5 * (x.min() + x.max())
+        over = x > xm
+        V[over, 0] = 2 * xm - x[over]
+        V[over, 2] = 1.5 * np.minimum(1.0, (x[over] - xm) / 4.0)
+    else:
+        V[:, 2] = 6.0 * np.sin(x / 7.0)
+    V += 0.05 * rng.normal(size=V.shape)
+    radius, exclude = 3.0, 12.0
+    got = collision.vertex_face_pairs(V, mesh.faces, mesh.vertices, radius, exclude)
+    monkeypatch.setattr(collision, "kernels", lambda name: None)
+    ref = collision.vertex_face_pairs(V, mesh.faces, mesh.vertices, radius, exclude)
+    key = lambda r: sorted(zip(r[0].tolist(), r[1].tolist(), np.round(r[2], 12).tolist()))  # noqa: E731
+    assert key(got) == key(ref)
+    assert (len(ref[0]) > 5) == fold_over

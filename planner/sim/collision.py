@@ -313,9 +313,9 @@ def vertex_face_pairs(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, radius
     rest_c, rest_r = rest_geometry(rest, faces) if rest_faces is None else rest_faces
     if queries is None:
         p, centre, rad = face_geometry(V, faces)
-        tree = centre
     else:
-        p, centre, rad, tree = queries.p, queries.centre, queries.radius, queries.tree
+        p, centre, rad = queries.p, queries.centre, queries.radius
+    compiled = kernels("collision_kernels")
     if queries is not None and queries.pairs is not None and queries.margin >= radius:
         fa, fb = queries.pairs
         apart = np.linalg.norm(rest_c[fa] - rest_c[fb], axis=1)
@@ -326,8 +326,10 @@ def vertex_face_pairs(V: np.ndarray, faces: np.ndarray, rest: np.ndarray, radius
             fs.append(np.repeat(dst[some], 3))
         key = np.unique(np.concatenate(vs).astype(np.int64) * len(faces) + np.concatenate(fs))
         vi, fi = (key // len(faces)).astype(np.intp), (key % len(faces)).astype(np.intp)
+    elif compiled is not None:  # the same pairs from a grid (collision_kernels.py)
+        vi, fi = compiled.vertex_face_candidates(V, centre, rad, radius, rest, rest_c, rest_r, exclude)
     else:
-        vi, fi = _pairs(V, tree, radius + rad.max())
+        vi, fi = _pairs(V, centre if queries is None else queries.tree, radius + rad.max())
     if len(vi) == 0:
         return vi, fi, np.zeros(0)
     # (np.take: rows gathered faster than by fancy indexing)
@@ -370,8 +372,8 @@ class PoseQueries:
     """The spatial structure of one pose, shared by the contact barrier's pair search and
     the penetration tests of the line search's trial states from that pose.
 
-    On construction: face geometry and a k-d tree of the face centres (the barrier's
-    vertex-face search uses them, or ``pairs`` when given). The first trial gets the full
+    On construction: face geometry; a k-d tree of the face centres on first use (the
+    barrier's vertex-face search uses them, or ``pairs`` when given). The first trial gets the full
     test (:func:`edge_face_intersections`' face-pair search on the trial). From the second
     trial on, the face pairs within ``margin`` on this pose (:func:`overlapping_faces`)
     are tested alone for a trial whose vertices all moved by less than ``margin / 2``:
@@ -406,10 +408,17 @@ class PoseQueries:
         self.V, self.faces, self.edges, self.margin = V, faces, edges, float(margin)
         self.ids, self.fans = ids, fans
         self.p, self.centre, self.radius = face_geometry(V, faces) if geometry is None else geometry
-        self.tree = cKDTree(self.centre)
+        self._tree = None
         self.pairs = pairs
         self.full_tests = 0
         self.local_tests = 0
+
+    @property
+    def tree(self) -> cKDTree:
+        """k-d tree of the face centres (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.centre)
+        return self._tree
 
     def _crossing(self, V, p, fa, fb) -> bool:
         planes = face_planes(p)

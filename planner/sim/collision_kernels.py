@@ -17,7 +17,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["any_crossing", "overlapping_pairs"]
+__all__ = ["any_crossing", "overlapping_pairs", "vertex_face_candidates"]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -203,3 +203,88 @@ def any_crossing(V, faces, fid, p, normal, e12, fa, fb, certified=None) -> bool:
     return bool(_any_crossing(np.ascontiguousarray(V, dtype=np.float64), faces, fid,
                               np.ascontiguousarray(p, dtype=np.float64), normal, e12,
                               np.asarray(fa), np.asarray(fb), cert, use))
+
+
+@nb.njit(cache=True, nogil=True)
+def _vertex_face(V, centre, rad, radius, rest, rest_c, rest_r, exclude, n_faces):
+    nv = V.shape[0]
+    lo, hi = np.empty(3), np.empty(3)
+    for k in range(3):
+        lo[k] = min(V[:, k].min(), centre[:, k].min())
+        hi[k] = max(V[:, k].max(), centre[:, k].max())
+    # every face is listed in the cells its sphere grown by ``radius`` overlaps; a vertex
+    # looks in its own cell only
+    h = max(2.0 * (np.median(rad) + radius), (hi - lo).max() / (8.0 * n_faces + 8.0), 1e-300)
+    while ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0) * ((hi[2] - lo[2]) / h + 1.0) > 8.0 * n_faces + 8.0:
+        h *= 1.5
+    dims = np.empty(3, np.int64)
+    for k in range(3):
+        dims[k] = int((hi[k] - lo[k]) / h) + 1
+    box = np.empty((n_faces, 6), np.int64)
+    n_cells = dims[0] * dims[1] * dims[2]
+    start = np.zeros(n_cells + 1, np.int64)
+    for f in range(n_faces):
+        reach = rad[f] + radius
+        for k in range(3):
+            box[f, k] = max(int((centre[f, k] - reach - lo[k]) / h), 0)
+            box[f, 3 + k] = min(int((centre[f, k] + reach - lo[k]) / h), dims[k] - 1)
+        for a in range(box[f, 0], box[f, 3] + 1):
+            for b in range(box[f, 1], box[f, 4] + 1):
+                for c in range(box[f, 2], box[f, 5] + 1):
+                    start[(a * dims[1] + b) * dims[2] + c + 1] += 1
+    for c in range(n_cells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    listed = np.empty(start[n_cells], np.int64)
+    for f in range(n_faces):
+        for a in range(box[f, 0], box[f, 3] + 1):
+            for b in range(box[f, 1], box[f, 4] + 1):
+                for c in range(box[f, 2], box[f, 5] + 1):
+                    key = (a * dims[1] + b) * dims[2] + c
+                    listed[fill[key]] = f
+                    fill[key] += 1
+    cap = 0
+    cells = np.empty(nv, np.int64)
+    for v in range(nv):
+        key = 0
+        for k in range(3):
+            key = key * dims[k] + min(int((V[v, k] - lo[k]) / h), dims[k] - 1)
+        cells[v] = key
+        cap += start[key + 1] - start[key]
+    vi = np.empty(cap, np.int64)
+    fi = np.empty(cap, np.int64)
+    m = 0
+    for v in range(nv):
+        x0, x1, x2 = V[v, 0], V[v, 1], V[v, 2]
+        r0, r1, r2 = rest[v, 0], rest[v, 1], rest[v, 2]
+        for q in range(start[cells[v]], start[cells[v] + 1]):
+            f = listed[q]
+            d0, d1, d2 = x0 - centre[f, 0], x1 - centre[f, 1], x2 - centre[f, 2]
+            reach = radius + rad[f]
+            if d0 * d0 + d1 * d1 + d2 * d2 > reach * reach:
+                continue
+            # near on the flat sheet: never a contact
+            g0, g1, g2 = r0 - rest_c[f, 0], r1 - rest_c[f, 1], r2 - rest_c[f, 2]
+            apart = rest_r[f] + exclude
+            if g0 * g0 + g1 * g1 + g2 * g2 >= apart * apart:
+                vi[m], fi[m] = v, f
+                m += 1
+    return vi[:m].copy(), fi[:m].copy()
+
+
+def vertex_face_candidates(V, centre, rad, radius, rest, rest_c, rest_r, exclude):
+    """The (vertex, face) pairs of :func:`~stringfold.planner.sim.collision.vertex_face_pairs`
+    to measure: the vertex within ``radius`` of the face's bounding sphere (``centre``,
+    ``rad``) and, on the flat sheet ``rest``, at least ``exclude`` beyond the face's (rest
+    ``rest_c``, ``rest_r``); by vertex, in a fixed order.
+
+    Returns
+    -------
+    vi, fi : (k,) int
+    """
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    if len(rad) == 0 or len(V) == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp)
+    vi, fi = _vertex_face(f64(V), f64(centre), f64(rad), float(radius), f64(rest), f64(rest_c),
+                          f64(rest_r), float(exclude), len(rad))
+    return vi.astype(np.intp, copy=False), fi.astype(np.intp, copy=False)

@@ -91,6 +91,7 @@ class ModifiedNewton:
         #: drive as it found it), which the next step then uses.
         self.lookahead = None
         self._ahead = None
+        self._prefactored = None  # (system (A, g), the solver's count) factored ahead
 
     def invalidate(self) -> None:
         """Renew the factor at the next step (e.g. after the drive jumped)."""
@@ -118,11 +119,15 @@ class ModifiedNewton:
         return self.pattern.assemble(vals, RIDGE), g
 
     def _factor(self, state: RigidState, sparse_terms, system=None) -> np.ndarray:
-        A, g = self._system(state) if system is None else system
+        system = self._system(state) if system is None else system
+        A, g = system
         for r, c, v in sparse_terms:
             A = A + self.pattern.extra(r, c, v)
         solver = self._solver if self._solver is not None else self.pattern.solver()
-        solver.factor(A)
+        pre = self._prefactored
+        if sparse_terms or pre is None or pre[0] is not system or pre[1] != solver.factorisations:
+            solver.factor(A)
+        self._prefactored = None
         self.solver = solver
         self.factorisations += 1
         self.age = 0
@@ -190,7 +195,17 @@ class ModifiedNewton:
         e2 = total(far)
         return (far, e2, s_opt) if e2 < e1 else None
 
+    def _factor_ahead(self) -> None:
+        """Factor the system :attr:`lookahead` prepared, while the trial's test runs: the
+        next step (of plain Gauss-Newton, its direction already found) then only solves.
+        Only while no barrier term adds entries (they would change the matrix)."""
+        system = self._ahead[4]
+        solver = self.pattern.solver()
+        solver.factor(system[0])
+        self._prefactored = (system, solver.factorisations)  # (unless another factors it)
+
     def _search(self, state, g, lins, terms, accept, max_backtrack):
+        lins_sparse = any(lin.sparse is not None and len(lin.sparse[2]) for lin in lins)
         for lin in lins:
             g = g + lin.grad
         u = self._direction(g, lins)
@@ -219,6 +234,8 @@ class ModifiedNewton:
             likely, pending = (new, test) if far is None else (far[0], test_far)
             if pending is not None and self.lookahead is not None and not pending.done():
                 self._ahead = self.lookahead(likely)
+                if self._ahead is not None and not lins_sparse and self._solver is None:
+                    self._factor_ahead()
             if test is None or test.result():
                 predicted = -slope * (step - 0.5 * step * step)
                 rho = (e0 - e1) / predicted if predicted > 0 else 1.0

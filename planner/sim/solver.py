@@ -174,6 +174,8 @@ class PatternSolver:
         "pardiso" or "superlu".
     analyses : int
         Symbolic analyses so far.
+    factorisations : int
+        Numeric factorisations so far (which factor :meth:`solve` uses).
     """
 
     def __init__(self, indptr: np.ndarray, indices: np.ndarray, backend: str = "auto"):
@@ -182,6 +184,7 @@ class PatternSolver:
         self.indptr, self.indices = np.asarray(indptr), np.asarray(indices)
         self.n = len(self.indptr) - 1
         self.analyses = 0
+        self.factorisations = 0
         self._main = self._other = None
         self._other_key = None
         self._active = None
@@ -198,6 +201,7 @@ class PatternSolver:
 
     def factor(self, A: sp.spmatrix) -> None:
         """Numeric factorisation of ``A`` (n, n) SPD, CSC on this pattern (or a wider one)."""
+        self.factorisations += 1
         A = sp.csc_matrix(A)
         if self._main is None:
             self._lu = SparseSPDSolver(A, prepermuted=True)
