@@ -14,6 +14,8 @@ the top).
 """
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
@@ -39,17 +41,15 @@ def _pairs(centre, radius, margin, r_cut):
     n_cells = dims[0] * dims[1] * dims[2]
     start = np.zeros(n_cells + 1, np.int64)
     key = np.empty(n, np.int64)
-    big = []
     for i in range(n):
         for k in range(3):
             cell[i, k] = min(int((centre[i, k] - lo[k]) / h), dims[k] - 1)
         key[i] = (cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2]
         if small[i]:
             start[key[i] + 1] += 1
-        else:
-            big.append(i)
     for c in range(n_cells):
         start[c + 1] += start[c]
+    big = np.flatnonzero(~small)
     fill = start[:-1].copy()
     order = np.empty(start[n_cells], np.int64)
     for i in range(n):
@@ -61,7 +61,7 @@ def _pairs(centre, radius, margin, r_cut):
     cap = 0
     for i in range(n):
         if not small[i]:
-            reach[i] = int(np.ceil((radius[i] + r_cut + 2.0 * margin) / h))
+            reach[i] = int(math.ceil((radius[i] + r_cut + 2.0 * margin) / h))
             cap += len(big)
         lo0, hi0 = max(cell[i, 0] - reach[i], 0), min(cell[i, 0] + reach[i], dims[0] - 1)
         lo1, hi1 = max(cell[i, 1] - reach[i], 0), min(cell[i, 1] + reach[i], dims[1] - 1)
@@ -206,7 +206,7 @@ def any_crossing(V, faces, fid, p, normal, e12, fa, fb, certified=None) -> bool:
 
 
 @nb.njit(cache=True, nogil=True)
-def _vertex_face(V, centre, rad, radius, rest, rest_c, rest_r, exclude, n_faces):
+def _vertex_face(V, centre, rad, radius, rest, rest_c, rest_r, exclude, n_faces, size):
     nv = V.shape[0]
     lo, hi = np.empty(3), np.empty(3)
     for k in range(3):
@@ -214,7 +214,7 @@ def _vertex_face(V, centre, rad, radius, rest, rest_c, rest_r, exclude, n_faces)
         hi[k] = max(V[:, k].max(), centre[:, k].max())
     # every face is listed in the cells its sphere grown by ``radius`` overlaps; a vertex
     # looks in its own cell only
-    h = max(2.0 * (np.median(rad) + radius), (hi - lo).max() / (8.0 * n_faces + 8.0), 1e-300)
+    h = max(2.0 * (size + radius), (hi - lo).max() / (8.0 * n_faces + 8.0), 1e-300)
     while ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0) * ((hi[2] - lo[2]) / h + 1.0) > 8.0 * n_faces + 8.0:
         h *= 1.5
     dims = np.empty(3, np.int64)
@@ -286,5 +286,5 @@ def vertex_face_candidates(V, centre, rad, radius, rest, rest_c, rest_r, exclude
     if len(rad) == 0 or len(V) == 0:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
     vi, fi = _vertex_face(f64(V), f64(centre), f64(rad), float(radius), f64(rest), f64(rest_c),
-                          f64(rest_r), float(exclude), len(rad))
+                          f64(rest_r), float(exclude), len(rad), float(np.median(rad)))
     return vi.astype(np.intp, copy=False), fi.astype(np.intp, copy=False)

@@ -115,15 +115,21 @@ class BlockPattern:
             wavy pleats), 1e-9 of the translation entries (about 1e-14 of the largest
             there) quadratically.
         """
+        return self.matrix(self.summed(values), ridge, translation_ridge)
+
+    def summed(self, values: np.ndarray) -> np.ndarray:
+        """(nnz,) float: the data array of the entries ``values`` (:meth:`assemble`'s)."""
         compiled = kernels("prism_kernels")
         if compiled is not None:  # one pass over the entries (4.5 ms as a sparse product at 5k faces)
-            data = compiled.scatter_add(values, self.slot, self.nnz + 1)[: self.nnz]
-        else:
-            if getattr(self, "_sum", None) is None:
-                # entries to slots as one sparse product (1.7x faster than np.bincount)
-                k = len(self.slot)
-                self._sum = sp.csr_matrix((np.ones(k), (self.slot, np.arange(k))), shape=(self.nnz + 1, k))
-            data = (self._sum @ values)[: self.nnz]
+            return compiled.scatter_add(values, self.slot, self.nnz + 1)[: self.nnz]
+        if getattr(self, "_sum", None) is None:
+            # entries to slots as one sparse product (1.7x faster than np.bincount)
+            k = len(self.slot)
+            self._sum = sp.csr_matrix((np.ones(k), (self.slot, np.arange(k))), shape=(self.nnz + 1, k))
+        return (self._sum @ values)[: self.nnz]
+
+    def matrix(self, data: np.ndarray, ridge: float = 0.0, translation_ridge: float = 0.0) -> sp.csc_matrix:
+        """The matrix of a data array (nnz,) (changed in place by the ridges of :meth:`assemble`)."""
         if ridge:
             data[self.diag] += ridge * np.abs(data[self.diag]).max()
         if translation_ridge:
