@@ -200,9 +200,10 @@ def any_crossing(V, faces, fid, p, normal, e12, fa, fb, certified=None) -> bool:
     corners, (f, 3) int, and ``normal``, ``e12`` its ``planes``)."""
     use = certified is not None
     cert = np.asarray(certified, dtype=np.bool_) if use else np.zeros(1, np.bool_)
-    return bool(_any_crossing(np.ascontiguousarray(V, dtype=np.float64), faces, fid,
-                              np.ascontiguousarray(p, dtype=np.float64), normal, e12,
-                              np.asarray(fa), np.asarray(fb), cert, use))
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    i64 = lambda a: np.ascontiguousarray(a, dtype=np.intp)  # noqa: E731
+    return bool(_any_crossing(f64(V), i64(faces), i64(fid), f64(p), f64(normal), f64(e12),
+                              i64(fa), i64(fb), cert, use))
 
 
 @nb.njit(cache=True, nogil=True)

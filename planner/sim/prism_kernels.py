@@ -199,7 +199,7 @@ def prism_energy(R, t, fi, fj, xi, xj, B, C) -> float:
     """The prism energy (eq. 11) of the rigid motions ``R`` (f, 3, 3), ``t`` (f, 3) with the
     rest points ``xi``, ``xj`` (e, 3, 6) of faces ``fi``, ``fj`` (e,) and the weights
     ``W = B * C`` (``B`` (6, 6), ``C`` (e, 1, 6))."""
-    return float(_energy(R, t, fi, fj, xi, xj, B, C))
+    return float(_energy(*_f64(R, t), *_int(fi, fj), *_f64(xi, xj, B, C)))
 
 
 def prism_system(R, t, fi, fj, xi, xj, B, C, r, s, n_faces: int, hessian: bool = True):
@@ -209,16 +209,16 @@ def prism_system(R, t, fi, fj, xi, xj, B, C, r, s, n_faces: int, hessian: bool =
     are the row sums and the total of every edge's W."""
     out = np.empty((4, len(fi), 6, 6) if hessian else (4, 0, 6, 6))
     grad = np.zeros(6 * n_faces)
-    e = _system(R, t, fi, fj, xi, xj, B, C, r, s, out, grad, hessian)
+    e = _system(*_f64(R, t), *_int(fi, fj), *_f64(xi, xj, B, C, r, s), out, grad, bool(hessian))
     return float(e), grad, (out if hessian else None)
 
 
 def helical(R0, t0, u, step: float):
     """Rotations (f, 3, 3) and translations (f, 3) after the helical update of
     :func:`~stringfold.planner.sim.primo.helical_update`."""
-    R = np.empty_like(R0)
-    t = np.empty_like(t0)
-    _helical(R0, t0, np.ascontiguousarray(u, dtype=np.float64), float(step), R, t)
+    R0, t0, u = _f64(R0, t0, u)
+    R, t = np.empty_like(R0), np.empty_like(t0)
+    _helical(R0, t0, u, float(step), R, t)
     return R, t
 
 
@@ -227,5 +227,15 @@ def scatter_add(values: np.ndarray, slot: np.ndarray, size: int) -> np.ndarray:
     matrix's data array from the assembled entries, as
     :meth:`~stringfold.planner.sim.sparse_pattern.BlockPattern.assemble` sums them)."""
     out = np.zeros(size)
-    _scatter(values, slot, out)
+    _scatter(*_f64(values), *_int(slot), out)
     return out
+
+
+# One compiled version per kernel: arguments as C-contiguous float64 and intp arrays (a
+# transposed view or int32 faces would compile another, a second or two at first use).
+def _f64(*arrays):
+    return [np.ascontiguousarray(a, dtype=np.float64) for a in arrays]
+
+
+def _int(*arrays):
+    return [np.ascontiguousarray(a, dtype=np.intp) for a in arrays]
