@@ -23,18 +23,26 @@ __all__ = ["any_crossing", "overlapping_pairs", "vertex_face_candidates"]
 
 
 @nb.njit(cache=True, nogil=True)
-def _pairs(centre, radius, margin, r_cut):
-    n = centre.shape[0]
-    lo, hi = np.empty(3), np.empty(3)
-    for k in range(3):
-        lo[k], hi[k] = centre[:, k].min(), centre[:, k].max()
-    # cells at least twice the small faces' reach wide, and no more cells than 8 per face
-    h = max(2.0 * (r_cut + margin), (hi - lo).max() / (8.0 * n + 8.0), 1e-300)
+def _grid(lo, hi, h_min, n):
+    """Cell size (at least ``h_min``) and cells per axis of a grid over the box ``lo`` ..
+    ``hi`` with no more than 8 cells per item (``n`` items)."""
+    h = max(h_min, (hi - lo).max() / (8.0 * n + 8.0), 1e-300)
     while ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0) * ((hi[2] - lo[2]) / h + 1.0) > 8.0 * n + 8.0:
         h *= 1.5
     dims = np.empty(3, np.int64)
     for k in range(3):
         dims[k] = int((hi[k] - lo[k]) / h) + 1
+    return h, dims
+
+
+@nb.njit(cache=True, nogil=True)
+def _pairs(centre, radius, margin, r_cut):
+    n = centre.shape[0]
+    lo, hi = np.empty(3), np.empty(3)
+    for k in range(3):
+        lo[k], hi[k] = centre[:, k].min(), centre[:, k].max()
+    # cells at least twice the small faces' reach wide
+    h, dims = _grid(lo, hi, 2.0 * (r_cut + margin), n)
     cell = np.empty((n, 3), np.int64)
     small = radius <= r_cut
     # counting sort of the small faces by cell: start[c] .. start[c + 1] in ``order``
@@ -104,22 +112,10 @@ def _pairs(centre, radius, margin, r_cut):
 
 
 def overlapping_pairs(centre: np.ndarray, radius: np.ndarray, margin: float = 0.0):
-    """Pairs of faces (i < j) whose bounding spheres, grown by ``margin`` each, overlap.
-
-    Faces up to twice the median radius go into a grid of cells twice their largest
-    radius plus the margin wide, so each meets its partners in the 27 cells around its
-    own; larger ones search as many cells as their radius reaches, and each other.
-
-    Parameters
-    ----------
-    centre : (f, 3) float
-    radius : (f,) float
-    margin : float
-
-    Returns
-    -------
-    i, j : (k,) int
-    """
+    """:func:`~stringfold.planner.sim.collision.overlapping_faces` (the same arguments and
+    pairs) on a grid: faces up to twice the median radius go into cells twice their
+    largest radius plus the margin wide, so each meets its partners in the 27 cells around
+    its own; larger ones search as many cells as their radius reaches, and each other."""
     centre = np.ascontiguousarray(centre, dtype=np.float64)
     radius = np.ascontiguousarray(radius, dtype=np.float64)
     if len(radius) == 0:
@@ -215,12 +211,7 @@ def _vertex_face(V, centre, rad, radius, rest, rest_c, rest_r, exclude, n_faces,
         hi[k] = max(V[:, k].max(), centre[:, k].max())
     # every face is listed in the cells its sphere grown by ``radius`` overlaps; a vertex
     # looks in its own cell only
-    h = max(2.0 * (size + radius), (hi - lo).max() / (8.0 * n_faces + 8.0), 1e-300)
-    while ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0) * ((hi[2] - lo[2]) / h + 1.0) > 8.0 * n_faces + 8.0:
-        h *= 1.5
-    dims = np.empty(3, np.int64)
-    for k in range(3):
-        dims[k] = int((hi[k] - lo[k]) / h) + 1
+    h, dims = _grid(lo, hi, 2.0 * (size + radius), n_faces)
     box = np.empty((n_faces, 6), np.int64)
     n_cells = dims[0] * dims[1] * dims[2]
     start = np.zeros(n_cells + 1, np.int64)
