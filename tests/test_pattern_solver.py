@@ -66,3 +66,20 @@ def test_vertices_that_coincide_at_rest_touch():
     faces = np.array([[0, 1, 2], [3, 5, 4], [6, 7, 8]])
     edges = np.array([[0, 1], [1, 2], [2, 0], [3, 5], [5, 4], [4, 3], [6, 7], [7, 8], [8, 6]])
     assert len(edge_face_intersections(V, faces, edges, ids)) == 0
+
+
+@pytest.mark.parametrize("pinned", [None, 0, 7])
+def test_the_block_built_pattern_is_the_entry_built_one(pinned):
+    """The sparsity structure and scatter map built from 6x6 blocks equal those built entry
+    by entry (every face has an interior edge here), and assemble the same matrix."""
+    from stringfold.planner.sim.sparse_pattern import BlockPattern
+
+    mesh = mesh_pattern(load_pattern("builtin:curved-pleat", epsilon=8.0), 8.0)
+    model = build_model(mesh, FoldSettings())[0]
+    order = None if pinned is None else model.dof_order(pinned)
+    fast = BlockPattern(model.n_faces, model.fi, model.fj, pinned, order)
+    ref = BlockPattern(model.n_faces, model.fi, model.fj, pinned, order, by_blocks=False)
+    for name in ("nnz", "indptr", "indices", "slot", "diag", "diag_translation", "full_of", "pos"):
+        assert np.array_equal(getattr(fast, name), getattr(ref, name)), name
+    values = np.random.default_rng(0).normal(size=len(ref.slot))
+    assert (fast.assemble(values, 1e-9) != ref.assemble(values, 1e-9)).nnz == 0

@@ -54,6 +54,11 @@ class BlockPattern:
     order : (n,) int, optional
         Elimination order of the kept unknowns (indices into the kept numbering, as
         :meth:`PrismModel.dof_order` returns); identity when None.
+    by_blocks : bool, optional
+        Build the structure from the 6x6 blocks (every face's whole diagonal block in the
+        pattern); by default when ``order`` keeps each face's unknowns together, as
+        :meth:`PrismModel.dof_order` does. False: entry by entry (only diagonal entries
+        for a face without interior edges).
 
     Attributes
     ----------
@@ -67,7 +72,8 @@ class BlockPattern:
         Slot of every diagonal entry.
     """
 
-    def __init__(self, n_faces: int, fi, fj, pinned: int | None = None, order=None):
+    def __init__(self, n_faces: int, fi, fj, pinned: int | None = None, order=None,
+                 by_blocks: bool | None = None):
         n_full = 6 * n_faces
         keep = np.ones(n_full, bool)
         if pinned is not None:
@@ -78,6 +84,12 @@ class BlockPattern:
         self.full_of = kept[order]
         self.pos = np.full(n_full, -1)
         self.pos[self.full_of] = np.arange(self.n)
+        self.diag_translation = (kept % 6) >= 3  # the diagonal's translation unknowns
+        blocks = order.reshape(-1, 6) if len(order) % 6 == 0 else None
+        if by_blocks is not False and blocks is not None and \
+                np.array_equal(blocks, blocks[:, :1] + np.arange(6)) and not (blocks[:, 0] % 6).any():
+            self._by_blocks(n_faces, np.asarray(fi), np.asarray(fj), pinned, blocks[:, 0] // 6)
+            return
         rows, cols = edge_block_dofs(fi, fj)
         # Every diagonal entry is in the pattern (a face without interior edges included).
         d = np.arange(n_full)
@@ -94,7 +106,45 @@ class BlockPattern:
         slot[ok] = inv
         self.slot = slot[: len(rows)]
         self.diag = slot[len(rows):][keep]
-        self.diag_translation = (kept % 6) >= 3  # the diagonal's translation unknowns
+
+    def _by_blocks(self, n_faces: int, fi, fj, pinned, face_order) -> None:
+        """The same structure from the 6x6 blocks when every face's unknowns stay together
+        (``face_order``: the kept faces, numbered without the pinned one, in elimination
+        order): one unique over the blocks instead of over their 36 entries each (at 5k
+        faces 20 instead of 80-200 ms). Every face gets its whole diagonal block."""
+        kept_faces = np.arange(n_faces) if pinned is None else np.delete(np.arange(n_faces), pinned)
+        nb = len(face_order)
+        fpos = np.full(n_faces, -1)
+        fpos[kept_faces[face_order]] = np.arange(nb)
+        every = np.arange(n_faces)
+        # blocks (row face, column face): ii, jj, ij, ji of every edge, then every diagonal
+        I = fpos[np.concatenate([fi, fj, fi, fj, every])]
+        J = fpos[np.concatenate([fi, fj, fj, fi, every])]
+        ok = (I >= 0) & (J >= 0)
+        uniq, inv = np.unique(J[ok].astype(np.int64) * nb + I[ok], return_inverse=True)
+        col, row = uniq // nb, uniq % nb
+        count = np.bincount(col, minlength=nb)  # blocks per block column
+        first = np.r_[0, np.cumsum(count)[:-1]]
+        # block u's entry (p, q) (row 6 row[u] + p, column 6 col[u] + q) is at
+        # start[u] + 6 q count[col[u]] + p: column by column, rows sorted within each
+        start = 36 * first[col] + 6 * (np.arange(len(uniq)) - first[col])
+        q = np.arange(6)
+        self.nnz = 36 * len(uniq)
+        self.indptr = np.r_[(36 * first[:, None] + 6 * q * count[:, None]).ravel(), self.nnz].astype(np.int32)
+        at = start[:, None, None] + 6 * q[:, None] * count[col][:, None, None] + q  # (u, q, p)
+        self.indices = np.empty(self.nnz, np.int32)
+        self.indices[at.ravel()] = np.broadcast_to(6 * row[:, None, None] + q, at.shape).ravel()
+        u = np.full(len(I), -1)
+        u[ok] = inv
+        ne = len(fi)
+        ub = u[: 4 * ne]
+        # assembled entries block by block, row-major (p, q) within each
+        slot = (start[ub][:, None, None] + 6 * q * count[col[ub]][:, None, None]
+                + q[:, None])  # (block, p, q)
+        slot[ub < 0] = self.nnz
+        self.slot = slot.ravel()
+        ud = u[4 * ne:][kept_faces]  # the kept faces' diagonal blocks, natural order
+        self.diag = (start[ud][:, None] + 6 * q * count[col[ud]][:, None] + q).ravel()
 
     def assemble(self, values: np.ndarray, ridge: float = 0.0,
                  translation_ridge: float = 0.0) -> sp.csc_matrix:
