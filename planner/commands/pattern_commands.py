@@ -183,7 +183,9 @@ def register_fold(sub) -> None:
                     "converges at every drive) to their target angles (paper section 6.2), "
                     "keeping the sheet from passing through itself. Writes DIR/motion.npz, "
                     "motion.glb, motion.fold and motion.json. The drive is not the fold "
-                    "angle: the achieved angles are reported per pose.",
+                    "angle: the achieved angles are reported per pose. The first motion "
+                    "after installing compiles the numerical kernels once (numba, 10-15 s; "
+                    "STRINGFOLD_NO_NUMBA=1 runs the slower numpy code instead).",
     )
     add_pattern_arguments(p)
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
