@@ -202,7 +202,8 @@ class PatternSolver:
     def factor(self, A: sp.spmatrix) -> None:
         """Numeric factorisation of ``A`` (n, n) SPD, CSC on this pattern (or a wider one)."""
         self.factorisations += 1
-        A = sp.csc_matrix(A)
+        if not (sp.issparse(A) and A.format == "csc"):  # (a CSC matrix keeps its sorted flag)
+            A = sp.csc_matrix(A)
         if self._main is None:
             self._lu = SparseSPDSolver(A, prepermuted=True)
             return
