@@ -71,6 +71,16 @@ def test_energy_gradient_and_blocks_match_numpy(monkeypatch):
     np.testing.assert_allclose(gradient, ref_grad, rtol=0, atol=1e-13 * np.abs(ref_grad).max())
 
 
+def test_fold_angles_match_numpy(monkeypatch):
+    model, u = _folded_model()
+    state = helical_update(RigidState.identity(model.n_faces), 3.0 * u)  # beyond +-90 deg too
+    fast = model.fold_angles(state)
+    _numpy(monkeypatch)
+    ref = model.fold_angles(state)
+    assert np.abs(ref).max() > 2.0
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-13)
+
+
 def _pair_set(i, j):
     assert np.all(i < j)
     pairs = set(zip(i.tolist(), j.tolist()))

@@ -316,6 +316,9 @@ class PrismModel:
 
     def fold_angles(self, state: RigidState) -> np.ndarray:
         """(e_inner,) float: signed dihedral angle per interior edge, valley positive."""
+        kernels = screws.compiled()
+        if kernels is not None:
+            return kernels.fold_angles(state.R, self.fi, self.fj, self.edge_dir)
         Ri = np.take(state.R, self.fi, axis=0)
         ni = Ri[:, :, 2]
         nj = np.take(state.R[:, :, 2], self.fj, axis=0)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["prism_system", "prism_energy", "helical", "scatter_add"]
+__all__ = ["fold_angles", "prism_system", "prism_energy", "helical", "scatter_add"]
 
 _jit = nb.njit(cache=True, nogil=True)
 
@@ -193,6 +193,30 @@ def _scatter(values, slot, out):
     for k in range(values.shape[0]):
         out[slot[k]] += values[k]
     return 0
+
+
+@_jit
+def _fold_angles(R, fi, fj, edge_dir, out):
+    for e in range(fi.shape[0]):
+        a, b = fi[e], fj[e]
+        n0, n1, n2 = R[a, 0, 2], R[a, 1, 2], R[a, 2, 2]
+        m0, m1, m2 = R[b, 0, 2], R[b, 1, 2], R[b, 2, 2]
+        d0, d1, d2 = edge_dir[e, 0], edge_dir[e, 1], edge_dir[e, 2]
+        x0 = R[a, 0, 0] * d0 + R[a, 0, 1] * d1 + R[a, 0, 2] * d2
+        x1 = R[a, 1, 0] * d0 + R[a, 1, 1] * d1 + R[a, 1, 2] * d2
+        x2 = R[a, 2, 0] * d0 + R[a, 2, 1] * d1 + R[a, 2, 2] * d2
+        sn = (n1 * m2 - n2 * m1) * x0 + (n2 * m0 - n0 * m2) * x1 + (n0 * m1 - n1 * m0) * x2
+        out[e] = -np.arctan2(sn, n0 * m0 + n1 * m1 + n2 * m2)
+    return 0
+
+
+def fold_angles(R, fi, fj, edge_dir) -> np.ndarray:
+    """(e,) float: the signed dihedral angles of :meth:`PrismModel.fold_angles
+    <stringfold.planner.sim.primo.PrismModel.fold_angles>` (face normals: the rotations'
+    third columns; ``edge_dir`` (e, 3) the flat edge directions)."""
+    out = np.empty(len(fi))
+    _fold_angles(*_f64(R), *_int(fi, fj), *_f64(edge_dir), out)
+    return out
 
 
 def prism_energy(R, t, fi, fj, xi, xj, B, C) -> float:
