@@ -177,3 +177,4 @@ def test_vertex_face_pairs_match_the_kd_trees(monkeypatch, fold_over):
     assert key(got) == key(ref)
     assert (len(ref[0]) > 5) == fold_over
 
+

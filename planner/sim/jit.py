@@ -30,5 +30,8 @@ def kernels(name: str):
                 mod = importlib.import_module(f"{__package__}.{name}")
             except ImportError as exc:
                 log.info("compiled kernels unavailable (%s): numpy code runs instead", exc)
+            except Exception as exc:  # noqa: BLE001 - e.g. numba finds no writable cache folder
+                log.warning("compiled kernels %s unavailable (%s): the slower numpy code runs "
+                            "instead (NUMBA_CACHE_DIR names a writable folder for them)", name, exc)
         _loaded[name] = mod
     return _loaded[name]
