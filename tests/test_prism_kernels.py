@@ -176,5 +176,3 @@ def test_vertex_face_pairs_match_the_kd_trees(monkeypatch, fold_over):
     key = lambda r: sorted(zip(r[0].tolist(), r[1].tolist(), np.round(r[2], 12).tolist()))  # noqa: E731
     assert key(got) == key(ref)
     assert (len(ref[0]) > 5) == fold_over
-
-
